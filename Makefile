@@ -1,0 +1,54 @@
+# Two commands are enough on a fresh machine: `make demo` and `make test`.
+# Everything else (venv, packages, chromium for the browser tests) is set up on demand.
+
+PY      ?= python3.11
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+# glibc returning memory to the OS after every PPO batch costs ~1.6x in training (measured).
+export MALLOC_MMAP_THRESHOLD_ ?= 2000000000
+export MALLOC_TRIM_THRESHOLD_ ?= 4000000000
+
+.PHONY: setup demo run test lint bench train eval results clean chromium
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	# The CPU build of torch lies on disk; an unpinned torch would pull a multi-GB CUDA build.
+	$(BIN)/python -m pip install -q torch==2.13.0
+	$(BIN)/python -m pip install -q -e '.[dev]'
+	@touch $(STAMP)
+
+demo: setup
+	$(BIN)/hybridnav serve --scenario reach2d-obstacles
+
+run: setup
+	$(BIN)/hybridnav run reach2d-obstacles --seed 0
+
+chromium:
+	@command -v chromium >/dev/null 2>&1 || { apt-get update && apt-get install -y --no-install-recommends chromium; }
+
+lint: setup
+	$(BIN)/ruff check hybridnav webui tests benchmarks
+	$(BIN)/mypy
+
+test: setup chromium lint
+	$(BIN)/python -m pytest -q
+
+bench: setup
+	-$(BIN)/python -m pip install -q dsse
+	$(BIN)/python benchmarks/env_throughput.py
+
+train: setup
+	$(BIN)/hybridnav train reach2d --steps 1000000 --out checkpoints/reach2d.pt
+
+eval: setup
+	$(BIN)/hybridnav eval reach2d-obstacles --episodes 200 --seed 100000
+
+results: setup
+	$(BIN)/hybridnav eval --paper
+
+clean:
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache reports

@@ -1,0 +1,277 @@
+"""Scenario configuration: one frozen, validated dataclass per mission.
+
+A scenario is read from TOML (``hybridnav/scenarios/<name>.toml`` or any path) or built in code.
+Every field has a default taken from the paper where it speaks, and a documented choice of ours
+where it is silent (see ``FIELD_DOCS``).  Every way a user can get a value wrong raises
+:class:`ConfigError` naming the field and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+from hybridnav.errors import ConfigError
+
+SCENARIO_DIR = Path(__file__).parent / "scenarios"
+
+TASKS = ("reach", "search")
+TARGET_MOTIONS = ("static", "flee")
+DISTANCES = ("manhattan", "euclidean")
+DRONE_STARTS = ("random", "corner")
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """One mission: world size, objects, dynamics, rewards and episode limits.
+
+    Coordinates are integer cells: x in [0, width), y in [0, height), z in [0, depth) (3D only).
+    "Forward" is +y, "right" is +x, "up" is +z; targets flee toward y = 0 (the bottom edge).
+    """
+
+    name: str = "custom"
+    description: str = ""
+    task: str = "reach"
+    dims: int = 2
+    width: int = 200
+    height: int = 200
+    depth: int = 30
+    margin: int = 10
+    margin_z: int = 2
+    n_drones: int = 2
+    n_targets: int = 4
+    n_obstacles: int = 0
+    obstacle_radius: float = 7.0
+    move_length: int = 2
+    capture_radius: int = 1
+    detect_radius: int = 5
+    target_motion: str = "static"
+    flee_period: int = 2
+    n_groups: int = 1
+    group_frac: float = 0.2
+    drone_start: str = "random"
+    near_border_frac: float = 0.0
+    reward_target: bool = True
+    reward_obstacle: bool = True
+    reward_distance: bool = True
+    target_reward: float = 1.0
+    obstacle_penalty: float = 1.0
+    distance: str = "manhattan"
+    distance_scale: float = 20.0
+    obs_size: int = 20
+    obs_levels: int = 3
+    max_cycles: int = 200
+    paper: Mapping[str, Any] = field(default_factory=dict, compare=False, hash=False)
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    # ----- derived quantities -------------------------------------------------------------
+    @property
+    def n_actions(self) -> int:
+        """4 in 2D (forward, backward, left, right), 6 in 3D (plus up, down)."""
+        return 4 if self.dims == 2 else 6
+
+    @property
+    def obs_channels(self) -> int:
+        """1 in 2D; in 3D one channel per altitude level seen (``obs_levels``)."""
+        return 1 if self.dims == 2 else self.obs_levels
+
+    @property
+    def obs_shape(self) -> tuple[int, int, int]:
+        return (self.obs_channels, self.obs_size, self.obs_size)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """World extent in cells: (width, height) or (width, height, depth)."""
+        return (self.width, self.height) if self.dims == 2 else (self.width, self.height, self.depth)
+
+    def replace(self, **overrides: Any) -> "ScenarioConfig":
+        """A copy with some fields changed (validated like any config)."""
+        unknown = sorted(set(overrides) - {f.name for f in fields(self)})
+        if unknown:
+            raise ConfigError(f"unknown scenario field {unknown[0]!r}; allowed: {', '.join(field_names())}")
+        return dataclasses.replace(self, **overrides)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-serialisable dict (round-trips through :func:`from_mapping`)."""
+        d = dataclasses.asdict(self)
+        d["paper"] = dict(self.paper)
+        return d
+
+
+FIELD_DOCS: dict[str, str] = {
+    "name": "scenario name (the TOML file's stem for shipped scenarios)",
+    "description": "one line shown by `hybridnav scenarios`",
+    "task": "'reach' (targets known) or 'search' (targets unknown, found within detect_radius)",
+    "dims": "2 or 3",
+    "width": "cells along x (paper: 200)",
+    "height": "cells along y (paper: 200)",
+    "depth": "cells along z, 3D only (ours: 30; the paper does not give it)",
+    "margin": "forbidden border margin in x and y, cells (ours: 10)",
+    "margin_z": "forbidden margin at ground and ceiling, 3D only (ours: 2)",
+    "n_drones": "drones (paper: 2)",
+    "n_targets": "targets (paper: 4)",
+    "n_obstacles": "obstacles, each a forbidden disc (2D) or ball (3D) — its security zone",
+    "obstacle_radius": "security-zone radius in cells (ours: 7)",
+    "move_length": "cells per action; calibrated so the oracle finishes reach2d in 200 cycles (ours: 2)",
+    "capture_radius": "a target is reached when every coordinate is within this many cells (ours: 1)",
+    "detect_radius": "search: a target is found when within this Chebyshev distance (ours: 5)",
+    "target_motion": "'static' or 'flee' (toward y = 0; a target entering the bottom margin escapes)",
+    "flee_period": "a fleeing target moves one cell every this many cycles (ours: 2)",
+    "n_groups": "search: groups of targets, each in a square zone of group_frac of the world (paper: 1-4)",
+    "group_frac": "search: side of a group zone as a fraction of width/height (paper: 0.2)",
+    "drone_start": "'random' free cells, or 'corner': a row at the bottom-left of the free area",
+    "near_border_frac": "fraction of reach targets placed within 3 cells of the margin (training aid)",
+    "reward_target": "reward term +T: target_reward per target reached/found",
+    "reward_obstacle": "reward term -O: obstacle_penalty when the drone hits a forbidden cell",
+    "reward_distance": "reward term -dD: minus the change of distance to the drone's focus / distance_scale",
+    "target_reward": "value of T (paper: 1)",
+    "obstacle_penalty": "value of O (paper: 1)",
+    "distance": "'manhattan' (the paper's alternative paths) or 'euclidean'",
+    "distance_scale": "cells of distance worth one unit of reward (ours: 20, the observation width)",
+    "obs_size": "side of the local observation window (paper: 20)",
+    "obs_levels": "3D: altitude levels seen, one channel each, spaced move_length apart (ours: 3)",
+    "max_cycles": "episode limit in cycles (paper: 200 for reach)",
+    "paper": "the paper's figures for this row (informational, used by the report)",
+}
+
+
+def field_names() -> list[str]:
+    return [f.name for f in fields(ScenarioConfig)]
+
+
+def _check_int(cfg: ScenarioConfig, name: str, lo: int, hi: int) -> None:
+    v = getattr(cfg, name)
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise ConfigError(f"{name} must be an integer in [{lo}, {hi}], got {v!r}")
+    if not lo <= v <= hi:
+        raise ConfigError(f"{name} must be in [{lo}, {hi}], got {v}")
+
+
+def _check_float(cfg: ScenarioConfig, name: str, lo: float, hi: float, *, open_lo: bool = False) -> None:
+    v = getattr(cfg, name)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ConfigError(f"{name} must be a finite number in {'(' if open_lo else '['}{lo}, {hi}], got {v!r}")
+    if v < lo or v > hi or (open_lo and v == lo):
+        raise ConfigError(f"{name} must be in {'(' if open_lo else '['}{lo}, {hi}], got {v}")
+
+
+def _check_choice(cfg: ScenarioConfig, name: str, allowed: tuple[str, ...]) -> None:
+    v = getattr(cfg, name)
+    if v not in allowed:
+        raise ConfigError(f"{name} must be one of {', '.join(repr(a) for a in allowed)}, got {v!r}")
+
+
+def _validate(cfg: ScenarioConfig) -> None:
+    for name in ("name", "description"):
+        if not isinstance(getattr(cfg, name), str):
+            raise ConfigError(f"{name} must be a string, got {getattr(cfg, name)!r}")
+    _check_choice(cfg, "task", TASKS)
+    _check_int(cfg, "dims", 2, 3)
+    for name in ("width", "height"):
+        _check_int(cfg, name, 8, 2000)
+    _check_int(cfg, "depth", 1, 400)
+    _check_int(cfg, "margin", 0, 500)
+    _check_int(cfg, "margin_z", 0, 100)
+    _check_int(cfg, "n_drones", 1, 64)
+    _check_int(cfg, "n_targets", 1, 256)
+    _check_int(cfg, "n_obstacles", 0, 256)
+    _check_float(cfg, "obstacle_radius", 0.0, 200.0)
+    _check_int(cfg, "move_length", 1, 10)
+    _check_int(cfg, "capture_radius", 0, 20)
+    _check_int(cfg, "detect_radius", 0, 100)
+    _check_choice(cfg, "target_motion", TARGET_MOTIONS)
+    _check_int(cfg, "flee_period", 1, 1000)
+    _check_int(cfg, "n_groups", 1, 64)
+    _check_float(cfg, "group_frac", 0.0, 1.0, open_lo=True)
+    _check_choice(cfg, "drone_start", DRONE_STARTS)
+    _check_float(cfg, "near_border_frac", 0.0, 1.0)
+    for name in ("reward_target", "reward_obstacle", "reward_distance"):
+        if not isinstance(getattr(cfg, name), bool):
+            raise ConfigError(f"{name} must be true or false, got {getattr(cfg, name)!r}")
+    _check_float(cfg, "target_reward", 0.0, 1000.0)
+    _check_float(cfg, "obstacle_penalty", 0.0, 1000.0)
+    _check_choice(cfg, "distance", DISTANCES)
+    _check_float(cfg, "distance_scale", 0.0, 1e6, open_lo=True)
+    _check_int(cfg, "obs_size", 4, 64)
+    if cfg.obs_size % 2:
+        raise ConfigError(f"obs_size must be even (the drone sits at index obs_size//2), got {cfg.obs_size}")
+    _check_int(cfg, "obs_levels", 1, 9)
+    if cfg.obs_levels % 2 == 0:
+        raise ConfigError(f"obs_levels must be odd (the drone's own level in the middle), got {cfg.obs_levels}")
+    _check_int(cfg, "max_cycles", 1, 1_000_000)
+    if not isinstance(cfg.paper, Mapping):
+        raise ConfigError("paper must be a table of the paper's figures")
+    # Cross-field checks: the free interior must exist and hold the drones.
+    for name, size in (("width", cfg.width), ("height", cfg.height)):
+        if size - 2 * cfg.margin < 1:
+            raise ConfigError(f"margin {cfg.margin} leaves no free cells along {name} {size}; "
+                              f"margin must be < {name}/2")
+    free = (cfg.width - 2 * cfg.margin) * (cfg.height - 2 * cfg.margin)
+    if cfg.dims == 3:
+        if cfg.depth - 2 * cfg.margin_z < 1:
+            raise ConfigError(f"margin_z {cfg.margin_z} leaves no free cells along depth {cfg.depth}; "
+                              "margin_z must be < depth/2")
+        free *= cfg.depth - 2 * cfg.margin_z
+    if cfg.n_drones > free:
+        raise ConfigError(f"n_drones {cfg.n_drones} is more than the {free} free cells of the world")
+    if cfg.task == "search" and cfg.n_groups > cfg.n_targets:
+        raise ConfigError(f"n_groups {cfg.n_groups} must be <= n_targets {cfg.n_targets}")
+
+
+def from_mapping(data: Mapping[str, Any], *, source: str = "scenario") -> ScenarioConfig:
+    """Build a config from a parsed TOML/JSON table, refusing unknown keys."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{source}: expected a table of scenario fields")
+    allowed = set(field_names())
+    for key in data:
+        if key not in allowed:
+            raise ConfigError(f"{source}: unknown key {key!r}; allowed keys: {', '.join(field_names())}")
+    try:
+        return ScenarioConfig(**dict(data))
+    except ConfigError as e:
+        raise ConfigError(f"{source}: {e}") from None
+
+
+def load_toml(path: str | Path) -> ScenarioConfig:
+    """Read one scenario file; its name defaults to the file's stem."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"cannot read scenario file {str(p)!r}: {e}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{p.name}: not valid TOML: {e}") from None
+    data.setdefault("name", p.stem)
+    return from_mapping(data, source=p.name)
+
+
+def scenario_names() -> list[str]:
+    """Names of the shipped scenarios, sorted."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def load_scenario(scenario: "str | Path | ScenarioConfig", **overrides: Any) -> ScenarioConfig:
+    """Resolve a scenario given as a shipped name, a TOML path, or a config; apply overrides."""
+    if isinstance(scenario, ScenarioConfig):
+        cfg = scenario
+    elif isinstance(scenario, (str, Path)):
+        s = str(scenario)
+        candidate = SCENARIO_DIR / f"{s}.toml"
+        if candidate.is_file():
+            cfg = load_toml(candidate)
+        elif s.endswith(".toml") or Path(s).is_file():
+            cfg = load_toml(s)
+        else:
+            raise ConfigError(f"unknown scenario {s!r}; shipped scenarios: {', '.join(scenario_names())} "
+                              "(or give a path to a .toml file)")
+    else:
+        raise ConfigError(f"scenario must be a name, a path or a ScenarioConfig, got {type(scenario).__name__}")
+    return cfg.replace(**overrides) if overrides else cfg

@@ -1,0 +1,171 @@
+"""PettingZoo adapter over one world (a batch of one).
+
+## Description
+N drones on a 200x200 grid (or a 200x200x30 volume) reach known targets or search for unknown
+ones while avoiding obstacles' security zones.  One ``step`` is one *cycle*: every live drone
+acts once, in the fixed order ``drone_0, drone_1, ...``.
+
+## Action space
+``Discrete(4)`` in 2D: forward (+y), backward (-y), left (-x), right (+x); ``Discrete(6)`` in 3D
+adds up (+z) and down (-z).  Each action moves ``move_length`` cells.
+
+## Observation
+``Box(-1, 1, (C, 20, 20), float32)``: the reward map around the drone (see
+:mod:`hybridnav.world.observe`).
+
+## Rewards
+``+T`` per target reached (found), ``-O`` for entering a forbidden cell (the drone dies),
+``+(D_before - D_after) / distance_scale`` toward the drone's focus; each term switchable.
+
+## Termination
+A drone terminates when it dies; all terminate when no target is left active (all reached or
+escaped).  All are truncated after ``max_cycles`` cycles.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from hybridnav.config import ScenarioConfig, load_scenario
+from hybridnav.errors import HybridnavError
+from hybridnav.world import ACTION_NAMES, World, new_world, observe, reset_world, step
+from hybridnav.world.state import ACTIVE, REACHED
+
+ENV_SNAPSHOT_FORMAT = "hybridnav.env/1"
+
+
+class HybridNavParallelEnv(ParallelEnv):
+    """The hybridnav world as a PettingZoo ``ParallelEnv`` (see the module docstring)."""
+
+    metadata = {"name": "hybridnav_v0", "render_modes": ["ansi"], "is_parallelizable": True}
+
+    def __init__(self, config: ScenarioConfig, render_mode: str | None = None) -> None:
+        if render_mode not in (None, "ansi"):
+            raise HybridnavError(f"render_mode must be None or 'ansi', got {render_mode!r}")
+        self.config = config
+        self.render_mode = render_mode
+        self.possible_agents = [f"drone_{i}" for i in range(config.n_drones)]
+        self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
+        obs_space = spaces.Box(-1.0, 1.0, config.obs_shape, dtype=np.float32)
+        act_space = spaces.Discrete(config.n_actions)
+        self._obs_spaces = {a: obs_space for a in self.possible_agents}
+        self._act_spaces = {a: act_space for a in self.possible_agents}
+        self.agents: list[str] = []
+        self.world: World = new_world(config, None)
+        self._actions = np.zeros((1, config.n_drones), dtype=np.int64)
+
+    # PettingZoo requires the same space object on every call.
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._obs_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        return self._act_spaces[agent]
+
+    @property
+    def max_cycles(self) -> int:
+        return self.config.max_cycles
+
+    @max_cycles.setter
+    def max_cycles(self, value: int) -> None:
+        # PettingZoo's parallel_api_test overwrites this attribute.
+        self.config = self.config.replace(max_cycles=int(value))
+        self.world.config = self.config
+
+
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+        if seed is not None:
+            self.world = new_world(self.config, int(seed))
+        else:
+            reset_world(self.world, 0)
+        self.agents = list(self.possible_agents)
+        return self._observations_for(self.agents), {a: {} for a in self.agents}
+
+    def step(self, actions: dict[str, Any]):  # type: ignore[override]
+        if not self.agents:
+            raise HybridnavError("step() called on a finished episode; call reset() first")
+        acts = self._actions
+        for a in self.agents:
+            if a not in actions or actions[a] is None:
+                raise HybridnavError(f"no action for live agent {a!r}; every live drone acts each cycle")
+            v = int(actions[a])
+            if not 0 <= v < self.config.n_actions:
+                raise HybridnavError(f"action {v} for {a!r} is out of range 0..{self.config.n_actions - 1} "
+                                     f"({', '.join(ACTION_NAMES[:self.config.n_actions])})")
+            acts[0, self.agent_name_mapping[a]] = v
+        ev = step(self.world, acts)
+        w = self.world
+        all_done = not (w.t_state[0] == ACTIVE).any()
+        truncated = int(w.cycle[0]) >= self.config.max_cycles
+        agents = self.agents
+        rewards, terms, truncs, infos = {}, {}, {}, {}
+        for a in agents:
+            n = self.agent_name_mapping[a]
+            rewards[a] = float(ev.reward[0, n])
+            terms[a] = bool(all_done or not w.alive[0, n])
+            truncs[a] = bool(truncated and not terms[a])
+            infos[a] = {"reached": int(ev.reached[0, n]), "hit": bool(ev.hit[0, n]), "cycle": int(w.cycle[0])}
+        obs = self._observations_for(agents)
+        self.agents = [a for a in agents if not (terms[a] or truncs[a])]
+        return obs, rewards, terms, truncs, infos
+
+    def _observations_for(self, agents: list[str]) -> dict[str, np.ndarray]:
+        idx = np.array([self.agent_name_mapping[a] for a in agents], dtype=np.int64)
+        obs = observe(self.world, np.zeros(len(idx), dtype=np.int64), idx)
+        return {a: obs[k] for k, a in enumerate(agents)}
+
+    # ----- snapshots ----------------------------------------------------------------------
+    def snapshot(self) -> dict[str, Any]:
+        """Plain JSON-serialisable state; :meth:`restore` continues exactly from it."""
+        return {"format": ENV_SNAPSHOT_FORMAT, "world": self.world.to_dict(), "agents": list(self.agents)}
+
+    def restore(self, data: dict[str, Any]) -> None:
+        if not isinstance(data, dict) or data.get("format") != ENV_SNAPSHOT_FORMAT:
+            raise HybridnavError(f"not an environment snapshot: expected format {ENV_SNAPSHOT_FORMAT!r}")
+        world = World.from_dict(data.get("world"))
+        if world.batch != 1:
+            raise HybridnavError("an environment snapshot holds exactly one world")
+        c = world.config
+        if (c.n_drones, c.n_actions, c.obs_shape) != (self.config.n_drones, self.config.n_actions,
+                                                       self.config.obs_shape):
+            raise HybridnavError(
+                f"snapshot of scenario {c.name!r} ({c.n_drones} drones, {c.dims}D) does not fit this "
+                f"environment ({self.config.n_drones} drones, {self.config.dims}D)")
+        agents = data.get("agents")
+        if not isinstance(agents, list) or any(a not in self.possible_agents for a in agents):
+            raise HybridnavError(f"snapshot agents must be a list drawn from {self.possible_agents}")
+        self.world = world
+        self.config = world.config
+        self.agents = [a for a in self.possible_agents if a in agents]
+
+    # ----- rendering ----------------------------------------------------------------------
+    def render(self) -> str | None:
+        if self.render_mode != "ansi":
+            return None
+        w = self.world
+        parts = [f"cycle {int(w.cycle[0])}"]
+        for n in range(w.n_drones):
+            state = "alive" if w.alive[0, n] else "dead"
+            parts.append(f"{self.possible_agents[n]}@{tuple(int(v) for v in w.pos[0, n])} {state}")
+        parts.append(f"targets reached {int((w.t_state[0] == REACHED).sum())}/{w.t_state.shape[1]}")
+        return " | ".join(parts)
+
+    def close(self) -> None:
+        pass
+
+
+def parallel_env(scenario: str | ScenarioConfig = "reach2d", **overrides: Any) -> HybridNavParallelEnv:
+    """PettingZoo-style module function (``max_cycles_test`` uses it)."""
+    render_mode = overrides.pop("render_mode", None)
+    return HybridNavParallelEnv(load_scenario(scenario, **overrides), render_mode=render_mode)
+
+
+def env(scenario: str | ScenarioConfig = "reach2d", **overrides: Any):  # type: ignore[no-untyped-def]
+    """The AEC version (PettingZoo's conversion of the parallel env)."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(parallel_env(scenario, **overrides))

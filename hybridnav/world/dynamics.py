@@ -1,0 +1,204 @@
+"""One cycle of the world: every live drone acts once, in order; then targets flee.
+
+All of it is numpy over the batch axis; the only Python loops run over the N drones of a cycle
+(their order matters: a target taken by drone 0 is gone for drone 1) and over the rare worlds
+that need a new target assignment.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hybridnav.config import ScenarioConfig
+from hybridnav.world.state import ACTION_DELTAS, ACTIVE, ESCAPED, REACHED, World
+
+
+@dataclass
+class StepEvents:
+    """What happened in one cycle, per world and drone (arrays of shape (B, N) unless noted)."""
+
+    reward: np.ndarray        # float64: the reward terms that are switched on
+    reached: np.ndarray       # int64: targets this drone reached (found) this cycle
+    hit: np.ndarray           # bool: the drone entered a forbidden cell and died
+    distance_gain: np.ndarray  # float64: decrease of distance to the focus (cells), 0 if none
+    escaped: np.ndarray       # (B,) int64: targets that escaped this cycle
+
+
+def distance(cfg: ScenarioConfig, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance along the last axis: Manhattan (the paper's alternative paths) or Euclidean."""
+    d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
+    if cfg.distance == "manhattan":
+        return np.abs(d).sum(axis=-1)
+    return np.sqrt((d * d).sum(axis=-1))
+
+
+def refresh_focus(world: World) -> None:
+    """Recompute what each drone's distance term measures to.
+
+    Priority: a human-set waypoint; else the assigned target (reach) or the mean of the targets
+    found in the drone's current local zone (search); else nothing (the term is zero).
+    """
+    cfg = world.config
+    if cfg.task == "reach":
+        idx = np.maximum(world.assigned, 0)
+        focus = np.take_along_axis(world.targets, idx[..., None], axis=1).astype(np.float64)
+        valid = world.assigned >= 0
+    else:
+        cnt = world.zone_count
+        focus = world.zone_sum / np.maximum(cnt, 1)[..., None]
+        valid = cnt > 0
+    wp = world.waypoint_on
+    if wp.any():
+        focus = np.where(wp[..., None], world.waypoint, focus)
+        valid = valid | wp
+    world.focus = focus
+    world.focus_valid = valid
+
+
+def assign_targets(world: World, b: int) -> None:
+    """Reach task: give every live drone without a usable target the closest active one.
+
+    While active targets are at least as many as live drones, drones get distinct targets (the
+    paper parallelises the task that way); after that, several drones may share the last ones.
+    A human-pinned assignment is kept while its target is active.
+    """
+    cfg = world.config
+    if cfg.task != "reach":
+        return
+    active = world.t_state[b] == ACTIVE
+    alive = world.alive[b]
+    assigned = world.assigned[b]
+    for n in range(world.n_drones):
+        if not alive[n] or (assigned[n] >= 0 and not active[assigned[n]]):
+            assigned[n] = -1
+            world.pinned[b, n] = False
+    n_active = int(active.sum())
+    n_alive = int(alive.sum())
+    distinct = n_active >= n_alive
+    for n in range(world.n_drones):
+        if not alive[n] or assigned[n] >= 0:
+            continue
+        candidates = active.copy()
+        if distinct:
+            others = assigned[(assigned >= 0) & alive]
+            candidates[others] = False
+        if not candidates.any():
+            continue
+        d = distance(cfg, world.targets[b], world.pos[b, n])
+        d[~candidates] = np.inf
+        assigned[n] = int(np.argmin(d))
+
+
+def _capture(world: World, n: int, movers: np.ndarray) -> np.ndarray:
+    """Mark active targets within reach of drone n (in worlds ``movers``); returns (B,) counts."""
+    cfg = world.config
+    radius = cfg.detect_radius if cfg.task == "search" else cfg.capture_radius
+    rel = np.abs(world.targets - world.pos[:, n, None, :])          # (B, T, D)
+    near = (rel.max(axis=-1) <= radius) & (world.t_state == ACTIVE) & movers[:, None]
+    counts = near.sum(axis=1)
+    if counts.any():
+        world.t_state[near] = REACHED
+        world.reached_by[near] = n
+        if cfg.task == "search":
+            found = near[..., None] * world.targets                  # (B, T, D)
+            world.zone_sum[:, n] += found.sum(axis=1)
+            world.zone_count[:, n] += counts
+            if cfg.target_motion == "flee":
+                world.fleeing |= counts > 0
+    return counts
+
+
+def step(world: World, actions: np.ndarray, active: np.ndarray | None = None) -> StepEvents:
+    """Advance every world in ``active`` (default: all) by one cycle.
+
+    ``actions`` is (B, N) int; entries of dead drones are ignored.  Each move is ``move_length``
+    unit steps along one axis, checked cell by cell, so a drone cannot jump over a forbidden
+    cell; the first forbidden cell it enters kills it (it stays there, not alive).
+    """
+    cfg = world.config
+    B, N, D = world.pos.shape
+    actions = np.asarray(actions, dtype=np.int64).reshape(B, N)
+    act = np.ones(B, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+    reward = np.zeros((B, N))
+    reached = np.zeros((B, N), dtype=np.int64)
+    hit = np.zeros((B, N), dtype=bool)
+    gain = np.zeros((B, N))
+    pad = np.asarray(world.pad)
+    deltas = ACTION_DELTAS[:, :D]
+    bidx = np.arange(B)
+    for n in range(N):
+        movers = act & world.alive[:, n]
+        if not movers.any():
+            continue
+        delta = deltas[np.clip(actions[:, n], 0, cfg.n_actions - 1)]          # (B, D)
+        start = world.pos[:, n].copy()
+        had_focus = world.focus_valid[:, n] & movers
+        d_before = distance(cfg, start, world.focus[:, n])
+        new = start.copy()
+        dead = np.zeros(B, dtype=bool)
+        for s in range(1, cfg.move_length + 1):
+            cell = start + delta * s
+            blocked = world.forbidden[(bidx, *(cell + pad).T)] & movers & ~dead
+            new = np.where((movers & ~dead)[:, None], cell, new)
+            dead |= blocked
+        world.pos[:, n] = new
+        world.alive[:, n] &= ~dead
+        hit[:, n] = dead
+        got = _capture(world, n, movers & ~dead)
+        reached[:, n] = got
+        g = np.where(had_focus & ~dead, d_before - distance(cfg, new, world.focus[:, n]), 0.0)
+        gain[:, n] = g
+        r = np.zeros(B)
+        if cfg.reward_target:
+            r += cfg.target_reward * got
+        if cfg.reward_obstacle:
+            r -= cfg.obstacle_penalty * dead
+        if cfg.reward_distance:
+            r += g / cfg.distance_scale
+        reward[:, n] = r
+        # A waypoint is done once reached.
+        wp_done = world.waypoint_on[:, n] & movers & ~dead & (
+            np.abs(world.waypoint[:, n] - new).max(axis=-1) <= cfg.capture_radius)
+        world.waypoint_on[:, n] &= ~wp_done
+        changed = (got > 0) | dead | wp_done
+        if changed.any():
+            for b in np.flatnonzero(changed):
+                assign_targets(world, int(b))
+            refresh_focus(world)
+    escaped, caught = _flee(world, act)
+    if caught.any():
+        reached += caught
+        if cfg.reward_target:
+            reward += cfg.target_reward * caught
+    for b in np.flatnonzero((escaped > 0) | caught.any(axis=1)):
+        assign_targets(world, int(b))
+    if cfg.target_motion == "flee" and world.fleeing.any():
+        refresh_focus(world)
+    world.cycle += act
+    return StepEvents(reward=reward, reached=reached, hit=hit, distance_gain=gain, escaped=escaped)
+
+
+def _flee(world: World, act: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Fleeing targets move one cell toward y = 0 every ``flee_period`` cycles.
+
+    Returns (B,) targets escaped (entered the bottom margin) and (B, N) targets that moved into
+    a drone's reach and were taken by it.
+    """
+    cfg = world.config
+    B, N = world.alive.shape
+    caught = np.zeros((B, N), dtype=np.int64)
+    if cfg.target_motion != "flee":
+        return np.zeros(B, dtype=np.int64), caught
+    moving = act & world.fleeing & ((world.cycle + 1) % cfg.flee_period == 0)
+    if not moving.any():
+        return np.zeros(B, dtype=np.int64), caught
+    m = moving[:, None] & (world.t_state == ACTIVE)
+    world.targets[..., 1] -= m
+    gone = m & (world.targets[..., 1] < cfg.margin)
+    world.t_state[gone] = ESCAPED
+    # A target fleeing into a drone's reach is taken by the first such drone.
+    for n in range(N):
+        caught[:, n] = _capture(world, n, moving & world.alive[:, n])
+    return gone.sum(axis=1), caught

@@ -1,0 +1,176 @@
+"""Random episodes: obstacles, drones, targets (uniform, near the border, or in search groups).
+
+All randomness of an episode comes from the world's own ``np.random.Generator``; generation is
+the only random part (the dynamics are deterministic), so a seed fixes the whole episode.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from hybridnav.config import ScenarioConfig
+from hybridnav.errors import HybridnavError
+from hybridnav.world.dynamics import assign_targets, refresh_focus
+from hybridnav.world.state import ACTIVE, World, forbidden_map, pad_widths
+
+
+def _interior_bounds(cfg: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Inclusive-exclusive bounds [lo, hi) of the cells inside the margins, per axis."""
+    lo = [cfg.margin, cfg.margin]
+    hi = [cfg.width - cfg.margin, cfg.height - cfg.margin]
+    if cfg.dims == 3:
+        lo.append(cfg.margin_z)
+        hi.append(cfg.depth - cfg.margin_z)
+    return np.array(lo), np.array(hi)
+
+
+def _uniform_cells(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, n: int) -> np.ndarray:
+    return rng.integers(lo, hi, size=(n, len(lo)), dtype=np.int64) if n else np.zeros((0, len(lo)), np.int64)
+
+
+def _sample_free(rng: np.random.Generator, cfg: ScenarioConfig, fb: np.ndarray, pad: tuple[int, ...],
+                 n: int, taken: list[tuple[int, ...]]) -> np.ndarray:
+    """n distinct free cells by rejection; falls back to an exact draw when free cells are rare."""
+    lo, hi = _interior_bounds(cfg)
+    out: list[tuple[int, ...]] = []
+    used = set(taken)
+    for _ in range(200 * n + 200):
+        if len(out) == n:
+            break
+        c = tuple(int(v) for v in rng.integers(lo, hi))
+        if c in used or fb[tuple(ci + pi for ci, pi in zip(c, pad))]:
+            continue
+        out.append(c)
+        used.add(c)
+    if len(out) < n:
+        sl = tuple(slice(p, p + s) for p, s in zip(pad, cfg.shape))
+        free = np.argwhere(~fb[sl])
+        free = np.array([f for f in free if tuple(int(v) for v in f) not in used], dtype=np.int64)
+        if len(free) < n - len(out):
+            raise HybridnavError(
+                f"scenario {cfg.name!r}: only {len(free) + len(out)} free cells for {n} drones; "
+                "use fewer obstacles, a smaller obstacle_radius or fewer drones")
+        pick = rng.choice(len(free), size=n - len(out), replace=False)
+        out.extend(tuple(int(v) for v in free[i]) for i in pick)
+    return np.array(out, dtype=np.int64).reshape(n, cfg.dims)
+
+
+def _corner_cells(cfg: ScenarioConfig, fb: np.ndarray, pad: tuple[int, ...]) -> np.ndarray:
+    """A row of drones at the bottom-left of the free area, one move apart, skipping forbidden cells."""
+    lo, hi = _interior_bounds(cfg)
+    cells = []
+    x = int(lo[0])
+    z = int((lo[2] + hi[2]) // 2) if cfg.dims == 3 else None
+    for y in range(int(lo[1]), int(hi[1])):
+        for x in range(int(lo[0]), int(hi[0])):
+            c = (x, y) if z is None else (x, y, z)
+            if not fb[tuple(ci + pi for ci, pi in zip(c, pad))]:
+                cells.append(c)
+                if len(cells) == cfg.n_drones:
+                    return np.array(cells, dtype=np.int64)
+    raise HybridnavError(f"scenario {cfg.name!r}: no room for {cfg.n_drones} drones at the corner")
+
+
+def _near_border_cells(rng: np.random.Generator, cfg: ScenarioConfig, n: int) -> np.ndarray:
+    """Cells within 3 of the margin on a random side (the failure mode seen when training)."""
+    lo, hi = _interior_bounds(cfg)
+    cells = _uniform_cells(rng, lo, hi, n)
+    for i in range(n):
+        axis = int(rng.integers(0, 2))
+        side_low = bool(rng.integers(0, 2))
+        cells[i, axis] = lo[axis] + rng.integers(0, 3) if side_low else hi[axis] - 1 - rng.integers(0, 3)
+    return cells
+
+
+def _group_cells(rng: np.random.Generator, cfg: ScenarioConfig) -> np.ndarray:
+    """Search targets: n_groups square zones of group_frac of the world; targets split evenly."""
+    lo, hi = _interior_bounds(cfg)
+    side = np.maximum(1, np.round(np.array(cfg.shape[:2]) * cfg.group_frac).astype(np.int64))
+    side = np.minimum(side, hi[:2] - lo[:2])
+    counts = [cfg.n_targets // cfg.n_groups + (1 if g < cfg.n_targets % cfg.n_groups else 0)
+              for g in range(cfg.n_groups)]
+    cells = []
+    for count in counts:
+        corner = rng.integers(lo[:2], hi[:2] - side + 1)
+        for _ in range(count):
+            xy = rng.integers(corner, corner + side)
+            c = list(int(v) for v in xy)
+            if cfg.dims == 3:
+                c.append(int(rng.integers(lo[2], hi[2])))
+            cells.append(c)
+    return np.array(cells, dtype=np.int64)
+
+
+def generate_arrays(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """One episode's arrays (no batch axis).
+
+    Targets may fall inside a security zone, as in the paper: such an episode cannot be solved by
+    any navigator and bounds the success rate (the oracle's success shows the ceiling).
+    """
+    lo, hi = _interior_bounds(cfg)
+    pad = pad_widths(cfg)
+    obstacles = _uniform_cells(rng, lo, hi, cfg.n_obstacles)
+    fb = forbidden_map(cfg, obstacles, pad)
+    if cfg.drone_start == "corner":
+        pos = _corner_cells(cfg, fb, pad)
+    else:
+        pos = _sample_free(rng, cfg, fb, pad, cfg.n_drones, [])
+    if cfg.task == "search":
+        targets = _group_cells(rng, cfg)
+    else:
+        n_border = int(rng.binomial(cfg.n_targets, cfg.near_border_frac)) if cfg.near_border_frac else 0
+        targets = np.concatenate([_near_border_cells(rng, cfg, n_border),
+                                  _uniform_cells(rng, lo, hi, cfg.n_targets - n_border)])
+        targets = targets[rng.permutation(cfg.n_targets)]
+    N, T, D = cfg.n_drones, cfg.n_targets, cfg.dims
+    return {
+        "pos": pos,
+        "alive": np.ones(N, dtype=bool),
+        "targets": targets,
+        "t_state": np.full(T, ACTIVE, dtype=np.int8),
+        "reached_by": np.full(T, -1, dtype=np.int64),
+        "fleeing": np.array(cfg.task == "reach" and cfg.target_motion == "flee"),
+        "assigned": np.full(N, -1, dtype=np.int64),
+        "pinned": np.zeros(N, dtype=bool),
+        "waypoint": np.zeros((N, D)),
+        "waypoint_on": np.zeros(N, dtype=bool),
+        "zone_sum": np.zeros((N, D)),
+        "zone_count": np.zeros(N, dtype=np.int64),
+        "obstacles": obstacles,
+        "cycle": np.array(0, dtype=np.int64),
+    }
+
+
+def new_world(cfg: ScenarioConfig, seeds: list[int | None] | int | None = None, batch: int = 1) -> World:
+    """A batch of freshly generated worlds; ``seeds`` is one seed, a list of B seeds, or None."""
+    if isinstance(seeds, list):
+        batch = len(seeds)
+        seed_list = seeds
+    elif seeds is None:
+        seed_list = [None] * batch
+    else:
+        # One seed for a batch: derive B independent streams from it.
+        seed_list = [int(s) for s in np.random.SeedSequence(int(seeds)).generate_state(batch)] \
+            if batch > 1 else [int(seeds)]
+    rngs = [np.random.default_rng(s) for s in seed_list]
+    parts = [generate_arrays(cfg, rng) for rng in rngs]
+    stacked: dict[str, Any] = {k: np.stack([p[k] for p in parts]) for k in parts[0]}
+    world = World(config=cfg, rngs=rngs, **stacked)
+    for b in range(world.batch):
+        assign_targets(world, b)
+    refresh_focus(world)
+    return world
+
+
+def reset_world(world: World, b: int, seed: int | None = None) -> None:
+    """Regenerate world b of a batch in place (a new episode), optionally reseeding it."""
+    if seed is not None:
+        world.rngs[b] = np.random.default_rng(seed)
+    arrays = generate_arrays(world.config, world.rngs[b])
+    for k, v in arrays.items():
+        getattr(world, k)[b] = v
+    world.rebuild_forbidden(b)
+    assign_targets(world, b)
+    refresh_focus(world)

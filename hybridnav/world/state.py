@@ -1,0 +1,248 @@
+"""World state: every array has a leading batch axis B (one slice per independent world).
+
+A single mission is a batch of one; the SB3 VecEnv runs K worlds in one batch through the same
+code.  Nothing here imports anything but numpy and the config.
+
+Shapes (D = 2 or 3 spatial dims, N drones, T targets, O obstacles):
+
+=============== ============== ==========================================================
+pos             (B, N, D) i64  drone cells
+alive           (B, N) bool    False once a drone entered a forbidden cell (it left the scene)
+targets         (B, T, D) i64  target cells
+t_state         (B, T) i8      ACTIVE, REACHED (found, in search) or ESCAPED
+reached_by      (B, T) i64     drone that reached the target, -1 if none
+fleeing         (B,) bool      targets are moving toward y = 0
+assigned        (B, N) i64     reach: the drone's target index, -1 if none
+pinned          (B, N) bool    reach: the assignment was chosen by a human, keep it while active
+waypoint        (B, N, D) f64  a human-set point the drone heads to (valid where waypoint_on)
+waypoint_on     (B, N) bool
+zone_sum        (B, N, D) f64  search: sum of positions of targets found in the drone's zone
+zone_count      (B, N) i64     search: number of them (0: no local zone)
+focus           (B, N, D) f64  what the distance term measures to (derived, see refresh_focus)
+focus_valid     (B, N) bool
+obstacles       (B, O, D) i64  obstacle centres
+forbidden       (B, *padded)   bool map of forbidden cells, padded by ``pad`` on every side
+cycle           (B,) i64       completed cycles
+=============== ============== ==========================================================
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from hybridnav.config import ScenarioConfig, from_mapping
+from hybridnav.errors import HybridnavError
+
+ACTIVE, REACHED, ESCAPED = 0, 1, 2
+TARGET_STATES = ("active", "reached", "escaped")
+
+ACTION_NAMES = ("forward", "backward", "left", "right", "up", "down")
+#: unit move per action: forward +y, backward -y, left -x, right +x, up +z, down -z
+ACTION_DELTAS = np.array(
+    [[0, 1, 0], [0, -1, 0], [-1, 0, 0], [1, 0, 0], [0, 0, 1], [0, 0, -1]], dtype=np.int64
+)
+
+SNAPSHOT_FORMAT = "hybridnav.world/1"
+
+
+def pad_widths(cfg: ScenarioConfig) -> tuple[int, ...]:
+    """Forbidden padding around the world so that any window or move index stays in bounds."""
+    pad_xy = cfg.obs_size // 2 + cfg.move_length + 1
+    if cfg.dims == 2:
+        return (pad_xy, pad_xy)
+    pad_z = (cfg.obs_levels // 2) * cfg.move_length + cfg.move_length + 1
+    return (pad_xy, pad_xy, pad_z)
+
+
+@dataclass
+class World:
+    """A batch of B worlds of one scenario.  See the module docstring for the arrays."""
+
+    config: ScenarioConfig
+    pos: np.ndarray
+    alive: np.ndarray
+    targets: np.ndarray
+    t_state: np.ndarray
+    reached_by: np.ndarray
+    fleeing: np.ndarray
+    assigned: np.ndarray
+    pinned: np.ndarray
+    waypoint: np.ndarray
+    waypoint_on: np.ndarray
+    zone_sum: np.ndarray
+    zone_count: np.ndarray
+    obstacles: np.ndarray
+    cycle: np.ndarray
+    rngs: list[np.random.Generator]
+    focus: np.ndarray = field(init=False)
+    focus_valid: np.ndarray = field(init=False)
+    forbidden: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        cfg = self.config
+        self.pad = pad_widths(cfg)
+        shape = tuple(s + 2 * p for s, p in zip(cfg.shape, self.pad))
+        self.forbidden = np.ones((self.batch, *shape), dtype=bool)
+        for b in range(self.batch):
+            self.rebuild_forbidden(b)
+        self.focus = np.zeros(self.pos.shape, dtype=np.float64)
+        self.focus_valid = np.zeros(self.alive.shape, dtype=bool)
+        # Imported here: dynamics depends on this module.
+        from hybridnav.world.dynamics import refresh_focus
+
+        refresh_focus(self)
+
+    # ----- sizes ---------------------------------------------------------------------------
+    @property
+    def batch(self) -> int:
+        return int(self.pos.shape[0])
+
+    @property
+    def n_drones(self) -> int:
+        return int(self.pos.shape[1])
+
+    @property
+    def dims(self) -> int:
+        return self.config.dims
+
+    # ----- the forbidden map ----------------------------------------------------------------
+    def rebuild_forbidden(self, b: int) -> None:
+        """Recompute world b's forbidden cells: margins, outside, and obstacle security zones."""
+        self.forbidden[b] = forbidden_map(self.config, self.obstacles[b], self.pad)
+
+    def is_forbidden(self, b: int, cell: np.ndarray | tuple[int, ...]) -> bool:
+        """Whether a cell (unpadded coordinates) of world b is forbidden; outside the map is."""
+        c = np.asarray(cell, dtype=np.int64)
+        idx = c + np.asarray(self.pad)
+        if np.any(idx < 0) or np.any(idx >= np.asarray(self.forbidden.shape[1:])):
+            return True
+        return bool(self.forbidden[(b, *idx)])
+
+    def free_mask(self, b: int) -> np.ndarray:
+        """Unpadded boolean map of world b's free cells, shape ``config.shape``."""
+        sl = tuple(slice(p, p + s) for p, s in zip(self.pad, self.config.shape))
+        return ~self.forbidden[(b, *sl)]
+
+    # ----- state queries --------------------------------------------------------------------
+    def done(self) -> np.ndarray:
+        """(B,) episode over: no active target, or no live drone."""
+        return ~(self.t_state == ACTIVE).any(axis=1) | ~self.alive.any(axis=1)
+
+    def success(self) -> np.ndarray:
+        """(B,) every target reached (found)."""
+        return (self.t_state == REACHED).all(axis=1)
+
+    # ----- snapshots ------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """Everything needed to continue exactly, as plain JSON types (RNG state included)."""
+        return {
+            "format": SNAPSHOT_FORMAT,
+            "config": self.config.to_dict(),
+            "arrays": {name: getattr(self, name).tolist() for name in _STATE_ARRAYS},
+            "rngs": [rng.bit_generator.state for rng in self.rngs],
+        }
+
+    @classmethod
+    def from_dict(cls, data: Any) -> "World":
+        """Rebuild a world from :meth:`to_dict` output; refuses anything malformed."""
+        if not isinstance(data, dict) or data.get("format") != SNAPSHOT_FORMAT:
+            raise HybridnavError(f"not a world snapshot: expected format {SNAPSHOT_FORMAT!r}")
+        cfg = from_mapping(data.get("config"), source="snapshot config")
+        arrays = data.get("arrays")
+        if not isinstance(arrays, dict):
+            raise HybridnavError("world snapshot has no 'arrays' table")
+        values: dict[str, np.ndarray] = {}
+        for name, (dtype, tail) in _STATE_ARRAYS.items():
+            if name not in arrays:
+                raise HybridnavError(f"world snapshot lacks array {name!r}")
+            try:
+                a = np.asarray(arrays[name], dtype=dtype)
+            except (TypeError, ValueError, OverflowError):
+                raise HybridnavError(f"world snapshot array {name!r} is not numeric") from None
+            values[name] = a
+        B = values["cycle"].shape[0] if values["cycle"].ndim == 1 else -1
+        N, T, O, D = cfg.n_drones, cfg.n_targets, cfg.n_obstacles, cfg.dims
+        sizes = {"B": B, "N": N, "T": T, "O": O, "D": D}
+        for name, (dtype, tail) in _STATE_ARRAYS.items():
+            want = tuple(sizes[t] for t in tail)
+            if B < 1 or values[name].shape != want:
+                raise HybridnavError(f"world snapshot array {name!r} has shape {values[name].shape}, "
+                                     f"expected {want} for this scenario")
+        if not np.all(np.isfinite(values["waypoint"])) or not np.all(np.isfinite(values["zone_sum"])):
+            raise HybridnavError("world snapshot holds non-finite coordinates")
+        if np.any((values["t_state"] < 0) | (values["t_state"] > 2)):
+            raise HybridnavError("world snapshot target state must be 0, 1 or 2")
+        if np.any(values["assigned"] >= T) or np.any(values["assigned"] < -1):
+            raise HybridnavError(f"world snapshot assigned target must be -1..{T - 1}")
+        rng_states = data.get("rngs")
+        if not isinstance(rng_states, list) or len(rng_states) != B:
+            raise HybridnavError("world snapshot needs one RNG state per world")
+        rngs = []
+        for st in rng_states:
+            rng = np.random.default_rng()
+            try:
+                rng.bit_generator.state = st
+            except (TypeError, ValueError, KeyError):
+                raise HybridnavError("world snapshot RNG state is not a PCG64 state") from None
+            rngs.append(rng)
+        world = cls(config=cfg, rngs=rngs, **values)
+        pad = np.asarray(world.pad)
+        live = values["pos"][values["alive"]]
+        if live.size:
+            idx = live + pad
+            inside = np.all((idx >= 0) & (idx < np.asarray(world.forbidden.shape[1:])), axis=-1)
+            if not inside.all():
+                raise HybridnavError("world snapshot has a live drone outside the world")
+        for b in range(B):
+            for n in range(N):
+                if world.alive[b, n] and world.is_forbidden(b, world.pos[b, n]):
+                    raise HybridnavError(f"world snapshot has live drone {n} inside a forbidden cell")
+        return world
+
+    def copy(self) -> "World":
+        return World.from_dict(self.to_dict())
+
+
+#: state arrays that a snapshot stores: name -> (dtype, shape in symbols)
+_STATE_ARRAYS: dict[str, tuple[Any, tuple[str, ...]]] = {
+    "pos": (np.int64, ("B", "N", "D")),
+    "alive": (bool, ("B", "N")),
+    "targets": (np.int64, ("B", "T", "D")),
+    "t_state": (np.int8, ("B", "T")),
+    "reached_by": (np.int64, ("B", "T")),
+    "fleeing": (bool, ("B",)),
+    "assigned": (np.int64, ("B", "N")),
+    "pinned": (bool, ("B", "N")),
+    "waypoint": (np.float64, ("B", "N", "D")),
+    "waypoint_on": (bool, ("B", "N")),
+    "zone_sum": (np.float64, ("B", "N", "D")),
+    "zone_count": (np.int64, ("B", "N")),
+    "obstacles": (np.int64, ("B", "O", "D")),
+    "cycle": (np.int64, ("B",)),
+}
+
+
+def forbidden_map(cfg: ScenarioConfig, obstacles: np.ndarray, pad: tuple[int, ...]) -> np.ndarray:
+    """Padded boolean map: True outside the world, in the margins and in every security zone."""
+    shape = tuple(s + 2 * p for s, p in zip(cfg.shape, pad))
+    fb = np.ones(shape, dtype=bool)
+    inner = [slice(p + cfg.margin, p + s - cfg.margin) for p, s in zip(pad[:2], cfg.shape[:2])]
+    if cfg.dims == 3:
+        inner.append(slice(pad[2] + cfg.margin_z, pad[2] + cfg.depth - cfg.margin_z))
+    fb[tuple(inner)] = False
+    r = cfg.obstacle_radius
+    ri = int(np.floor(r))
+    offs = np.arange(-ri, ri + 1)
+    grids = np.meshgrid(*([offs] * cfg.dims), indexing="ij")
+    zone = sum(g * g for g in grids) <= r * r
+    for c in obstacles:
+        lo = [int(c[i]) + pad[i] - ri for i in range(cfg.dims)]
+        # Clip the disc/ball where it would leave the padded map (a large radius near an edge).
+        dst = tuple(slice(max(l, 0), min(l + 2 * ri + 1, shape[i])) for i, l in enumerate(lo))
+        src = tuple(slice(d.start - l, d.stop - l) for d, l in zip(dst, lo))
+        if all(d.stop > d.start for d in dst):
+            fb[dst] |= zone[src]
+    return fb
