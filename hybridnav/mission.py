@@ -1,0 +1,79 @@
+"""Playing a mission with controllers: one cycle, or a whole episode, of one world (b = 0).
+
+The evaluation harness, the ``run`` command and the supervised session all play cycles through
+:func:`play_cycle`, so a decision is made the same way everywhere.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from hybridnav.agents.base import Controller, Decision
+from hybridnav.world import REACHED, StepEvents, World, step
+
+
+@dataclass
+class CycleRecord:
+    """The decisions taken in one cycle (drone index -> Decision) and what followed."""
+
+    cycle: int
+    decisions: dict[int, Decision]
+    events: StepEvents
+
+
+def play_cycle(world: World, controllers: Sequence[Controller], b: int = 0,
+               overrides: dict[int, Decision] | None = None) -> CycleRecord:
+    """Every live drone of world ``b`` decides, then the world advances one cycle.
+
+    ``overrides`` replaces some drones' decisions (a human's manual move).  Drones decide in
+    order on the state at the start of the cycle, as the paper's agents observe before acting.
+    """
+    if world.batch != 1:
+        raise ValueError("play_cycle drives a single world (batch of one)")
+    decisions: dict[int, Decision] = {}
+    actions = np.zeros((1, world.n_drones), dtype=np.int64)
+    for n in range(world.n_drones):
+        if not world.alive[b, n]:
+            continue
+        d = overrides[n] if overrides and n in overrides else controllers[n].decide(world, n, b)
+        decisions[n] = d
+        actions[0, n] = d.action
+    cycle = int(world.cycle[b])
+    events = step(world, actions)
+    return CycleRecord(cycle=cycle, decisions=decisions, events=events)
+
+
+@dataclass
+class EpisodeResult:
+    """Summary of one finished episode."""
+
+    seed: int | None
+    cycles: int
+    success: bool
+    reached: int
+    targets: int
+    dead: int
+    drones: int
+    modes: Counter = field(default_factory=Counter)
+
+    def summary(self) -> str:
+        total = sum(self.modes.values()) or 1
+        mix = ", ".join(f"{m} {100 * c / total:.0f}%" for m, c in self.modes.most_common())
+        return (f"{'SUCCESS' if self.success else 'FAILED'}: {self.reached}/{self.targets} targets "
+                f"in {self.cycles} cycles, {self.dead}/{self.drones} drones lost; decisions: {mix}")
+
+
+def run_episode(world: World, controllers: Sequence[Controller], seed: int | None = None) -> EpisodeResult:
+    """Play world 0 until it is done or reaches ``max_cycles``."""
+    modes: Counter = Counter()
+    cfg = world.config
+    while not world.done()[0] and world.cycle[0] < cfg.max_cycles:
+        rec = play_cycle(world, controllers)
+        modes.update(d.mode for d in rec.decisions.values())
+    return EpisodeResult(seed=seed, cycles=int(world.cycle[0]), success=bool(world.success()[0]),
+                         reached=int((world.t_state[0] == REACHED).sum()), targets=cfg.n_targets,
+                         dead=int((~world.alive[0]).sum()), drones=cfg.n_drones, modes=modes)
