@@ -57,6 +57,9 @@ class HybridNavParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self.world: World = new_world(config, None)
         self._actions = np.zeros((1, config.n_drones), dtype=np.int64)
+        self._zeros = np.zeros(config.n_drones, dtype=np.int64)
+        self._idx_key: tuple[str, ...] = ()
+        self._idx = np.zeros(0, dtype=np.int64)
 
     # PettingZoo requires the same space object on every call.
     def observation_space(self, agent: str) -> spaces.Box:
@@ -89,34 +92,49 @@ class HybridNavParallelEnv(ParallelEnv):
         if not self.agents:
             raise HybridnavError("step() called on a finished episode; call reset() first")
         acts = self._actions
+        n_actions = self.config.n_actions
+        index = self.agent_name_mapping
         for a in self.agents:
-            if a not in actions or actions[a] is None:
+            v = actions.get(a)
+            if v is None:
                 raise HybridnavError(f"no action for live agent {a!r}; every live drone acts each cycle")
-            v = int(actions[a])
-            if not 0 <= v < self.config.n_actions:
-                raise HybridnavError(f"action {v} for {a!r} is out of range 0..{self.config.n_actions - 1} "
-                                     f"({', '.join(ACTION_NAMES[:self.config.n_actions])})")
-            acts[0, self.agent_name_mapping[a]] = v
-        ev = step(self.world, acts)
+            v = int(v)
+            if not 0 <= v < n_actions:
+                raise HybridnavError(f"action {v} for {a!r} is out of range 0..{n_actions - 1} "
+                                     f"({', '.join(ACTION_NAMES[:n_actions])})")
+            acts[0, index[a]] = v
         w = self.world
+        ev = step(w, acts)
+        # Python lists: per-agent numpy scalar access costs more than the whole world step here.
+        alive = w.alive[0].tolist()
+        reward = ev.reward[0].tolist()
+        reached = ev.reached[0].tolist()
+        hit = ev.hit[0].tolist()
         all_done = not (w.t_state[0] == ACTIVE).any()
-        truncated = int(w.cycle[0]) >= self.config.max_cycles
+        cycle = int(w.cycle[0])
+        truncated = cycle >= self.config.max_cycles
         agents = self.agents
         rewards, terms, truncs, infos = {}, {}, {}, {}
         for a in agents:
-            n = self.agent_name_mapping[a]
-            rewards[a] = float(ev.reward[0, n])
-            terms[a] = bool(all_done or not w.alive[0, n])
-            truncs[a] = bool(truncated and not terms[a])
-            infos[a] = {"reached": int(ev.reached[0, n]), "hit": bool(ev.hit[0, n]), "cycle": int(w.cycle[0])}
+            n = index[a]
+            rewards[a] = reward[n]
+            term = all_done or not alive[n]
+            terms[a] = term
+            truncs[a] = truncated and not term
+            infos[a] = {"reached": reached[n], "hit": hit[n], "cycle": cycle}
         obs = self._observations_for(agents)
-        self.agents = [a for a in agents if not (terms[a] or truncs[a])]
+        if all_done or truncated or not all(alive[index[a]] for a in agents):
+            self.agents = [a for a in agents if not (terms[a] or truncs[a])]
         return obs, rewards, terms, truncs, infos
 
     def _observations_for(self, agents: list[str]) -> dict[str, np.ndarray]:
-        idx = np.array([self.agent_name_mapping[a] for a in agents], dtype=np.int64)
-        obs = observe(self.world, np.zeros(len(idx), dtype=np.int64), idx)
-        return {a: obs[k] for k, a in enumerate(agents)}
+        key = tuple(agents)
+        if key != self._idx_key:
+            # The live set changes a few times per episode; the index array is reused in between.
+            self._idx_key = key
+            self._idx = np.array([self.agent_name_mapping[a] for a in agents], dtype=np.int64)
+        obs = observe(self.world, self._zeros[:len(agents)], self._idx)
+        return dict(zip(agents, obs))
 
     # ----- snapshots ----------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:

@@ -7,8 +7,8 @@ The evaluation harness, the ``run`` command and the supervised session all play 
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybridnav.config import ScenarioConfig
+from hybridnav.world import _kernels
 from hybridnav.world.state import ACTION_DELTAS, ACTIVE, ESCAPED, REACHED, World
 
 
@@ -116,7 +117,43 @@ def step(world: World, actions: np.ndarray, active: np.ndarray | None = None) ->
     ``actions`` is (B, N) int; entries of dead drones are ignored.  Each move is ``move_length``
     unit steps along one axis, checked cell by cell, so a drone cannot jump over a forbidden
     cell; the first forbidden cell it enters kills it (it stays there, not alive).
+
+    Runs the compiled kernel when numba is present; :func:`step_numpy` is the reference
+    implementation the tests hold it to, event for event.
     """
+    if not _kernels.HAVE_NUMBA:
+        return step_numpy(world, actions, active)
+    B, N = world.alive.shape
+    acts = actions if (isinstance(actions, np.ndarray) and actions.dtype == np.int64 and actions.shape == (B, N)
+                       and actions.flags.c_contiguous) else np.ascontiguousarray(actions, dtype=np.int64).reshape(B, N)
+    act = _all_true(B) if active is None else np.ascontiguousarray(active, dtype=bool).reshape(B)
+    reward = np.zeros((B, N))
+    reached = np.zeros((B, N), dtype=np.int64)
+    hit = np.zeros((B, N), dtype=bool)
+    gain = np.zeros((B, N))
+    escaped = np.zeros(B, dtype=np.int64)
+    k = world.kernel_args()
+    _kernels.step_kernel(
+        k.fb, k.pad, world.pos, world.alive, world.targets, world.t_state, world.reached_by, world.fleeing,
+        world.assigned, world.pinned, world.waypoint, world.waypoint_on, world.zone_sum, world.zone_count,
+        world.focus, world.focus_valid, world.cycle, acts, act, ACTION_DELTAS, k.step_iparams, k.step_fparams,
+        reward, reached, hit, gain, escaped)
+    return StepEvents(reward=reward, reached=reached, hit=hit, distance_gain=gain, escaped=escaped)
+
+
+_ALL_TRUE: dict[int, np.ndarray] = {}
+
+
+def _all_true(B: int) -> np.ndarray:
+    a = _ALL_TRUE.get(B)
+    if a is None:
+        a = _ALL_TRUE[B] = np.ones(B, dtype=bool)
+        a.flags.writeable = False
+    return a
+
+
+def step_numpy(world: World, actions: np.ndarray, active: np.ndarray | None = None) -> StepEvents:
+    """Pure-numpy :func:`step` (the reference implementation)."""
     cfg = world.config
     B, N, D = world.pos.shape
     actions = np.asarray(actions, dtype=np.int64).reshape(B, N)

@@ -174,3 +174,22 @@ def reset_world(world: World, b: int, seed: int | None = None) -> None:
     world.rebuild_forbidden(b)
     assign_targets(world, b)
     refresh_focus(world)
+
+
+def respawn_drone(world: World, b: int, n: int) -> None:
+    """Training only: put dead drone n of world b back on a random free cell with no memory.
+
+    The batched VecEnv treats each drone slot as its own stream of episodes; a drone that dies
+    ends its episode and starts a new one here while its world goes on.
+    """
+    cfg = world.config
+    taken = [tuple(int(v) for v in world.pos[b, m]) for m in range(world.n_drones) if world.alive[b, m]]
+    cell = _sample_free(world.rngs[b], cfg, world.forbidden[b], world.pad, 1, taken)[0]
+    world.pos[b, n] = cell
+    world.alive[b, n] = True
+    world.assigned[b, n] = -1
+    world.pinned[b, n] = False
+    world.waypoint_on[b, n] = False
+    world.zone_sum[b, n] = 0.0
+    world.zone_count[b, n] = 0
+    assign_targets(world, b)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from hybridnav.world import _kernels
 from hybridnav.world.state import ACTIVE, World
 
 TERM_LIMIT = 0.9
@@ -28,8 +29,38 @@ def observe(world: World, b_idx: np.ndarray, n_idx: np.ndarray,
     """Observations of drones ``(b_idx[k], n_idx[k])``, shape (M, C, S, S) float32.
 
     ``focus``/``focus_valid`` (M, D)/(M,) override the world's focus, e.g. for a fictitious
-    target during obstacle avoidance.
+    target during obstacle avoidance.  Uses the compiled kernel when numba is present; the
+    numpy version (:func:`observe_numpy`) is the reference the tests compare it with.
     """
+    if not _kernels.HAVE_NUMBA:
+        return observe_numpy(world, b_idx, n_idx, focus, focus_valid)
+    cfg = world.config
+    if not (isinstance(b_idx, np.ndarray) and b_idx.dtype == np.int64 and b_idx.ndim == 1):
+        b_idx = np.asarray(b_idx, dtype=np.int64).reshape(-1)
+    if not (isinstance(n_idx, np.ndarray) and n_idx.dtype == np.int64 and n_idx.ndim == 1):
+        n_idx = np.asarray(n_idx, dtype=np.int64).reshape(-1)
+    M = b_idx.size
+    if n_idx.size != M:
+        raise ValueError(f"b_idx and n_idx must have the same length, got {M} and {n_idx.size}")
+    if focus is None:
+        ovr, ovr_valid = _NO_FOCUS, _NO_VALID
+    else:
+        ovr = np.ascontiguousarray(focus, dtype=np.float64).reshape(M, cfg.dims)
+        ovr_valid = np.ones(M, dtype=bool) if focus_valid is None else np.asarray(focus_valid, bool).reshape(M)
+    k = world.kernel_args()
+    out = np.empty((M, cfg.obs_channels, cfg.obs_size, cfg.obs_size), dtype=np.float32)
+    _kernels.observe_kernel(k.fb, k.pad, b_idx, n_idx, world.pos, world.focus, world.focus_valid, ovr, ovr_valid,
+                            focus is not None, world.targets, world.t_state, k.obs_iparams, k.obs_fparams, out)
+    return out
+
+
+_NO_FOCUS = np.zeros((0, 3))
+_NO_VALID = np.zeros(0, dtype=bool)
+
+
+def observe_numpy(world: World, b_idx: np.ndarray, n_idx: np.ndarray,
+                  focus: np.ndarray | None = None, focus_valid: np.ndarray | None = None) -> np.ndarray:
+    """Pure-numpy :func:`observe` (the reference implementation)."""
     cfg = world.config
     b_idx = np.asarray(b_idx, dtype=np.int64).reshape(-1)
     n_idx = np.asarray(n_idx, dtype=np.int64).reshape(-1)
@@ -102,8 +133,7 @@ def observe(world: World, b_idx: np.ndarray, n_idx: np.ndarray,
 def observe_all(world: World) -> np.ndarray:
     """Observations of every drone slot, shape (B, N, C, S, S); dead drones see zeros."""
     B, N = world.alive.shape
-    out = np.zeros((B, N, *world.config.obs_shape), dtype=np.float32)
-    b, n = np.nonzero(world.alive)
-    if b.size:
-        out[b, n] = observe(world, b, n)
+    b, n = np.divmod(np.arange(B * N), N)
+    out = observe(world, b, n).reshape(B, N, *world.config.obs_shape)
+    out[~world.alive] = 0.0
     return out

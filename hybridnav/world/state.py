@@ -95,6 +95,14 @@ class World:
 
         refresh_focus(self)
 
+    def kernel_args(self) -> "KernelArgs":
+        """Constant arguments of the compiled kernels, built once per world (see _kernels.py)."""
+        k = self.__dict__.get("_kernel_args")
+        if k is None or k.source is not self.forbidden:
+            k = KernelArgs.build(self)
+            self.__dict__["_kernel_args"] = k
+        return k
+
     # ----- sizes ---------------------------------------------------------------------------
     @property
     def batch(self) -> int:
@@ -155,7 +163,7 @@ class World:
         if not isinstance(arrays, dict):
             raise HybridnavError("world snapshot has no 'arrays' table")
         values: dict[str, np.ndarray] = {}
-        for name, (dtype, tail) in _STATE_ARRAYS.items():
+        for name, (dtype, _tail) in _STATE_ARRAYS.items():
             if name not in arrays:
                 raise HybridnavError(f"world snapshot lacks array {name!r}")
             try:
@@ -166,8 +174,11 @@ class World:
         B = values["cycle"].shape[0] if values["cycle"].ndim == 1 else -1
         N, T, O, D = cfg.n_drones, cfg.n_targets, cfg.n_obstacles, cfg.dims
         sizes = {"B": B, "N": N, "T": T, "O": O, "D": D}
-        for name, (dtype, tail) in _STATE_ARRAYS.items():
+        for name, (_dtype, tail) in _STATE_ARRAYS.items():
             want = tuple(sizes[t] for t in tail)
+            if values[name].size == 0 and B >= 1 and 0 in want:
+                # JSON keeps no shape for empty arrays ([[], []] for B worlds without obstacles).
+                values[name] = values[name].reshape(want)
             if B < 1 or values[name].shape != want:
                 raise HybridnavError(f"world snapshot array {name!r} has shape {values[name].shape}, "
                                      f"expected {want} for this scenario")
@@ -204,6 +215,38 @@ class World:
 
     def copy(self) -> "World":
         return World.from_dict(self.to_dict())
+
+
+@dataclass(frozen=True)
+class KernelArgs:
+    """Views and packed parameters the compiled kernels take (numba's call cost grows per argument)."""
+
+    source: np.ndarray        # the world's forbidden array these were built from
+    fb: np.ndarray            # forbidden map as (B, X, Y, Z): a view, Z = 1 in 2D
+    pad: np.ndarray           # (3,) int64
+    obs_iparams: np.ndarray   # S, C, L, capture radius, show targets, manhattan, distance term on
+    obs_fparams: np.ndarray   # distance scale, term limit
+    step_iparams: np.ndarray  # see step_kernel
+    step_fparams: np.ndarray  # target reward, obstacle penalty, distance scale
+
+    @staticmethod
+    def build(world: "World") -> "KernelArgs":
+        from hybridnav.world.observe import TERM_LIMIT
+
+        cfg = world.config
+        fb = world.forbidden if cfg.dims == 3 else world.forbidden[..., None]
+        pad = np.array(tuple(world.pad) + ((0,) if cfg.dims == 2 else ()), dtype=np.int64)
+        ip = np.array([cfg.obs_size, cfg.obs_channels, cfg.move_length, cfg.capture_radius,
+                       cfg.task == "reach", cfg.distance == "manhattan", cfg.reward_distance], dtype=np.int64)
+        fp = np.array([cfg.distance_scale, TERM_LIMIT], dtype=np.float64)
+        sp = np.array([cfg.n_actions, cfg.move_length,
+                       cfg.detect_radius if cfg.task == "search" else cfg.capture_radius, cfg.capture_radius,
+                       cfg.task == "search", cfg.target_motion == "flee", cfg.flee_period, cfg.margin,
+                       cfg.distance == "manhattan", cfg.reward_target, cfg.reward_obstacle, cfg.reward_distance],
+                      dtype=np.int64)
+        sf = np.array([cfg.target_reward, cfg.obstacle_penalty, cfg.distance_scale], dtype=np.float64)
+        return KernelArgs(source=world.forbidden, fb=fb, pad=pad, obs_iparams=ip, obs_fparams=fp,
+                          step_iparams=sp, step_fparams=sf)
 
 
 #: state arrays that a snapshot stores: name -> (dtype, shape in symbols)

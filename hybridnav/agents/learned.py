@@ -1,0 +1,419 @@
+"""The paper's policy network, its SB3 features extractor, and the weights-only checkpoint format.
+
+Architecture (paper, section 3.2.1 and Figure 6), input (C, 20, 20) in [-1, 1]:
+
+    conv 32@3x3 stride 1 -> ReLU -> conv 32@3x3 stride 2 -> ReLU -> flatten (32*8*8 = 2048)
+    -> linear 128 -> ReLU -> linear 128 -> ReLU -> linear A -> softmax        (A = 4 in 2D, 6 in 3D)
+
+The paper gives two convolutions of 32 kernels with ReLU but no kernel size or stride.  We use
+3x3 kernels and a stride of 2 in the second convolution: with stride 1 the flatten is
+32*16*16 = 8192 and the policy holds 1.08 M weights (a 4.3 MB file, near the 5 MB limit, and
+twice that for policy + value heads in training); with stride 2 the flatten is 2048 and the
+policy 289 k weights (1.2 MB).  Measured here, one thread: a 1024-observation minibatch
+(forward + backward + Adam) 483 ms with stride 1 against 255 ms with stride 2, inference on
+1000 observations (one LIME neighbourhood) 193 ms against 82 ms.  ``second_stride=1``
+stays available for comparison.
+
+Two views of the same weights:
+
+* :class:`PaperCNN` — an SB3 ``BaseFeaturesExtractor`` (the convolutions) for
+  ``PPO(..., policy_kwargs=sb3_policy_kwargs())``; SB3 adds the [128, 128] ReLU MLP and the
+  action head.
+* :class:`PolicyNet` — a plain ``torch.nn.Module`` for inference and explanation, built from an
+  SB3 model with :func:`policy_from_sb3`; its probabilities equal SB3's
+  ``policy.get_distribution(x).distribution.probs`` bit for bit (same ops in the same order).
+  Every ReLU is its own non-inplace module, as SHAP's DeepExplainer requires.
+
+Checkpoints are a weights-only ``state_dict`` file (``torch.save``; read back only with
+``torch.load(weights_only=True)``, never an unpickled SB3 zip) plus a model card JSON beside it
+(``<name>.json``).  :func:`load_policy` refuses, with a :class:`HybridnavError` naming what does not
+fit, any file that is missing, truncated, corrupt, carries pickled objects, or was trained for
+another observation shape or action count.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import tempfile
+import time
+import zipfile
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
+from hybridnav.config import ScenarioConfig, load_scenario
+from hybridnav.errors import HybridnavError
+from hybridnav.world import ACTION_NAMES
+
+CHECKPOINT_FORMAT = "hybridnav.checkpoint/1"
+CONV_CHANNELS = 32
+HIDDEN = (128, 128)
+#: refuse anything this large before reading it: our files are ~1.2 MB (4.3 MB with stride 1)
+MAX_CHECKPOINT_BYTES = 5 * 1024 * 1024
+
+
+def _conv_out(size: int, kernel: int, stride: int) -> int:
+    return (size - kernel) // stride + 1
+
+
+def flatten_dim(obs_size: int, second_stride: int = 2) -> int:
+    """Length of the convolutional features for an ``obs_size`` window: 2048 for 20 and stride 2."""
+    s = _conv_out(_conv_out(obs_size, 3, 1), 3, second_stride)
+    if s < 1:
+        raise HybridnavError(f"obs_size {obs_size} is too small for two 3x3 convolutions")
+    return CONV_CHANNELS * s * s
+
+
+def _conv_stack(in_channels: int, second_stride: int) -> nn.Sequential:
+    # Two ReLU instances, non-inplace: SHAP's DeepExplainer attaches per-module hooks and breaks on
+    # a module reused twice or on in-place ops.
+    return nn.Sequential(
+        nn.Conv2d(in_channels, CONV_CHANNELS, kernel_size=3, stride=1),
+        nn.ReLU(),
+        nn.Conv2d(CONV_CHANNELS, CONV_CHANNELS, kernel_size=3, stride=second_stride),
+        nn.ReLU(),
+        nn.Flatten(),
+    )
+
+
+class PaperCNN(BaseFeaturesExtractor):
+    """SB3 features extractor: the paper's two 32-kernel convolutions, (B, C, S, S) -> (B, 2048).
+
+    Use with ``normalize_images=False`` (the observation is already in [-1, 1]); see
+    :func:`sb3_policy_kwargs`.
+    """
+
+    def __init__(self, observation_space: spaces.Box, second_stride: int = 2) -> None:
+        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 3:
+            raise HybridnavError(f"PaperCNN needs a Box observation space of shape (C, S, S), "
+                                 f"got {observation_space}")
+        c, s, s2 = observation_space.shape
+        if s != s2:
+            raise HybridnavError(f"PaperCNN needs a square observation window, got {observation_space.shape}")
+        super().__init__(observation_space, features_dim=flatten_dim(s, second_stride))
+        self.cnn = _conv_stack(c, second_stride)
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        return self.cnn(observations)
+
+
+def sb3_policy_kwargs(second_stride: int = 2) -> dict[str, Any]:
+    """``policy_kwargs`` for SB3 PPO giving the paper's network (pi and vf heads [128, 128], ReLU)."""
+    return dict(
+        features_extractor_class=PaperCNN,
+        features_extractor_kwargs=dict(second_stride=second_stride),
+        net_arch=dict(pi=list(HIDDEN), vf=list(HIDDEN)),
+        activation_fn=nn.ReLU,
+        normalize_images=False,
+    )
+
+
+class PolicyNet(nn.Module):
+    """The policy alone: observations (M, C, S, S) float32 -> action probabilities (M, A).
+
+    Module names mirror SB3's so that :func:`policy_from_sb3` is a plain copy:
+    ``features`` (the convolutions), ``pi`` (the [128, 128] ReLU MLP), ``action`` (logits).
+    """
+
+    def __init__(self, in_channels: int, n_actions: int, obs_size: int = 20, second_stride: int = 2) -> None:
+        super().__init__()
+        if n_actions not in (4, 6):
+            raise HybridnavError(f"n_actions must be 4 (2D) or 6 (3D), got {n_actions}")
+        self.in_channels = int(in_channels)
+        self.n_actions = int(n_actions)
+        self.obs_size = int(obs_size)
+        self.second_stride = int(second_stride)
+        self.features = _conv_stack(in_channels, second_stride)
+        flat = flatten_dim(obs_size, second_stride)
+        self.pi = nn.Sequential(nn.Linear(flat, HIDDEN[0]), nn.ReLU(), nn.Linear(HIDDEN[0], HIDDEN[1]), nn.ReLU())
+        self.action = nn.Linear(HIDDEN[1], n_actions)
+
+    @property
+    def obs_shape(self) -> tuple[int, int, int]:
+        return (self.in_channels, self.obs_size, self.obs_size)
+
+    def arch(self) -> dict[str, Any]:
+        """What a checkpoint needs to rebuild this network (stored in the model card)."""
+        return {"in_channels": self.in_channels, "n_actions": self.n_actions, "obs_size": self.obs_size,
+                "second_stride": self.second_stride, "conv_channels": CONV_CHANNELS, "hidden": list(HIDDEN)}
+
+    def logits(self, x: torch.Tensor) -> torch.Tensor:
+        """Unnormalised action scores (M, A)."""
+        return self.action(self.pi(self.features(x)))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        logits = self.logits(x)
+        # Exactly what SB3's Categorical(logits=...).probs computes (normalise, then softmax), so
+        # the probabilities match SB3's bit for bit rather than to a rounding error.
+        logits = logits - logits.logsumexp(dim=-1, keepdim=True)
+        return torch.softmax(logits, dim=-1)
+
+
+def random_policy_net(config: ScenarioConfig, seed: int = 0) -> PolicyNet:
+    """An untrained :class:`PolicyNet` for a scenario with a fixed-seed initialisation (PyTorch's defaults)."""
+    gen_state = torch.random.get_rng_state()
+    try:
+        torch.manual_seed(seed)
+        net = PolicyNet(config.obs_channels, config.n_actions, config.obs_size)
+    finally:
+        torch.random.set_rng_state(gen_state)
+    return net.eval()
+
+
+def policy_from_sb3(model: Any) -> PolicyNet:
+    """Copy the policy part of a trained SB3 ``PPO`` (built with :func:`sb3_policy_kwargs`) into a PolicyNet.
+
+    The value head is dropped; the copy lives on the CPU in eval mode.
+    """
+    policy = getattr(model, "policy", model)
+    fe = getattr(policy, "pi_features_extractor", None) or getattr(policy, "features_extractor", None)
+    if not isinstance(fe, PaperCNN):
+        raise HybridnavError("policy_from_sb3 needs a PPO model built with features_extractor_class=PaperCNN "
+                             "(see hybridnav.agents.learned.sb3_policy_kwargs)")
+    if getattr(policy, "normalize_images", False):
+        raise HybridnavError("policy_from_sb3 needs normalize_images=False (the observation is already in [-1, 1])")
+    obs_space = policy.observation_space
+    act_space = policy.action_space
+    if not isinstance(act_space, spaces.Discrete):
+        raise HybridnavError(f"policy_from_sb3 needs a Discrete action space, got {act_space}")
+    c, s, _ = obs_space.shape
+    stride = int(fe.cnn[2].stride[0])
+    net = PolicyNet(c, int(act_space.n), s, second_stride=stride)
+    pi = policy.mlp_extractor.policy_net
+    linears = [m for m in pi if isinstance(m, nn.Linear)]
+    acts = [m for m in pi if not isinstance(m, nn.Linear)]
+    if [tuple(m.weight.shape) for m in linears] != [tuple(m.weight.shape) for m in net.pi if isinstance(m, nn.Linear)] \
+            or not all(isinstance(a, nn.ReLU) for a in acts):
+        raise HybridnavError("policy_from_sb3 needs net_arch pi=[128, 128] with activation_fn=nn.ReLU")
+    with torch.no_grad():
+        net.features.load_state_dict(fe.cnn.state_dict())
+        net.pi.load_state_dict(pi.state_dict())
+        net.action.load_state_dict(policy.action_net.state_dict())
+    return net.cpu().eval()
+
+
+class TorchPolicy:
+    """:class:`~hybridnav.agents.base.Policy` over a :class:`PolicyNet`: numpy (M, C, S, S) -> numpy (M, A)."""
+
+    def __init__(self, net: PolicyNet, card: Mapping[str, Any] | None = None) -> None:
+        # One thread: for batches of a few observations, thread start-up costs more than it saves
+        # (and the two cores are shared with the simulation).
+        torch.set_num_threads(1)
+        self.net = net.cpu().eval()
+        self.n_actions = net.n_actions
+        self.obs_shape = net.obs_shape
+        self.card: dict[str, Any] = dict(card or {})
+
+    def probs(self, obs: np.ndarray) -> np.ndarray:
+        """Action probabilities (M, A) float64 for observations (M, C, S, S)."""
+        a = np.asarray(obs, dtype=np.float32)
+        if a.ndim != 4 or a.shape[1:] != self.obs_shape:
+            raise HybridnavError(f"observations must have shape (M, {', '.join(map(str, self.obs_shape))}), "
+                                 f"got {a.shape}")
+        with torch.inference_mode():
+            p = self.net(torch.from_numpy(np.ascontiguousarray(a)))
+        return p.numpy().astype(np.float64)
+
+    def __repr__(self) -> str:
+        src = self.card.get("weights_file") or "in-memory weights"
+        return f"TorchPolicy({src}, obs {self.obs_shape}, {self.n_actions} actions)"
+
+
+# ----- checkpoints ---------------------------------------------------------------------------------
+
+def card_path(path: str | Path) -> Path:
+    """The model card beside a weights file: ``x.pt`` -> ``x.json``."""
+    return Path(path).with_suffix(".json")
+
+
+def code_revision() -> str | None:
+    """The git commit of this source tree (suffixed ``+dirty`` when modified), or None outside git."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
+                             timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=5, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return rev + ("+dirty" if dirty else "")
+
+
+def make_card(config: ScenarioConfig, *, steps: int | None = None, wall_time_s: float | None = None,
+              seed: int | None = None, evaluation: Mapping[str, Any] | None = None,
+              **extra: Any) -> dict[str, Any]:
+    """A model card for a network trained on ``config``; training fills ``steps``, ``evaluation``, ...."""
+    card: dict[str, Any] = {
+        "format": CHECKPOINT_FORMAT,
+        "scenario": config.name,
+        "dims": config.dims,
+        "n_actions": config.n_actions,
+        "action_names": list(ACTION_NAMES[:config.n_actions]),
+        "obs_shape": list(config.obs_shape),
+        "reward_terms": {"target": config.reward_target, "obstacle": config.reward_obstacle,
+                         "distance": config.reward_distance, "target_reward": config.target_reward,
+                         "obstacle_penalty": config.obstacle_penalty, "distance_kind": config.distance,
+                         "distance_scale": config.distance_scale},
+        "config": config.to_dict(),
+        "steps": steps,
+        "wall_time_s": wall_time_s,
+        "seed": seed,
+        "code_revision": code_revision(),
+        "evaluation": dict(evaluation or {}),
+    }
+    card.update(extra)
+    return card
+
+
+def _atomic_write(path: Path, write: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_checkpoint(path: str | Path, net: PolicyNet, card: Mapping[str, Any]) -> Path:
+    """Write ``net``'s weights (weights-only) to ``path`` and the model card to ``path`` with ``.json``.
+
+    The card gets the architecture, the weights' SHA-256 and the file name; both writes are atomic.
+    Returns the weights path.
+    """
+    p = Path(path)
+    state = {k: v.detach().cpu().contiguous().clone() for k, v in net.state_dict().items()}
+    _atomic_write(p, lambda f: torch.save(state, f))
+    size = p.stat().st_size
+    if size > MAX_CHECKPOINT_BYTES:
+        p.unlink()
+        raise HybridnavError(f"checkpoint would be {size} bytes, over the {MAX_CHECKPOINT_BYTES}-byte limit")
+    full = dict(card)
+    full.setdefault("format", CHECKPOINT_FORMAT)
+    full.update({"arch": net.arch(), "n_actions": net.n_actions, "obs_shape": list(net.obs_shape),
+                 "weights_file": p.name, "weights_sha256": hashlib.sha256(p.read_bytes()).hexdigest(),
+                 "weights_bytes": size, "saved_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+    text = json.dumps(full, indent=2, sort_keys=True) + "\n"
+    _atomic_write(card_path(p), lambda f: f.write(text.encode("utf-8")))
+    return p
+
+
+def read_card(path: str | Path) -> dict[str, Any]:
+    """The model card of a weights file (refused with a clear error when missing or malformed)."""
+    cp = card_path(path)
+    try:
+        card = json.loads(cp.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise HybridnavError(f"checkpoint {str(path)!r} has no model card: expected {str(cp)!r} beside it") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise HybridnavError(f"model card {str(cp)!r} is not readable JSON: {e}") from None
+    if not isinstance(card, dict) or card.get("format") != CHECKPOINT_FORMAT:
+        raise HybridnavError(f"model card {str(cp)!r} is not a hybridnav checkpoint card "
+                             f"(expected format {CHECKPOINT_FORMAT!r})")
+    return card
+
+
+def _arch_from_card(card: Mapping[str, Any], where: str) -> tuple[int, int, int, int]:
+    arch = card.get("arch")
+    if not isinstance(arch, dict):
+        raise HybridnavError(f"model card {where} has no 'arch' table")
+    try:
+        c, a, s, st = (int(arch[k]) for k in ("in_channels", "n_actions", "obs_size", "second_stride"))
+    except (KeyError, TypeError, ValueError):
+        raise HybridnavError(f"model card {where}: 'arch' needs integer in_channels, n_actions, obs_size, "
+                             "second_stride") from None
+    if arch.get("conv_channels", CONV_CHANNELS) != CONV_CHANNELS or list(arch.get("hidden", HIDDEN)) != list(HIDDEN):
+        raise HybridnavError(f"model card {where}: only conv_channels {CONV_CHANNELS} and hidden {list(HIDDEN)} "
+                             f"are supported, got {arch.get('conv_channels')} and {arch.get('hidden')}")
+    if not (1 <= c <= 16 and a in (4, 6) and 4 <= s <= 64 and st in (1, 2)):
+        raise HybridnavError(f"model card {where}: arch {arch} is out of range")
+    return c, a, s, st
+
+
+def load_checkpoint(path: str | Path) -> tuple[PolicyNet, dict[str, Any]]:
+    """Read a weights-only checkpoint and its card, without any scenario check.
+
+    Never unpickles objects: the file must be torch's zip format and is read with
+    ``torch.load(weights_only=True)``; every tensor must match the card's architecture exactly.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise HybridnavError(f"checkpoint {str(p)!r} does not exist")
+    size = p.stat().st_size
+    if size > MAX_CHECKPOINT_BYTES:
+        raise HybridnavError(f"checkpoint {str(p)!r} is {size} bytes; hybridnav checkpoints are under "
+                             f"{MAX_CHECKPOINT_BYTES} bytes")
+    card = read_card(p)
+    where = repr(str(card_path(p)))
+    raw = p.read_bytes()
+    want_sha = card.get("weights_sha256")
+    if want_sha is not None and hashlib.sha256(raw).hexdigest() != want_sha:
+        raise HybridnavError(f"checkpoint {str(p)!r} does not match its model card (SHA-256 differs): "
+                             "the file is truncated, corrupt or was replaced")
+    # Torch's own format is a zip archive; a bare pickle stream (the legacy format, or a hand-made
+    # payload) is refused before any unpickler sees it.
+    if not zipfile.is_zipfile(p):
+        raise HybridnavError(f"checkpoint {str(p)!r} is not a torch weights file (zip format expected; "
+                             "pickled objects are never loaded)")
+    try:
+        state = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - torch raises many types for bad files; all mean "unusable"
+        msg = str(e).splitlines()[0][:200] if str(e) else type(e).__name__
+        raise HybridnavError(f"checkpoint {str(p)!r} is not a weights-only state dict ({msg})") from None
+    if not isinstance(state, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
+                                              for k, v in state.items()):
+        raise HybridnavError(f"checkpoint {str(p)!r} must hold a flat dict of tensors (a state_dict)")
+    c, a, s, st = _arch_from_card(card, where)
+    net = PolicyNet(c, a, s, second_stride=st)
+    expected = net.state_dict()
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    if missing or unexpected:
+        raise HybridnavError(f"checkpoint {str(p)!r} does not hold a PolicyNet: missing {missing[:3]}, "
+                             f"unexpected {unexpected[:3]}")
+    for k, v in expected.items():
+        if tuple(state[k].shape) != tuple(v.shape) or state[k].dtype != v.dtype:
+            raise HybridnavError(f"checkpoint {str(p)!r}: tensor {k!r} has shape {tuple(state[k].shape)} "
+                                 f"{state[k].dtype}, the card's architecture needs {tuple(v.shape)} {v.dtype}")
+        if not torch.isfinite(state[k]).all():
+            raise HybridnavError(f"checkpoint {str(p)!r}: tensor {k!r} holds NaN or infinite values")
+    net.load_state_dict(state)
+    card = dict(card)
+    card.setdefault("weights_file", p.name)
+    return net.eval(), card
+
+
+def check_fits(net: PolicyNet, card: Mapping[str, Any], config: ScenarioConfig, source: str = "checkpoint") -> None:
+    """Refuse a network that was not made for ``config``'s observation and actions."""
+    trained = card.get("scenario", "?")
+    dims = card.get("dims", 2 if net.n_actions == 4 else 3)
+    have = f"{dims}D, observation {net.obs_shape}, {net.n_actions} actions, trained on {trained!r}"
+    need = f"{config.dims}D, observation {config.obs_shape}, {config.n_actions} actions"
+    if net.n_actions != config.n_actions or net.obs_shape != config.obs_shape or dims != config.dims:
+        raise HybridnavError(f"{source} does not fit scenario {config.name!r}: it is {have}; "
+                             f"the scenario needs {need}")
+
+
+def load_policy(path: str | Path, config: ScenarioConfig | str | Path) -> TorchPolicy:
+    """A :class:`TorchPolicy` from a checkpoint, refused unless it fits ``config`` (a config, name or TOML path)."""
+    cfg = load_scenario(config)
+    net, card = load_checkpoint(path)
+    check_fits(net, card, cfg, source=f"checkpoint {str(path)!r}")
+    return TorchPolicy(net, card)
+
+
+__all__ = ["CHECKPOINT_FORMAT", "PaperCNN", "PolicyNet", "TorchPolicy", "card_path", "check_fits", "code_revision",
+           "flatten_dim", "load_checkpoint", "load_policy", "make_card", "policy_from_sb3", "random_policy_net",
+           "read_card", "save_checkpoint", "sb3_policy_kwargs"]
