@@ -24,6 +24,8 @@ TASKS = ("reach", "search")
 TARGET_MOTIONS = ("static", "flee")
 DISTANCES = ("manhattan", "euclidean")
 DRONE_STARTS = ("random", "corner")
+#: fields that only mean something in 3D; a 2D scenario file that sets one is refused
+THREE_D_ONLY = ("depth", "margin_z", "obs_levels")
 
 
 @dataclass(frozen=True)
@@ -102,6 +104,9 @@ class ScenarioConfig:
         """Plain JSON-serialisable dict (round-trips through :func:`from_mapping`)."""
         d = dataclasses.asdict(self)
         d["paper"] = dict(self.paper)
+        if self.dims == 2:
+            for key in THREE_D_ONLY:
+                del d[key]
         return d
 
 
@@ -233,6 +238,10 @@ def from_mapping(data: Mapping[str, Any], *, source: str = "scenario") -> Scenar
     for key in data:
         if key not in allowed:
             raise ConfigError(f"{source}: unknown key {key!r}; allowed keys: {', '.join(field_names())}")
+    if data.get("dims", 2) == 2:
+        for key in THREE_D_ONLY:
+            if key in data:
+                raise ConfigError(f"{source}: {key} applies to 3D worlds only; set dims = 3 or remove it")
     try:
         return ScenarioConfig(**dict(data))
     except ConfigError as e:

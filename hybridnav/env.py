@@ -58,6 +58,7 @@ class HybridNavParallelEnv(ParallelEnv):
         self.world: World = new_world(config, None)
         self._actions = np.zeros((1, config.n_drones), dtype=np.int64)
         self._zeros = np.zeros(config.n_drones, dtype=np.int64)
+        self._all_done = False
         self._idx_key: tuple[str, ...] = ()
         self._idx = np.zeros(0, dtype=np.int64)
 
@@ -86,6 +87,7 @@ class HybridNavParallelEnv(ParallelEnv):
         else:
             reset_world(self.world, 0)
         self.agents = list(self.possible_agents)
+        self._all_done = not (self.world.t_state[0] == ACTIVE).any()
         return self._observations_for(self.agents), {a: {} for a in self.agents}
 
     def step(self, actions: dict[str, Any]):  # type: ignore[override]
@@ -110,7 +112,10 @@ class HybridNavParallelEnv(ParallelEnv):
         reward = ev.reward[0].tolist()
         reached = ev.reached[0].tolist()
         hit = ev.hit[0].tolist()
-        all_done = not (w.t_state[0] == ACTIVE).any()
+        # Targets only stop being active through an event this cycle: skip the scan otherwise.
+        if self._all_done or ev.reached.any() or ev.escaped.any():
+            self._all_done = not (w.t_state[0] == ACTIVE).any()
+        all_done = self._all_done
         cycle = int(w.cycle[0])
         truncated = cycle >= self.config.max_cycles
         agents = self.agents
@@ -159,6 +164,7 @@ class HybridNavParallelEnv(ParallelEnv):
         self.world = world
         self.config = world.config
         self.agents = [a for a in self.possible_agents if a in agents]
+        self._all_done = not (world.t_state[0] == ACTIVE).any()
 
     # ----- rendering ----------------------------------------------------------------------
     def render(self) -> str | None:
