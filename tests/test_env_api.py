@@ -27,11 +27,23 @@ def test_pettingzoo_aec_api(name):
     api_test(hybridnav.make_aec_env(name), num_cycles=200)
 
 
+def _seeded_parallel(name, max_cycles):
+    # max_cycles_test samples actions and resets unseeded, and takes the median of per-agent
+    # step counts: with drones that may die, fix the randomness so the test is not flaky.
+    e = env_module.parallel_env(name, max_cycles=max_cycles)
+    e.reset(seed=0)
+    for i, a in enumerate(e.possible_agents):
+        e.action_space(a).seed(i)
+    return e
+
+
 @pytest.mark.parametrize("name", ["reach2d", "reach3d-obstacles-4"])
 def test_pettingzoo_max_cycles(name):
+    from pettingzoo.utils.conversions import parallel_to_aec
+
     mod = types.ModuleType(f"hybridnav_{name}")
-    mod.parallel_env = lambda max_cycles: env_module.parallel_env(name, max_cycles=max_cycles)
-    mod.env = lambda max_cycles: env_module.env(name, max_cycles=max_cycles)
+    mod.parallel_env = lambda max_cycles: _seeded_parallel(name, max_cycles)
+    mod.env = lambda max_cycles: parallel_to_aec(_seeded_parallel(name, max_cycles))
     max_cycles_test(mod)
 
 
