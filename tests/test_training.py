@@ -1,0 +1,56 @@
+"""A real (tiny) PPO training run: the loss moves, the checkpoint round-trips, resume continues."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from hybridnav.agents.learned import load_policy, read_card
+from hybridnav.config import load_scenario
+from hybridnav.errors import HybridnavError
+from hybridnav.training import TrainConfig, quick_eval, train
+
+
+def _tiny(tmp_path, **kw):
+    base = dict(scenario="reach2d", out=str(tmp_path / "tiny.pt"), steps=3072, n_worlds=4, n_steps=128,
+                batch_size=256, n_epochs=2, eval_every=1024, eval_episodes=6, seed=0)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_tiny_training_writes_a_loadable_checkpoint_and_logs(tmp_path):
+    card = train(_tiny(tmp_path), progress=False)
+    out = tmp_path / "tiny.pt"
+    assert out.is_file() and read_card(out)["scenario"] == "reach2d"
+    assert card["steps"] >= 1024 and card["seed"] == 0
+    pol = load_policy(out, load_scenario("reach2d"))
+    p = pol.probs(np.zeros((3, 1, 20, 20), dtype=np.float32))
+    np.testing.assert_allclose(p.sum(axis=1), 1.0, rtol=1e-6)
+    # SB3's CSV log: the PPO loss is recorded and changes between updates.
+    with open(tmp_path / "tiny.logs" / "progress.csv") as f:
+        rows = list(csv.DictReader(f))
+    losses = [float(r["train/loss"]) for r in rows if r.get("train/loss")]
+    assert len(losses) >= 2 and len(set(losses)) > 1
+    curve = (tmp_path / "tiny.curve.csv").read_text().splitlines()
+    assert curve[0] == "agent_steps,success_rate,any_hit_rate" and len(curve) >= 3
+
+
+def test_resume_continues_from_saved_state(tmp_path):
+    train(_tiny(tmp_path, steps=1024), progress=False)
+    card = train(_tiny(tmp_path, steps=2048, resume=True), progress=False)
+    curve = (tmp_path / "tiny.curve.csv").read_text().splitlines()[1:]
+    steps = [float(r.split(",")[0]) for r in curve]
+    assert steps == sorted(steps) and steps[-1] >= 2048
+    assert card["steps"] <= 2048 + 512
+
+
+def test_resume_without_state_is_refused(tmp_path):
+    with pytest.raises(HybridnavError, match="no training state"):
+        train(_tiny(tmp_path, resume=True), progress=False)
+
+
+def test_quick_eval_of_greedy_reaches_targets():
+    from hybridnav.agents.policy import GreedyPolicy
+
+    res = quick_eval(load_scenario("reach2d"), GreedyPolicy(4, 2), 10)
+    assert res["success_rate"] == 1.0 and res["any_hit_rate"] == 0.0
