@@ -106,39 +106,46 @@ class HybridNavParallelEnv(ParallelEnv):
                                      f"({', '.join(ACTION_NAMES[:n_actions])})")
             acts[0, index[a]] = v
         w = self.world
+        # The agents that were live before the step get an observation (PettingZoo's rule).
+        agents = self.agents
         ev = step(w, acts)
+        obs_arr = observe(w, self._zeros[:len(agents)], self._live_index(agents))
         # Python lists: per-agent numpy scalar access costs more than the whole world step here.
         alive = w.alive[0].tolist()
         reward = ev.reward[0].tolist()
         reached = ev.reached[0].tolist()
         hit = ev.hit[0].tolist()
         # Targets only stop being active through an event this cycle: skip the scan otherwise.
-        if self._all_done or ev.reached.any() or ev.escaped.any():
+        if self._all_done or any(reached) or ev.escaped[0]:
             self._all_done = not (w.t_state[0] == ACTIVE).any()
         all_done = self._all_done
         cycle = int(w.cycle[0])
         truncated = cycle >= self.config.max_cycles
-        agents = self.agents
         rewards, terms, truncs, infos = {}, {}, {}, {}
+        any_end = all_done or truncated
         for a in agents:
             n = index[a]
             rewards[a] = reward[n]
             term = all_done or not alive[n]
+            any_end = any_end or term
             terms[a] = term
             truncs[a] = truncated and not term
             infos[a] = {"reached": reached[n], "hit": hit[n], "cycle": cycle}
-        obs = self._observations_for(agents)
-        if all_done or truncated or not all(alive[index[a]] for a in agents):
+        obs = dict(zip(agents, obs_arr))
+        if any_end:
             self.agents = [a for a in agents if not (terms[a] or truncs[a])]
         return obs, rewards, terms, truncs, infos
 
-    def _observations_for(self, agents: list[str]) -> dict[str, np.ndarray]:
+    def _live_index(self, agents: list[str]) -> np.ndarray:
         key = tuple(agents)
         if key != self._idx_key:
             # The live set changes a few times per episode; the index array is reused in between.
             self._idx_key = key
             self._idx = np.array([self.agent_name_mapping[a] for a in agents], dtype=np.int64)
-        obs = observe(self.world, self._zeros[:len(agents)], self._idx)
+        return self._idx
+
+    def _observations_for(self, agents: list[str]) -> dict[str, np.ndarray]:
+        obs = observe(self.world, self._zeros[:len(agents)], self._live_index(agents))
         return dict(zip(agents, obs))
 
     # ----- snapshots ----------------------------------------------------------------------
