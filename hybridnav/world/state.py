@@ -196,7 +196,7 @@ class World:
             rng = np.random.default_rng()
             try:
                 rng.bit_generator.state = st
-            except (TypeError, ValueError, KeyError):
+            except (TypeError, ValueError, KeyError, OverflowError):
                 raise HybridnavError("world snapshot RNG state is not a PCG64 state") from None
             rngs.append(rng)
         world = cls(config=cfg, rngs=rngs, **values)
