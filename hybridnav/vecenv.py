@@ -52,7 +52,8 @@ class HybridNavVecEnv(VecEnv):
         seeds = self._seeds
         if seeds[0] is not None:
             # One seed per world, taken from its first slot (SB3's seed() numbers every slot).
-            self.world = new_world(self.config, [int(seeds[b * self.n_drones]) for b in range(self.n_worlds)])
+            first = [seeds[b * self.n_drones] for b in range(self.n_worlds)]
+            self.world = new_world(self.config, [None if s is None else int(s) for s in first])
         else:
             for b in range(self.n_worlds):
                 reset_world(self.world, b)
@@ -93,8 +94,8 @@ class HybridNavVecEnv(VecEnv):
                 }
             self._ep_return[done_idx] = 0.0
             self._ep_length[done_idx] = 0
-            for b in np.flatnonzero(world_over | timeout):
-                reset_world(w, int(b))
+            for wb in np.flatnonzero(world_over | timeout):
+                reset_world(w, int(wb))
             respawn = died & ~(world_over | timeout)[:, None]
             for b, n in zip(*np.nonzero(respawn)):
                 respawn_drone(w, int(b), int(n))

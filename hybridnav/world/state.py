@@ -131,8 +131,8 @@ class World:
 
     def free_mask(self, b: int) -> np.ndarray:
         """Unpadded boolean map of world b's free cells, shape ``config.shape``."""
-        sl = tuple(slice(p, p + s) for p, s in zip(self.pad, self.config.shape))
-        return ~self.forbidden[(b, *sl)]
+        sl: tuple[Any, ...] = (b, *(slice(p, p + s) for p, s in zip(self.pad, self.config.shape)))
+        return ~self.forbidden[sl]
 
     # ----- state queries --------------------------------------------------------------------
     def done(self) -> np.ndarray:
@@ -158,7 +158,7 @@ class World:
         """Rebuild a world from :meth:`to_dict` output; refuses anything malformed."""
         if not isinstance(data, dict) or data.get("format") != SNAPSHOT_FORMAT:
             raise HybridnavError(f"not a world snapshot: expected format {SNAPSHOT_FORMAT!r}")
-        cfg = from_mapping(data.get("config"), source="snapshot config")
+        cfg = from_mapping(data.get("config") or {}, source="snapshot config")
         arrays = data.get("arrays")
         if not isinstance(arrays, dict):
             raise HybridnavError("world snapshot has no 'arrays' table")
@@ -280,7 +280,7 @@ def forbidden_map(cfg: ScenarioConfig, obstacles: np.ndarray, pad: tuple[int, ..
     ri = int(np.floor(r))
     offs = np.arange(-ri, ri + 1)
     grids = np.meshgrid(*([offs] * cfg.dims), indexing="ij")
-    zone = sum(g * g for g in grids) <= r * r
+    zone: np.ndarray = np.asarray(sum(g * g for g in grids) <= r * r)
     for c in obstacles:
         lo = [int(c[i]) + pad[i] - ri for i in range(cfg.dims)]
         # Clip the disc/ball where it would leave the padded map (a large radius near an edge).
