@@ -44,6 +44,135 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train(args: argparse.Namespace) -> int:
+    import json
+
+    from hybridnav.training import TrainConfig, train
+
+    tc = TrainConfig(scenario=args.scenario, out=args.out, steps=args.steps, n_worlds=args.worlds,
+                     seed=args.seed, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
+                     resume=args.resume, near_border_frac=args.near_border_frac)
+    card = train(tc, progress=not args.quiet)
+    ev = card.get("evaluation", {}).get("quick_eval", {})
+    print(json.dumps({"checkpoint": args.out, "steps": card.get("steps"), "success_rate": ev.get("success_rate"),
+                      "any_hit_rate": ev.get("any_hit_rate"), "wall_time_s": card.get("wall_time_total_s")}))
+    return 0
+
+
+def _cmd_explain(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from hybridnav import explain as xai
+    from hybridnav.agents import make_controllers
+    from hybridnav.agents.learned import PolicyNet, TorchPolicy, load_policy, random_policy_net
+    from hybridnav.config import load_scenario
+    from hybridnav.mission import play_cycle
+    from hybridnav.world import new_world
+
+    path = Path(args.target)
+    from_state = args.target.endswith(".json") or (path.is_file() and path.suffix != ".toml")
+    if from_state:
+        if args.seed is not None or args.cycles is not None:
+            raise HybridnavError("--seed and --cycles apply to a scenario; a state file is explained as saved")
+        world = xai.load_state_world(path)
+        cfg = world.config
+    else:
+        cfg = load_scenario(args.target)
+        seed, cycles = args.seed or 0, args.cycles or 0
+        if cycles < 0:
+            raise HybridnavError(f"--cycles must be >= 0, got {cycles}")
+        world = new_world(cfg, seed)
+    policy: PolicyNet | TorchPolicy
+    if args.checkpoint:
+        policy = load_policy(args.checkpoint, cfg)
+    else:
+        policy = random_policy_net(cfg, seed=0)
+        shipped = Path(__file__).resolve().parents[1] / "checkpoints" / f"{cfg.name}.pt"
+        hint = f" (a trained one lies at {shipped})" if shipped.is_file() else ""
+        print("hybridnav: note: no --checkpoint given: explaining an untrained PolicyNet (fixed-seed random "
+              f"initialisation, seed 0); pass --checkpoint PATH to explain trained weights{hint}", file=sys.stderr)
+    if from_state:
+        stem = f"{path.stem}-cycle{int(world.cycle[0])}"
+    else:
+        # The scenario's controllers fly the mission (with the checkpoint's policy in their learned
+        # slot when one is given); the explained policy only looks at the final state.
+        controllers = make_controllers(cfg, args.controller, policy=policy if isinstance(policy, TorchPolicy) else None)
+        for _ in range(cycles):
+            if world.done()[0]:
+                print(f"hybridnav: note: the mission ended at cycle {int(world.cycle[0])}, before {cycles} cycles",
+                      file=sys.stderr)
+                break
+            play_cycle(world, controllers)
+        stem = f"{cfg.name}-seed{seed}-cycle{int(world.cycle[0])}"
+    ex = xai.explain_drone(world, args.drone, policy, methods=args.methods, output=args.output,
+                           lime_block=args.lime_block, lime_samples=args.lime_samples, progress=not args.quiet,
+                           context={"checkpoint": args.checkpoint, "source": args.target})
+    png, js = xai.write_outputs(ex, args.out, f"{stem}-drone{args.drone}")
+    best = int(ex.order()[0])
+    timing = ", ".join(f"{m.upper()} {d['seconds']:.2f} s" for m, d in ex.diagnostics.items())
+    print(f"drone {args.drone} at cycle {ex.context['cycle']}: most probable {ex.action_names[best]} "
+          f"(p={ex.probs[best]:.2f}); {timing}")
+    print(png)
+    print(js)
+    return 0
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from hybridnav import evaluation as ev
+
+    if args.paper:
+        if args.scenarios or args.json or args.checkpoint:
+            raise HybridnavError("--paper runs every paper row itself: give no scenarios, --json or --checkpoint "
+                                 "(use --checkpoint-dir for trained weights)")
+        path = ev.paper_report(episodes=args.episodes, seed=args.seed, workers=args.workers,
+                               checkpoint_dir=args.checkpoint_dir, progress=not args.quiet)
+        print(path)
+        return 0
+    if not args.scenarios:
+        raise HybridnavError("give one or more scenarios to evaluate (see `hybridnav scenarios`), or --paper")
+    results = []
+    for name in args.scenarios:
+        results.append(ev.evaluate(name, args.controller, args.episodes, args.seed, args.workers,
+                                   checkpoint=args.checkpoint, compare_oracle=not args.no_oracle,
+                                   progress=not args.quiet))
+    paths = ev.write_reports(results, Path(args.reports))
+    if args.json:
+        print(json.dumps({r.scenario: r.public() for r in results}))
+    else:
+        print(ev.markdown_table(results), end="")
+    for path in paths:
+        print(f"wrote {path}", file=sys.stderr)
+    return 0
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    # webui (viser) is imported here only: nothing else under hybridnav/ depends on it.
+    try:
+        from webui.app import is_loopback, serve
+    except ModuleNotFoundError as e:
+        raise HybridnavError(f"the web UI cannot be imported ({e}); install the project with "
+                             "`pip install -e .` (make setup) so that the webui package is found") from None
+
+    if not is_loopback(args.host):
+        print(f"hybridnav: warning: --host {args.host} accepts connections from other machines: anyone on the "
+              f"network who can reach port {args.port} can control the mission and write state files under "
+              f"{args.state_dir}/ (there is no login)", file=sys.stderr)
+    serve(args.scenario, args.seed, host=args.host, port=args.port, checkpoint=args.checkpoint,
+          play=not args.paused, state_dir=args.state_dir)
+    return 0
+
+
+def _cmd_curves(args: argparse.Namespace) -> int:
+    from hybridnav.training import plot_learning_curves
+
+    names = plot_learning_curves(args.checkpoints, args.out)
+    print(f"wrote {args.out}: {', '.join(names)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from hybridnav.agents import CONTROLLER_KINDS
 
@@ -59,6 +188,78 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--controller", choices=CONTROLLER_KINDS, default=CONTROLLER_KINDS[0])
     s.add_argument("--checkpoint", default=None, help="policy weights to use instead of the default")
     s.set_defaults(func=_cmd_run)
+
+    s = sub.add_parser("train", help="train the paper's PPO policy on a scenario (long: see make train)")
+    s.add_argument("scenario", help="shipped scenario name or path to a .toml file")
+    s.add_argument("--steps", type=int, default=1_000_000, help="agent-steps of training")
+    s.add_argument("--out", required=True, help="weights file to write, e.g. checkpoints/reach2d.pt")
+    s.add_argument("--worlds", type=int, default=16, help="worlds run in one batch")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--eval-every", type=int, default=100_000, help="agent-steps between checkpoint evaluations")
+    s.add_argument("--eval-episodes", type=int, default=100)
+    s.add_argument("--near-border-frac", type=float, default=None,
+                   help="share of training targets next to the border (default 0.25 for reach)")
+    s.add_argument("--resume", action="store_true", help="continue from the training state beside --out")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=_cmd_train)
+
+    s = sub.add_parser("curves", help="plot the learning curves of the trained checkpoints")
+    s.add_argument("--checkpoints", default="checkpoints", help="folder with *.curve.csv files")
+    s.add_argument("--out", default="docs/learning_curves.png")
+    s.set_defaults(func=_cmd_curves)
+
+    s = sub.add_parser("explain", help="LIME / SHAP contributions per action of one drone's observation (PNG + JSON)",
+                       description="Explain one drone's observation: a scenario played for --cycles cycles of a "
+                                   "fresh mission (seed --seed), or a saved state file (JSON with a 'world' key).")
+    s.add_argument("target", help="shipped scenario name, .toml path, or a saved state .json")
+    s.add_argument("--seed", type=int, default=None, help="mission seed (scenario only; default 0)")
+    s.add_argument("--cycles", type=int, default=None,
+                   help="cycles to play before explaining (scenario only; default 0)")
+    s.add_argument("--drone", type=int, default=0, help="index of the drone to explain")
+    s.add_argument("--out", required=True, help="directory for the PNG and the JSON")
+    s.add_argument("--methods", default="lime,shap", help="comma-separated: lime, shap")
+    s.add_argument("--checkpoint", default=None, help="policy weights to explain (default: an untrained network)")
+    s.add_argument("--controller", choices=CONTROLLER_KINDS, default=CONTROLLER_KINDS[0],
+                   help="who flies the drones during --cycles")
+    s.add_argument("--output", choices=("logratio", "logits", "probs"), default="logratio",
+                   help="what is explained: centred log-probabilities (default), logits, or probabilities")
+    s.add_argument("--lime-block", type=int, default=1, help="LIME superpixel side in cells")
+    s.add_argument("--lime-samples", type=int, default=1000, help="LIME neighbourhood size")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=_cmd_explain)
+
+    s = sub.add_parser("eval", help="evaluate a controller over many episodes: the paper's metrics, reports/",
+                       description="Evaluate a controller on scenarios over evaluation seeds (world seed "
+                                   "1000000 + SEED + i for episode i; training uses seeds below 1000000). "
+                                   "Writes JSON, Markdown and a plot per scenario under --reports.")
+    s.add_argument("scenarios", nargs="*", metavar="SCENARIO", help="shipped scenario names or .toml paths")
+    s.add_argument("--episodes", type=int, default=200)
+    s.add_argument("--seed", type=int, default=0, help="offset of the evaluation seeds (default 0)")
+    s.add_argument("--controller", choices=CONTROLLER_KINDS, default=CONTROLLER_KINDS[0])
+    s.add_argument("--checkpoint", default=None, help="policy weights for the learned slot (default policy if none)")
+    s.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    s.add_argument("--json", action="store_true", help="print one JSON object (scenario -> metrics) on stdout")
+    s.add_argument("--no-oracle", action="store_true", help="skip the oracle run used for the path comparison")
+    s.add_argument("--reports", default="reports", help="directory for the JSON / Markdown / PNG reports")
+    s.add_argument("--paper", action="store_true", help="run every row of the paper's tables; rewrite docs/results.md")
+    s.add_argument("--checkpoint-dir", default=None,
+                   help="with --paper: use DIR/<scenario>.pt for a scenario's learned slot when it exists")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=_cmd_eval)
+
+    s = sub.add_parser("serve", help="supervise a mission in the browser (viser web UI)",
+                       description="Start a supervised mission and serve it at http://HOST:PORT: play, pause, "
+                                   "step, travel in the history, save states, move drones, choose targets, "
+                                   "explain decisions with LIME / SHAP.")
+    s.add_argument("--scenario", default="reach2d-obstacles", help="shipped scenario name or path to a .toml file")
+    s.add_argument("--seed", type=int, default=0, help="mission seed")
+    s.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1: this machine only; 0.0.0.0 exposes it)")
+    s.add_argument("--port", type=int, default=8080, help="port (the next free one if taken; the URL is printed)")
+    s.add_argument("--checkpoint", default=None, help="policy weights for the learned slot (default policy if none)")
+    s.add_argument("--state-dir", default="states", help="directory of the UI's Save file / Load file")
+    s.add_argument("--paused", action="store_true", help="start paused instead of playing")
+    s.set_defaults(func=_cmd_serve)
 
     return p
 

@@ -202,3 +202,41 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
     card = read_card(out)
     card["wall_time_total_s"] = time.perf_counter() - t0
     return card
+
+
+def plot_learning_curves(checkpoint_dir: str | Path, out_png: str | Path) -> list[str]:
+    """One line per ``*.curve.csv`` in ``checkpoint_dir``: held-out success against agent-steps.
+
+    Returns the names plotted.  Written by ``hybridnav curves`` into ``docs/``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = sorted(Path(checkpoint_dir).glob("*.curve.csv"))
+    if not files:
+        raise HybridnavError(f"no *.curve.csv learning curves in {str(checkpoint_dir)!r}")
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
+    names = []
+    for f in files:
+        with open(f, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        if not rows:
+            continue
+        xs = [float(r["agent_steps"]) for r in rows]
+        ys = [100 * float(r["success_rate"]) for r in rows]
+        name = f.name.removesuffix(".curve.csv")
+        ax.plot(xs, ys, marker="o", label=name)
+        names.append(name)
+    ax.set_xlabel("agent-steps of training")
+    ax.set_ylabel("held-out success, % (policy alone)")
+    ax.set_ylim(0, 101)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("PPO learning curves (quick evaluation during training)")
+    fig.tight_layout()
+    Path(out_png).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png)
+    plt.close(fig)
+    return names

@@ -9,10 +9,11 @@ The paper gives two convolutions of 32 kernels with ReLU but no kernel size or s
 3x3 kernels and a stride of 2 in the second convolution: with stride 1 the flatten is
 32*16*16 = 8192 and the policy holds 1.08 M weights (a 4.3 MB file, near the 5 MB limit, and
 twice that for policy + value heads in training); with stride 2 the flatten is 2048 and the
-policy 289 k weights (1.2 MB).  Measured here, one thread: a 1024-observation minibatch
-(forward + backward + Adam) 483 ms with stride 1 against 255 ms with stride 2, inference on
-1000 observations (one LIME neighbourhood) 193 ms against 82 ms.  ``second_stride=1``
-stays available for comparison.
+policy 289 k weights (1.2 MB).  Measured here, one thread (``benchmarks/explain_speed.py
+--arch``): a 1024-observation minibatch (forward + backward + Adam) 483 ms with stride 1 against
+255 ms with stride 2 (710 against 422 ms on the loaded machine), inference on 1000 observations
+(one LIME neighbourhood) 193 against 82 ms: 1.7-2.4x cheaper in training and in explanations.
+``second_stride=1`` stays available for comparison.
 
 Two views of the same weights:
 
@@ -34,14 +35,16 @@ another observation shape or action count.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import subprocess
 import tempfile
 import time
 import zipfile
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 import torch
@@ -185,7 +188,9 @@ def policy_from_sb3(model: Any) -> PolicyNet:
     if not isinstance(act_space, spaces.Discrete):
         raise HybridnavError(f"policy_from_sb3 needs a Discrete action space, got {act_space}")
     c, s, _ = obs_space.shape
-    stride = int(fe.cnn[2].stride[0])
+    conv2 = fe.cnn[2]
+    assert isinstance(conv2, nn.Conv2d)
+    stride = int(conv2.stride[0])
     net = PolicyNet(c, int(act_space.n), s, second_stride=stride)
     pi = policy.mlp_extractor.policy_net
     linears = [m for m in pi if isinstance(m, nn.Linear)]
@@ -198,6 +203,68 @@ def policy_from_sb3(model: Any) -> PolicyNet:
         net.pi.load_state_dict(pi.state_dict())
         net.action.load_state_dict(policy.action_net.state_dict())
     return net.cpu().eval()
+
+
+def imitation_observations(config: ScenarioConfig, *, n_worlds: int = 64, rounds: int = 48,
+                           near_obstacle_frac: float = 0.5, seed: int = 0) -> np.ndarray:
+    """Observations (M, C, S, S) of drone 0 placed at random free cells of real worlds of ``config``.
+
+    A share ``near_obstacle_frac`` of the placements is 1-4 cells outside an obstacle's security
+    zone (where the interesting decisions are); the rest is uniform over the interior.
+    """
+    from hybridnav.world import new_world, observe
+
+    rng = np.random.default_rng(seed)
+    w = new_world(config, seed, batch=n_worlds)
+    D = config.dims
+    lo = np.array([config.margin] * 2 + ([config.margin_z] if D == 3 else []))
+    hi = np.array(config.shape) - lo
+    out = []
+    for _ in range(rounds):
+        pos = rng.integers(lo, hi, (n_worlds, D))
+        if config.n_obstacles:
+            centre = w.obstacles[np.arange(n_worlds), rng.integers(config.n_obstacles, size=n_worlds)]
+            direction = rng.normal(size=(n_worlds, D))
+            direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+            r = config.obstacle_radius + rng.uniform(1, 4, n_worlds)
+            near = np.rint(centre + direction * r[:, None]).astype(np.int64)
+            pos = np.where(rng.random((n_worlds, 1)) < near_obstacle_frac, near, pos)
+        pos = np.clip(pos, 0, np.array(config.shape) - 1)
+        ok = np.array([not w.is_forbidden(b, pos[b]) for b in range(n_worlds)])
+        w.pos[:, 0] = pos
+        out.append(observe(w, np.flatnonzero(ok), np.zeros(int(ok.sum()), np.int64)))
+    return np.concatenate(out)
+
+
+def behaviour_clone(config: ScenarioConfig, teacher: Any = None, *, steps: int = 80, batch_size: int = 128,
+                    lr: float = 1e-3, seed: int = 0, n_val: int = 400) -> tuple[PolicyNet, float]:
+    """A PolicyNet trained by cross-entropy on a teacher's moves (default: ``GreedyPolicy``), on
+    :func:`imitation_observations`; returns it with its accuracy on ``n_val`` held-out observations.
+
+    Seconds of CPU for a network that reads walls and targets the way the teacher does: a warm
+    start for PPO, and a non-random network for testing explanations.  Deterministic for a seed.
+    """
+    from hybridnav.agents.policy import GreedyPolicy
+
+    teacher = teacher if teacher is not None else GreedyPolicy(config.n_actions, config.move_length, config.obs_size)
+    x = imitation_observations(config, seed=seed)
+    y = np.asarray(teacher.probs(x)).argmax(axis=1)
+    if len(x) <= n_val:
+        raise HybridnavError(f"only {len(x)} observations for {n_val} held out")
+    xt, yt = torch.from_numpy(x[n_val:]), torch.from_numpy(y[n_val:])
+    net = random_policy_net(config, seed=seed).train()
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    gen = torch.Generator().manual_seed(seed)
+    for _ in range(steps):
+        idx = torch.randint(0, len(xt), (batch_size,), generator=gen)
+        loss = nn.functional.cross_entropy(net.logits(xt[idx]), yt[idx])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    net.eval()
+    with torch.no_grad():
+        acc = float((net.logits(torch.from_numpy(x[:n_val])).argmax(1).numpy() == y[:n_val]).mean())
+    return net, acc
 
 
 class TorchPolicy:
@@ -364,11 +431,12 @@ def load_checkpoint(path: str | Path) -> tuple[PolicyNet, dict[str, Any]]:
                              "the file is truncated, corrupt or was replaced")
     # Torch's own format is a zip archive; a bare pickle stream (the legacy format, or a hand-made
     # payload) is refused before any unpickler sees it.
-    if not zipfile.is_zipfile(p):
+    # Everything below reads the bytes that were hashed, not the file again.
+    if not zipfile.is_zipfile(io.BytesIO(raw)):
         raise HybridnavError(f"checkpoint {str(p)!r} is not a torch weights file (zip format expected; "
                              "pickled objects are never loaded)")
     try:
-        state = torch.load(p, map_location="cpu", weights_only=True)
+        state = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 - torch raises many types for bad files; all mean "unusable"
         msg = str(e).splitlines()[0][:200] if str(e) else type(e).__name__
         raise HybridnavError(f"checkpoint {str(p)!r} is not a weights-only state dict ({msg})") from None
@@ -414,6 +482,6 @@ def load_policy(path: str | Path, config: ScenarioConfig | str | Path) -> TorchP
     return TorchPolicy(net, card)
 
 
-__all__ = ["CHECKPOINT_FORMAT", "PaperCNN", "PolicyNet", "TorchPolicy", "card_path", "check_fits", "code_revision",
-           "flatten_dim", "load_checkpoint", "load_policy", "make_card", "policy_from_sb3", "random_policy_net",
-           "read_card", "save_checkpoint", "sb3_policy_kwargs"]
+__all__ = ["CHECKPOINT_FORMAT", "PaperCNN", "PolicyNet", "TorchPolicy", "behaviour_clone", "card_path", "check_fits",
+           "code_revision", "flatten_dim", "imitation_observations", "load_checkpoint", "load_policy", "make_card",
+           "policy_from_sb3", "random_policy_net", "read_card", "save_checkpoint", "sb3_policy_kwargs"]
