@@ -136,7 +136,7 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
         model.policy.load_state_dict(st["policy"])
         model.policy.optimizer.load_state_dict(st["optimizer"])
         done_before = int(st["num_timesteps"])
-        best = {"success_rate": float(st["best_success"])}
+        best = {"success_rate": float(st["best_success"]), "score": float(st["best_score"])}
         curve = [tuple(r) for r in st["curve"].tolist()]  # type: ignore[misc]
     try:
         import tensorboard  # noqa: F401
@@ -154,7 +154,10 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
         net = policy_from_sb3(model)
         res = quick_eval(cfg, TorchPolicy(net), tc.eval_episodes)
         curve.append((agent_steps, res["success_rate"], res["any_hit_rate"]))
-        if res["success_rate"] > best["success_rate"]:
+        # Best = highest success, then fewest episodes with a hit (a drone lost is worse than slow).
+        score = res["success_rate"] - 0.5 * res["any_hit_rate"]
+        if score > best.get("score", -1.0):
+            best["score"] = score
             best.update(res, agent_steps=agent_steps)
             card = make_card(cfg, steps=agent_steps, wall_time_s=time.perf_counter() - t0, seed=tc.seed,
                              evaluation={"quick_eval": res, "episodes": tc.eval_episodes,
@@ -164,6 +167,7 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
         torch.save({"policy": model.policy.state_dict(), "optimizer": model.policy.optimizer.state_dict(),
                     "num_timesteps": torch.tensor(done_before + model.num_timesteps),
                     "best_success": torch.tensor(best["success_rate"]),
+                    "best_score": torch.tensor(best.get("score", -1.0)),
                     "curve": torch.tensor(curve, dtype=torch.float64)}, state_path)
         with open(out.with_suffix(".curve.csv"), "w", newline="") as f:
             wr = csv.writer(f)
