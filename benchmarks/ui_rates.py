@@ -1,0 +1,236 @@
+"""The supervisor's rates, measured from the browser: scene updates while playing, history-jump latency.
+
+    .venv/bin/python benchmarks/ui_rates.py [--seconds 6] [--speed 30] [--jumps 12] [--viewport 1280x800]
+    .venv/bin/python benchmarks/ui_rates.py --checkpoint checkpoints/reach2d-obstacles.pt --screenshot docs/ui.png
+
+Set-up: ``reach2d-obstacles`` with 2 drones, 20 obstacles and 16 targets (scenario overrides), the
+real server (``webui.app.App``) in this process, Debian's chromium driven by Playwright (software
+WebGL, as in CI).  Measured in the page, on the frames the browser actually renders
+(``requestAnimationFrame``), through ``window.__viserMutable``:
+
+(a) scene update rate while playing: rendered frames in which a drone node's position changed,
+    per second, over ``--seconds`` (with the render frame rate, the server's cycles/s and redraws/s
+    beside it); the goal is >= 20 Hz;
+(b) history-jump latency: from the click on *Back* / *Newest* (or the keystroke typing a frame
+    number into the timeline's box) to the first rendered frame where a drone node stands at the
+    restored state's position; the goal is < 100 ms.
+
+With ``--screenshot PATH`` it then writes a screenshot of the UI (the figure in docs/ui.png).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from hybridnav.session import Session  # noqa: E402
+from webui.app import App  # noqa: E402
+from webui.scene import DRONE_Z, to_scene  # noqa: E402
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync", "--no-first-run"]
+DRONES = ["/drones/d0", "/drones/d1"]
+
+#: counts rendered frames, and frames where a drone node moved, for T seconds
+SAMPLE_JS = """([names, T]) => new Promise((resolve) => {
+  const m = window.__viserMutable;
+  const key = () => names.map((n) => m.nodeRefFromName[n].position.toArray().join(',')).join(';');
+  let last = key(), frames = 0, changes = 0;
+  const stamps = [];
+  const t0 = performance.now();
+  function tick(now) {
+    frames++;
+    const k = key();
+    if (k !== last) { changes++; stamps.push(now); last = k; }
+    if (now - t0 < T * 1000) requestAnimationFrame(tick);
+    else resolve({frames, changes, seconds: (now - t0) / 1000, stamps});
+  }
+  requestAnimationFrame(tick);
+})"""
+
+#: arms a watcher: time of the next click or keystroke in the page (the value typed into the
+#: timeline's box applies as it is typed), then of the first rendered frame with the node at `want`
+ARM_JS = """([name, want]) => {
+  const m = window.__viserMutable;
+  const w = {t0: null, t1: null, t2: null};
+  window.__jump = w;
+  const mark = (e) => { if (w.t0 === null) w.t0 = performance.now(); };
+  const kinds = ['click', 'input', 'keydown'];
+  for (const k of kinds) document.addEventListener(k, mark, {capture: true});
+  w.cleanup = () => { for (const k of kinds) document.removeEventListener(k, mark, true); };
+  function tick(now) {
+    const p = m.nodeRefFromName[name].position;
+    const ok = Math.abs(p.x - want[0]) < 1e-4 && Math.abs(p.y - want[1]) < 1e-4 && Math.abs(p.z - want[2]) < 1e-4;
+    // Seen in this frame's callback: the frame drawn next shows it; its end is the next callback.
+    if (w.t0 !== null && ok) { w.t1 = now; w.cleanup(); requestAnimationFrame((t) => { w.t2 = t; }); return; }
+    if (w.t0 !== null && now - w.t0 > 5000) { w.t1 = -1; w.cleanup(); return; }
+    requestAnimationFrame(tick);
+  }
+  requestAnimationFrame(tick);
+}"""
+
+
+def wait_for(pred, timeout: float, what: str):  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while not (got := pred()):
+        if time.monotonic() > deadline:
+            raise SystemExit(f"timed out waiting for {what}")
+        time.sleep(0.02)
+    return got
+
+
+def field_input(page, label: str):  # type: ignore[no-untyped-def]
+    lab = page.get_by_text(label, exact=True).first
+    return lab.locator("xpath=ancestor::div[contains(@class, 'Flex-root')][1]").locator("input").last
+
+
+def measure_jump(page, session: Session, action, target_index: int):  # type: ignore[no-untyped-def]
+    """(ms to the frame that draws the restored state, ms until that frame is painted) from the
+    user's action; None when no drone moves between the two frames."""
+    frames = session.frames()
+    cur, nxt = frames[session.cursor], frames[target_index]
+    moved = [i for i in range(len(cur.pos)) if not np.array_equal(cur.pos[i], nxt.pos[i]) and nxt.alive[i]]
+    if not moved:
+        return None
+    i = moved[0]
+    want = [float(v) for v in to_scene(session.config, nxt.pos[i], DRONE_Z)]
+    page.evaluate(ARM_JS, [DRONES[i], want])
+    action()
+    wait_for(lambda: page.evaluate("window.__jump.t1 !== null && (window.__jump.t1 < 0 || window.__jump.t2 !== null)"),
+             10, "the jump to render")
+    wait_for(lambda: session.cursor == target_index, 5, "the session to reach the frame")
+    r = page.evaluate("[window.__jump.t0, window.__jump.t1, window.__jump.t2]")
+    if r[1] < 0:
+        raise SystemExit("a history jump did not render within 5 s")
+    return float(r[1] - r[0]), float(r[2] - r[0])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=6.0, help="length of the update-rate window")
+    ap.add_argument("--speed", type=float, default=30.0, help="cycles per second while playing")
+    ap.add_argument("--jumps", type=int, default=12, help="history jumps timed, of each kind")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--screenshot", default=None, help="write a screenshot of the UI here afterwards")
+    ap.add_argument("--viewport", default="1280x800", help="browser window size, WIDTHxHEIGHT")
+    ap.add_argument("--checkpoint", default=None, help="policy weights for the learned slot (default policy if none)")
+    args = ap.parse_args()
+
+    from playwright.sync_api import sync_playwright
+
+    session = Session("reach2d-obstacles", args.seed, speed=args.speed, checkpoint=args.checkpoint,
+                      overrides={"n_obstacles": 20, "n_targets": 16})
+    cfg = session.config
+    app = App(session, port=0, state_dir=Path("states"))
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"machine: {os.cpu_count()} CPUs, load average {load:.1f} at start; chromium {CHROMIUM} (software WebGL)")
+    print(f"scenario {cfg.name} overrides: {cfg.n_drones} drones, {cfg.n_obstacles} obstacles, "
+          f"{cfg.n_targets} targets; controller {session.controller_kind} ({type(session.policy).__name__}); "
+          f"server {app.url}")
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            vw, vh = (int(v) for v in args.viewport.lower().split("x"))
+            page = browser.new_page(viewport={"width": vw, "height": vh})
+            t0 = time.perf_counter()
+            page.goto(app.url)
+            page.wait_for_function("!document.body.innerText.includes('Connecting...')", timeout=60_000)
+            page.wait_for_function("window.__viserMutable && window.__viserMutable.nodeRefFromName['/drones/d1']",
+                                   timeout=60_000)
+            # Let the first frames (shader compilation in software WebGL) pass before timing.
+            idle = page.evaluate(SAMPLE_JS, [DRONES, 1.0])
+            while idle["frames"] < 20:
+                idle = page.evaluate(SAMPLE_JS, [DRONES, 1.0])
+            print(f"page ready in {time.perf_counter() - t0:.1f} s; idle render rate {idle['frames']:.0f} fps")
+
+            # (a) update rate while playing.
+            c0, r0 = session.cycle, app.redraws
+            session.play()
+            time.sleep(0.3)
+            c1, r1, w0 = session.cycle, app.redraws, time.perf_counter()
+            res = page.evaluate(SAMPLE_JS, [DRONES, args.seconds])
+            c2, r2, w1 = session.cycle, app.redraws, time.perf_counter()
+            session.pause()
+            gaps = np.diff(res["stamps"]) if len(res["stamps"]) > 1 else np.array([np.nan])
+            print(f"(a) playing at {args.speed:g} cycles/s for {res['seconds']:.1f} s:")
+            print(f"    scene updates rendered  {res['changes'] / res['seconds']:6.1f} Hz   (goal >= 20 Hz)")
+            print(f"    render frame rate       {res['frames'] / res['seconds']:6.1f} fps")
+            print(f"    server cycles           {(c2 - c1) / (w1 - w0):6.1f} /s,  "
+                  f"redraws {(r2 - r1) / (w1 - w0):.1f} /s")
+            print(f"    gap between updates     median {np.median(gaps):.0f} ms, p95 {np.percentile(gaps, 95):.0f} ms,"
+                  f" max {np.max(gaps):.0f} ms")
+            del c0, r0
+
+            # (b) history jumps: Back, then the timeline's number box.
+            wait_for(lambda: not session.playing, 5, "pause")
+            time.sleep(0.3)
+            back_ms = []
+            for _ in range(args.jumps):
+                target = session.cursor - 1
+                ms = measure_jump(page, session, lambda: page.get_by_role("button", name="Back", exact=True).click(),
+                                  target)
+                if ms is not None:
+                    back_ms.append(ms)
+                time.sleep(0.1)
+            # Far jumps: "Newest" (a click), then a one-digit frame typed into the timeline's box
+            # (the selected text replaced by one keystroke: one jump, applied as typed).
+            box = field_input(page, "Timeline")
+            newest_ms, jump_ms = [], []
+            for k in range(args.jumps):
+                ms = measure_jump(page, session,
+                                  lambda: page.get_by_role("button", name="Newest", exact=True).click(),
+                                  session.history_len - 1)
+                if ms is not None:
+                    newest_ms.append(ms)
+                time.sleep(0.1)
+                box.click()
+                box.press("Control+A")
+                digit = k % 10
+                ms = measure_jump(page, session, lambda d=digit: box.type(str(d)), digit)
+                if ms is not None:
+                    jump_ms.append(ms)
+                time.sleep(0.1)
+            for name, xs in (("Back button", back_ms), ("Newest button", newest_ms), ("timeline typed", jump_ms)):
+                if xs:
+                    seen, painted = [x[0] for x in xs], [x[1] for x in xs]
+                    print(f"(b) {name:14s} drawn in frame after median {statistics.median(seen):4.0f} ms "
+                          f"(max {max(seen):4.0f}); frame painted median {statistics.median(painted):4.0f} ms "
+                          f"(max {max(painted):4.0f}); {len(xs)} jumps   (goal < 100 ms)")
+            print(f"load average {os.getloadavg()[0]:.1f} at the end" if hasattr(os, "getloadavg") else "")
+            if args.screenshot:
+                take_screenshot(page, session, Path(args.screenshot))
+            browser.close()
+    finally:
+        app.close()
+        session.close()
+
+
+def take_screenshot(page, session: Session, path: Path) -> None:  # type: ignore[no-untyped-def]
+    """The UI mid-mission, paused: trails, lines to targets, and the Explain tab with LIME maps."""
+    session.reset(None, 0)          # same scenario and overrides, seed 0
+    session.step(45)
+    page.set_viewport_size({"width": 1400, "height": 1000})
+    for close in page.locator("button.mantine-Notification-closeButton, .mantine-Notification-root button").all():
+        close.click()               # the "software WebGL" notice
+    page.get_by_role("tab", name="Explain").click()
+    page.get_by_role("button", name="LIME", exact=True).click()
+    page.get_by_text("maps in").first.wait_for(timeout=120_000)
+    page.get_by_text(re.compile(r"^LIME · ")).first.scroll_into_view_if_needed()
+    time.sleep(1.5)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(path))
+    print(f"screenshot written to {path}")
+
+
+if __name__ == "__main__":
+    main()
