@@ -34,7 +34,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     cfg = load_scenario(args.scenario)
     policy = None
     if getattr(args, "checkpoint", None):
-        from hybridnav.agents import load_policy  # type: ignore[attr-defined]
+        from hybridnav.agents.learned import load_policy
 
         policy = load_policy(args.checkpoint, cfg)
     controllers = make_controllers(cfg, args.controller, policy=policy)
@@ -51,7 +51,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     tc = TrainConfig(scenario=args.scenario, out=args.out, steps=args.steps, n_worlds=args.worlds,
                      seed=args.seed, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
-                     resume=args.resume, near_border_frac=args.near_border_frac)
+                     resume=args.resume, near_border_frac=args.near_border_frac, warm_start=args.warm_start)
     card = train(tc, progress=not args.quiet)
     ev = card.get("evaluation", {}).get("quick_eval", {})
     print(json.dumps({"checkpoint": args.out, "steps": card.get("steps"), "success_rate": ev.get("success_rate"),
@@ -200,6 +200,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--near-border-frac", type=float, default=None,
                    help="share of training targets next to the border (default 0.25 for reach)")
     s.add_argument("--resume", action="store_true", help="continue from the training state beside --out")
+    s.add_argument("--warm-start", default=None,
+                   help="'greedy' (behaviour clone of the rule expert) or a checkpoint to start from")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_cmd_train)
 

@@ -66,6 +66,11 @@ class TrainConfig:
     eval_every: int = 100_000
     eval_episodes: int = 100
     resume: bool = False
+    warm_start: str | None = None
+    """'greedy': start from a behaviour clone of the hand-written greedy policy (the rule expert);
+    or a checkpoint path whose policy weights start the training; None: random initialisation"""
+    bc_steps: int = 3000
+    """gradient steps of the behaviour clone for warm_start='greedy'"""
     overrides: dict[str, Any] = field(default_factory=dict)
     """scenario field overrides for training (e.g. max_cycles)"""
 
@@ -100,6 +105,30 @@ def quick_eval(config: ScenarioConfig, policy: Any, episodes: int, seed0: int = 
             "mean_cycles": float(w.cycle.mean())}
 
 
+def load_policy_into_sb3(model: Any, net: Any) -> None:
+    """Copy a :class:`~hybridnav.agents.learned.PolicyNet` into an SB3 PPO built with
+    ``sb3_policy_kwargs()`` (features extractor, policy MLP, action head; the value head stays)."""
+    policy = model.policy
+    with torch.no_grad():
+        policy.features_extractor.cnn.load_state_dict(net.features.state_dict())
+        if getattr(policy, "pi_features_extractor", None) is not policy.features_extractor:
+            policy.pi_features_extractor.cnn.load_state_dict(net.features.state_dict())
+        policy.mlp_extractor.policy_net.load_state_dict(net.pi.state_dict())
+        policy.action_net.load_state_dict(net.action.state_dict())
+
+
+def _warm_start_net(tc: TrainConfig, cfg: ScenarioConfig) -> tuple[Any, dict[str, Any]]:
+    from hybridnav.agents.learned import behaviour_clone, load_policy
+
+    if tc.warm_start == "greedy":
+        t = time.perf_counter()
+        net, acc = behaviour_clone(cfg, steps=tc.bc_steps, batch_size=256, seed=tc.seed)
+        return net, {"warm_start": "greedy behaviour clone", "bc_steps": tc.bc_steps,
+                     "bc_held_out_accuracy": acc, "bc_seconds": time.perf_counter() - t}
+    pol = load_policy(str(tc.warm_start), cfg)
+    return pol.net, {"warm_start": str(tc.warm_start)}
+
+
 def _train_state_path(out: Path) -> Path:
     return out.with_suffix(".train.pt")
 
@@ -125,6 +154,10 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
     model = PPO("MlpPolicy", venv, learning_rate=tc.learning_rate, n_steps=tc.n_steps, batch_size=tc.batch_size,
                 n_epochs=tc.n_epochs, gamma=tc.gamma, gae_lambda=tc.gae_lambda, clip_range=tc.clip_range,
                 ent_coef=tc.ent_coef, seed=tc.seed, policy_kwargs=sb3_policy_kwargs(), verbose=0, device="cpu")
+    warm_info: dict[str, Any] = {}
+    if tc.warm_start and not tc.resume:
+        net0, warm_info = _warm_start_net(tc, cfg)
+        load_policy_into_sb3(model, net0)
     done_before = 0
     curve: list[tuple[int, float, float]] = []
     best = {"success_rate": -1.0}
@@ -162,7 +195,7 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
             card = make_card(cfg, steps=agent_steps, wall_time_s=time.perf_counter() - t0, seed=tc.seed,
                              evaluation={"quick_eval": res, "episodes": tc.eval_episodes,
                                          "seeds_from": TRAIN_EVAL_SEED0},
-                             training=dataclasses.asdict(tc) | {"scenario_trained": cfg.to_dict()})
+                             training=dataclasses.asdict(tc) | {"scenario_trained": cfg.to_dict()} | warm_info)
             save_checkpoint(out, net, card)
         torch.save({"policy": model.policy.state_dict(), "optimizer": model.policy.optimizer.state_dict(),
                     "num_timesteps": torch.tensor(done_before + model.num_timesteps),
@@ -196,6 +229,9 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
                 evaluate_and_keep(total)
             return True
 
+    if warm_info:
+        # The warm start itself is a candidate: PPO's first updates (random value head) may undo it.
+        evaluate_and_keep(0)
     remaining = tc.steps - done_before
     if remaining > 0:
         model.learn(total_timesteps=remaining, callback=Progress(), reset_num_timesteps=True)

@@ -54,3 +54,11 @@ def test_quick_eval_of_greedy_reaches_targets():
 
     res = quick_eval(load_scenario("reach2d"), GreedyPolicy(4, 2), 10)
     assert res["success_rate"] == 1.0 and res["any_hit_rate"] == 0.0
+
+
+def test_warm_start_from_greedy_clone_is_evaluated_first(tmp_path):
+    card = train(_tiny(tmp_path, steps=512, warm_start="greedy", bc_steps=200), progress=False)
+    curve = (tmp_path / "tiny.curve.csv").read_text().splitlines()[1:]
+    assert curve[0].startswith("0,")
+    assert card["training"]["warm_start"] == "greedy behaviour clone"
+    assert 0.5 < card["training"]["bc_held_out_accuracy"] <= 1.0
