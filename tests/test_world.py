@@ -5,9 +5,17 @@ import pytest
 
 from hybridnav.config import ScenarioConfig, load_scenario, scenario_names
 from hybridnav.world import (
-    ACTIVE, ESCAPED, REACHED, World, assign_targets, new_world, observe, refresh_focus, step,
+    ACTIVE,
+    ESCAPED,
+    REACHED,
+    World,
+    _kernels,
+    assign_targets,
+    new_world,
+    observe,
+    refresh_focus,
+    step,
 )
-from hybridnav.world import _kernels
 from hybridnav.world.dynamics import step_numpy
 from hybridnav.world.observe import TERM_LIMIT, observe_numpy
 
