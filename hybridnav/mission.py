@@ -47,9 +47,21 @@ def play_cycle(world: World, controllers: Sequence[Controller], b: int = 0,
     return CycleRecord(cycle=cycle, decisions=decisions, events=events)
 
 
+#: the paper's split of an episode's cycles (Tables 3-5): before the first target is found, cycles
+#: in which some drone searches locally (``local`` mode, or ``avoid`` during a local search), and
+#: the sweep after the first find.  A reach episode counts every cycle in ``total`` only.
+PHASES = ("initial_sweep", "local", "posterior_sweep", "total")
+#: decision modes that belong to a local search in the search task
+LOCAL_MODES = ("local", "avoid")
+
+
 @dataclass
 class EpisodeResult:
-    """Summary of one finished episode."""
+    """Summary of one finished episode.
+
+    ``modes`` counts decisions (one per live drone per cycle) by mode; ``phase_cycles`` counts
+    cycles per :data:`PHASES` entry; ``path_length`` is the cells flown by all drones together.
+    """
 
     seed: int | None
     cycles: int
@@ -59,6 +71,8 @@ class EpisodeResult:
     dead: int
     drones: int
     modes: Counter = field(default_factory=Counter)
+    phase_cycles: dict[str, int] = field(default_factory=lambda: dict.fromkeys(PHASES, 0))
+    path_length: int = 0
 
     def summary(self) -> str:
         total = sum(self.modes.values()) or 1
@@ -70,10 +84,25 @@ class EpisodeResult:
 def run_episode(world: World, controllers: Sequence[Controller], seed: int | None = None) -> EpisodeResult:
     """Play world 0 until it is done or reaches ``max_cycles``."""
     modes: Counter = Counter()
+    phases = dict.fromkeys(PHASES, 0)
+    path = 0
     cfg = world.config
+    search = cfg.task == "search"
     while not world.done()[0] and world.cycle[0] < cfg.max_cycles:
+        found_before = bool((world.t_state[0] == REACHED).any())
+        before = world.pos[0].copy()
         rec = play_cycle(world, controllers)
         modes.update(d.mode for d in rec.decisions.values())
+        path += int(np.abs(world.pos[0] - before).sum())
+        phases["total"] += 1
+        if search:
+            if not found_before:
+                phases["initial_sweep"] += 1
+            elif any(d.mode in LOCAL_MODES for d in rec.decisions.values()):
+                phases["local"] += 1
+            else:
+                phases["posterior_sweep"] += 1
     return EpisodeResult(seed=seed, cycles=int(world.cycle[0]), success=bool(world.success()[0]),
                          reached=int((world.t_state[0] == REACHED).sum()), targets=cfg.n_targets,
-                         dead=int((~world.alive[0]).sum()), drones=cfg.n_drones, modes=modes)
+                         dead=int((~world.alive[0]).sum()), drones=cfg.n_drones, modes=modes,
+                         phase_cycles=phases, path_length=path)

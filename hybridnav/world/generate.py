@@ -13,7 +13,7 @@ import numpy as np
 from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
 from hybridnav.world.dynamics import assign_targets, refresh_focus
-from hybridnav.world.state import ACTIVE, World, forbidden_map, pad_widths
+from hybridnav.world.state import ACTION_DELTAS, ACTIVE, World, forbidden_map, pad_widths
 
 
 def _interior_bounds(cfg: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -57,8 +57,18 @@ def _sample_free(rng: np.random.Generator, cfg: ScenarioConfig, fb: np.ndarray, 
     return np.array(out, dtype=np.int64).reshape(n, cfg.dims)
 
 
+def _can_move(cfg: ScenarioConfig, fb: np.ndarray, pad: tuple[int, ...], c: tuple[int, ...]) -> bool:
+    """Some action from free cell c crosses no forbidden cell (there is no "stay": a drone in a
+    one-cell pocket between a security zone and the margin would die at its first move)."""
+    p = np.asarray(c) + np.asarray(pad)
+    for delta in ACTION_DELTAS[: cfg.n_actions, : cfg.dims]:
+        if not any(fb[tuple(p + delta * s)] for s in range(1, cfg.move_length + 1)):
+            return True
+    return False
+
+
 def _corner_cells(cfg: ScenarioConfig, fb: np.ndarray, pad: tuple[int, ...]) -> np.ndarray:
-    """A row of drones at the bottom-left of the free area, one move apart, skipping forbidden cells."""
+    """A row of drones at the bottom-left of the free area, skipping forbidden cells and dead ends."""
     lo, hi = _interior_bounds(cfg)
     cells = []
     x = int(lo[0])
@@ -66,7 +76,7 @@ def _corner_cells(cfg: ScenarioConfig, fb: np.ndarray, pad: tuple[int, ...]) -> 
     for y in range(int(lo[1]), int(hi[1])):
         for x in range(int(lo[0]), int(hi[0])):
             c = (x, y) if z is None else (x, y, z)
-            if not fb[tuple(ci + pi for ci, pi in zip(c, pad))]:
+            if not fb[tuple(ci + pi for ci, pi in zip(c, pad))] and _can_move(cfg, fb, pad, c):
                 cells.append(c)
                 if len(cells) == cfg.n_drones:
                     return np.array(cells, dtype=np.int64)

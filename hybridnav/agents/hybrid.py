@@ -1,0 +1,415 @@
+"""The paper's hybrid state machines (Section 3.3): learned policy and expert rules, per drone.
+
+Reach (Section 3.2.1)::
+
+    learned ──stuck (no new best distance for `window` moves)──► avoid
+    avoid ──free straight path to the real target and nearer than when avoidance began──► learned
+
+Search (Section 3.2.2)::
+
+    sweep ──this drone detects a target──► local ──timeout without a new detection──► sweep
+    local ──stuck──► avoid (still the local phase) ──free path to the waypoint──► local
+
+Each controller drives one drone; the other drones keep their own state (a drone searching
+locally does not stop the others' sweep).  The policy in the ``learned`` / ``local`` slot is any
+:class:`~hybridnav.agents.base.Policy`; it is steered by changing the point its observation measures
+distance to (a fictitious target during avoidance, a local-search waypoint), exactly as the paper
+changes "the agent target".  A shield rule keeps every action out of forbidden cells: when the
+policy's own choice would enter one, its best safe action is taken and the decision is counted as
+rule-based (``avoid``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from hybridnav.agents.base import Decision, Policy, drone_observation
+from hybridnav.agents.rules import (
+    Avoider,
+    StuckDetector,
+    SweepRule,
+    as_choice,
+    as_int,
+    as_list,
+    as_point,
+    free_actions,
+    load_fields,
+    real_distance,
+    segment_is_free,
+    spiral_offsets,
+)
+from hybridnav.errors import HybridnavError
+from hybridnav.world import World
+
+#: Default rule parameters.  On reach2d-obstacles training seeds 0-299 (greedy policy) success is
+#: 94.3% for stuck windows of 2, 4 and 8 moves and 94.3-94.7% for angles of 30-60 degrees: the rules
+#: are not sensitive to them.  Letting the policy fly to the fictitious target instead of the
+#: rules' move (``steer="policy"``) gave 89.7%.  On search2d-groups-1 seeds 0-59 a local timeout of
+#: 100 / 200 / 400 cycles gave 1135 / 862 / 805 cycles per episode.
+STUCK_WINDOW = 4
+AVOID_ANGLE_DEG = 45.0
+GIVE_UP_COOLDOWN = 10
+LOCAL_TIMEOUT = 400
+
+
+def _tuple(v: np.ndarray) -> tuple[float, ...]:
+    return tuple(float(x) for x in v)
+
+
+def shielded_action(world: World, b: int, drone: int, policy: Policy, focus: np.ndarray | None
+                    ) -> tuple[int, bool, float]:
+    """The policy's action toward ``focus`` (None: the drone's own focus), kept out of forbidden cells.
+
+    Returns ``(action, shielded, probability)``; ``shielded`` when the policy's argmax crossed a
+    forbidden cell and its best free action was taken instead.
+    """
+    obs = drone_observation(world, drone, b, focus=focus)
+    p = np.asarray(policy.probs(obs[None])[0], dtype=np.float64)
+    a = int(np.argmax(p))
+    free = free_actions(world, b, world.pos[b, drone])
+    if free[a] or not free.any():
+        return a, False, float(p[a])
+    safe = np.where(free, p, -1.0)
+    a2 = int(np.argmax(safe))
+    return a2, True, float(p[a2])
+
+
+def _check_state(state: Any, kind: str) -> dict[str, Any]:
+    if not isinstance(state, dict) or state.get("kind") != kind:
+        got = state.get("kind") if isinstance(state, dict) else type(state).__name__
+        raise HybridnavError(f"controller state is for {got!r}, expected a {kind!r} controller's state")
+    return state
+
+
+class HybridReachController:
+    """Reach: the learned policy, and the avoidance rules when the drone is stuck (Table 2, last row).
+
+    Parameters: ``stuck_window`` moves without a new best distance mean stuck; ``angle_deg`` is
+    the fictitious target's angle round the obstacle; after avoidance gives up (it went round too
+    long, or both sides were blocked) the stuck detector rests ``cooldown`` cycles; ``steer`` is
+    who flies to the fictitious target: ``"rules"`` (the free move nearest to it) or ``"policy"``
+    (the policy, its observation measuring distance to the fictitious target).
+    """
+
+    kind = "hybrid-reach"
+
+    def __init__(self, policy: Policy, stuck_window: int = STUCK_WINDOW, angle_deg: float = AVOID_ANGLE_DEG,
+                 cooldown: int = GIVE_UP_COOLDOWN, steer: str = "rules") -> None:
+        if steer not in ("rules", "policy"):
+            raise HybridnavError(f"steer must be 'rules' or 'policy', got {steer!r}")
+        self.policy = policy
+        self.stuck_window = stuck_window
+        self.angle = math.radians(angle_deg)
+        self.cooldown_cycles = cooldown
+        self.steer = steer
+        self.reset()
+
+    def reset(self) -> None:
+        self.stuck = StuckDetector(window=self.stuck_window)
+        self.avoider = Avoider(angle=self.angle)
+        self.cooldown = 0
+        #: the real target avoidance was started for (a new one ends avoidance)
+        self.goal_key: list[float] | None = None
+
+    def decide(self, world: World, drone: int, b: int = 0) -> Decision:
+        cfg = world.config
+        pos = world.pos[b, drone]
+        if not world.focus_valid[b, drone]:
+            a, shielded, p = shielded_action(world, b, drone, self.policy, None)
+            return Decision(a, "avoid" if shielded else "learned", None, "no target: policy")
+        goal = world.focus[b, drone]
+        key = [float(v) for v in goal]
+        d = real_distance(cfg, pos, goal)
+        if self.avoider.active and key != self.goal_key:
+            # The real target changed (reached, reassigned, moved by a human): start afresh.
+            self.avoider.stop()
+            self.stuck.clear()
+        if self.avoider.active:
+            if self.avoider.exhausted():
+                self.avoider.stop()
+                self.cooldown = self.cooldown_cycles
+            elif d < self.avoider.entry_dist and segment_is_free(world, b, pos, goal):
+                self.avoider.stop()
+                self.stuck.clear()
+            else:
+                return self._avoid(world, drone, b, pos, goal)
+        elif self.cooldown > 0:
+            self.cooldown -= 1
+        elif self.stuck.update(key, d):
+            self.stuck.clear()
+            self.avoider.start(world, b, pos, goal, d)
+            self.goal_key = key
+            return self._avoid(world, drone, b, pos, goal)
+        a, shielded, p = shielded_action(world, b, drone, self.policy, None)
+        if shielded:
+            return Decision(a, "avoid", _tuple(goal), "shield: the policy's move enters a forbidden cell")
+        return Decision(a, "learned", _tuple(goal), f"policy p={p:.2f}")
+
+    def _avoid(self, world: World, drone: int, b: int, pos: np.ndarray, goal: np.ndarray) -> Decision:
+        a, fict, why = self.avoider.step(world, b, pos, goal)
+        if self.steer == "policy":
+            a, _, _ = shielded_action(world, b, drone, self.policy, fict)
+        return Decision(a, "avoid", _tuple(fict), f"stuck: {why}")
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "stuck": self.stuck.to_dict(), "avoider": self.avoider.to_dict(),
+                "cooldown": self.cooldown, "goal_key": self.goal_key}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        f = load_fields(self.kind, _check_state(state, self.kind), {
+            "kind": as_choice(self.kind), "stuck": lambda v, w: StuckDetector.from_dict(v),
+            "avoider": lambda v, w: Avoider.from_dict(v), "cooldown": as_int(0), "goal_key": as_point()})
+        self.stuck, self.avoider, self.cooldown, self.goal_key = f["stuck"], f["avoider"], f["cooldown"], f["goal_key"]
+
+
+class SweepController:
+    """The exhaustive search alone (the ``sweep only`` baseline rows of Tables 3-5)."""
+
+    kind = "sweep"
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.sweep = SweepRule()
+
+    def decide(self, world: World, drone: int, b: int = 0) -> Decision:
+        a, why = self.sweep.decide(world, drone, b)
+        return Decision(a, "sweep", _tuple(self.sweep.goal(world.config, world.pos[b, drone])), why)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "sweep": self.sweep.to_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        f = load_fields(self.kind, _check_state(state, self.kind), {
+            "kind": as_choice(self.kind), "sweep": lambda v, w: SweepRule.from_dict(v)})
+        self.sweep = f["sweep"]
+
+
+class HybridSearchController:
+    """Search: sweep -> local (policy) on this drone's detection -> sweep after a timeout.
+
+    The local search uses the scenario's pattern, as the paper's local policy learned it: the
+    targets come in groups, each inside a square of ``group_frac`` of the world, so the rest of a
+    group lies in the box of points within one zone side of every target this drone found in it
+    (the *local zone*).  ``local_steer`` picks how the policy is steered there:
+
+    * ``"spiral"`` (default): square rings of waypoints round the local zone's mean,
+      ``2 * detect_radius + 1`` apart, skipping waypoints whose detection window is outside the
+      box or already seen by this drone's own sweep; the policy's observation measures distance to
+      the current waypoint.  A non-learned policy can follow it.
+    * ``"reference"``: the observation measures distance to the local zone's mean itself, as the
+      paper's local policy was trained.
+
+    Local search ends (back to the sweep, where it was left) after ``local_timeout`` cycles without
+    a new detection, when the waypoints are used up, or when the zone holds as many targets as a
+    group can (``ceil(n_targets / n_groups)``).  A detection outside the box starts a new zone.
+
+    Local search only reorders what the sweep would see anyway, and the episode lasts until the
+    last target is found: it pays when that last target is likely in the zone just found.  So it
+    is only started when groups hold ``min_group_size`` targets on average (``n_targets /
+    n_groups``; 4 targets: 1 or 2 groups).  Measured on training seeds 0-59 (greedy policy),
+    ``search2d-groups-3`` (groups of 2, 1, 1) takes 1188 cycles with the sweep alone and 1285-1378
+    with local searches (timeouts 100-400, 1-4 rings); ``search2d-groups-2`` 1189 and 1043.
+    With fleeing targets the box drifts toward y = 0 at the flee speed.  Avoidance during local
+    search is the reach task's (``avoid``).
+    """
+
+    kind = "hybrid-search"
+
+    def __init__(self, policy: Policy, local_timeout: int = LOCAL_TIMEOUT, local_steer: str = "spiral",
+                 rings: int | None = None, stuck_window: int = STUCK_WINDOW,
+                 angle_deg: float = AVOID_ANGLE_DEG, min_group_size: float = 2.0) -> None:
+        if local_steer not in ("spiral", "reference"):
+            raise HybridnavError(f"local_steer must be 'spiral' or 'reference', got {local_steer!r}")
+        self.policy = policy
+        self.min_group_size = min_group_size
+        self.local_timeout = local_timeout
+        self.local_steer = local_steer
+        self.rings = rings
+        self.stuck_window = stuck_window
+        self.angle = math.radians(angle_deg)
+        self.reset()
+
+    def reset(self) -> None:
+        self.sweep = SweepRule()
+        self.mode = "sweep"
+        self.found = 0
+        self.found_sum: list[float] | None = None
+        #: targets found in the current local zone, as (x, y[, z]) points
+        self.zone: list[list[float]] = []
+        self.timer = 0
+        self.wp = 0
+        self.t_detect = 0
+        self.stuck = StuckDetector(window=self.stuck_window)
+        self.avoider = Avoider(angle=self.angle)
+
+    # -- the local zone ----------------------------------------------------------------------
+    def _side(self, world: World) -> np.ndarray:
+        cfg = world.config
+        return np.maximum(1, np.round(np.array([cfg.width, cfg.height]) * cfg.group_frac))
+
+    def _drift(self, world: World, b: int) -> float:
+        cfg = world.config
+        if cfg.target_motion != "flee":
+            return 0.0
+        return (int(world.cycle[b]) - self.t_detect) / cfg.flee_period
+
+    def _box(self, world: World, b: int) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) inclusive x, y bounds of where the rest of the group can be."""
+        cfg = world.config
+        pts = np.asarray(self.zone, dtype=np.float64)[:, :2]
+        side = self._side(world)
+        lo = pts.max(axis=0) - side + 1
+        hi = pts.min(axis=0) + side - 1
+        lo[1] -= self._drift(world, b)
+        hi[1] -= self._drift(world, b)
+        lo = np.maximum(lo, [cfg.margin, cfg.margin])
+        hi = np.minimum(hi, [cfg.width - cfg.margin - 1, cfg.height - cfg.margin - 1])
+        return np.floor(lo), np.ceil(hi)
+
+    def _group_size(self, world: World) -> int:
+        cfg = world.config
+        return -(-cfg.n_targets // cfg.n_groups)
+
+    def _spiral(self, world: World) -> list[tuple[int, int]]:
+        cfg = world.config
+        step = 2 * cfg.detect_radius + 1
+        rings = self.rings if self.rings is not None else max(1, math.ceil(float(self._side(world).max()) / step))
+        return spiral_offsets(step, rings)
+
+    def _waypoint(self, world: World, b: int, pos: np.ndarray) -> np.ndarray | None:
+        """The current local-search waypoint (D,); None when the rings are used up."""
+        cfg = world.config
+        offs = self._spiral(world)
+        # Centred on the zone's first find, so that later finds only prune the rings (the box shrinks)
+        # and no ring is walked twice.
+        c = np.asarray(self.zone[0], dtype=np.float64).copy()
+        c[1] -= self._drift(world, b)
+        lo, hi = self._box(world, b)
+        L = cfg.move_length
+        r = cfg.detect_radius
+        h = cfg.obs_size // 2
+        moving = cfg.target_motion == "flee"
+        while self.wp < len(offs):
+            w = np.array(pos, dtype=np.int64).copy()
+            w[0] = int(round(c[0] + offs[self.wp][0]))
+            w[1] = int(round(c[1] + offs[self.wp][1]))
+            w[0] = min(max(w[0], cfg.margin), cfg.width - cfg.margin - 1)
+            w[1] = min(max(w[1], cfg.margin), cfg.height - cfg.margin - 1)
+            # On the drone's lattice: moves of L cells keep each coordinate mod L.
+            w[:2] = pos[:2] + np.round((w[:2] - pos[:2]) / L).astype(np.int64) * L
+            rel = np.abs(w[:2] - pos[:2])
+            wlo = np.maximum(w[:2] - r, lo)
+            whi = np.minimum(w[:2] + r, hi)
+            useless = bool((wlo > whi).any()) or (not moving and self.sweep.swept(cfg, wlo, whi))
+            arrived = bool((rel < L).all())
+            seen_forbidden = bool((rel < h).all()) and world.is_forbidden(b, w)
+            if arrived or useless or seen_forbidden:
+                self.wp += 1
+                self.stuck.clear()
+                continue
+            return w
+        return None
+
+    def _new_finds(self, world: World, b: int, drone: int) -> list[list[float]]:
+        """Targets this drone found since its last decision (a simultaneous pair: both at their mean)."""
+        cnt = int(world.zone_count[b, drone])
+        total = world.zone_sum[b, drone]
+        k = cnt - self.found
+        if k <= 0:
+            return []
+        if self.found_sum is not None and len(self.found_sum) != total.size:
+            raise HybridnavError(f"controller memory {self.kind}.found_sum has {len(self.found_sum)} coordinates; "
+                                 f"this world has {total.size}")
+        prev = np.zeros_like(total) if self.found_sum is None else np.asarray(self.found_sum)
+        mean = (total - prev) / k
+        self.found, self.found_sum = cnt, [float(v) for v in total]
+        return [[float(v) for v in mean] for _ in range(k)]
+
+    def decide(self, world: World, drone: int, b: int = 0) -> Decision:
+        cfg = world.config
+        pos = world.pos[b, drone]
+        finds = self._new_finds(world, b, drone)
+        if finds and cfg.n_targets / cfg.n_groups >= self.min_group_size:
+            inside = False
+            if self.mode == "local" and self.zone:
+                lo, hi = self._box(world, b)
+                inside = all(bool((np.asarray(f[:2]) >= lo - 1).all() and (np.asarray(f[:2]) <= hi + 1).all())
+                             for f in finds)
+            if self.mode == "sweep":
+                self.sweep.resume()
+            if not inside:
+                # A target of another group (or the first one): a new local zone round it.
+                self.zone = []
+                self.t_detect = int(world.cycle[b])
+            if not inside:
+                self.wp = 0
+            self.zone += finds
+            self.mode = "local"
+            self.timer = 0
+            self.stuck.clear()
+            self.avoider.stop()
+        if self.mode == "local":
+            self.timer += 1
+            w: np.ndarray | None
+            if len(self.zone) >= self._group_size(world):
+                w = None
+            elif self.local_steer == "spiral":
+                w = self._waypoint(world, b, pos)
+            else:
+                w = np.asarray(self.zone, dtype=np.float64).mean(axis=0)
+                w[1] -= self._drift(world, b)
+            if self.timer > self.local_timeout or w is None:
+                self.mode = "sweep"
+                self.avoider.stop()
+                self.sweep.resume()
+            else:
+                return self._local(world, drone, b, pos, w)
+        a, why = self.sweep.decide(world, drone, b)
+        return Decision(a, "sweep", _tuple(self.sweep.goal(cfg, pos)), why)
+
+    def _local(self, world: World, drone: int, b: int, pos: np.ndarray, w: np.ndarray) -> Decision:
+        cfg = world.config
+        key = [float(v) for v in w]
+        d = real_distance(cfg, pos, w)
+        if self.avoider.active:
+            if self.avoider.exhausted() or key != self.stuck.key:
+                self.avoider.stop()
+                self.stuck.clear()
+            elif d < self.avoider.entry_dist and segment_is_free(world, b, pos, w):
+                self.avoider.stop()
+                self.stuck.clear()
+            else:
+                a, fict, why = self.avoider.step(world, b, pos, w)
+                return Decision(a, "avoid", _tuple(fict), f"local search, stuck: {why}")
+        if self.stuck.update(key, d):
+            self.avoider.start(world, b, pos, w, d)
+            self.stuck.key = key
+            a, fict, why = self.avoider.step(world, b, pos, w)
+            return Decision(a, "avoid", _tuple(fict), f"local search, stuck: {why}")
+        a, shielded, p = shielded_action(world, b, drone, self.policy, np.asarray(w, dtype=np.float64))
+        if shielded:
+            return Decision(a, "avoid", _tuple(w), "local search, shield: the policy's move enters a forbidden cell")
+        return Decision(a, "local", _tuple(w), f"local search: {len(self.zone)} found in the zone, waypoint {self.wp}")
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "sweep": self.sweep.to_dict(), "mode": self.mode, "found": self.found,
+                "found_sum": self.found_sum, "zone": self.zone, "timer": self.timer, "wp": self.wp,
+                "t_detect": self.t_detect, "stuck": self.stuck.to_dict(), "avoider": self.avoider.to_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        f = load_fields(self.kind, _check_state(state, self.kind), {
+            "kind": as_choice(self.kind), "sweep": lambda v, w: SweepRule.from_dict(v),
+            "mode": as_choice("sweep", "local"), "found": as_int(0), "found_sum": as_point(),
+            "zone": as_list(as_point(optional=False), max_len=10_000), "timer": as_int(0), "wp": as_int(0),
+            "t_detect": as_int(0), "stuck": lambda v, w: StuckDetector.from_dict(v),
+            "avoider": lambda v, w: Avoider.from_dict(v)})
+        if f["mode"] == "local" and not f["zone"]:
+            raise HybridnavError(f"controller memory {self.kind}: a local search needs the targets of its zone")
+        self.sweep, self.mode, self.found, self.found_sum = f["sweep"], f["mode"], f["found"], f["found_sum"]
+        self.zone, self.timer, self.wp, self.t_detect = f["zone"], f["timer"], f["wp"], f["t_detect"]
+        self.stuck, self.avoider = f["stuck"], f["avoider"]

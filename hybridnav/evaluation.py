@@ -1,0 +1,678 @@
+"""Evaluation: episodes -> the paper's metrics -> JSON, Markdown tables, plots; and ``docs/results.md``.
+
+Seeds
+-----
+Training and evaluation never share an episode.  Training draws world seeds below
+:data:`EVAL_SEED_BASE` (``0 <= seed < 1_000_000``); evaluation episode ``i`` of ``--seed N`` plays
+world seed ``EVAL_SEED_BASE + N + i``.  So ``hybridnav eval X --seed 0 --episodes 200`` plays world
+seeds 1_000_000 .. 1_000_199, and one of them replays alone with ``hybridnav run X --seed 1000017``.
+Every controller of a scenario evaluated with the same ``--seed`` plays the same episodes, so two
+rows (hybrid and sweep, hybrid and oracle) compare episode for episode.
+
+Metrics (rates are fractions in [0, 1])
+---------------------------------------
+``success_rate`` all targets reached (found); ``any_hit_rate`` at least one drone hit a forbidden
+cell; ``all_hit_rate`` every drone did; ``mean_cycles`` cycles per episode (an unfinished episode
+counts its ``max_cycles``); ``mode_fractions`` the share of decisions (one per live drone per cycle)
+by mode — the paper's "% of cycles using DL or RB"; ``phase_cycles`` the mean cycles per episode
+before the first find (``initial_sweep``), with a drone searching locally (``local``), after
+(``posterior_sweep``) and in all (``total``); ``wall_seconds``.  The full report adds the mean path
+length (cells flown by all drones) beside the oracle's on the same episodes.
+
+Episodes run in worker processes (``spawn``: no state is inherited), each episode independent and
+seeded, so the figures do not depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+import subprocess
+import sys
+import time
+from collections import Counter
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hybridnav.agents.base import RULE_MODES, Policy
+from hybridnav.config import ScenarioConfig, load_scenario, scenario_names
+from hybridnav.errors import HybridnavError
+
+#: first world seed of evaluation episodes; training seeds are below it
+EVAL_SEED_BASE = 1_000_000
+#: keys of one scenario's entry in ``hybridnav eval --json``
+PUBLIC_KEYS = ("episodes", "success_rate", "any_hit_rate", "all_hit_rate", "mean_cycles", "mode_fractions",
+               "phase_cycles", "wall_seconds")
+PHASE_KEYS = ("initial_sweep", "local", "posterior_sweep", "total")
+#: modes counted as the learned part ("DL" in Table 2); the rest are rules ("RB") or the oracle
+LEARNED_MODES = ("learned", "local")
+REPO_ROOT = Path(__file__).resolve().parent.parent
+RESULTS_PATH = REPO_ROOT / "docs" / "results.md"
+REPORTS_DIR = Path("reports")
+
+
+def episode_seeds(seed: int, episodes: int) -> list[int]:
+    """World seeds of an evaluation: ``EVAL_SEED_BASE + seed + i`` for i < episodes."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise HybridnavError(f"--seed must be an integer >= 0, got {seed!r}")
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise HybridnavError(f"--episodes must be an integer >= 1, got {episodes!r}")
+    return [EVAL_SEED_BASE + seed + i for i in range(episodes)]
+
+
+# ----- the policy in the learned slot ------------------------------------------------------------
+@dataclass(frozen=True)
+class PolicySource:
+    """Where the learned slot's policy comes from: the default, a checkpoint file, or an object.
+
+    Workers rebuild it from this (a checkpoint is loaded once per worker; an object is pickled).
+    """
+
+    checkpoint: str | None = None
+    policy: Any = None
+
+    @property
+    def label(self) -> str:
+        if self.checkpoint:
+            return f"checkpoint {self.checkpoint}"
+        if self.policy is not None:
+            return f"policy {type(self.policy).__name__}"
+        return "default policy (greedy ascent on the observation: no trained checkpoint)"
+
+    def build(self, config: ScenarioConfig) -> Policy:
+        if self.policy is not None:
+            return self.policy
+        if self.checkpoint:
+            return load_checkpoint_policy(self.checkpoint, config)
+        from hybridnav.agents import default_policy
+
+        return default_policy(config)
+
+
+def load_checkpoint_policy(path: str, config: ScenarioConfig) -> Policy:
+    """``hybridnav.agents.learned.load_policy(path, config)``, with a clear error when it is missing."""
+    try:
+        from hybridnav.agents import learned
+    except ImportError as e:
+        raise HybridnavError(f"--checkpoint needs hybridnav.agents.learned (the trained-policy module), "
+                             f"which cannot be imported here: {e}") from None
+    if not hasattr(learned, "load_policy"):
+        raise HybridnavError("--checkpoint needs hybridnav.agents.learned.load_policy, which does not exist yet")
+    if not Path(path).is_file():
+        raise HybridnavError(f"checkpoint {path!r} does not exist")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+    return learned.load_policy(path, config)
+
+
+# ----- playing episodes --------------------------------------------------------------------------
+def play_episode(config: ScenarioConfig, controller: str, seed: int, policy: Policy | None = None) -> dict[str, Any]:
+    """One episode of world seed ``seed``: a plain-JSON record of what happened."""
+    from hybridnav.agents import make_controllers
+    from hybridnav.mission import run_episode
+    from hybridnav.world import new_world
+
+    controllers = make_controllers(config, controller, policy=policy)
+    world = new_world(config, seed)
+    r = run_episode(world, controllers, seed=seed)
+    return {"seed": seed, "success": r.success, "cycles": r.cycles, "reached": r.reached, "targets": r.targets,
+            "dead": r.dead, "drones": r.drones, "modes": dict(r.modes), "phases": dict(r.phase_cycles),
+            "path_length": r.path_length}
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(config: ScenarioConfig, controller: str, source: PolicySource) -> None:
+    _WORKER["config"] = config
+    _WORKER["controller"] = controller
+    _WORKER["policy"] = source.build(config) if controller in ("hybrid", "learned") else None
+    if "torch" in sys.modules:
+        # One thread per worker: the workers already fill the cores (importing torch costs seconds,
+        # so only a policy that brought it along pays for it).
+        sys.modules["torch"].set_num_threads(1)
+
+
+def _worker_episode(seed: int) -> dict[str, Any]:
+    return play_episode(_WORKER["config"], _WORKER["controller"], seed, _WORKER["policy"])
+
+
+def run_episodes(config: ScenarioConfig, controller: str, seeds: Sequence[int], source: PolicySource | None = None,
+                 workers: int = 2, progress: bool = True) -> list[dict[str, Any]]:
+    """Play every seed (in ``workers`` processes; 1: in this one), records in seed order.
+
+    A tqdm bar on stderr counts finished episodes.
+    """
+    from tqdm import tqdm
+
+    from hybridnav.agents import CONTROLLER_KINDS, make_controllers
+
+    if controller not in CONTROLLER_KINDS:
+        raise HybridnavError(f"--controller must be one of {', '.join(CONTROLLER_KINDS)}, got {controller!r}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise HybridnavError(f"--workers must be an integer >= 1, got {workers!r}")
+    src = source or PolicySource()
+    # Refuse a bad combination (sweep on reach, a checkpoint that does not fit) here, not in a worker.
+    policy = src.build(config) if controller in ("hybrid", "learned") else None
+    make_controllers(config, controller, policy=policy)
+    bar = tqdm(total=len(seeds), desc=f"{config.name} [{controller}]", unit="ep", file=sys.stderr,
+               disable=not progress, leave=False)
+    records: list[dict[str, Any]] = []
+    try:
+        if workers == 1 or len(seeds) < 4:
+            for s in seeds:
+                records.append(play_episode(config, controller, s, policy))
+                bar.update(1)
+        else:
+            ctx = mp.get_context("spawn")
+            n = min(workers, len(seeds))
+            with ctx.Pool(n, initializer=_init_worker, initargs=(config, controller, src)) as pool:
+                for rec in pool.imap_unordered(_worker_episode, seeds, chunksize=2):
+                    records.append(rec)
+                    bar.update(1)
+    finally:
+        bar.close()
+    records.sort(key=lambda r: r["seed"])
+    return records
+
+
+# ----- metrics ------------------------------------------------------------------------------------
+def summarize(records: Sequence[dict[str, Any]], wall_seconds: float = 0.0) -> dict[str, Any]:
+    """The paper's metrics over episode records (see the module docstring); the public keys first."""
+    n = len(records)
+    if n == 0:
+        raise HybridnavError("no episodes to summarize")
+    modes: Counter = Counter()
+    for r in records:
+        modes.update(r["modes"])
+    decisions = sum(modes.values()) or 1
+    phases = {k: sum(r["phases"].get(k, 0) for r in records) / n for k in PHASE_KEYS}
+    succ = [r for r in records if r["success"]]
+    out: dict[str, Any] = {
+        "episodes": n,
+        "success_rate": sum(bool(r["success"]) for r in records) / n,
+        "any_hit_rate": sum(r["dead"] > 0 for r in records) / n,
+        "all_hit_rate": sum(r["dead"] == r["drones"] for r in records) / n,
+        "mean_cycles": sum(r["cycles"] for r in records) / n,
+        "mode_fractions": {m: c / decisions for m, c in sorted(modes.items())},
+        "phase_cycles": phases,
+        "wall_seconds": round(float(wall_seconds), 3),
+        # -- beyond the public keys --
+        "learned_fraction": sum(modes[m] for m in LEARNED_MODES) / decisions,
+        "rule_fraction": sum(modes[m] for m in RULE_MODES) / decisions,
+        "mean_cycles_success": (sum(r["cycles"] for r in succ) / len(succ)) if succ else None,
+        "mean_path_length": sum(r["path_length"] for r in records) / n,
+        "mean_targets_reached": sum(r["reached"] for r in records) / n,
+    }
+    return out
+
+
+def compare_paths(records: Sequence[dict[str, Any]], oracle: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Path length against the oracle's on the episodes both finished (same seeds)."""
+    by_seed = {r["seed"]: r for r in oracle}
+    both = [(r, by_seed[r["seed"]]) for r in records if r["success"] and r["seed"] in by_seed
+            and by_seed[r["seed"]]["success"]]
+    if not both:
+        return {"episodes_both_solved": 0, "mean_path_length": None, "oracle_mean_path_length": None,
+                "path_ratio": None}
+    ours = sum(a["path_length"] for a, _ in both) / len(both)
+    theirs = sum(o["path_length"] for _, o in both) / len(both)
+    return {"episodes_both_solved": len(both), "mean_path_length": ours, "oracle_mean_path_length": theirs,
+            "path_ratio": ours / theirs if theirs else None}
+
+
+@dataclass
+class Evaluation:
+    """One controller on one scenario: the records, their metrics, and the oracle's when compared."""
+
+    scenario: str
+    controller: str
+    seed: int
+    policy: str
+    records: list[dict[str, Any]]
+    metrics: dict[str, Any]
+    oracle_metrics: dict[str, Any] | None = None
+    paths: dict[str, Any] | None = None
+    command: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def public(self) -> dict[str, Any]:
+        """Exactly the keys of ``hybridnav eval --json``."""
+        return {k: self.metrics[k] for k in PUBLIC_KEYS}
+
+    def to_dict(self) -> dict[str, Any]:
+        seeds = [r["seed"] for r in self.records]
+        return {"scenario": self.scenario, "controller": self.controller, "seed": self.seed,
+                "world_seeds": [min(seeds), max(seeds)], "policy": self.policy, "command": self.command,
+                "metrics": self.metrics, "oracle": self.oracle_metrics, "paths_vs_oracle": self.paths,
+                "episodes": self.records, **self.extra}
+
+
+def eval_command(scenario: str, controller: str, episodes: int, seed: int, checkpoint: str | None = None) -> str:
+    cmd = f"hybridnav eval {scenario} --episodes {episodes} --seed {seed} --controller {controller}"
+    return cmd + (f" --checkpoint {checkpoint}" if checkpoint else "")
+
+
+def evaluate(scenario: str | Path | ScenarioConfig, controller: str = "hybrid", episodes: int = 200, seed: int = 0,
+             workers: int = 2, policy: Policy | None = None, checkpoint: str | None = None,
+             compare_oracle: bool = True, progress: bool = True,
+             oracle_records: list[dict[str, Any]] | None = None) -> Evaluation:
+    """Evaluate one controller on one scenario over ``episodes`` evaluation seeds.
+
+    ``policy`` (an object) or ``checkpoint`` (a file for ``hybridnav.agents.learned.load_policy``)
+    fill the learned slot, else the default policy.  With ``compare_oracle`` the oracle plays the
+    same seeds too (or ``oracle_records`` of it are given) for the path-length comparison; its
+    time is not in ``wall_seconds``.
+    """
+    cfg = load_scenario(scenario)
+    if policy is not None and checkpoint:
+        raise HybridnavError("give a policy object or a checkpoint, not both")
+    source = PolicySource(checkpoint=checkpoint, policy=policy)
+    seeds = episode_seeds(seed, episodes)
+    t0 = time.perf_counter()
+    records = run_episodes(cfg, controller, seeds, source, workers=workers, progress=progress)
+    wall = time.perf_counter() - t0
+    ev = Evaluation(scenario=cfg.name, controller=controller, seed=seed,
+                    policy=source.label if controller in ("hybrid", "learned") else "none (rules / full map)",
+                    records=records, metrics=summarize(records, wall),
+                    command=eval_command(cfg.name, controller, episodes, seed, checkpoint))
+    if controller == "oracle":
+        ev.oracle_metrics = ev.metrics
+        ev.paths = compare_paths(records, records)
+    elif compare_oracle:
+        if oracle_records is None:
+            t1 = time.perf_counter()
+            oracle_records = run_episodes(cfg, "oracle", seeds, workers=workers, progress=progress)
+            ev.extra["oracle_wall_seconds"] = round(time.perf_counter() - t1, 3)
+        ev.oracle_metrics = summarize(oracle_records)
+        ev.paths = compare_paths(records, oracle_records)
+    return ev
+
+
+# ----- reports ------------------------------------------------------------------------------------
+def _pct(x: float | None, digits: int = 1) -> str:
+    return "—" if x is None else f"{100 * x:.{digits}f}"
+
+
+def _num(x: float | None, digits: int = 1) -> str:
+    return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def markdown_table(evals: Sequence[Evaluation]) -> str:
+    """One row per evaluation: the paper's metrics and the oracle comparison."""
+    head = ("| scenario | controller | episodes | success % | any hit % | all hit % | mean cycles | "
+            "initial sweep | local | posterior sweep | learned % | rules % | oracle success % | "
+            "path / oracle | wall s |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for e in evals:
+        m = e.metrics
+        ph = m["phase_cycles"]
+        om = e.oracle_metrics
+        ratio = e.paths.get("path_ratio") if e.paths else None
+        lines.append(
+            f"| {e.scenario} | {e.controller} | {m['episodes']} | {_pct(m['success_rate'])} | "
+            f"{_pct(m['any_hit_rate'])} | {_pct(m['all_hit_rate'])} | {_num(m['mean_cycles'])} | "
+            f"{_num(ph['initial_sweep'])} | {_num(ph['local'])} | {_num(ph['posterior_sweep'])} | "
+            f"{_pct(m['learned_fraction'])} | {_pct(m['rule_fraction'])} | "
+            f"{_pct(om['success_rate']) if om else '—'} | {_num(ratio, 3)} | {_num(m['wall_seconds'])} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_evaluation(ev: Evaluation, path: Path, oracle_records: Sequence[dict[str, Any]] | None = None) -> Path:
+    """Three panels: cycles per episode (ours vs the oracle), decisions by mode, cycles by phase."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    cyc = [r["cycles"] for r in ev.records]
+    ax = axes[0]
+    ax.hist(cyc, bins=30, alpha=0.7, label=ev.controller)
+    if oracle_records:
+        ax.hist([r["cycles"] for r in oracle_records], bins=30, alpha=0.5, label="oracle")
+    ax.set_xlabel("cycles per episode")
+    ax.set_ylabel("episodes")
+    ax.legend()
+    ax = axes[1]
+    fr = ev.metrics["mode_fractions"]
+    ax.bar(list(fr), [100 * v for v in fr.values()])
+    ax.set_ylabel("% of decisions")
+    ax.set_title("modes")
+    ax = axes[2]
+    ph = ev.metrics["phase_cycles"]
+    ax.bar(list(ph), list(ph.values()))
+    ax.set_ylabel("mean cycles")
+    ax.set_title("phases")
+    ax.tick_params(axis="x", labelrotation=20)
+    m = ev.metrics
+    fig.suptitle(f"{ev.scenario} [{ev.controller}]: success {_pct(m['success_rate'])}%, "
+                 f"any hit {_pct(m['any_hit_rate'])}%, {m['episodes']} episodes")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def write_reports(evals: Sequence[Evaluation], out_dir: Path = REPORTS_DIR,
+                  oracle_records: dict[str, list[dict[str, Any]]] | None = None) -> list[Path]:
+    """``<scenario>-<controller>-s<seed>-n<episodes>.{json,md,png}`` per evaluation under ``out_dir``."""
+    paths = []
+    for e in evals:
+        stem = f"{e.scenario}-{e.controller}-s{e.seed}-n{e.metrics['episodes']}"
+        pj = out_dir / f"{stem}.json"
+        _atomic_write_text(pj, json.dumps(e.to_dict(), indent=1) + "\n")
+        pm = out_dir / f"{stem}.md"
+        _atomic_write_text(pm, f"# {e.scenario} — {e.controller}\n\n`{e.command}`\n\nPolicy: {e.policy}\n\n"
+                               + markdown_table([e]))
+        pp = plot_evaluation(e, out_dir / f"{stem}.png", (oracle_records or {}).get(e.scenario))
+        paths += [pj, pm, pp]
+    return paths
+
+
+# ----- the paper's tables ---------------------------------------------------------------------------
+#: The paper's figures (Tables 1-5, Figure 17), transcribed from its Section 4.  Rates in percent,
+#: cycles per episode.  Figure 17 is a chart: only the value its text states is given.
+PAPER_TABLES: dict[str, dict[str, Any]] = {
+    "table1_reach2d_no_obstacles": {
+        "title": "Table 1 — reach known targets, no obstacles (2D)",
+        "columns": ["training_cycles", "max_cycles_test", "success_pct"],
+        "rows": {"baseline reward=T": [18e6, 200, 57], "reward=T-dD": [6e6, 200, 100],
+                 "reward=T-dD, moving targets": [6e6, 200, 92]},
+    },
+    "table2_reach2d_4_obstacles": {
+        "title": "Table 2 — reach known targets among 4 obstacles (2D)",
+        "columns": ["max_cycles_test", "dl_pct_cycles", "rb_pct_cycles", "success_pct", "any_hit_pct",
+                    "all_hit_pct"],
+        "rows": {"baseline reward=T-dD": [200, 100, 0, 15, 100, 80], "reward=T-O-dD": [200, 100, 0, 35, 10, 0],
+                 "alternative paths (Manhattan distance)": [200, 100, 0, 57, 8, 0],
+                 "expert rules (hybrid)": [200, 79, 21, 70, 0, 0]},
+    },
+    "figure17_reach3d": {
+        "title": "Figure 17 — reach known targets among obstacles (3D)",
+        "columns": ["success_pct"],
+        "rows": {"4": [92]},
+    },
+    "table3_search2d_static_no_obstacles": {
+        "title": "Table 3 — search static targets, no obstacles",
+        "columns": ["initial_sweep", "rl_search", "posterior_sweep", "total", "success_pct"],
+        "rows": {"sweep only (baseline)": [1232.4, 0, 0, 1232.4, 100], "1 group": [660.9, 39.5, 128.7, 829.1, 100],
+                 "2 groups": [638.1, 62.4, 245.3, 945.8, 100], "3 groups": [623.0, 88.1, 351.2, 1062.3, 100],
+                 "4 groups": [522.6, 101.2, 396.4, 1020.2, 100]},
+    },
+    "table4_search2d_moving_no_obstacles": {
+        "title": "Table 4 — search targets that flee after the first detection, no obstacles",
+        "columns": ["initial_sweep", "rl_search", "posterior_sweep", "total", "success_pct"],
+        "rows": {"sweep only (baseline)": [1222.4, 0, 0, 1222.4, 87], "1 group": [648.6, 43.4, 241.1, 933.1, 89],
+                 "2 groups": [569.6, 73.1, 370.8, 1013.5, 91], "3 groups": [608.9, 89.1, 346.3, 1044.3, 90],
+                 "4 groups": [568.1, 98.4, 311.4, 977.9, 90]},
+    },
+    "table5_search2d_static_5_obstacles": {
+        "title": "Table 5 — search static targets among 5 obstacles",
+        "columns": ["initial_sweep", "rl_search", "posterior_sweep", "total", "success_pct"],
+        "rows": {"sweep only (baseline)": [1243.3, 0, 0, 1243.3, 95], "1 group": [692.6, 66.5, 430.1, 1189.2, 94],
+                 "2 groups": [565.4, 92.4, 510.3, 1168.1, 93], "3 groups": [600.3, 102.1, 480.2, 1182.6, 94],
+                 "4 groups": [583.6, 111.3, 604.4, 1299.3, 91]},
+    },
+}
+SEARCH_TABLES = ("table3_search2d_static_no_obstacles", "table4_search2d_moving_no_obstacles",
+                 "table5_search2d_static_5_obstacles")
+SWEEP_ROW = "sweep only (baseline)"
+
+
+@dataclass(frozen=True)
+class PaperRow:
+    """One row of a paper table and the run of ours that stands beside it."""
+
+    table: str
+    row: str
+    scenario: str
+    controller: str
+
+
+def paper_rows(names: Iterable[str] | None = None) -> list[PaperRow]:
+    """Every paper row that a shipped scenario's ``[paper]`` table names, with the controller to run.
+
+    Tables 1 and 2's rows are the policy alone (``learned``) except Table 2's expert-rules row
+    (``hybrid``); Figure 17 is the hybrid; Tables 3-5's group rows are the hybrid, and their
+    sweep-only row is ``sweep`` on the 1-group scenario (every group scenario also gets its sweep,
+    on the same episodes, for the hybrid-to-sweep ratio).
+    """
+    rows: list[PaperRow] = []
+    for name in names if names is not None else scenario_names():
+        p = dict(load_scenario(name).paper)
+        table = p.get("table")
+        if table not in PAPER_TABLES:
+            continue
+        if table == "figure17_reach3d":
+            rows.append(PaperRow(table, str(p.get("obstacles", "?")), name, "hybrid"))
+        elif table == "table1_reach2d_no_obstacles":
+            rows.append(PaperRow(table, str(p.get("row")), name, "learned"))
+        elif table == "table2_reach2d_4_obstacles":
+            row = str(p.get("row"))
+            rows.append(PaperRow(table, row, name, "hybrid" if "expert rules" in row else "learned"))
+            if p.get("learned_row"):
+                rows.append(PaperRow(table, str(p["learned_row"]), name, "learned"))
+        elif table in SEARCH_TABLES:
+            row = str(p.get("row"))
+            rows.append(PaperRow(table, row, name, "hybrid"))
+            rows.append(PaperRow(table, SWEEP_ROW if row == "1 group" else f"{row}: sweep", name, "sweep"))
+    order = list(PAPER_TABLES)
+    return sorted(rows, key=lambda r: (order.index(r.table), _row_order(r)))
+
+
+def _row_order(r: PaperRow) -> tuple[int, str]:
+    rows = list(PAPER_TABLES[r.table]["rows"])
+    if r.table == "figure17_reach3d":
+        return (int(r.row) if r.row.isdigit() else 999, "")
+    if r.row in rows:
+        return (rows.index(r.row), "")
+    return (len(rows), r.row)
+
+
+def git_revision() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO_ROOT, capture_output=True,
+                             text=True, timeout=5)
+        rev = out.stdout.strip() or "unknown"
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO_ROOT,
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+        return rev + ("+uncommitted" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def paper_report(episodes: int = 200, seed: int = 0, workers: int = 2, out: Path = RESULTS_PATH,
+                 reports_dir: Path = REPORTS_DIR, checkpoint_dir: str | None = None, progress: bool = True,
+                 names: Iterable[str] | None = None) -> Path:
+    """Run every paper row (and each scenario's oracle) and write ``docs/results.md``.
+
+    With ``checkpoint_dir``, ``<dir>/<scenario>.pt`` fills a scenario's learned slot when present.
+    """
+    t_start = time.perf_counter()
+    rows = paper_rows(names)
+    runs: dict[tuple[str, str], Evaluation] = {}
+    oracles: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        if r.scenario not in oracles:
+            oracles[r.scenario] = []
+    for scen in oracles:
+        ev = evaluate(scen, "oracle", episodes, seed, workers, progress=progress)
+        runs[(scen, "oracle")] = ev
+        oracles[scen] = ev.records
+    for r in rows:
+        key = (r.scenario, r.controller)
+        if key in runs:
+            continue
+        ckpt = None
+        if checkpoint_dir and r.controller in ("hybrid", "learned"):
+            cand = Path(checkpoint_dir) / f"{r.scenario}.pt"
+            ckpt = str(cand) if cand.is_file() else None
+        runs[key] = evaluate(r.scenario, r.controller, episodes, seed, workers, checkpoint=ckpt,
+                             progress=progress, oracle_records=oracles[r.scenario])
+    write_reports(list(runs.values()), reports_dir / "paper", oracles)
+    text = render_results(rows, runs, episodes, seed, time.perf_counter() - t_start)
+    _atomic_write_text(out, text)
+    return out
+
+
+def _cmd(ev: Evaluation) -> str:
+    return f"`{ev.command}`"
+
+
+def render_results(rows: Sequence[PaperRow], runs: dict[tuple[str, str], Evaluation], episodes: int, seed: int,
+                   wall: float) -> str:
+    """docs/results.md: per table, the paper's figure beside ours, the oracle row, the command."""
+    seeds = episode_seeds(seed, episodes)
+    policies = sorted({e.policy for e in runs.values() if e.controller in ("hybrid", "learned")})
+    out = [
+        "# Results: the paper's tables beside ours",
+        "",
+        "Generated by `hybridnav eval --paper` — do not edit by hand; rerun it. "
+        f"Code revision {git_revision()}; {episodes} episodes per row on world seeds "
+        f"{seeds[0]}–{seeds[-1]} (evaluation seeds start at {EVAL_SEED_BASE}; training uses seeds below it), "
+        f"the same episodes for every controller of a scenario; {wall / 60:.1f} min in all.",
+        "",
+        "Learned slot: " + "; ".join(policies) + ".  Until trained checkpoints exist the `learned` rows are the "
+        "hand-written greedy policy, not PPO, so they say how far the observation alone takes a drone, "
+        "not what the paper's network learned.",
+        "",
+        "The oracle (ours) plans on the full map (every security zone, the true targets) with the best "
+        "assignment: its success rate is the ceiling of a scenario — targets that fall inside a security zone "
+        "cannot be reached by anyone — and its path length the floor.  *path / oracle* is the mean path "
+        "length (cells flown by all drones) over the episodes both solved, divided by the oracle's.",
+        "",
+        "Rates in %, cycles per episode (an unfinished episode counts all its cycles).",
+        "",
+    ]
+    for table, spec in PAPER_TABLES.items():
+        trows = [r for r in rows if r.table == table]
+        if not trows:
+            continue
+        out += [f"## {spec['title']}", ""]
+        scen = list(dict.fromkeys(r.scenario for r in trows))
+        out += ["Settings: " + "; ".join(_settings(load_scenario(n)) for n in scen) + ".", ""]
+        if table in ("table1_reach2d_no_obstacles", "table2_reach2d_4_obstacles", "figure17_reach3d"):
+            out += _reach_table(table, spec, trows, runs)
+        else:
+            out += _search_table(table, spec, trows, runs)
+        out.append("")
+    return "\n".join(out)
+
+
+def _settings(cfg: ScenarioConfig) -> str:
+    """The scenario choices a reader needs beside its figures (the paper does not give them all)."""
+    parts = [f"{cfg.width}×{cfg.height}" + (f"×{cfg.depth}" if cfg.dims == 3 else ""),
+             f"{cfg.move_length} cell(s) per move", f"{cfg.max_cycles} cycles"]
+    if cfg.n_obstacles:
+        parts.append(f"{cfg.n_obstacles} obstacles of radius {cfg.obstacle_radius:g}")
+    if cfg.target_motion == "flee":
+        parts.append(f"targets flee 1 cell every {cfg.flee_period} cycles")
+    if cfg.task == "search":
+        parts.append(f"detection within {cfg.detect_radius} cells")
+    parts.append(f"{cfg.distance} distance")
+    return f"`{cfg.name}` " + ", ".join(parts)
+
+
+def _paper_value(spec: dict[str, Any], row: str, column: str) -> Any:
+    vals = spec["rows"].get(row)
+    if vals is None or column not in spec["columns"]:
+        return None
+    return vals[spec["columns"].index(column)]
+
+
+def _fmt_paper(v: Any, digits: int = 0) -> str:
+    if v is None:
+        return "—"
+    return f"{v:.{digits}f}" if isinstance(v, float) and digits else f"{v:g}"
+
+
+def _reach_table(table: str, spec: dict[str, Any], trows: Sequence[PaperRow],
+                 runs: dict[tuple[str, str], Evaluation]) -> list[str]:
+    head = ("| paper row | ours: scenario [controller] | max cycles | success % paper | success % ours | "
+            "DL/RB % paper | DL/RB % ours | any hit % paper | any hit % ours | all hit % paper | all hit % ours | "
+            "mean cycles | path / oracle | command |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    scen_seen: list[str] = []
+    for r in trows:
+        ev = runs[(r.scenario, r.controller)]
+        m = ev.metrics
+        cfg = load_scenario(r.scenario)
+        label = f"{r.row} obstacles" if table == "figure17_reach3d" else r.row
+        dl, rb = _paper_value(spec, r.row, "dl_pct_cycles"), _paper_value(spec, r.row, "rb_pct_cycles")
+        if table == "table1_reach2d_no_obstacles":
+            dl, rb = 100, 0
+        paper_dlrb = "—" if dl is None else f"{dl:g} / {rb:g}"
+        ratio = ev.paths.get("path_ratio") if ev.paths else None
+        lines.append(
+            f"| {label} | {r.scenario} [{r.controller}] | {cfg.max_cycles} | "
+            f"{_fmt_paper(_paper_value(spec, r.row, 'success_pct'))} | {_pct(m['success_rate'])} | "
+            f"{paper_dlrb} | {_pct(m['learned_fraction'], 0)} / {_pct(m['rule_fraction'], 0)} | "
+            f"{_fmt_paper(_paper_value(spec, r.row, 'any_hit_pct'))} | {_pct(m['any_hit_rate'])} | "
+            f"{_fmt_paper(_paper_value(spec, r.row, 'all_hit_pct'))} | {_pct(m['all_hit_rate'])} | "
+            f"{_num(m['mean_cycles'])} | {_num(ratio, 3)} | {_cmd(ev)} |")
+        if r.scenario not in scen_seen:
+            scen_seen.append(r.scenario)
+    for scen in scen_seen:
+        ev = runs[(scen, "oracle")]
+        m = ev.metrics
+        lines.append(
+            f"| oracle (ours) | {scen} [oracle] | {load_scenario(scen).max_cycles} | — | {_pct(m['success_rate'])} | "
+            f"— | — | — | {_pct(m['any_hit_rate'])} | — | {_pct(m['all_hit_rate'])} | {_num(m['mean_cycles'])} | "
+            f"1.000 | {_cmd(ev)} |")
+    return lines
+
+
+def _search_table(table: str, spec: dict[str, Any], trows: Sequence[PaperRow],
+                  runs: dict[tuple[str, str], Evaluation]) -> list[str]:
+    head = ("| paper row | ours: scenario [controller] | initial sweep paper / ours | local (RL) paper / ours | "
+            "posterior sweep paper / ours | total paper / ours | total / sweep (same episodes) | "
+            "success % paper / ours | any hit % ours | path / oracle | command |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    scen_seen: list[str] = []
+    for r in trows:
+        ev = runs[(r.scenario, r.controller)]
+        m = ev.metrics
+        ph = m["phase_cycles"]
+        sweep = runs.get((r.scenario, "sweep"))
+        vs = (m["mean_cycles"] / sweep.metrics["mean_cycles"]) if sweep and r.controller != "sweep" else None
+        prow = r.row if r.row in spec["rows"] else None
+        cols = ("initial_sweep", "rl_search", "posterior_sweep", "total")
+        ours = (ph["initial_sweep"], ph["local"], ph["posterior_sweep"], ph["total"])
+        if r.controller == "sweep":
+            # A sweep alone has no local phase: every cycle is the paper's "initial" column.
+            ours = (ph["total"], 0.0, 0.0, ph["total"])
+        cells = [f"{_fmt_paper(_paper_value(spec, prow, c), 1) if prow else '—'} / {_num(o)}"
+                 for c, o in zip(cols, ours)]
+        ratio = ev.paths.get("path_ratio") if ev.paths else None
+        succ_p = _fmt_paper(_paper_value(spec, prow, "success_pct")) if prow else "—"
+        lines.append(f"| {r.row} | {r.scenario} [{r.controller}] | " + " | ".join(cells) +
+                     f" | {_num(vs, 3)} | {succ_p} / {_pct(m['success_rate'])} | {_pct(m['any_hit_rate'])} | "
+                     f"{_num(ratio, 3)} | {_cmd(ev)} |")
+        if r.scenario not in scen_seen:
+            scen_seen.append(r.scenario)
+    for scen in scen_seen:
+        ev = runs[(scen, "oracle")]
+        m = ev.metrics
+        lines.append(f"| oracle (ours, knows the targets) | {scen} [oracle] | — | — | — | "
+                     f"— / {_num(m['mean_cycles'])} | — | — / {_pct(m['success_rate'])} | "
+                     f"{_pct(m['any_hit_rate'])} | 1.000 | {_cmd(ev)} |")
+    return lines

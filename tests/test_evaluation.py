@@ -1,0 +1,144 @@
+"""The evaluation harness: seeds, metrics, parallel runs, reports, the CLI and docs/results.md."""
+
+import json
+
+import pytest
+
+from hybridnav import cli
+from hybridnav import evaluation as ev
+from hybridnav.agents import GreedyPolicy
+from hybridnav.config import load_scenario, scenario_names
+from hybridnav.errors import HybridnavError
+
+
+def test_evaluation_seeds_are_disjoint_from_training_seeds():
+    seeds = ev.episode_seeds(0, 200)
+    assert seeds[0] == ev.EVAL_SEED_BASE == 1_000_000 and seeds[-1] == 1_000_199
+    assert ev.episode_seeds(100_000, 3) == [1_100_000, 1_100_001, 1_100_002]
+    for bad in (-1, 1.5, True):
+        with pytest.raises(HybridnavError, match="--seed"):
+            ev.episode_seeds(bad, 3)
+    with pytest.raises(HybridnavError, match="--episodes"):
+        ev.episode_seeds(0, 0)
+
+
+def _record(**kw):
+    r = {"seed": 0, "success": True, "cycles": 10, "reached": 4, "targets": 4, "dead": 0, "drones": 2,
+         "modes": {"learned": 15, "avoid": 5}, "phases": {"initial_sweep": 0, "local": 0, "posterior_sweep": 0,
+                                                          "total": 10}, "path_length": 40}
+    r.update(kw)
+    return r
+
+
+def test_summarize_computes_the_papers_metrics():
+    recs = [_record(seed=1), _record(seed=2, success=False, dead=1, cycles=200, modes={"learned": 300},
+                                     phases={"total": 200}, path_length=500),
+            _record(seed=3, success=False, dead=2, cycles=30, modes={"avoid": 40}, phases={"total": 30})]
+    m = ev.summarize(recs, wall_seconds=1.23456)
+    assert list(m)[: len(ev.PUBLIC_KEYS)] == list(ev.PUBLIC_KEYS)
+    assert m["episodes"] == 3
+    assert m["success_rate"] == pytest.approx(1 / 3)
+    assert m["any_hit_rate"] == pytest.approx(2 / 3)
+    assert m["all_hit_rate"] == pytest.approx(1 / 3)
+    assert m["mean_cycles"] == pytest.approx(80)
+    assert m["mode_fractions"] == pytest.approx({"avoid": 45 / 360, "learned": 315 / 360})
+    assert m["phase_cycles"]["total"] == pytest.approx(80)
+    assert m["wall_seconds"] == 1.235
+    assert m["rule_fraction"] == pytest.approx(45 / 360)
+    paths = ev.compare_paths(recs, [_record(seed=1, path_length=20), _record(seed=2, path_length=10)])
+    assert paths["episodes_both_solved"] == 1 and paths["path_ratio"] == pytest.approx(2.0)
+    with pytest.raises(HybridnavError):
+        ev.summarize([])
+
+
+def test_evaluate_in_one_or_two_processes_gives_the_same_episodes():
+    one = ev.evaluate("reach2d-obstacles", "hybrid", episodes=4, seed=7, workers=1, progress=False)
+    two = ev.evaluate("reach2d-obstacles", "hybrid", episodes=4, seed=7, workers=2, progress=False,
+                      compare_oracle=False)
+    assert one.records == two.records
+    assert [r["seed"] for r in one.records] == ev.episode_seeds(7, 4)
+    pub = one.public()
+    assert tuple(pub) == ev.PUBLIC_KEYS
+    for k in ("success_rate", "any_hit_rate", "all_hit_rate"):
+        assert 0.0 <= pub[k] <= 1.0
+    assert sum(pub["mode_fractions"].values()) == pytest.approx(1.0)
+    assert pub["phase_cycles"]["total"] == pytest.approx(pub["mean_cycles"])
+    # The oracle played the same seeds for the path comparison.
+    assert one.oracle_metrics is not None and one.oracle_metrics["episodes"] == 4
+    assert one.paths["episodes_both_solved"] >= 1 and one.paths["path_ratio"] > 0.5
+
+
+def test_a_policy_object_fills_the_learned_slot():
+    class Backwards(GreedyPolicy):
+        """Greedy, except that it prefers going backward: a different policy must change the figures."""
+
+        def probs(self, obs):
+            p = super().probs(obs) * 0.01
+            p[:, 1] += 1.0
+            return p / p.sum(axis=1, keepdims=True)
+
+    cfg = load_scenario("reach2d")
+    greedy = ev.evaluate(cfg, "learned", episodes=3, workers=1, progress=False, compare_oracle=False)
+    other = ev.evaluate(cfg, "learned", episodes=3, workers=1, progress=False, compare_oracle=False,
+                        policy=Backwards(4, 2))
+    assert other.metrics["mean_cycles"] != greedy.metrics["mean_cycles"]
+    assert other.policy.startswith("policy Backwards")
+
+
+def test_cli_eval_json_prints_exactly_the_metrics(tmp_path, capsys):
+    rc = cli.main(["eval", "reach2d-obstacles", "search2d-groups-1", "--episodes", "2", "--seed", "3",
+                   "--workers", "1", "--json", "--quiet", "--no-oracle", "--reports", str(tmp_path)])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) == {"reach2d-obstacles", "search2d-groups-1"}
+    for metrics in out.values():
+        assert tuple(metrics) == ev.PUBLIC_KEYS
+        assert metrics["episodes"] == 2
+        assert set(metrics["phase_cycles"]) == {"initial_sweep", "local", "posterior_sweep", "total"}
+    files = sorted(p.name for p in tmp_path.iterdir())
+    assert "reach2d-obstacles-hybrid-s3-n2.json" in files and "search2d-groups-1-hybrid-s3-n2.png" in files
+    full = json.loads((tmp_path / "reach2d-obstacles-hybrid-s3-n2.json").read_text())
+    assert full["world_seeds"] == [1_000_003, 1_000_004]
+    assert "hybridnav eval reach2d-obstacles --episodes 2 --seed 3 --controller hybrid" in full["command"]
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["eval", "reach2d", "--controller", "sweep", "--episodes", "1"], "needs a search scenario"),
+    (["eval", "reach2d", "--checkpoint", "/nonexistent.pt", "--episodes", "1"], "checkpoint"),
+    (["eval", "nope-scenario", "--episodes", "1"], "unknown scenario"),
+    (["eval", "--episodes", "1"], "give one or more scenarios"),
+    (["eval", "reach2d", "--episodes", "0"], "--episodes"),
+    (["eval", "reach2d", "--workers", "0", "--episodes", "1"], "--workers"),
+])
+def test_cli_eval_errors_are_one_line(argv, message, capsys, tmp_path):
+    rc = cli.main([*argv, "--quiet", "--no-oracle", "--reports", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err and "Traceback" not in err
+
+
+def test_every_paper_table_has_rows_from_the_shipped_scenarios():
+    rows = ev.paper_rows()
+    tables = {r.table for r in rows}
+    assert tables == set(ev.PAPER_TABLES)
+    names = set(scenario_names())
+    assert all(r.scenario in names for r in rows)
+    for table, spec in ev.PAPER_TABLES.items():
+        have = {r.row for r in rows if r.table == table}
+        assert set(spec["rows"]) <= have, (table, set(spec["rows"]) - have)
+    # The hybrid row of Table 2 is the hybrid; its DL-only row the policy alone, on the same scenario.
+    t2 = {r.row: r for r in rows if r.table == "table2_reach2d_4_obstacles"}
+    assert t2["expert rules (hybrid)"].controller == "hybrid"
+    assert t2["alternative paths (Manhattan distance)"].controller == "learned"
+    assert t2["expert rules (hybrid)"].scenario == t2["alternative paths (Manhattan distance)"].scenario
+
+
+def test_paper_report_renders_the_papers_figures_beside_ours(tmp_path):
+    out = tmp_path / "results.md"
+    ev.paper_report(episodes=2, seed=0, workers=1, out=out, reports_dir=tmp_path / "reports", progress=False,
+                    names=["reach2d-obstacles", "search2d-groups-1"])
+    text = out.read_text()
+    assert "hybridnav eval --paper" in text
+    assert "| expert rules (hybrid) | reach2d-obstacles [hybrid] | 200 | 70 |" in text
+    assert "`hybridnav eval reach2d-obstacles --episodes 2 --seed 0 --controller hybrid`" in text
+    assert "oracle (ours)" in text and "1232.4" in text and "829.1" in text
+    assert (tmp_path / "reports" / "paper" / "search2d-groups-1-sweep-s0-n2.json").is_file()
