@@ -6,6 +6,8 @@ drone; the CLI, the evaluation and the session all go through it.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from hybridnav.agents.base import MODES, Controller, Decision, Policy, PolicyController
 from hybridnav.agents.policy import GreedyPolicy
 from hybridnav.config import ScenarioConfig
@@ -17,9 +19,46 @@ from hybridnav.errors import HybridnavError
 CONTROLLER_KINDS = ("hybrid", "learned", "sweep", "oracle")
 
 
+#: the shipped weights (weights-only files + model cards), at the repository root
+CHECKPOINT_DIR = Path(__file__).resolve().parents[2] / "checkpoints"
+
+
+def default_checkpoint(config: ScenarioConfig) -> Path | None:
+    """The shipped checkpoint for a scenario, or None.
+
+    A checkpoint named after the scenario wins; otherwise the one of its role — reach 2D without
+    obstacles, reach 2D with obstacles, reach 3D — but only for the paper's main reward
+    (T - O - dD, Manhattan): an ablation row must not borrow a model trained on another reward.
+    """
+    candidates = [CHECKPOINT_DIR / f"{config.name}.pt"]
+    main_reward = (config.reward_target and config.reward_distance and config.distance == "manhattan"
+                   and (config.reward_obstacle or config.n_obstacles == 0))
+    if config.task == "reach" and main_reward:
+        role = "reach3d" if config.dims == 3 else ("reach2d-obstacles" if config.n_obstacles else "reach2d")
+        candidates.append(CHECKPOINT_DIR / f"{role}.pt")
+    return next((c for c in candidates if c.is_file()), None)
+
+
 def default_policy(config: ScenarioConfig) -> Policy:
-    """The best policy available for a scenario: the hand-written greedy one until checkpoints exist."""
+    """The best policy available for a scenario: its shipped checkpoint (see
+    :func:`default_checkpoint`), else the hand-written greedy policy."""
+    ckpt = default_checkpoint(config)
+    if ckpt is not None:
+        from hybridnav.agents.learned import load_policy
+
+        try:
+            return load_policy(ckpt, config)
+        except HybridnavError:
+            # A shipped file that does not fit (e.g. a custom obs_size) falls back to the rules' policy.
+            pass
     return GreedyPolicy(config.n_actions, config.move_length, config.obs_size)
+
+
+def load_policy(path: str | Path, config: ScenarioConfig) -> Policy:
+    """Weights-only checkpoint -> policy (lazy: importing this package does not import torch)."""
+    from hybridnav.agents.learned import load_policy as _load
+
+    return _load(path, config)
 
 
 def make_controllers(config: ScenarioConfig, kind: str = "hybrid", policy: Policy | None = None
@@ -50,5 +89,5 @@ def make_controllers(config: ScenarioConfig, kind: str = "hybrid", policy: Polic
     return [HybridReachController(pol) for _ in range(config.n_drones)]
 
 
-__all__ = ["CONTROLLER_KINDS", "MODES", "Controller", "Decision", "GreedyPolicy", "Policy",
-           "PolicyController", "default_policy", "make_controllers"]
+__all__ = ["CHECKPOINT_DIR", "CONTROLLER_KINDS", "MODES", "Controller", "Decision", "GreedyPolicy", "Policy",
+           "PolicyController", "default_checkpoint", "default_policy", "load_policy", "make_controllers"]
