@@ -9,7 +9,7 @@ STAMP   := $(VENV)/.installed
 export MALLOC_MMAP_THRESHOLD_ ?= 2000000000
 export MALLOC_TRIM_THRESHOLD_ ?= 4000000000
 
-.PHONY: setup demo run test lint bench train eval results clean chromium
+.PHONY: setup demo run test lint bench soak train eval results clean chromium
 
 setup: $(STAMP)
 
@@ -41,8 +41,15 @@ bench: setup
 	-$(BIN)/python -m pip install -q dsse
 	$(BIN)/python benchmarks/env_throughput.py
 
+soak: setup
+	$(BIN)/python benchmarks/soak.py --minutes 30 --clients 5 --churn-every 60
+
+# Each model is 15-25 minutes on one quiet core; training writes beside the shipped file's name.
 train: setup
 	$(BIN)/hybridnav train reach2d --steps 1000000 --out checkpoints/reach2d.pt
+	$(BIN)/hybridnav train reach2d-obstacles --steps 1000000 --out checkpoints/reach2d-obstacles.pt
+	$(BIN)/hybridnav train reach3d-obstacles-4 --steps 1000000 --out checkpoints/reach3d.pt
+	$(BIN)/hybridnav curves
 
 eval: setup
 	$(BIN)/hybridnav eval reach2d-obstacles --episodes 200 --seed 100000

@@ -24,6 +24,10 @@ TASKS = ("reach", "search")
 TARGET_MOTIONS = ("static", "flee")
 DISTANCES = ("manhattan", "euclidean")
 DRONE_STARTS = ("random", "corner")
+#: at most this many cells in a world (width x height x depth): 2000 x 2000 in 2D, 400 x 400 x 400 in 3D
+MAX_CELLS = 2**26
+#: scenario files larger than this are refused unread (the shipped ones are under 2 KB)
+MAX_SCENARIO_BYTES = 1024 * 1024
 #: fields that only mean something in 3D; a 2D scenario file that sets one is refused
 THREE_D_ONLY = ("depth", "margin_z", "obs_levels")
 
@@ -218,6 +222,13 @@ def _validate(cfg: ScenarioConfig) -> None:
         if size - 2 * cfg.margin < 1:
             raise ConfigError(f"margin {cfg.margin} leaves no free cells along {name} {size}; "
                               f"margin must be < {name}/2")
+    cells = cfg.width * cfg.height * (cfg.depth if cfg.dims == 3 else 1)
+    if cells > MAX_CELLS:
+        # Each field is in range, but together they would need gigabytes (2000 x 2000 x 400 is 1.6 G
+        # cells; the forbidden map alone is a byte per cell, rebuilt on every load and history jump).
+        dims = f"{cfg.width} x {cfg.height}" + (f" x {cfg.depth}" if cfg.dims == 3 else "")
+        raise ConfigError(f"a world of {dims} = {cells} cells is over the limit of {MAX_CELLS}; "
+                          "use a smaller width, height or depth")
     free = (cfg.width - 2 * cfg.margin) * (cfg.height - 2 * cfg.margin)
     if cfg.dims == 3:
         if cfg.depth - 2 * cfg.margin_z < 1:
@@ -251,14 +262,24 @@ def from_mapping(data: Mapping[str, Any], *, source: str = "scenario") -> Scenar
 def load_toml(path: str | Path) -> ScenarioConfig:
     """Read one scenario file; its name defaults to the file's stem."""
     p = Path(path)
+    # is_file first: a pipe or a device (a "x.toml" FIFO, /dev/zero) would block or never end.
+    if not p.is_file():
+        raise ConfigError(f"cannot read scenario file {str(p)!r}: not an existing regular file")
     try:
-        text = p.read_text(encoding="utf-8")
+        with p.open("rb") as f:
+            raw = f.read(MAX_SCENARIO_BYTES + 1)
+        if len(raw) > MAX_SCENARIO_BYTES:
+            raise ConfigError(f"scenario file {str(p)!r} is over {MAX_SCENARIO_BYTES} bytes; a scenario is a few "
+                              "lines of TOML")
+        text = raw.decode("utf-8")
     except (OSError, UnicodeDecodeError) as e:
         raise ConfigError(f"cannot read scenario file {str(p)!r}: {e}") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{p.name}: not valid TOML: {e}") from None
+    except RecursionError:   # tomllib parses nested arrays and tables recursively
+        raise ConfigError(f"{p.name}: not valid TOML: arrays or tables nested too deeply") from None
     data.setdefault("name", p.stem)
     return from_mapping(data, source=p.name)
 

@@ -27,6 +27,7 @@ import logging
 import math
 import os
 import re
+import stat
 import tempfile
 import threading
 import time
@@ -55,6 +56,8 @@ MIN_SPEED, MAX_SPEED = 0.1, 200.0
 MAX_STEP = 1000
 #: state files larger than this are refused before parsing (a session state is a few KB per save)
 MAX_FILE_BYTES = 64 * 1024 * 1024
+#: cycles a loaded state plays on copies before it is accepted (see Session._load_controllers)
+TRIAL_CYCLES = 3
 #: frames of each drone's trail in a :class:`SessionView`
 TRAIL_FRAMES = 80
 #: modes counted as decided by the learned policy ("DL" in the paper's Table 2)
@@ -619,7 +622,8 @@ class Session:
     def restore(self, name: str) -> None:
         """Pause and continue from a named save (a new frame in the history)."""
         with self._lock:
-            if name not in self._saves:
+            # isinstance first: an unhashable name (a list, a dict) would raise TypeError in the lookup.
+            if not isinstance(name, str) or name not in self._saves:
                 known = ", ".join(repr(s) for s in self._saves) or "none yet"
                 raise HybridnavError(f"no saved state named {name!r}; saved: {known}")
             text, config = self._saves[name]
@@ -629,7 +633,7 @@ class Session:
 
     def delete_save(self, name: str) -> None:
         with self._lock:
-            if name not in self._saves:
+            if not isinstance(name, str) or name not in self._saves:
                 raise HybridnavError(f"no saved state named {name!r}")
             del self._saves[name]
             self._changed()
@@ -683,13 +687,22 @@ class Session:
         """
         p = Path(path)
         try:
-            size = p.stat().st_size
+            st = p.stat()
         except OSError as e:
             raise HybridnavError(f"cannot read state file {str(p)!r}: {e.strerror or e}") from None
-        if size > MAX_FILE_BYTES:
-            raise HybridnavError(f"state file {str(p)!r} is {size} bytes; at most {MAX_FILE_BYTES} are accepted")
+        # A pipe or a device (/dev/zero) has no size and never ends: reading it would hang.
+        if not stat.S_ISREG(st.st_mode):
+            raise HybridnavError(f"{str(p)!r} is not a regular file (a directory, pipe or device); give a state "
+                                 "file written by Save file")
+        if st.st_size > MAX_FILE_BYTES:
+            raise HybridnavError(f"state file {str(p)!r} is {st.st_size} bytes; at most {MAX_FILE_BYTES} are "
+                                 "accepted")
         try:
-            text = p.read_text(encoding="utf-8")
+            with p.open("rb") as f:
+                raw = f.read(MAX_FILE_BYTES + 1)   # bounded even if the file grows meanwhile
+            if len(raw) > MAX_FILE_BYTES:
+                raise HybridnavError(f"state file {str(p)!r} is over {MAX_FILE_BYTES} bytes")
+            text = raw.decode("utf-8")
         except UnicodeDecodeError:
             raise HybridnavError(f"{p.name} is not a JSON state file (not UTF-8 text)") from None
         except OSError as e:
@@ -713,7 +726,10 @@ class Session:
         for name, st in saves.items():
             if not isinstance(name, str) or not _SAVE_NAME.match(name):
                 raise HybridnavError(f"{p.name}: save name {name!r} is not 1 to 64 printable characters")
-            self._parse_state(st, source=f"{p.name} save {name!r}")
+            s_world, s_kind, s_mem, _, _ = self._parse_state(st, source=f"{p.name} save {name!r}")
+            # A save is restored later: refuse its controller memories now, not at Restore.
+            self._load_controllers(s_world, s_kind, s_mem, self._policy_for(s_world.config),
+                                   f"{p.name} save {name!r}")
             config = st["world"]["config"]
             st_wo = dict(st)
             st_wo["world"] = {k: v for k, v in st["world"].items() if k != "config"}
@@ -755,19 +771,49 @@ class Session:
         return world, kind, mem, {"modes": dict(counters["modes"]), "cycles_played": counters["cycles_played"],
                                   "edits": counters.get("edits", 0)}, seed
 
+    def _load_controllers(self, world: World, kind: str, mem: list[dict[str, Any]], policy: Policy,
+                          source: str) -> list[Controller]:
+        """Controllers of ``kind`` holding the memories ``mem``, refused unless they can fly ``world``.
+
+        A controller's ``load_state_dict`` checks the shape of its memory, not every value's type
+        or range (a lane index, a counter that is a string), and a bad value only fails once a
+        cycle uses it.  So the loaded state also plays :data:`TRIAL_CYCLES` cycles on copies of
+        the world and of the controllers: a state file that would stop the mission at its first
+        Step is refused here, with the reason, and nothing changes.
+        """
+        def build(memories: list[dict[str, Any]]) -> list[Controller]:
+            controllers = make_controllers(world.config, kind, policy=policy)
+            for i, (c, sd) in enumerate(zip(controllers, memories)):
+                try:
+                    c.load_state_dict(sd)
+                except HybridnavError as e:
+                    raise HybridnavError(f"{source}: controller {i} memory: {e}") from None
+                except (KeyError, TypeError, ValueError, IndexError, AttributeError, OverflowError) as e:
+                    raise HybridnavError(f"{source}: controller {i} memory is not valid for the {kind!r} "
+                                         f"controller ({type(e).__name__}: {e})") from None
+            return controllers
+
+        controllers = build(mem)
+        # Independent copies: a controller may keep (and later mutate) lists of the dict it loaded.
+        trial_world = World.from_dict(world.to_dict())
+        trial = build([_json_copy(m, "controller memory") for m in mem])
+        try:
+            for _ in range(TRIAL_CYCLES):
+                if trial_world.done()[0]:
+                    break
+                play_cycle(trial_world, trial)
+        except HybridnavError as e:
+            raise HybridnavError(f"{source}: the state does not play on: {e}") from None
+        except Exception as e:  # noqa: BLE001 - any failure here comes from the file's values
+            raise HybridnavError(f"{source}: the controllers' memory does not fit this world; playing on "
+                                 f"fails with {type(e).__name__}: {e}") from None
+        return controllers
+
     def _install_state(self, state: Any, *, source: str, frame_kind: str, note: str,
                        extra_saves: dict[str, tuple[str, dict[str, Any]]] | None = None) -> None:
         world, kind, mem, counters, seed = self._parse_state(state, source)
         policy = self._policy_for(world.config)
-        controllers = make_controllers(world.config, kind, policy=policy)
-        for i, (c, sd) in enumerate(zip(controllers, mem)):
-            try:
-                c.load_state_dict(sd)
-            except HybridnavError as e:
-                raise HybridnavError(f"{source}: controller {i} memory: {e}") from None
-            except (KeyError, TypeError, ValueError, IndexError, AttributeError) as e:
-                raise HybridnavError(f"{source}: controller {i} memory is not valid for the {kind!r} "
-                                     f"controller ({type(e).__name__}: {e})") from None
+        controllers = self._load_controllers(world, kind, mem, policy, source)
         with self._lock:
             self._ensure_open()
             was_playing = self._playing
@@ -905,10 +951,12 @@ class Session:
         Runs in the caller's thread (seconds): call it off any UI thread.  The state is copied under
         the lock first, so the mission may go on meanwhile.
         """
-        methods = tuple(methods)
-        if not methods or any(m not in EXPLAIN_METHODS for m in methods):
+        # A non-iterable (a number) or non-string items (arrays compare elementwise) are refused too.
+        given: tuple[Any, ...] = tuple(methods) if isinstance(methods, (list, tuple)) else (methods,)
+        if not given or not all(isinstance(m, str) and m in EXPLAIN_METHODS for m in given):
             raise HybridnavError(f"methods must be a non-empty subset of {', '.join(EXPLAIN_METHODS)}, "
-                                 f"got {methods!r}")
+                                 f"got {given!r}")
+        methods = tuple(str(m) for m in given)
         with self._lock:
             i = self._check_drone(drone)
             obs = drone_observation(self._world, i)

@@ -61,6 +61,8 @@ CONV_CHANNELS = 32
 HIDDEN = (128, 128)
 #: refuse anything this large before reading it: our files are ~1.2 MB (4.3 MB with stride 1)
 MAX_CHECKPOINT_BYTES = 5 * 1024 * 1024
+#: model cards larger than this are refused unread (ours are ~4 KB)
+MAX_CARD_BYTES = 1024 * 1024
 
 
 def _conv_out(size: int, kernel: int, stride: int) -> int:
@@ -380,12 +382,17 @@ def save_checkpoint(path: str | Path, net: PolicyNet, card: Mapping[str, Any]) -
 def read_card(path: str | Path) -> dict[str, Any]:
     """The model card of a weights file (refused with a clear error when missing or malformed)."""
     cp = card_path(path)
+    # is_file first: a card that is a pipe or a device would block or never end.
+    if not cp.is_file():
+        raise HybridnavError(f"checkpoint {str(path)!r} has no model card: expected {str(cp)!r} beside it")
+    if cp.stat().st_size > MAX_CARD_BYTES:
+        raise HybridnavError(f"model card {str(cp)!r} is over {MAX_CARD_BYTES} bytes (cards are a few KB)")
     try:
         card = json.loads(cp.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise HybridnavError(f"checkpoint {str(path)!r} has no model card: expected {str(cp)!r} beside it") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise HybridnavError(f"model card {str(cp)!r} is not readable JSON: {e}") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
+        raise HybridnavError(f"model card {str(cp)!r} is not readable JSON: {type(e).__name__}: {e}") from None
     if not isinstance(card, dict) or card.get("format") != CHECKPOINT_FORMAT:
         raise HybridnavError(f"model card {str(cp)!r} is not a hybridnav checkpoint card "
                              f"(expected format {CHECKPOINT_FORMAT!r})")
@@ -396,12 +403,18 @@ def _arch_from_card(card: Mapping[str, Any], where: str) -> tuple[int, int, int,
     arch = card.get("arch")
     if not isinstance(arch, dict):
         raise HybridnavError(f"model card {where} has no 'arch' table")
-    try:
-        c, a, s, st = (int(arch[k]) for k in ("in_channels", "n_actions", "obs_size", "second_stride"))
-    except (KeyError, TypeError, ValueError):
-        raise HybridnavError(f"model card {where}: 'arch' needs integer in_channels, n_actions, obs_size, "
-                             "second_stride") from None
-    if arch.get("conv_channels", CONV_CHANNELS) != CONV_CHANNELS or list(arch.get("hidden", HIDDEN)) != list(HIDDEN):
+    values: list[int] = []
+    for k in ("in_channels", "n_actions", "obs_size", "second_stride"):
+        v = arch.get(k)
+        # JSON integers only: int() would also take "12", 1.5, true, and raise OverflowError on 1e999.
+        if not isinstance(v, int) or isinstance(v, bool):
+            raise HybridnavError(f"model card {where}: 'arch' needs integer in_channels, n_actions, obs_size, "
+                                 f"second_stride; {k} is {v!r}")
+        values.append(v)
+    c, a, s, st = values
+    hidden = arch.get("hidden", list(HIDDEN))
+    if arch.get("conv_channels", CONV_CHANNELS) != CONV_CHANNELS or not isinstance(hidden, list) \
+            or hidden != list(HIDDEN):
         raise HybridnavError(f"model card {where}: only conv_channels {CONV_CHANNELS} and hidden {list(HIDDEN)} "
                              f"are supported, got {arch.get('conv_channels')} and {arch.get('hidden')}")
     if not (1 <= c <= 16 and a in (4, 6) and 4 <= s <= 64 and st in (1, 2)):

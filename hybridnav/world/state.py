@@ -46,6 +46,8 @@ ACTION_DELTAS = np.array(
 )
 
 SNAPSHOT_FORMAT = "hybridnav.world/1"
+#: security zones up to this many cells ((2r+1)^D) are precomputed once and stamped (see forbidden_map)
+ZONE_STAMP_CELLS = 2**16
 
 
 def pad_widths(cfg: ScenarioConfig) -> tuple[int, ...]:
@@ -278,14 +280,25 @@ def forbidden_map(cfg: ScenarioConfig, obstacles: np.ndarray, pad: tuple[int, ..
     fb[tuple(inner)] = False
     r = cfg.obstacle_radius
     ri = int(np.floor(r))
-    offs = np.arange(-ri, ri + 1)
-    grids = np.meshgrid(*([offs] * cfg.dims), indexing="ij")
-    zone: np.ndarray = np.asarray(sum(g * g for g in grids) <= r * r)
+    # Small zones (every shipped scenario): one disc/ball stamped at each obstacle.  A large one is
+    # computed over each obstacle's clipped window instead: the full (2r+1)^D grid of a 3D radius
+    # of 200 is 64 M cells (seconds and gigabytes per obstacle, for a ball mostly outside the map).
+    zone: np.ndarray | None = None
+    if (2 * ri + 1) ** cfg.dims <= ZONE_STAMP_CELLS:
+        offs = np.arange(-ri, ri + 1)
+        grids = np.meshgrid(*([offs] * cfg.dims), indexing="ij")
+        zone = np.asarray(sum(g * g for g in grids) <= r * r)
     for c in obstacles:
-        lo = [int(c[i]) + pad[i] - ri for i in range(cfg.dims)]
+        centre = [int(c[i]) + pad[i] for i in range(cfg.dims)]
         # Clip the disc/ball where it would leave the padded map (a large radius near an edge).
-        dst = tuple(slice(max(l, 0), min(l + 2 * ri + 1, shape[i])) for i, l in enumerate(lo))
-        src = tuple(slice(d.start - l, d.stop - l) for d, l in zip(dst, lo))
-        if all(d.stop > d.start for d in dst):
-            fb[dst] |= zone[src]
+        dst = tuple(slice(max(m - ri, 0), min(m + ri + 1, shape[i])) for i, m in enumerate(centre))
+        if not all(d.stop > d.start for d in dst):
+            continue
+        if zone is not None:
+            fb[dst] |= zone[tuple(slice(d.start - m + ri, d.stop - m + ri) for d, m in zip(dst, centre))]
+        else:
+            # Squared distance from per-axis offsets broadcast against each other (an open grid).
+            d2 = sum((np.arange(d.start, d.stop) - m).reshape([-1 if a == i else 1 for a in range(cfg.dims)]) ** 2
+                     for i, (d, m) in enumerate(zip(dst, centre)))
+            fb[dst] |= d2 <= r * r
     return fb
