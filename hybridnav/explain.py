@@ -691,15 +691,21 @@ def load_state_world(path: str | Path) -> Any:
     from hybridnav.world.state import SNAPSHOT_FORMAT
 
     p = Path(path)
+    if p.exists() and not p.is_file():
+        # A FIFO would block and /dev/zero never end: only regular files are read.
+        raise HybridnavError(f"state file {str(p)!r} is not a regular file")
     try:
-        size = p.stat().st_size
-        if size > MAX_STATE_BYTES:
-            raise HybridnavError(f"state file {str(p)!r} is {size} bytes, more than the {MAX_STATE_BYTES} allowed")
-        data = json.loads(p.read_text(encoding="utf-8"))
+        with p.open("rb") as f:
+            raw = f.read(MAX_STATE_BYTES + 1)
+        if len(raw) > MAX_STATE_BYTES:
+            raise HybridnavError(f"state file {str(p)!r} is more than the {MAX_STATE_BYTES} bytes allowed")
+        data = json.loads(raw.decode("utf-8"))
     except FileNotFoundError:
         raise HybridnavError(f"state file {str(p)!r} does not exist") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise HybridnavError(f"state file {str(p)!r} is not readable JSON: {e}") from None
+    except RecursionError:
+        raise HybridnavError(f"state file {str(p)!r} is not readable JSON: nested too deeply") from None
     if isinstance(data, dict) and "world" in data and isinstance(data["world"], dict):
         data = data["world"]
     if not isinstance(data, dict) or data.get("format") != SNAPSHOT_FORMAT:

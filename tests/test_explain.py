@@ -423,3 +423,19 @@ def test_explanations_leave_global_state_alone():
     torch.manual_seed(5)
     assert a == np.random.rand() and torch.equal(b, torch.rand(1))
     assert not any(m._forward_hooks or m._backward_hooks for m in net.modules())  # SHAP hooked a copy
+
+
+def test_state_file_that_is_not_a_regular_file_is_refused(tmp_path):
+    import os
+
+    from hybridnav.errors import HybridnavError
+    from hybridnav.explain import load_state_world
+
+    fifo = tmp_path / "state.json"
+    os.mkfifo(fifo)
+    with pytest.raises(HybridnavError, match="not a regular file"):
+        load_state_world(fifo)
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(HybridnavError, match="not readable JSON"):
+        load_state_world(deep)
