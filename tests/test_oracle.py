@@ -10,22 +10,8 @@ from hybridnav.agents import make_controllers
 from hybridnav.agents.oracle import Field, MoveGraph, OraclePlanner, capture_cells
 from hybridnav.config import ScenarioConfig, load_scenario
 from hybridnav.mission import run_episode
-from hybridnav.world import ACTIVE, assign_targets, new_world, refresh_focus, step
-
-
-def place(world, drones=None, targets=None, obstacles=None):
-    if drones is not None:
-        world.pos[0] = drones
-    if targets is not None:
-        world.targets[0] = targets
-        world.t_state[0] = ACTIVE
-    if obstacles is not None:
-        world.obstacles[0] = obstacles
-        world.rebuild_forbidden(0)
-    world.assigned[0] = -1
-    assign_targets(world, 0)
-    refresh_focus(world)
-    return world
+from hybridnav.world import new_world, step
+from hybridnav.world.generate import place
 
 
 def _reference_moves(world, start, goal_cells):

@@ -23,25 +23,11 @@ from hybridnav.agents.rules import (
 from hybridnav.config import ScenarioConfig, load_scenario
 from hybridnav.errors import HybridnavError
 from hybridnav.mission import play_cycle
-from hybridnav.world import ACTIVE, REACHED, assign_targets, new_world, refresh_focus, step
+from hybridnav.world import ACTIVE, REACHED, assign_targets, new_world, step
+from hybridnav.world.generate import place
 
 FWD, BACK, LEFT, RIGHT = range(4)
 
-
-def place(world, drones=None, targets=None, obstacles=None):
-    """Overwrite world 0's objects and recompute what derives from them."""
-    if drones is not None:
-        world.pos[0] = drones
-    if targets is not None:
-        world.targets[0] = targets
-        world.t_state[0] = ACTIVE
-    if obstacles is not None:
-        world.obstacles[0] = obstacles
-        world.rebuild_forbidden(0)
-    world.assigned[0] = -1
-    assign_targets(world, 0)
-    refresh_focus(world)
-    return world
 
 
 def fly(world, controllers, cycles):

@@ -17,25 +17,11 @@ from hybridnav.world import (
     step,
 )
 from hybridnav.world.dynamics import step_numpy
+from hybridnav.world.generate import place
 from hybridnav.world.observe import TERM_LIMIT, observe_numpy
 
 FWD, BACK, LEFT, RIGHT, UP, DOWN = range(6)
 
-
-def place(world, drones=None, targets=None, obstacles=None):
-    """Overwrite world 0's objects and recompute what derives from them."""
-    if drones is not None:
-        world.pos[0] = drones
-    if targets is not None:
-        world.targets[0] = targets
-        world.t_state[0] = ACTIVE
-    if obstacles is not None:
-        world.obstacles[0] = obstacles
-        world.rebuild_forbidden(0)
-    world.assigned[0] = -1
-    assign_targets(world, 0)
-    refresh_focus(world)
-    return world
 
 
 def test_move_length_and_directions():

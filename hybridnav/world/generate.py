@@ -203,3 +203,21 @@ def respawn_drone(world: World, b: int, n: int) -> None:
     world.zone_sum[b, n] = 0.0
     world.zone_count[b, n] = 0
     assign_targets(world, b)
+
+
+def place(world: World, drones: Any = None, targets: Any = None, obstacles: Any = None, b: int = 0) -> World:
+    """Overwrite world b's drones, targets (made active) and/or obstacles, and recompute what
+    derives from them (forbidden map, assignment, focus).  For hand-built situations: tests,
+    benchmarks, a supervisor's what-if.  Returns the world."""
+    if drones is not None:
+        world.pos[b] = drones
+    if targets is not None:
+        world.targets[b] = targets
+        world.t_state[b] = ACTIVE
+    if obstacles is not None:
+        world.obstacles[b] = obstacles
+        world.rebuild_forbidden(b)
+    world.assigned[b] = -1
+    assign_targets(world, b)
+    refresh_focus(world)
+    return world
