@@ -918,11 +918,14 @@ class Session:
             raise HybridnavError(f"{what} must be {D} numbers (x, y{', z' if D == 3 else ''}), got {value!r}")
         if not all(math.isfinite(v) for v in coords):
             raise HybridnavError(f"{what} must be finite numbers, got {value!r}")
-        cell = np.array([int(round(v)) for v in coords], dtype=np.int64)
+        ints = [int(round(v)) for v in coords]
         names = "xyz"
+        # Range-check the Python ints first: a huge finite value (9.2e18) does not fit an int64.
         for a, size in enumerate(cfg.shape):
-            if not 0 <= cell[a] < size:
-                raise HybridnavError(f"{what} {_fmt(cell)} is outside the world: {names[a]} must be in [0, {size - 1}]")
+            if not 0 <= ints[a] < size:
+                shown = "(" + ", ".join(f"{v:g}" for v in coords) + ")"
+                raise HybridnavError(f"{what} {shown} is outside the world: {names[a]} must be in [0, {size - 1}]")
+        cell = np.array(ints, dtype=np.int64)
         for a in range(D):
             m = cfg.margin if a < 2 else cfg.margin_z
             size = cfg.shape[a]
