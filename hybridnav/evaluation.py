@@ -81,7 +81,9 @@ class PolicySource:
             return f"checkpoint {self.checkpoint}"
         if self.policy is not None:
             return f"policy {type(self.policy).__name__}"
-        return "default policy (greedy ascent on the observation: no trained checkpoint)"
+        return ("default policy (the shipped checkpoint of the scenario's role where one fits: reach2d, "
+                "reach2d-obstacles, reach3d for the main reward T-O-dD with Manhattan distance; "
+                "else the hand-written greedy policy)")
 
     def build(self, config: ScenarioConfig) -> Policy:
         if self.policy is not None:
@@ -551,9 +553,9 @@ def render_results(rows: Sequence[PaperRow], runs: dict[tuple[str, str], Evaluat
         f"{seeds[0]}–{seeds[-1]} (evaluation seeds start at {EVAL_SEED_BASE}; training uses seeds below it), "
         f"the same episodes for every controller of a scenario; {wall / 60:.1f} min in all.",
         "",
-        "Learned slot: " + "; ".join(policies) + ".  Until trained checkpoints exist the `learned` rows are the "
-        "hand-written greedy policy, not PPO, so they say how far the observation alone takes a drone, "
-        "not what the paper's network learned.",
+        "Learned slot: " + "; ".join(policies) + ".  Rows without a shipped checkpoint (the reward "
+        "ablations, search) run the hand-written greedy policy, not PPO: they say how far the observation "
+        "alone takes a drone, not what the paper's network learned.",
         "",
         "The oracle (ours) plans on the full map (every security zone, the true targets) with the best "
         "assignment: its success rate is the ceiling of a scenario — targets that fall inside a security zone "
