@@ -12,11 +12,12 @@ import io
 import re
 import shutil
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import pytest
+from waiting import wait_until
 
 from hybridnav.errors import HybridnavError
 from hybridnav.session import Session
@@ -35,15 +36,6 @@ NODE_POS_JS = """(name) => {
 }"""
 
 
-def wait_until(pred: Callable[[], Any], timeout: float = 10.0, every: float = 0.05, what: str = "condition") -> Any:
-    deadline = time.monotonic() + timeout
-    while True:
-        got = pred()
-        if got:
-            return got
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(every)
 
 
 def page_cycle(page: Any) -> int:

@@ -41,6 +41,7 @@ import msgspec
 import numpy as np
 import pytest
 import torch
+from waiting import wait_until
 
 from hybridnav import cli
 from hybridnav.agents.learned import card_path, load_policy, make_card, random_policy_net, save_checkpoint
@@ -67,15 +68,6 @@ def _load_soak() -> Any:
 soak = _load_soak()
 
 
-def wait_until(pred: Callable[[], Any], timeout: float = 10.0, every: float = 0.05, what: str = "condition") -> Any:
-    deadline = time.monotonic() + timeout
-    while True:
-        got = pred()
-        if got:
-            return got
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(every)
 
 
 def call_with_timeout(fn: Callable[[], Any], timeout: float = 10.0) -> BaseException | None:
