@@ -89,30 +89,12 @@ class PolicySource:
         if self.policy is not None:
             return self.policy
         if self.checkpoint:
-            return load_checkpoint_policy(self.checkpoint, config)
+            from hybridnav.agents import load_policy
+
+            return load_policy(self.checkpoint, config)
         from hybridnav.agents import default_policy
 
         return default_policy(config)
-
-
-def load_checkpoint_policy(path: str, config: ScenarioConfig) -> Policy:
-    """``hybridnav.agents.learned.load_policy(path, config)``, with a clear error when it is missing."""
-    try:
-        from hybridnav.agents import learned
-    except ImportError as e:
-        raise HybridnavError(f"--checkpoint needs hybridnav.agents.learned (the trained-policy module), "
-                             f"which cannot be imported here: {e}") from None
-    if not hasattr(learned, "load_policy"):
-        raise HybridnavError("--checkpoint needs hybridnav.agents.learned.load_policy, which does not exist yet")
-    if not Path(path).is_file():
-        raise HybridnavError(f"checkpoint {path!r} does not exist")
-    try:
-        import torch
-
-        torch.set_num_threads(1)
-    except ImportError:
-        pass
-    return learned.load_policy(path, config)
 
 
 # ----- playing episodes --------------------------------------------------------------------------
