@@ -32,8 +32,9 @@ from pettingzoo import ParallelEnv
 
 from hybridnav.config import ScenarioConfig, load_scenario
 from hybridnav.errors import HybridnavError
-from hybridnav.world import ACTION_NAMES, World, new_world, observe, reset_world, step
-from hybridnav.world.state import ACTIVE, REACHED
+from hybridnav.world import ACTION_NAMES, World, new_world, observe, reset_world
+from hybridnav.world.dynamics import step_observe
+from hybridnav.world.state import REACHED
 
 ENV_SNAPSHOT_FORMAT = "hybridnav.env/1"
 
@@ -58,7 +59,6 @@ class HybridNavParallelEnv(ParallelEnv):
         self.world: World = new_world(config, None)
         self._actions = np.zeros((1, config.n_drones), dtype=np.int64)
         self._zeros = np.zeros(config.n_drones, dtype=np.int64)
-        self._all_done = False
         self._idx_key: tuple[str, ...] = ()
         self._idx = np.zeros(0, dtype=np.int64)
 
@@ -87,7 +87,6 @@ class HybridNavParallelEnv(ParallelEnv):
         else:
             reset_world(self.world, 0)
         self.agents = list(self.possible_agents)
-        self._all_done = not (self.world.t_state[0] == ACTIVE).any()
         return self._observations_for(self.agents), {a: {} for a in self.agents}
 
     def step(self, actions: dict[str, Any]):  # type: ignore[override]
@@ -105,32 +104,23 @@ class HybridNavParallelEnv(ParallelEnv):
                 raise HybridnavError(f"action {v} for {a!r} is out of range 0..{n_actions - 1} "
                                      f"({', '.join(ACTION_NAMES[:n_actions])})")
             acts[0, index[a]] = v
-        w = self.world
         # The agents that were live before the step get an observation (PettingZoo's rule).
         agents = self.agents
-        ev = step(w, acts)
-        obs_arr = observe(w, self._zeros[:len(agents)], self._live_index(agents))
-        # Python lists: per-agent numpy scalar access costs more than the whole world step here.
-        alive = w.alive[0].tolist()
-        reward = ev.reward[0].tolist()
-        reached = ev.reached[0].tolist()
-        hit = ev.hit[0].tolist()
-        # Targets only stop being active through an event this cycle: skip the scan otherwise.
-        if self._all_done or any(reached) or ev.escaped[0]:
-            self._all_done = not (w.t_state[0] == ACTIVE).any()
-        all_done = self._all_done
-        cycle = int(w.cycle[0])
+        obs_arr, ev = step_observe(self.world, acts, self._live_index(agents))
+        any_active, cycle, _, _ = ev[-1]
+        all_done = not any_active
+        cycle = int(cycle)
         truncated = cycle >= self.config.max_cycles
         rewards, terms, truncs, infos = {}, {}, {}, {}
         any_end = all_done or truncated
         for a in agents:
-            n = index[a]
-            rewards[a] = reward[n]
-            term = all_done or not alive[n]
+            reward, reached, hit, alive = ev[index[a]]
+            rewards[a] = reward
+            term = all_done or not alive
             any_end = any_end or term
             terms[a] = term
             truncs[a] = truncated and not term
-            infos[a] = {"reached": reached[n], "hit": hit[n], "cycle": cycle}
+            infos[a] = {"reached": int(reached), "hit": hit != 0.0, "cycle": cycle}
         obs = dict(zip(agents, obs_arr))
         if any_end:
             self.agents = [a for a in agents if not (terms[a] or truncs[a])]
@@ -171,7 +161,6 @@ class HybridNavParallelEnv(ParallelEnv):
         self.world = world
         self.config = world.config
         self.agents = [a for a in self.possible_agents if a in agents]
-        self._all_done = not (world.t_state[0] == ACTIVE).any()
 
     # ----- rendering ----------------------------------------------------------------------
     def render(self) -> str | None:

@@ -20,7 +20,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from hybridnav.config import ScenarioConfig, load_scenario
-from hybridnav.world import new_world, observe, observe_all, refresh_focus, reset_world, step
+from hybridnav.world import new_world, observe, observe_all, reset_world, step
 from hybridnav.world.generate import respawn_drone
 
 
@@ -99,8 +99,6 @@ class HybridNavVecEnv(VecEnv):
             respawn = died & ~(world_over | timeout)[:, None]
             for b, n in zip(*np.nonzero(respawn)):
                 respawn_drone(w, int(b), int(n))
-            if respawn.any():
-                refresh_focus(w)
         obs = observe_all(w).reshape(self.num_envs, *cfg.obs_shape)
         return obs, rewards, dones, infos
 

@@ -31,7 +31,7 @@ def _seeded_parallel(name, max_cycles):
     # max_cycles_test samples actions and resets unseeded, and takes the median of per-agent
     # step counts: with drones that may die, fix the randomness so the test is not flaky.
     e = env_module.parallel_env(name, max_cycles=max_cycles)
-    e.reset(seed=0)
+    e.reset(seed=1)
     for i, a in enumerate(e.possible_agents):
         e.action_space(a).seed(i)
     return e

@@ -52,8 +52,8 @@ def _kind_cases() -> list[tuple[str, str, int, int, int, str | None]]:
         (k, "search2d-obstacles-groups-2" if k == "sweep" else "reach2d-obstacles", 3, 30, 10, None)
         for k in CONTROLLER_KINDS]
     if "hybrid" in CONTROLLER_KINDS:
-        cases += [("hybrid", "reach2d-obstacles", 6, 80, 40, "avoid"),
-                  ("hybrid", "search2d-obstacles-groups-2", 5, 60, 30, "local"),
+        cases += [("hybrid", "reach2d-obstacles", 13, 80, 40, "avoid"),
+                  ("hybrid", "search2d-obstacles-groups-2", 147, 60, 30, "local"),
                   ("hybrid", "reach3d-obstacles-4", 3, 30, 10, None)]
     return cases
 

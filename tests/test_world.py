@@ -16,7 +16,7 @@ from hybridnav.world import (
     refresh_focus,
     step,
 )
-from hybridnav.world.dynamics import step_numpy
+from hybridnav.world.dynamics import assign_targets_numpy, step_numpy, step_observe
 from hybridnav.world.generate import place
 from hybridnav.world.observe import TERM_LIMIT, observe_numpy
 
@@ -194,3 +194,45 @@ def test_compiled_kernels_equal_numpy_reference(name):
         b, n = np.nonzero(w1.alive)
         np.testing.assert_array_equal(observe(w1, b, n), observe_numpy(w2, b, n))
     assert (w1.t_state != ACTIVE).any(), "the drive should reach some targets"
+
+
+@pytest.mark.skipif(not _kernels.HAVE_NUMBA, reason="numba not installed: only the numpy path exists")
+@pytest.mark.parametrize("name", ["reach2d-obstacles", "reach2d-moving", "reach3d-obstacles-8",
+                                  "search2d-moving-groups-2", "reach2d-obstacles-euclidean"])
+def test_fused_env_step_equals_numpy_reference(name):
+    """The PettingZoo env's one-call step + observe gives the reference's events and views."""
+    cfg = load_scenario(name, drone_start="random")
+    rng = np.random.default_rng(1)
+    for seed in range(3):
+        w1 = new_world(cfg, seed)
+        w2 = w1.copy()
+        for t in range(150):
+            live = np.flatnonzero(w1.alive[0]).astype(np.int64)
+            a = np.ascontiguousarray(_drive(w1, rng, t), dtype=np.int64)
+            obs, rows = step_observe(w1, a, live)
+            ev = step_numpy(w2, a)
+            np.testing.assert_array_equal(obs, observe_numpy(w2, np.zeros_like(live), live))
+            for n in range(cfg.n_drones):
+                assert rows[n] == pytest.approx([ev.reward[0, n], ev.reached[0, n], float(ev.hit[0, n]),
+                                                 float(w2.alive[0, n])]), f"{name} t={t} drone {n}"
+            assert rows[-1][:3] == [float((w2.t_state[0] == ACTIVE).any()), float(w2.cycle[0]),
+                                    float(ev.escaped[0])]
+            if not w1.alive.any():
+                break
+
+
+@pytest.mark.skipif(not _kernels.HAVE_NUMBA, reason="numba not installed: only the numpy path exists")
+def test_compiled_assignment_equals_numpy_reference():
+    rng = np.random.default_rng(5)
+    for trial in range(300):
+        cfg = load_scenario("reach2d", n_drones=int(rng.integers(1, 5)), n_targets=int(rng.integers(1, 7)),
+                            distance=str(rng.choice(["manhattan", "euclidean"])))
+        w1 = new_world(cfg, trial)
+        w1.t_state[0] = rng.choice([ACTIVE, REACHED, ESCAPED], size=cfg.n_targets, p=[0.6, 0.3, 0.1])
+        w1.alive[0] = rng.random(cfg.n_drones) < 0.8
+        w1.assigned[0] = rng.integers(-1, cfg.n_targets, cfg.n_drones)
+        w2 = w1.copy()
+        assign_targets(w1, 0)
+        assign_targets_numpy(w2, 0)
+        np.testing.assert_array_equal(w1.assigned, w2.assigned, err_msg=f"trial {trial}")
+        np.testing.assert_array_equal(w1.pinned, w2.pinned, err_msg=f"trial {trial}")

@@ -10,6 +10,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from hybridnav.world.state import ACTION_DELTAS
+
 try:  # pragma: no cover - exercised by whichever branch the machine has
     from numba import njit
 
@@ -34,74 +38,86 @@ def observe_kernel(fb, pad, b_idx, n_idx, pos, focus, fvalid, ovr_focus, ovr_val
     packed (numba's per-call cost grows with the argument count): ``iparams`` = S, C, L,
     capture radius, show targets, manhattan, distance term on; ``fparams`` = scale, limit.
     """
-    S, C, L, r = iparams[0], iparams[1], iparams[2], iparams[3]
-    show_targets, manhattan, use_dist = iparams[4] != 0, iparams[5] != 0, iparams[6] != 0
-    inv = 1.0 / fparams[0]
-    limit = fparams[1]
-    p0, p1, p2 = pad[0], pad[1], pad[2]
     D = pos.shape[2]
-    h = S // 2
-    half_c = C // 2
-    M = b_idx.shape[0]
-    T = targets.shape[1]
-    for m in range(M):
+    col = np.empty(iparams[0])
+    for m in range(b_idx.shape[0]):
         b = b_idx[m]
         n = n_idx[m]
-        x = pos[b, n, 0]
-        y = pos[b, n, 1]
-        z = pos[b, n, 2] if D == 3 else 0
         if use_ovr:
-            valid = ovr_valid[m] and use_dist
+            valid = ovr_valid[m]
             fx = ovr_focus[m, 0]
             fy = ovr_focus[m, 1]
             fz = ovr_focus[m, 2] if D == 3 else 0.0
         else:
-            valid = fvalid[b, n] and use_dist
+            valid = fvalid[b, n]
             fx = focus[b, n, 0]
             fy = focus[b, n, 1]
             fz = focus[b, n, 2] if D == 3 else 0.0
-        if manhattan:
-            dcur = abs(fx - x) + abs(fy - y) + abs(fz - z)
-        else:
-            dcur = math.sqrt((fx - x) ** 2 + (fy - y) ** 2 + (fz - z) ** 2)
-        for c in range(C):
-            zc = z + (c - half_c) * L
-            dz = fz - zc
-            for i in range(S):
-                cx = x + i - h
-                ax = fx - cx
-                row = fb[b, cx + p0, y - h + p1:y - h + p1 + S, zc + p2]
-                dst = out[m, c, i]
-                if not valid:
-                    for j in range(S):
-                        dst[j] = -1.0 if row[j] else 0.0
-                    continue
+        _observe_one(out[m], fb, pad, b, pos[b, n, 0], pos[b, n, 1], pos[b, n, 2] if D == 3 else 0,
+                     valid, fx, fy, fz, targets, tstate, iparams, fparams, col)
+
+
+@njit(cache=True, nogil=True)
+def _observe_one(dst, fb, pad, b, x, y, z, valid, fx, fy, fz, targets, tstate, iparams, fparams,
+                 col):  # pragma: no cover - compiled
+    """One drone's (C, S, S) observation into ``dst``; ``col`` is scratch of S floats."""
+    S, C, L, r = iparams[0], iparams[1], iparams[2], iparams[3]
+    show_targets, manhattan, use_dist = iparams[4] != 0, iparams[5] != 0, iparams[6] != 0
+    valid = valid and use_dist
+    inv = 1.0 / fparams[0]
+    limit = fparams[1]
+    p0, p2 = pad[0], pad[2]
+    h = S // 2
+    half_c = C // 2
+    y0 = y - h + pad[1]
+    if manhattan:
+        dcur = abs(fx - x) + abs(fy - y) + abs(fz - z)
+    else:
+        dcur = math.sqrt((fx - x) ** 2 + (fy - y) ** 2 + (fz - z) ** 2)
+    # Per column j, the y part of the cell's distance; per row i and level c, the rest.  The
+    # inner loop is then a subtraction, a clip and a select over contiguous cells.
+    for j in range(S):
+        ay = fy - (y + j - h)
+        col[j] = abs(ay) if manhattan else ay * ay
+    for c in range(C):
+        zc = z + (c - half_c) * L
+        dz = fz - zc
+        zi = zc + p2
+        for i in range(S):
+            # Row views: LLVM vectorises the contiguous row loop (4-D indexing per cell was 2x slower).
+            row = fb[b, x + i - h + p0, y0:y0 + S, zi]
+            out = dst[c, i]
+            ax = fx - (x + i - h)
+            if not valid:
                 for j in range(S):
-                    ay = fy - (y + j - h)
-                    if manhattan:
-                        d = abs(ax) + abs(ay) + abs(dz)
-                    else:
-                        d = math.sqrt(ax * ax + ay * ay + dz * dz)
-                    v = (dcur - d) * inv
-                    v = min(max(v, -limit), limit)
-                    dst[j] = -1.0 if row[j] else v
-        if show_targets:
-            for t in range(T):
-                if tstate[b, t] != 0:
+                    out[j] = -1.0 if row[j] else 0.0
+            elif manhattan:
+                base = dcur - abs(ax) - abs(dz)
+                for j in range(S):
+                    v = min(max((base - col[j]) * inv, -limit), limit)
+                    out[j] = -1.0 if row[j] else v
+            else:
+                rest = ax * ax + dz * dz
+                for j in range(S):
+                    v = min(max((dcur - math.sqrt(rest + col[j])) * inv, -limit), limit)
+                    out[j] = -1.0 if row[j] else v
+    if show_targets:
+        D = targets.shape[2]
+        for t in range(targets.shape[1]):
+            if tstate[b, t] != 0:
+                continue
+            tx = targets[b, t, 0] - x
+            ty = targets[b, t, 1] - y
+            tz = targets[b, t, 2] - z if D == 3 else 0
+            if abs(tx) > h + r or abs(ty) > h + r:
+                continue
+            for c in range(C):
+                if abs(tz - (c - half_c) * L) > r:
                     continue
-                tx = targets[b, t, 0] - x
-                ty = targets[b, t, 1] - y
-                tz = targets[b, t, 2] - z if D == 3 else 0
-                if abs(tx) > h + r or abs(ty) > h + r:
-                    continue
-                for c in range(C):
-                    zc = (c - half_c) * L
-                    if abs(tz - zc) > r:
-                        continue
-                    for i in range(max(tx - r + h, 0), min(tx + r + h + 1, S)):
-                        for j in range(max(ty - r + h, 0), min(ty + r + h + 1, S)):
-                            if out[m, c, i, j] > -1.0:
-                                out[m, c, i, j] = 1.0
+                for i in range(max(tx - r + h, 0), min(tx + r + h + 1, S)):
+                    for j in range(max(ty - r + h, 0), min(ty + r + h + 1, S)):
+                        if dst[c, i, j] > -1.0:
+                            dst[c, i, j] = 1.0
 
 
 @njit(cache=True, nogil=True)
@@ -314,3 +330,86 @@ def step_kernel(fb, pad, pos, alive, targets, t_state, reached_by, fleeing, assi
             _refresh_focus_one(b, reach, targets, assigned, zone_sum, zone_count, waypoint, waypoint_on,
                                focus, focus_valid)
         cycle[b] += 1
+
+
+@njit(cache=True, nogil=True)
+def step_observe_kernel(fb, pos, alive, targets, t_state, reached_by, fleeing, assigned, pinned, waypoint,
+                        waypoint_on, zone_sum, zone_count, focus, focus_valid, cycle, actions, iparams, fparams,
+                        n_idx, obs_out, events):  # pragma: no cover - compiled
+    """One cycle of a single world (B = 1), then the observations of drones ``n_idx``.
+
+    The PettingZoo env's whole step in one call: each numba call costs ~70 ns per argument, and
+    step + observe separately passed 42 arrays for a world of 2 drones.  ``iparams`` is the padding
+    (3), then the step's and the observation's integer parameters; ``fparams`` likewise (see
+    ``KernelArgs.fused_iparams``).  ``events`` (N + 1, 4)
+    float64 receives per drone ``reward, reached, hit, alive`` and in its last row ``any target
+    still active, cycle, targets escaped, 0``.
+    """
+    pad = iparams[0:3]
+    step_iparams = iparams[3:15]
+    obs_iparams = iparams[15:22]
+    step_fparams = fparams[0:3]
+    obs_fparams = fparams[3:5]
+    N = pos.shape[1]
+    reward = np.zeros((1, N))
+    reached = np.zeros((1, N), dtype=np.int64)
+    hit = np.zeros((1, N), dtype=np.bool_)
+    gain = np.zeros((1, N))
+    escaped = np.zeros(1, dtype=np.int64)
+    active = np.ones(1, dtype=np.bool_)
+    step_kernel(fb, pad, pos, alive, targets, t_state, reached_by, fleeing, assigned, pinned, waypoint,
+                waypoint_on, zone_sum, zone_count, focus, focus_valid, cycle, actions, active, ACTION_DELTAS,
+                step_iparams, step_fparams, reward, reached, hit, gain, escaped)
+    col = np.empty(obs_iparams[0])
+    for m in range(n_idx.shape[0]):
+        n = n_idx[m]
+        _observe_one(obs_out[m], fb, pad, 0, pos[0, n, 0], pos[0, n, 1], pos[0, n, 2] if pos.shape[2] == 3 else 0,
+                     focus_valid[0, n], focus[0, n, 0], focus[0, n, 1], focus[0, n, 2] if pos.shape[2] == 3 else 0.0,
+                     targets, t_state, obs_iparams, obs_fparams, col)
+    for n in range(N):
+        events[n, 0] = reward[0, n]
+        events[n, 1] = reached[0, n]
+        events[n, 2] = 1.0 if hit[0, n] else 0.0
+        events[n, 3] = 1.0 if alive[0, n] else 0.0
+    any_active = 0.0
+    for t in range(t_state.shape[1]):
+        if t_state[0, t] == 0:
+            any_active = 1.0
+    events[N, 0] = any_active
+    events[N, 1] = cycle[0]
+    events[N, 2] = escaped[0]
+    events[N, 3] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def movable_kernel(fb, cells, n_actions, L, out):  # pragma: no cover - compiled
+    """``out[m]``: padded cell ``cells[m]`` (x, y, z; z = 0 in 2D with ``fb`` (X, Y, 1)) is free
+    and some action's whole move from it crosses no forbidden cell."""
+    for m in range(cells.shape[0]):
+        x, y, z = cells[m, 0], cells[m, 1], cells[m, 2]
+        ok = False
+        if not fb[x, y, z]:
+            for a in range(n_actions):
+                clear = True
+                for s in range(1, L + 1):
+                    if fb[x + ACTION_DELTAS[a, 0] * s, y + ACTION_DELTAS[a, 1] * s, z + ACTION_DELTAS[a, 2] * s]:
+                        clear = False
+                        break
+                if clear:
+                    ok = True
+                    break
+        out[m] = ok
+
+
+@njit(cache=True, nogil=True)
+def stamp_zones_kernel(fb, centres, zone):  # pragma: no cover - compiled
+    """OR the (2r+1)^3 block ``zone`` into ``fb`` (X, Y, Z) at each padded centre, clipped to the map."""
+    rx, ry, rz = zone.shape[0] // 2, zone.shape[1] // 2, zone.shape[2] // 2
+    X, Y, Z = fb.shape
+    for k in range(centres.shape[0]):
+        cx, cy, cz = centres[k, 0], centres[k, 1], centres[k, 2]
+        for i in range(max(cx - rx, 0), min(cx + rx + 1, X)):
+            for j in range(max(cy - ry, 0), min(cy + ry + 1, Y)):
+                for m in range(max(cz - rz, 0), min(cz + rz + 1, Z)):
+                    if zone[i - cx + rx, j - cy + ry, m - cz + rz]:
+                        fb[i, j, m] = True

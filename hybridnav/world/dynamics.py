@@ -13,6 +13,7 @@ import numpy as np
 
 from hybridnav.config import ScenarioConfig
 from hybridnav.world import _kernels
+from hybridnav.world.observe import observe_numpy
 from hybridnav.world.state import ACTION_DELTAS, ACTIVE, ESCAPED, REACHED, World
 
 
@@ -35,13 +36,19 @@ def distance(cfg: ScenarioConfig, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt((d * d).sum(axis=-1))
 
 
-def refresh_focus(world: World) -> None:
-    """Recompute what each drone's distance term measures to.
+def refresh_focus(world: World, b: int | None = None) -> None:
+    """Recompute what each drone's distance term measures to, in world ``b`` (default: all).
 
     Priority: a human-set waypoint; else the assigned target (reach) or the mean of the targets
     found in the drone's current local zone (search); else nothing (the term is zero).
     """
     cfg = world.config
+    if b is not None and _kernels.HAVE_NUMBA:
+        # One world of a large batch (a VecEnv reset): the whole-batch numpy pass costs ~100x more.
+        _kernels._refresh_focus_one(b, cfg.task == "reach", world.targets, world.assigned, world.zone_sum,
+                                    world.zone_count, world.waypoint, world.waypoint_on, world.focus,
+                                    world.focus_valid)
+        return
     if cfg.task == "reach":
         idx = np.maximum(world.assigned, 0)
         focus = np.take_along_axis(world.targets, idx[..., None], axis=1).astype(np.float64)
@@ -54,8 +61,9 @@ def refresh_focus(world: World) -> None:
     if wp.any():
         focus = np.where(wp[..., None], world.waypoint, focus)
         valid = valid | wp
-    world.focus = focus
-    world.focus_valid = valid
+    # In place: the compiled kernels and cached views hold these arrays.
+    world.focus[...] = focus
+    world.focus_valid[...] = valid
 
 
 def assign_targets(world: World, b: int) -> None:
@@ -65,6 +73,19 @@ def assign_targets(world: World, b: int) -> None:
     paper parallelises the task that way); after that, several drones may share the last ones.
     A human-pinned assignment is kept while its target is active.
     """
+    cfg = world.config
+    if cfg.task != "reach":
+        return
+    if _kernels.HAVE_NUMBA:
+        # The compiled twin the step kernel uses (same rule, same tie-breaking: first closest).
+        _kernels._assign_one(b, world.targets, world.t_state, world.alive, world.assigned, world.pinned,
+                             world.pos, cfg.distance == "manhattan")
+        return
+    assign_targets_numpy(world, b)
+
+
+def assign_targets_numpy(world: World, b: int) -> None:
+    """Pure-numpy :func:`assign_targets` (the reference implementation)."""
     cfg = world.config
     if cfg.task != "reach":
         return
@@ -141,6 +162,33 @@ def step(world: World, actions: np.ndarray, active: np.ndarray | None = None) ->
     return StepEvents(reward=reward, reached=reached, hit=hit, distance_gain=gain, escaped=escaped)
 
 
+def step_observe(world: World, actions: np.ndarray, n_idx: np.ndarray) -> tuple[np.ndarray, list[list[float]]]:
+    """One cycle of a single world (batch of one), then the observations of drones ``n_idx``.
+
+    The PettingZoo env's step: ``actions`` is a C-contiguous (1, N) int64 array, ``n_idx`` a 1-D
+    int64 array.  Returns the observations (len(n_idx), C, S, S) and, as Python lists (the env
+    puts them in dicts, and numpy scalars cost more to read than the step takes), one row per
+    drone ``[reward, reached, hit, alive]`` and a last row ``[any target active, cycle, escaped, 0]``.
+    """
+    cfg = world.config
+    N = world.pos.shape[1]
+    obs = np.empty((n_idx.shape[0], *cfg.obs_shape), dtype=np.float32)
+    if not _kernels.HAVE_NUMBA:
+        ev = step_numpy(world, actions)
+        obs[:] = observe_numpy(world, np.zeros_like(n_idx), n_idx)
+        rows = [[float(ev.reward[0, n]), float(ev.reached[0, n]), float(ev.hit[0, n]), float(world.alive[0, n])]
+                for n in range(N)]
+        rows.append([float((world.t_state[0] == ACTIVE).any()), float(world.cycle[0]), float(ev.escaped[0]), 0.0])
+        return obs, rows
+    events = np.empty((N + 1, 4))
+    k = world.kernel_args()
+    _kernels.step_observe_kernel(
+        k.fb, world.pos, world.alive, world.targets, world.t_state, world.reached_by, world.fleeing,
+        world.assigned, world.pinned, world.waypoint, world.waypoint_on, world.zone_sum, world.zone_count,
+        world.focus, world.focus_valid, world.cycle, actions, k.fused_iparams, k.fused_fparams, n_idx, obs, events)
+    return obs, events.tolist()
+
+
 _ALL_TRUE: dict[int, np.ndarray] = {}
 
 
@@ -202,7 +250,7 @@ def step_numpy(world: World, actions: np.ndarray, active: np.ndarray | None = No
         changed = (got > 0) | dead | wp_done
         if changed.any():
             for b in np.flatnonzero(changed):
-                assign_targets(world, int(b))
+                assign_targets_numpy(world, int(b))
             refresh_focus(world)
     escaped, caught = _flee(world, act)
     if caught.any():
@@ -210,7 +258,7 @@ def step_numpy(world: World, actions: np.ndarray, active: np.ndarray | None = No
         if cfg.reward_target:
             reward += cfg.target_reward * caught
     for b in np.flatnonzero((escaped > 0) | caught.any(axis=1)):
-        assign_targets(world, int(b))
+        assign_targets_numpy(world, int(b))
     if cfg.target_motion == "flee" and world.fleeing.any():
         refresh_focus(world)
     world.cycle += act

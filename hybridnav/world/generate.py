@@ -12,6 +12,7 @@ import numpy as np
 
 from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
+from hybridnav.world import _kernels
 from hybridnav.world.dynamics import assign_targets, refresh_focus
 from hybridnav.world.state import ACTION_DELTAS, ACTIVE, World, forbidden_map, pad_widths
 
@@ -27,44 +28,65 @@ def _interior_bounds(cfg: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _uniform_cells(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, n: int) -> np.ndarray:
-    return rng.integers(lo, hi, size=(n, len(lo)), dtype=np.int64) if n else np.zeros((0, len(lo)), np.int64)
+    """n cells uniform in [lo, hi) per axis.  From floats: ``rng.integers`` with per-axis bounds
+    costs ~8 us a call (a quarter of a reset), ``rng.random`` ~1 us; the bias is below 2^-50."""
+    if not n:
+        return np.zeros((0, len(lo)), np.int64)
+    return lo + (rng.random((n, len(lo))) * (hi - lo)).astype(np.int64)
 
 
 def _sample_free(rng: np.random.Generator, cfg: ScenarioConfig, fb: np.ndarray, pad: tuple[int, ...],
                  n: int, taken: list[tuple[int, ...]]) -> np.ndarray:
-    """n distinct free cells by rejection; falls back to an exact draw when free cells are rare."""
+    """n distinct free cells, none in ``taken`` and none a dead end (see :func:`_movable`).
+
+    Rejection sampling in chunks (one RNG call per chunk: drawing cell by cell cost ~50 us per
+    drone, a third of a VecEnv reset); an exact draw over all usable cells when they are rare.
+    """
     lo, hi = _interior_bounds(cfg)
+    padv = np.asarray(pad[: cfg.dims])
     out: list[tuple[int, ...]] = []
     used = set(taken)
-    for _ in range(200 * n + 200):
-        if len(out) == n:
-            break
-        c = tuple(int(v) for v in rng.integers(lo, hi))
-        if c in used or fb[tuple(ci + pi for ci, pi in zip(c, pad))]:
-            continue
-        out.append(c)
-        used.add(c)
-    if len(out) < n:
-        sl = tuple(slice(p, p + s) for p, s in zip(pad, cfg.shape))
-        free = np.argwhere(~fb[sl])
-        free = np.array([f for f in free if tuple(int(v) for v in f) not in used], dtype=np.int64)
-        if len(free) < n - len(out):
-            raise HybridnavError(
-                f"scenario {cfg.name!r}: only {len(free) + len(out)} free cells for {n} drones; "
-                "use fewer obstacles, a smaller obstacle_radius or fewer drones")
-        pick = rng.choice(len(free), size=n - len(out), replace=False)
-        out.extend(tuple(int(v) for v in free[i]) for i in pick)
+    for _ in range(8):
+        cand = _uniform_cells(rng, lo, hi, 4 * n + 4)
+        ok = _movable(cfg, fb, cand + padv)
+        for c in map(tuple, cand[ok].tolist()):
+            if c not in used:
+                out.append(c)
+                used.add(c)
+                if len(out) == n:
+                    return np.array(out, dtype=np.int64).reshape(n, cfg.dims)
+    sl = tuple(slice(p, p + s) for p, s in zip(pad, cfg.shape))
+    free = np.argwhere(~fb[sl])
+    free = free[_movable(cfg, fb, free + padv)]
+    free = np.array([f for f in free.tolist() if tuple(f) not in used], dtype=np.int64).reshape(-1, cfg.dims)
+    if len(free) < n - len(out):
+        raise HybridnavError(
+            f"scenario {cfg.name!r}: only {len(free) + len(out)} usable free cells for {n} drones; "
+            "use fewer obstacles, a smaller obstacle_radius or fewer drones")
+    pick = rng.choice(len(free), size=n - len(out), replace=False)
+    out.extend(tuple(int(v) for v in free[i]) for i in pick)
     return np.array(out, dtype=np.int64).reshape(n, cfg.dims)
 
 
-def _can_move(cfg: ScenarioConfig, fb: np.ndarray, pad: tuple[int, ...], c: tuple[int, ...]) -> bool:
-    """Some action from free cell c crosses no forbidden cell (there is no "stay": a drone in a
-    one-cell pocket between a security zone and the margin would die at its first move)."""
-    p = np.asarray(c) + np.asarray(pad)
+def _movable(cfg: ScenarioConfig, fb: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """(M,) bool: padded cells that are free and have a move crossing no forbidden cell (there is
+    no "stay": a drone in a one-cell pocket between a security zone and the margin would die at
+    its first move)."""
+    if _kernels.HAVE_NUMBA:
+        fb3 = fb if cfg.dims == 3 else fb[..., None]
+        c3 = cells if cfg.dims == 3 else np.concatenate([cells, np.zeros((len(cells), 1), np.int64)], axis=1)
+        out = np.empty(len(cells), dtype=bool)
+        _kernels.movable_kernel(fb3, np.ascontiguousarray(c3, dtype=np.int64), cfg.n_actions, cfg.move_length, out)
+        return out
+    idx = tuple(cells.T)
+    ok = ~fb[idx]
+    can = np.zeros(len(cells), dtype=bool)
     for delta in ACTION_DELTAS[: cfg.n_actions, : cfg.dims]:
-        if not any(fb[tuple(p + delta * s)] for s in range(1, cfg.move_length + 1)):
-            return True
-    return False
+        clear = ok.copy()
+        for s in range(1, cfg.move_length + 1):
+            clear &= ~fb[tuple((cells + delta * s).T)]
+        can |= clear
+    return ok & can
 
 
 def _corner_cells(cfg: ScenarioConfig, fb: np.ndarray, pad: tuple[int, ...]) -> np.ndarray:
@@ -76,7 +98,7 @@ def _corner_cells(cfg: ScenarioConfig, fb: np.ndarray, pad: tuple[int, ...]) -> 
     for y in range(int(lo[1]), int(hi[1])):
         for x in range(int(lo[0]), int(hi[0])):
             c = (x, y) if z is None else (x, y, z)
-            if not fb[tuple(ci + pi for ci, pi in zip(c, pad))] and _can_move(cfg, fb, pad, c):
+            if _movable(cfg, fb, np.array([c]) + np.asarray(pad[: cfg.dims]))[0]:
                 cells.append(c)
                 if len(cells) == cfg.n_drones:
                     return np.array(cells, dtype=np.int64)
@@ -114,7 +136,12 @@ def _group_cells(rng: np.random.Generator, cfg: ScenarioConfig) -> np.ndarray:
 
 
 def generate_arrays(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """One episode's arrays (no batch axis).
+    """One episode's arrays (no batch axis)."""
+    return _generate(cfg, rng)[0]
+
+
+def _generate(cfg: ScenarioConfig, rng: np.random.Generator) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """One episode's arrays (no batch axis) and its padded forbidden map.
 
     Targets may fall inside a security zone, as in the paper: such an episode cannot be solved by
     any navigator and bounds the success rate (the oracle's success shows the ceiling).
@@ -135,7 +162,7 @@ def generate_arrays(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, 
                                   _uniform_cells(rng, lo, hi, cfg.n_targets - n_border)])
         targets = targets[rng.permutation(cfg.n_targets)]
     N, T, D = cfg.n_drones, cfg.n_targets, cfg.dims
-    return {
+    arrays = {
         "pos": pos,
         "alive": np.ones(N, dtype=bool),
         "targets": targets,
@@ -151,6 +178,7 @@ def generate_arrays(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, 
         "obstacles": obstacles,
         "cycle": np.array(0, dtype=np.int64),
     }
+    return arrays, fb
 
 
 def new_world(cfg: ScenarioConfig, seeds: list[int | None] | int | None = None, batch: int = 1) -> World:
@@ -178,12 +206,12 @@ def reset_world(world: World, b: int, seed: int | None = None) -> None:
     """Regenerate world b of a batch in place (a new episode), optionally reseeding it."""
     if seed is not None:
         world.rngs[b] = np.random.default_rng(seed)
-    arrays = generate_arrays(world.config, world.rngs[b])
+    arrays, fb = _generate(world.config, world.rngs[b])
     for k, v in arrays.items():
         getattr(world, k)[b] = v
-    world.rebuild_forbidden(b)
+    world.forbidden[b] = fb
     assign_targets(world, b)
-    refresh_focus(world)
+    refresh_focus(world, b)
 
 
 def respawn_drone(world: World, b: int, n: int) -> None:
@@ -203,6 +231,7 @@ def respawn_drone(world: World, b: int, n: int) -> None:
     world.zone_sum[b, n] = 0.0
     world.zone_count[b, n] = 0
     assign_targets(world, b)
+    refresh_focus(world, b)
 
 
 def place(world: World, drones: Any = None, targets: Any = None, obstacles: Any = None, b: int = 0) -> World:

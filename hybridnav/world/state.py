@@ -28,6 +28,7 @@ cycle           (B,) i64       completed cycles
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -230,6 +231,8 @@ class KernelArgs:
     obs_fparams: np.ndarray   # distance scale, term limit
     step_iparams: np.ndarray  # see step_kernel
     step_fparams: np.ndarray  # target reward, obstacle penalty, distance scale
+    fused_iparams: np.ndarray  # pad, step_iparams, obs_iparams (step_observe_kernel)
+    fused_fparams: np.ndarray  # step_fparams, obs_fparams
 
     @staticmethod
     def build(world: "World") -> "KernelArgs":
@@ -248,7 +251,8 @@ class KernelArgs:
                       dtype=np.int64)
         sf = np.array([cfg.target_reward, cfg.obstacle_penalty, cfg.distance_scale], dtype=np.float64)
         return KernelArgs(source=world.forbidden, fb=fb, pad=pad, obs_iparams=ip, obs_fparams=fp,
-                          step_iparams=sp, step_fparams=sf)
+                          step_iparams=sp, step_fparams=sf, fused_iparams=np.concatenate([pad, sp, ip]),
+                          fused_fparams=np.concatenate([sf, fp]))
 
 
 #: state arrays that a snapshot stores: name -> (dtype, shape in symbols)
@@ -270,6 +274,17 @@ _STATE_ARRAYS: dict[str, tuple[Any, tuple[str, ...]]] = {
 }
 
 
+@functools.lru_cache(maxsize=32)
+def _zone_stamp(r: float, dims: int) -> np.ndarray:
+    """The disc (2D) or ball (3D) of radius r as a boolean (2 floor(r) + 1)^dims block (read-only)."""
+    ri = int(np.floor(r))
+    offs = np.arange(-ri, ri + 1)
+    grids = np.meshgrid(*([offs] * dims), indexing="ij")
+    zone = np.asarray(sum(g * g for g in grids) <= r * r)
+    zone.flags.writeable = False
+    return zone
+
+
 def forbidden_map(cfg: ScenarioConfig, obstacles: np.ndarray, pad: tuple[int, ...]) -> np.ndarray:
     """Padded boolean map: True outside the world, in the margins and in every security zone."""
     shape = tuple(s + 2 * p for s, p in zip(cfg.shape, pad))
@@ -283,11 +298,16 @@ def forbidden_map(cfg: ScenarioConfig, obstacles: np.ndarray, pad: tuple[int, ..
     # Small zones (every shipped scenario): one disc/ball stamped at each obstacle.  A large one is
     # computed over each obstacle's clipped window instead: the full (2r+1)^D grid of a 3D radius
     # of 200 is 64 M cells (seconds and gigabytes per obstacle, for a ball mostly outside the map).
-    zone: np.ndarray | None = None
-    if (2 * ri + 1) ** cfg.dims <= ZONE_STAMP_CELLS:
-        offs = np.arange(-ri, ri + 1)
-        grids = np.meshgrid(*([offs] * cfg.dims), indexing="ij")
-        zone = np.asarray(sum(g * g for g in grids) <= r * r)
+    zone = _zone_stamp(r, cfg.dims) if (2 * ri + 1) ** cfg.dims <= ZONE_STAMP_CELLS else None
+    from hybridnav.world import _kernels  # here: _kernels imports this module
+
+    if zone is not None and _kernels.HAVE_NUMBA and len(obstacles):
+        # One compiled pass (a VecEnv reset spent ~80 us per world in the per-obstacle slicing).
+        centres = np.zeros((len(obstacles), 3), dtype=np.int64)
+        centres[:, : cfg.dims] = np.asarray(obstacles, dtype=np.int64)[:, : cfg.dims] + np.asarray(pad[: cfg.dims])
+        _kernels.stamp_zones_kernel(fb if cfg.dims == 3 else fb[..., None], centres,
+                                    zone if cfg.dims == 3 else zone[..., None])
+        return fb
     for c in obstacles:
         centre = [int(c[i]) + pad[i] for i in range(cfg.dims)]
         # Clip the disc/ball where it would leave the padded map (a large radius near an edge).
