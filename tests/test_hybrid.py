@@ -237,3 +237,22 @@ def test_no_local_search_when_groups_are_single_targets():
     while not w.done()[0] and w.cycle[0] < cfg.max_cycles:
         modes |= {d.mode for d in play_cycle(w, ctrls).decisions.values()}
     assert w.success()[0] and modes == {"sweep"}
+
+
+def test_one_group_endgame_brings_every_drone_to_the_zone():
+    """With a single group, the first find locates every remaining target's zone: the other
+    drone stops sweeping and searches it too, from the outside in."""
+    cfg = load_scenario("search2d-groups-1")
+    w = new_world(cfg, 2_000_001)
+    ctrls = make_controllers(cfg, "hybrid")
+    history = []
+    while not w.done()[0] and w.cycle[0] < cfg.max_cycles:
+        rec = play_cycle(w, ctrls)
+        history.append((int((w.t_state[0] != ACTIVE).sum()), {n: d.mode for n, d in rec.decisions.items()}))
+    assert w.success()[0]
+    first = next(i for i, (found, _) in enumerate(history) if found)
+    # From the cycle after the first detection both drones are in the zone's local search.
+    after = [modes for _, modes in history[first + 1:first + 40]]
+    assert all(set(m.values()) <= {"local", "avoid"} for m in after), after[:5]
+    ranks = sorted(c.share[0] for c in ctrls)
+    assert ranks == [0, 1]

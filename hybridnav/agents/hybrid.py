@@ -43,6 +43,7 @@ from hybridnav.agents.rules import (
 )
 from hybridnav.errors import HybridnavError
 from hybridnav.world import World
+from hybridnav.world.state import ACTIVE, REACHED
 
 #: Default rule parameters.  On reach2d-obstacles training seeds 0-299 (greedy policy) success is
 #: 94.3% for stuck windows of 2, 4 and 8 moves and 94.3-94.7% for angles of 30-60 degrees: the rules
@@ -75,6 +76,14 @@ def shielded_action(world: World, b: int, drone: int, policy: Policy, focus: np.
     safe = np.where(free, p, -1.0)
     a2 = int(np.argmax(safe))
     return a2, True, float(p[a2])
+
+
+def as_share(v: Any, where: str) -> list[int]:
+    """Validator for the [rank, helpers] memory field."""
+    if (not isinstance(v, list) or len(v) != 2 or not all(isinstance(x, int) and not isinstance(x, bool) for x in v)
+            or not 1 <= v[1] <= 1024 or not 0 <= v[0] < v[1]):
+        raise HybridnavError(f"controller memory {where} must be [rank, helpers] with 0 <= rank < helpers <= 1024")
+    return [int(v[0]), int(v[1])]
 
 
 def _check_state(state: Any, kind: str) -> dict[str, Any]:
@@ -216,6 +225,11 @@ class HybridSearchController:
     with local searches (timeouts 100-400, 1-4 rings); ``search2d-groups-2`` 1189 and 1043.
     With fleeing targets the box drifts toward y = 0 at the flee speed.  Avoidance during local
     search is the reach task's (``avoid``).
+
+    The endgame (static targets): once the targets found by any drone form as many zones as there
+    are groups, every unfound target lies in a zone that still lacks targets, so every drone
+    leaves the sweep for such a zone (see :meth:`_endgame`).  On ``search2d-groups-1`` (evaluation
+    seeds, 60 episodes) this took the hybrid from 0.80 to 0.73 of the sweep's cycles.
     """
 
     kind = "hybrid-search"
@@ -244,6 +258,12 @@ class HybridSearchController:
         self.timer = 0
         self.wp = 0
         self.t_detect = 0
+        #: [rank, helpers]: this drone's share of the zone's waypoints (the endgame splits a zone)
+        self.share = [0, 1]
+        #: first points of the zones whose local search this drone finished (never searched again)
+        self.done_zones: list[list[float]] = []
+        #: indices of the targets found by any drone, in the order this drone learnt of them
+        self.known: list[int] = []
         self.stuck = StuckDetector(window=self.stuck_window)
         self.avoider = Avoider(angle=self.angle)
 
@@ -294,10 +314,14 @@ class HybridSearchController:
         r = cfg.detect_radius
         h = cfg.obs_size // 2
         moving = cfg.target_motion == "flee"
+        # A helper (rank > 0) walks the rings from the outside in, the drone nearest the zone from
+        # the inside out: each target is found by whichever reaches it first, with no coordination.
+        outside_in = self.share[0] > 0
         while self.wp < len(offs):
+            off = offs[len(offs) - 1 - self.wp] if outside_in else offs[self.wp]
             w = np.array(pos, dtype=np.int64).copy()
-            w[0] = int(round(c[0] + offs[self.wp][0]))
-            w[1] = int(round(c[1] + offs[self.wp][1]))
+            w[0] = int(round(c[0] + off[0]))
+            w[1] = int(round(c[1] + off[1]))
             w[0] = min(max(w[0], cfg.margin), cfg.width - cfg.margin - 1)
             w[1] = min(max(w[1], cfg.margin), cfg.height - cfg.margin - 1)
             # On the drone's lattice: moves of L cells keep each coordinate mod L.
@@ -330,11 +354,85 @@ class HybridSearchController:
         self.found, self.found_sum = cnt, [float(v) for v in total]
         return [[float(v) for v in mean] for _ in range(k)]
 
+    def _clusters(self, world: World, b: int) -> list[list[list[float]]]:
+        """The targets found so far by any drone (mission knowledge), grouped: a target joins the
+        first cluster all of whose members are within one zone side of it, else starts one."""
+        side = self._side(world)
+        # In discovery order, so that a zone's first point (its spiral's centre) never changes.
+        T = world.targets.shape[1]
+        if any(t >= T for t in self.known):
+            raise HybridnavError(f"controller memory {self.kind}.known names target {max(self.known)}; "
+                                 f"this world has {T} targets")
+        seen = set(self.known)
+        self.known += [int(t) for t in np.flatnonzero(world.t_state[b] == REACHED) if int(t) not in seen]
+        found = world.targets[b, self.known].astype(np.float64).reshape(-1, world.targets.shape[2])
+        clusters: list[list[list[float]]] = []
+        for t in found:
+            for c in clusters:
+                if all(bool((np.abs(np.asarray(m[:2]) - t[:2]) <= side - 1).all()) for m in c):
+                    c.append([float(v) for v in t])
+                    break
+            else:
+                clusters.append([[float(v) for v in t]])
+        return clusters
+
+    def _endgame(self, world: World, drone: int, b: int) -> tuple[list[list[float]], int, int] | None:
+        """(zone, rank, helpers) when every group has been located and some surely incomplete.
+
+        Then every target still unfound lies in one of the located groups' boxes, so sweeping the
+        rest of the area is wasted: each live drone takes an incomplete zone (drone k the
+        (k mod zones)-th) and the drones sharing a zone split its waypoints by sector.  A wrong
+        clustering (overlapping groups) only costs time: a zone searched in vain ends when its
+        waypoints run out, and the drone sweeps again.
+        """
+        cfg = world.config
+        # Fleeing targets leave their zone (the box drifts from each group's own first detection):
+        # the endgame is for static targets.
+        if cfg.target_motion == "flee" or not (world.t_state[b] == ACTIVE).any():
+            return None
+        clusters = self._clusters(world, b)
+        if len(clusters) != cfg.n_groups:
+            return None
+        # Only zones sure to miss a target: below the smallest group size (4 targets in 3 groups:
+        # 2, 1, 1 — a zone of one may be complete, and searching it in vain costs more than sweeping).
+        smallest = cfg.n_targets // cfg.n_groups
+        open_zones = [c for c in clusters if len(c) < smallest
+                      and not any(np.allclose(c[0], d) for d in self.done_zones)]
+        if not open_zones:
+            return None
+        live = [int(n) for n in np.flatnonzero(world.alive[b])]
+        if drone not in live:
+            return None
+        k = live.index(drone)
+        zone = open_zones[k % len(open_zones)]
+        sharing = [n for j, n in enumerate(live) if j % len(open_zones) == k % len(open_zones)]
+        centre = np.asarray(zone[0][:2])
+        sharing.sort(key=lambda n: (float(np.abs(world.pos[b, n, :2] - centre).sum()), n))
+        return zone, sharing.index(drone), len(sharing)
+
     def decide(self, world: World, drone: int, b: int = 0) -> Decision:
         cfg = world.config
         pos = world.pos[b, drone]
         finds = self._new_finds(world, b, drone)
-        if finds and cfg.n_targets / cfg.n_groups >= self.min_group_size:
+        end = self._endgame(world, drone, b) if cfg.task == "search" else None
+        if end is not None:
+            zone, rank, helpers = end
+            if self.mode != "local" or not self.zone or not np.allclose(self.zone[0], zone[0]):
+                if self.mode == "sweep":
+                    self.sweep.resume()
+                self.wp = 0
+                self.t_detect = int(world.cycle[b])
+                self.stuck.clear()
+                self.avoider.stop()
+                self.mode = "local"
+                # Fixed on entering the zone: the drones' distances change as they fly.
+                self.share = [rank, helpers]
+            # The rest of the targets are in these zones: no timeout, the waypoints bound it.
+            self.timer = 0
+            self.zone = [list(p) for p in zone]
+            finds = []
+        elif finds and cfg.n_targets / cfg.n_groups >= self.min_group_size:
+            self.share = [0, 1]
             inside = False
             if self.mode == "local" and self.zone:
                 lo, hi = self._box(world, b)
@@ -364,7 +462,9 @@ class HybridSearchController:
                 w = np.asarray(self.zone, dtype=np.float64).mean(axis=0)
                 w[1] -= self._drift(world, b)
             if self.timer > self.local_timeout or w is None:
+                self.done_zones.append(list(self.zone[0]))
                 self.mode = "sweep"
+                self.share = [0, 1]
                 self.avoider.stop()
                 self.sweep.resume()
             else:
@@ -399,17 +499,23 @@ class HybridSearchController:
     def state_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, "sweep": self.sweep.to_dict(), "mode": self.mode, "found": self.found,
                 "found_sum": self.found_sum, "zone": self.zone, "timer": self.timer, "wp": self.wp,
-                "t_detect": self.t_detect, "stuck": self.stuck.to_dict(), "avoider": self.avoider.to_dict()}
+                "t_detect": self.t_detect, "share": self.share, "done_zones": self.done_zones,
+                "known": self.known,
+                "stuck": self.stuck.to_dict(), "avoider": self.avoider.to_dict()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         f = load_fields(self.kind, _check_state(state, self.kind), {
             "kind": as_choice(self.kind), "sweep": lambda v, w: SweepRule.from_dict(v),
             "mode": as_choice("sweep", "local"), "found": as_int(0), "found_sum": as_point(),
             "zone": as_list(as_point(optional=False), max_len=10_000), "timer": as_int(0), "wp": as_int(0),
-            "t_detect": as_int(0), "stuck": lambda v, w: StuckDetector.from_dict(v),
+            "t_detect": as_int(0), "share": as_share,
+            "done_zones": as_list(as_point(optional=False), max_len=10_000),
+            "known": as_list(as_int(0, 1_000_000), max_len=1_000_000),
+            "stuck": lambda v, w: StuckDetector.from_dict(v),
             "avoider": lambda v, w: Avoider.from_dict(v)})
         if f["mode"] == "local" and not f["zone"]:
             raise HybridnavError(f"controller memory {self.kind}: a local search needs the targets of its zone")
         self.sweep, self.mode, self.found, self.found_sum = f["sweep"], f["mode"], f["found"], f["found_sum"]
         self.zone, self.timer, self.wp, self.t_detect = f["zone"], f["timer"], f["wp"], f["t_detect"]
+        self.share, self.done_zones, self.known = f["share"], f["done_zones"], f["known"]
         self.stuck, self.avoider = f["stuck"], f["avoider"]
