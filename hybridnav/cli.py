@@ -63,7 +63,7 @@ def _cmd_explain(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from hybridnav import explain as xai
-    from hybridnav.agents import make_controllers
+    from hybridnav.agents import default_checkpoint, make_controllers
     from hybridnav.agents.learned import PolicyNet, TorchPolicy, load_policy, random_policy_net
     from hybridnav.config import load_scenario
     from hybridnav.mission import play_cycle
@@ -83,14 +83,18 @@ def _cmd_explain(args: argparse.Namespace) -> int:
             raise HybridnavError(f"--cycles must be >= 0, got {cycles}")
         world = new_world(cfg, seed)
     policy: PolicyNet | TorchPolicy
+    shipped = default_checkpoint(cfg)
     if args.checkpoint:
         policy = load_policy(args.checkpoint, cfg)
+    elif shipped is not None:
+        # The policy the scenario's controllers fly with (what `run`, `eval` and `serve` use).
+        policy = load_policy(shipped, cfg)
+        print(f"hybridnav: explaining the shipped checkpoint {shipped}", file=sys.stderr)
     else:
         policy = random_policy_net(cfg, seed=0)
-        shipped = Path(__file__).resolve().parents[1] / "checkpoints" / f"{cfg.name}.pt"
-        hint = f" (a trained one lies at {shipped})" if shipped.is_file() else ""
-        print("hybridnav: note: no --checkpoint given: explaining an untrained PolicyNet (fixed-seed random "
-              f"initialisation, seed 0); pass --checkpoint PATH to explain trained weights{hint}", file=sys.stderr)
+        print(f"hybridnav: note: scenario {cfg.name!r} has no shipped checkpoint: explaining an untrained "
+              "PolicyNet (fixed-seed random initialisation, seed 0); pass --checkpoint PATH to explain "
+              "trained weights", file=sys.stderr)
     if from_state:
         stem = f"{path.stem}-cycle{int(world.cycle[0])}"
     else:
@@ -220,7 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--drone", type=int, default=0, help="index of the drone to explain")
     s.add_argument("--out", required=True, help="directory for the PNG and the JSON")
     s.add_argument("--methods", default="lime,shap", help="comma-separated: lime, shap")
-    s.add_argument("--checkpoint", default=None, help="policy weights to explain (default: an untrained network)")
+    s.add_argument("--checkpoint", default=None, help="policy weights to explain (default: the scenario's shipped checkpoint, else an "
+                        "untrained network)")
     s.add_argument("--controller", choices=CONTROLLER_KINDS, default=CONTROLLER_KINDS[0],
                    help="who flies the drones during --cycles")
     s.add_argument("--output", choices=("logratio", "logits", "probs"), default="logratio",

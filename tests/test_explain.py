@@ -358,7 +358,8 @@ def test_cli_explains_a_played_mission(tmp_path, capsys):
                "--quiet", "--lime-samples", "200"])
     out, err = capsys.readouterr()
     assert rc == 0, err
-    assert "untrained PolicyNet" in err
+    # Without --checkpoint the scenario's shipped policy is the one explained.
+    assert "explaining the shipped checkpoint" in err and "reach2d.pt" in err
     png = tmp_path / "reach2d-seed2-cycle3-drone1.png"
     js = tmp_path / "reach2d-seed2-cycle3-drone1.json"
     assert png.is_file() and js.is_file() and str(png) in out
@@ -366,6 +367,13 @@ def test_cli_explains_a_played_mission(tmp_path, capsys):
     assert np.asarray(data["contributions"]["lime"]).shape == (4, 1, 20, 20)
     assert np.asarray(data["contributions"]["shap"]).shape == (4, 1, 20, 20)
     assert len(data["probs"]) == 4 and data["context"]["cycle"] == 3 and data["context"]["drone"] == 1
+
+
+def test_cli_says_when_it_explains_an_untrained_network(tmp_path, capsys):
+    rc = main(["explain", "search2d-groups-1", "--out", str(tmp_path), "--methods", "shap", "--quiet"])
+    _, err = capsys.readouterr()
+    assert rc == 0, err
+    assert "no shipped checkpoint" in err and "untrained PolicyNet" in err
 
 
 @pytest.mark.parametrize("wrapped", [True, False], ids=["session-state", "bare-world"])

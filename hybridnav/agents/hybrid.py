@@ -229,7 +229,7 @@ class HybridSearchController:
     The endgame (static targets): once the targets found by any drone form as many zones as there
     are groups, every unfound target lies in a zone that still lacks targets, so every drone
     leaves the sweep for such a zone (see :meth:`_endgame`).  On ``search2d-groups-1`` (evaluation
-    seeds, 60 episodes) this took the hybrid from 0.80 to 0.73 of the sweep's cycles.
+    seeds, 60 episodes) this took the hybrid from 0.76 to 0.73 of the sweep's cycles.
     """
 
     kind = "hybrid-search"
