@@ -254,6 +254,40 @@ def hatch(x0: float, y0: float, x1: float, y1: float, step: float) -> list[tuple
     return out
 
 
+#: width of the static lines (grid, margin, zone edges), scene units: ~1.5 px at the default view
+LINE_WIDTH = 0.04
+
+
+def ribbons(segs: np.ndarray, width: float, crossed: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Line segments (K, 2, 3) -> one triangle mesh of thin quads ``width`` wide: vertices, faces.
+
+    Why not line segments: viser draws ``add_line_segments`` as an *instanced* mesh, one instance
+    per segment, and software WebGL (SwiftShader, CI and machines without a GPU) pays ~15 us for
+    every instance of every frame, whatever its size on screen: the ~450 static segments of a
+    20-obstacle map cost ~12 ms of a ~35 ms frame, while the same quads as one plain mesh cost ~2 ms
+    (benchmarks/ui_rates.py).  Quads lie flat (their normal is +z, as seen from above) unless the
+    segment is vertical; ``crossed`` adds a second quad at right angles to the first so that a line
+    in 3D never vanishes edge-on.
+    """
+    a, b = segs[:, 0].astype(np.float64), segs[:, 1].astype(np.float64)
+    d = b - a
+    side = np.cross(d, [0.0, 0.0, 1.0])
+    vertical = np.linalg.norm(side, axis=1) < 1e-9
+    side[vertical] = [1.0, 0.0, 0.0]
+    offsets = [side]
+    if crossed:
+        offsets.append(np.cross(d, side))
+    verts, faces = [], []
+    for off in offsets:
+        off = off / np.maximum(np.linalg.norm(off, axis=1, keepdims=True), 1e-12) * (width / 2)
+        base = sum(len(v) for v in verts)
+        verts.append(np.concatenate([a - off, a + off, b + off, b - off]))
+        k = np.arange(len(a)) + base
+        n = len(a)
+        faces += [np.stack([k, k + n, k + 2 * n], axis=1), np.stack([k, k + 2 * n, k + 3 * n], axis=1)]
+    return np.concatenate(verts).astype(np.float32), np.concatenate(faces).astype(np.uint32)
+
+
 _IDENTITY = np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32)
 #: settings shared by every solid: in software WebGL each distinct shader program drawn costs a
 #: large fixed time per frame (measured ~10-20 ms under SwiftShader), while more objects of one
@@ -328,10 +362,13 @@ class SceneView:
         parts = [ground_lines(cfg), margin_lines(cfg), zone_lines(cfg, view.obstacles)]
         if cfg.dims == 3:
             parts.append(volume_lines(cfg))
-        segs = np.concatenate([p[0] for p in parts if len(p[0])]).astype(np.float32)
+        segs = np.concatenate([p[0] for p in parts if len(p[0])])
         cols = np.concatenate([p[1] for p in parts if len(p[0])]).astype(np.uint8)
-        self.scene.add_line_segments("/world/lines", segs, colors=np.repeat(cols[:, None, :], 2, axis=1),
-                                     thickness=1.5, thickness_units="screen")
+        # One plain mesh per colour (a mesh has a single colour; there are three), see ribbons().
+        for k, color in enumerate(np.unique(cols, axis=0)):
+            verts, faces = ribbons(segs[(cols == color).all(axis=1)], LINE_WIDTH, crossed=cfg.dims == 3)
+            self.scene.add_mesh_simple(f"/world/lines/{k}", verts, faces, color=tuple(int(c) for c in color),
+                                       side="double", cast_shadow=False, receive_shadow=False)
         if len(view.obstacles):
             self._obstacle_cores(view)
         verts, faces = octahedron_mesh()
