@@ -225,7 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="directory for the PNG and the JSON")
     s.add_argument("--methods", default="lime,shap", help="comma-separated: lime, shap")
     s.add_argument("--checkpoint", default=None,
-                   help="policy weights to explain (default: the scenario's shipped checkpoint, else an untrained network)")
+                   help="policy weights to explain (default: the scenario's shipped checkpoint, else an "
+                        "untrained network)")
     s.add_argument("--controller", choices=CONTROLLER_KINDS, default=CONTROLLER_KINDS[0],
                    help="who flies the drones during --cycles")
     s.add_argument("--output", choices=("logratio", "logits", "probs"), default="logratio",
