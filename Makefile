@@ -49,6 +49,13 @@ train: setup
 	$(BIN)/hybridnav train reach2d --steps 1000000 --out checkpoints/reach2d.pt
 	$(BIN)/hybridnav train reach2d-obstacles --steps 1000000 --out checkpoints/reach2d-obstacles.pt
 	$(BIN)/hybridnav train reach3d-obstacles-4 --steps 1000000 --out checkpoints/reach3d.pt
+	# The search's local slot: waypoints at 1 cell per move (a training ground, not a paper row).
+	$(BIN)/hybridnav train hybridnav/scenarios/training/search2d-local.toml --steps 300000 \
+		--warm-start checkpoints/reach2d-obstacles.pt --out checkpoints/search-local.pt
+	# The ablation rows of Tables 1 and 2 (each from scratch, on its own reward).
+	$(BIN)/hybridnav train reach2d-obstacles-euclidean --steps 300000 --out checkpoints/reach2d-obstacles-euclidean.pt
+	$(BIN)/hybridnav train reach2d-obstacles-no-penalty --steps 300000 --out checkpoints/reach2d-obstacles-no-penalty.pt
+	$(BIN)/hybridnav train reach2d-reward-t --steps 300000 --out checkpoints/reach2d-reward-t.pt
 	$(BIN)/hybridnav curves
 
 eval: setup

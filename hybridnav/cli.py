@@ -63,7 +63,7 @@ def _cmd_explain(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from hybridnav import explain as xai
-    from hybridnav.agents import default_checkpoint, make_controllers
+    from hybridnav.agents import default_checkpoint, default_policy, make_controllers
     from hybridnav.agents.learned import PolicyNet, TorchPolicy, load_policy, random_policy_net
     from hybridnav.config import load_scenario
     from hybridnav.mission import play_cycle
@@ -83,13 +83,13 @@ def _cmd_explain(args: argparse.Namespace) -> int:
             raise HybridnavError(f"--cycles must be >= 0, got {cycles}")
         world = new_world(cfg, seed)
     policy: PolicyNet | TorchPolicy
-    shipped = default_checkpoint(cfg)
+    flown = None if args.checkpoint else default_policy(cfg)
     if args.checkpoint:
         policy = load_policy(args.checkpoint, cfg)
-    elif shipped is not None:
+    elif isinstance(flown, TorchPolicy):
         # The policy the scenario's controllers fly with (what `run`, `eval` and `serve` use).
-        policy = load_policy(shipped, cfg)
-        print(f"hybridnav: explaining the shipped checkpoint {shipped}", file=sys.stderr)
+        policy = flown
+        print(f"hybridnav: explaining the shipped checkpoint {default_checkpoint(cfg)}", file=sys.stderr)
     else:
         policy = random_policy_net(cfg, seed=0)
         print(f"hybridnav: note: scenario {cfg.name!r} has no shipped checkpoint: explaining an untrained "

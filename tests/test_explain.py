@@ -370,7 +370,10 @@ def test_cli_explains_a_played_mission(tmp_path, capsys):
 
 
 def test_cli_says_when_it_explains_an_untrained_network(tmp_path, capsys):
-    rc = main(["explain", "search2d-groups-1", "--out", str(tmp_path), "--methods", "shap", "--quiet"])
+    # A scenario of the user's with a reward no shipped checkpoint was trained on.
+    toml = tmp_path / "my-ablation.toml"
+    toml.write_text('description = "reach, no distance term"\ntask = "reach"\nreward_distance = false\n')
+    rc = main(["explain", str(toml), "--out", str(tmp_path), "--methods", "shap", "--quiet"])
     _, err = capsys.readouterr()
     assert rc == 0, err
     assert "no shipped checkpoint" in err and "untrained PolicyNet" in err
