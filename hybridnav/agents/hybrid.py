@@ -330,7 +330,9 @@ class HybridSearchController:
             wlo = np.maximum(w[:2] - r, lo)
             whi = np.minimum(w[:2] + r, hi)
             useless = bool((wlo > whi).any()) or (not moving and self.sweep.swept(cfg, wlo, whi))
-            arrived = bool((rel < L).all())
+            # Within the reach task's capture radius: a learned policy is trained to come that near
+            # a point, not onto it (exact arrival left the PPO policy circling its waypoints).
+            arrived = bool((rel <= max(L - 1, cfg.capture_radius)).all())
             seen_forbidden = bool((rel < h).all()) and world.is_forbidden(b, w)
             if arrived or useless or seen_forbidden:
                 self.wp += 1
