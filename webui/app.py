@@ -29,8 +29,10 @@ from webui.scene import CELLS_PER_UNIT, SceneView, from_scene, ground_hit, to_sc
 log = logging.getLogger(__name__)
 
 MAX_REDRAW_HZ = 30.0
-#: the panel's refresh rate while playing (texts, timeline); the scene keeps MAX_REDRAW_HZ
-PANEL_HZ = 8.0
+#: the panel's refresh rate while playing (texts, timeline); the scene keeps MAX_REDRAW_HZ.  Each
+#: refresh re-renders four markdown blocks in the browser's main thread (~3-4 ms a frame on a slow
+#: client at 8 Hz, measured with software WebGL); 4 Hz still reads as a running counter
+PANEL_HZ = 4.0
 #: the observation image in the Explain tab is re-encoded at most this often
 OBS_IMAGE_HZ = 4.0
 #: a shift-click within this many cells of an active target (reach) picks that target
@@ -48,6 +50,12 @@ class App:
         self.session = session
         self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.server.gui.configure_theme(show_share_button=False, control_width="large", dark_mode=False)
+        # The panel docked on the right rather than floating over the 3D view: the canvas then
+        # covers only the area left of it.  In software WebGL (CI, no GPU) every canvas pixel is
+        # paid several times a frame whether or not the panel hides it (a full-screen pass viser
+        # always draws, 4x multisampling, the read-back to the page compositor); at 1280x800 the
+        # canvas shrinks from 1280 to ~890 px wide (benchmarks/ui_rates.py).
+        self.server.gui.main_panel.dock_right()
         # Shadows and the environment map cost ~60% of a frame in software WebGL (CI, no GPU) for
         # little information on a flat map; without them the 3D scene renders about twice as often.
         self.server.scene.configure_default_lights(True, cast_shadow=False)
@@ -153,9 +161,9 @@ class App:
     def _on_connect(self, client: viser.ClientHandle) -> None:
         cfg = self.session.config
         span = max(cfg.width, cfg.height) / CELLS_PER_UNIT
-        # From the south, above; aimed right of the centre so the map sits left of the panel.
-        client.camera.position = (0.12 * span, -0.42 * span, 0.95 * span)
-        client.camera.look_at = (0.12 * span, 0.04 * span, 0.0)
+        # From the south, above, aimed at the centre (the panel is docked beside the view).
+        client.camera.position = (0.0, -0.42 * span, 0.95 * span)
+        client.camera.look_at = (0.0, 0.04 * span, 0.0)
 
     def _notify(self, client: Any, title: str, body: str, error: bool) -> None:
         if client is None:

@@ -7,15 +7,16 @@ axes keep the world's orientation (forward = +y, right = +x) and z is up.
 Node names form a tree (DESIGN.md):
 
 =====================  ====================================================================
-/world/lines           every static line, one node: the ground grid (a line every 10 cells, darker
-                       every 50), the hatched border margin, each security zone's edge (a ring in
-                       2D, three great circles in 3D), the free volume's edges (3D)
+/world/lines/{k}       every static line, as thin quads in one plain mesh per colour (see
+                       :func:`ribbons`): the ground grid (a line every 10 cells, darker every 50),
+                       the hatched border margin, each security zone's edge (a ring in 2D, three
+                       great circles in 3D), the free volume's edges (3D)
 /world/obstacles       one batched mesh for every obstacle centre
 /targets               one batched mesh, coloured by target state
 /drones/d{i}           the drone's transform gizmo (drag it to move the drone)
 /drones/d{i}/body      the drone, a child of the gizmo so that it follows a drag at once
 /drones/d{i}/label     "d0 · learned"
-/trails                every drone's recent path, one line-segments node
+/trails/d{i}           drone i's recent path, a line-segments node
 /links                 each drone to its current target (real or fictitious)
 /fictitious            fictitious targets of drones that are avoiding an obstacle
 /waypoints             points chosen by the supervisor
@@ -28,7 +29,7 @@ Only what changed since the last draw is sent: every ``h.prop = value`` is one s
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -188,18 +189,24 @@ def octahedron_mesh() -> tuple[np.ndarray, np.ndarray]:
 GRID_COLOR, SECTION_COLOR = (215, 215, 215), (150, 150, 150)
 
 
+#: ground grid spacing and the darker section lines, in cells.  Every long line costs ~0.3 ms a
+#: frame in software WebGL (benchmarks/ui_rates.py): 25 cells keep the 200-cell world readable
+#: with 18 lines where a 10-cell grid drew 42.
+GRID_CELLS, SECTION_CELLS = 25, 50
+
+
 def ground_lines(cfg: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Grid lines every 10 cells, darker every 50: segments (K, 2, 3) and colours (K, 3)."""
+    """Grid lines every GRID_CELLS, darker every SECTION_CELLS: segments (K, 2, 3) and colours (K, 3)."""
     W, H = cfg.width / CELLS_PER_UNIT, cfg.height / CELLS_PER_UNIT
     segs, cols = [], []
-    for k in range(int(cfg.width // CELLS_PER_UNIT) + 1):
-        x = -W / 2 + k
+    for c in range(0, cfg.width + 1, GRID_CELLS):
+        x = -W / 2 + c / CELLS_PER_UNIT
         segs.append([[x, -H / 2, 0.0], [x, H / 2, 0.0]])
-        cols.append(SECTION_COLOR if k % 5 == 0 else GRID_COLOR)
-    for k in range(int(cfg.height // CELLS_PER_UNIT) + 1):
-        y = -H / 2 + k
+        cols.append(SECTION_COLOR if c % SECTION_CELLS == 0 else GRID_COLOR)
+    for c in range(0, cfg.height + 1, GRID_CELLS):
+        y = -H / 2 + c / CELLS_PER_UNIT
         segs.append([[-W / 2, y, 0.0], [W / 2, y, 0.0]])
-        cols.append(SECTION_COLOR if k % 5 == 0 else GRID_COLOR)
+        cols.append(SECTION_COLOR if c % SECTION_CELLS == 0 else GRID_COLOR)
     return np.array(segs, dtype=np.float64), np.array(cols, dtype=np.uint8)
 
 
@@ -262,12 +269,14 @@ def ribbons(segs: np.ndarray, width: float, crossed: bool = False) -> tuple[np.n
     """Line segments (K, 2, 3) -> one triangle mesh of thin quads ``width`` wide: vertices, faces.
 
     Why not line segments: viser draws ``add_line_segments`` as an *instanced* mesh, one instance
-    per segment, and software WebGL (SwiftShader, CI and machines without a GPU) pays ~15 us for
-    every instance of every frame, whatever its size on screen: the ~450 static segments of a
-    20-obstacle map cost ~12 ms of a ~35 ms frame, while the same quads as one plain mesh cost ~2 ms
-    (benchmarks/ui_rates.py).  Quads lie flat (their normal is +z, as seen from above) unless the
-    segment is vertical; ``crossed`` adds a second quad at right angles to the first so that a line
-    in 3D never vanishes edge-on.
+    per segment, and software WebGL (SwiftShader: CI, machines without a GPU) pays ~13 us for every
+    instance of every frame whatever its size on screen, where the quads of one plain mesh cost
+    next to nothing each.  For the ~450 static segments of a 20-obstacle map this saves ~3 ms of a
+    ~30 ms frame (what remains is rasterising long thin lines; benchmarks/ui_rates.py).  The price:
+    the width is in scene units, so lines thicken when the camera zooms in.
+
+    Quads lie flat (normal +z, seen from above) unless the segment is vertical; ``crossed`` adds a
+    second quad at right angles to the first so that a line in 3D never vanishes edge-on.
     """
     a, b = segs[:, 0].astype(np.float64), segs[:, 1].astype(np.float64)
     d = b - a
@@ -277,13 +286,13 @@ def ribbons(segs: np.ndarray, width: float, crossed: bool = False) -> tuple[np.n
     offsets = [side]
     if crossed:
         offsets.append(np.cross(d, side))
-    verts, faces = [], []
-    for off in offsets:
+    n = len(a)
+    verts: list[np.ndarray] = []
+    faces: list[np.ndarray] = []
+    for q, off in enumerate(offsets):
         off = off / np.maximum(np.linalg.norm(off, axis=1, keepdims=True), 1e-12) * (width / 2)
-        base = sum(len(v) for v in verts)
-        verts.append(np.concatenate([a - off, a + off, b + off, b - off]))
-        k = np.arange(len(a)) + base
-        n = len(a)
+        verts.append(np.concatenate([a - off, a + off, b + off, b - off]))   # 4 corners, n each
+        k = np.arange(n) + 4 * n * q
         faces += [np.stack([k, k + n, k + 2 * n], axis=1), np.stack([k, k + 2 * n, k + 3 * n], axis=1)]
     return np.concatenate(verts).astype(np.float32), np.concatenate(faces).astype(np.uint32)
 
@@ -313,11 +322,9 @@ class _Drawn:
     handles: list[bool] | None = None
     target_pos: np.ndarray | None = None
     target_colors: np.ndarray | None = None
-    trails: np.ndarray | None = None
-    links: np.ndarray | None = None
+    segments: dict[str, np.ndarray] = field(default_factory=dict)   # line-segments nodes, by name
     fict: np.ndarray | None = None
     waypoints: np.ndarray | None = None
-    lanes: np.ndarray | None = None
 
 
 class SceneView:
@@ -356,19 +363,28 @@ class SceneView:
         self.dragging.clear()
         cfg = view.config
         self._cfg = cfg
-        # Everything static that is drawn as lines goes into one node: in software WebGL (CI, machines
-        # without a GPU) each draw call costs milliseconds, and filled areas (a ground plane, a
-        # translucent zone or margin) cost far more per pixel than lines (benchmarks/ui_rates.py).
-        parts = [ground_lines(cfg), margin_lines(cfg), zone_lines(cfg, view.obstacles)]
+        # Everything static that is drawn as lines goes into one mesh per colour (see ribbons()): in
+        # software WebGL (CI, machines without a GPU) each draw call costs milliseconds, and filled
+        # areas (a ground plane, a translucent zone or margin, a texture of the lines) cost far more
+        # per pixel than thin quads (benchmarks/ui_rates.py).  Lines on the ground are flat quads;
+        # in 3D the zones' circles and the volume's edges are crossed quads, seen from any side.
+        parts = [(ground_lines(cfg), False), (margin_lines(cfg), False),
+                 (zone_lines(cfg, view.obstacles), cfg.dims == 3)]
         if cfg.dims == 3:
-            parts.append(volume_lines(cfg))
-        segs = np.concatenate([p[0] for p in parts if len(p[0])])
-        cols = np.concatenate([p[1] for p in parts if len(p[0])]).astype(np.uint8)
-        # One plain mesh per colour (a mesh has a single colour; there are three), see ribbons().
-        for k, color in enumerate(np.unique(cols, axis=0)):
-            verts, faces = ribbons(segs[(cols == color).all(axis=1)], LINE_WIDTH, crossed=cfg.dims == 3)
-            self.scene.add_mesh_simple(f"/world/lines/{k}", verts, faces, color=tuple(int(c) for c in color),
-                                       side="double", cast_shadow=False, receive_shadow=False)
+            parts.append((volume_lines(cfg), True))
+        k = 0
+        for crossed in (False, True):
+            segs = [p[0] for p, c in parts if c == crossed and len(p[0])]
+            if not segs:
+                continue
+            seg = np.concatenate(segs)
+            cols = np.concatenate([p[1] for p, c in parts if c == crossed and len(p[0])]).astype(np.uint8)
+            # One plain mesh per colour (a mesh has a single colour; there are three).
+            for color in np.unique(cols, axis=0):
+                verts, faces = ribbons(seg[(cols == color).all(axis=1)], LINE_WIDTH, crossed=crossed)
+                self.scene.add_mesh_simple(f"/world/lines/{k}", verts, faces, color=color, side="double",
+                                           cast_shadow=False, receive_shadow=False)
+                k += 1
         if len(view.obstacles):
             self._obstacle_cores(view)
         verts, faces = octahedron_mesh()
@@ -496,48 +512,50 @@ class SceneView:
         self._draw_markers(view)
         self._draw_lanes(view)
 
-    def _segments(self, name: str, attr: str, segs: np.ndarray, colors: np.ndarray, thickness: float) -> None:
-        """Create, update or hide one line-segments node (an empty node cannot be sent)."""
-        d = self._drawn
-        old = getattr(d, attr)
+    def _segments(self, name: str, segs: np.ndarray, colors: Any, thickness: float) -> None:
+        """Create, update or hide one line-segments node (an empty node cannot be sent).
+
+        ``colors`` is one RGB colour or one per point ((K, 2, 3)).  A node of one colour is updated
+        in place whatever its length; one with per-point colours is recreated when its length
+        changes (points and colours must change together).
+        """
+        old = self._drawn.segments.get(name)
         if old is not None and old.shape == segs.shape and np.array_equal(old, segs):
             return
-        setattr(d, attr, segs)
+        self._drawn.segments[name] = segs
         h = self._nodes.get(name)
         if len(segs) == 0:
             if h is not None:
                 h.visible = False
             return
-        if h is None or h.points.shape != segs.shape:
+        single = np.shape(colors) == (3,)
+        if h is None or (not single and h.points.shape != segs.shape):
             if h is not None:
                 h.remove()
             self._nodes[name] = self.scene.add_line_segments(name, segs, colors=colors, thickness=thickness,
                                                              thickness_units="screen")
         else:
             h.points = segs
-            h.colors = colors
+            if not single:
+                h.colors = colors
             h.visible = True
 
     def _draw_trails(self, view: SessionView) -> None:
+        # One node of one colour per drone: a trail grows every cycle, and a node of one colour takes
+        # new points in place, where a node with per-point colours would be rebuilt in the browser
+        # (a new geometry and material) at every redraw.
         cfg = view.config
-        segs, cols = [], []
         jump = cfg.move_length + 1
+        z = DRONE_Z if cfg.dims == 2 else 0.0
         for i, tr in enumerate(view.trails):
-            if len(tr) < 2:
-                continue
-            a, b = tr[:-1], tr[1:]
-            # A manual move is a jump, not a path flown: leave it out of the trail.
-            ok = np.abs(b - a).max(axis=1) <= jump
-            if not ok.any():
-                continue
-            z = DRONE_Z if cfg.dims == 2 else 0.0
-            seg = np.stack([to_scene(cfg, a[ok], z), to_scene(cfg, b[ok], z)], axis=1)
-            segs.append(seg)
-            tint = (DRONE_COLORS[i % len(DRONE_COLORS)].astype(np.float64) + 255) / 2   # lighter than the drone
-            cols.append(np.broadcast_to(tint, seg.shape))
-        pts = np.concatenate(segs).astype(np.float32) if segs else np.zeros((0, 2, 3), np.float32)
-        colors = np.concatenate(cols).astype(np.uint8) if cols else np.zeros((0, 2, 3), np.uint8)
-        self._segments("/trails", "trails", pts, colors, 3.0)
+            seg = np.zeros((0, 2, 3), np.float32)
+            if len(tr) >= 2:
+                a, b = tr[:-1], tr[1:]
+                # A manual move is a jump, not a path flown: leave it out of the trail.
+                ok = np.abs(b - a).max(axis=1) <= jump
+                seg = np.stack([to_scene(cfg, a[ok], z), to_scene(cfg, b[ok], z)], axis=1).astype(np.float32)
+            tint = (DRONE_COLORS[i % len(DRONE_COLORS)].astype(np.int64) + 255) // 2   # lighter than the drone
+            self._segments(f"/trails/d{i}", seg, tuple(int(c) for c in tint), 3.0)
 
     def _draw_links(self, view: SessionView) -> None:
         cfg = view.config
@@ -553,7 +571,7 @@ class SceneView:
             c = MODE_COLORS.get(mode, (120, 120, 120))
             cols.append([c, c])
         pts = np.array(segs, dtype=np.float32).reshape(-1, 2, 3)
-        self._segments("/links", "links", pts, np.array(cols, dtype=np.uint8).reshape(-1, 2, 3), 2.0)
+        self._segments("/links", pts, np.array(cols, dtype=np.uint8).reshape(-1, 2, 3), 2.0)
 
     def _draw_markers(self, view: SessionView) -> None:
         cfg = view.config
@@ -589,4 +607,4 @@ class SceneView:
             cols.append(np.broadcast_to(DRONE_COLORS[i % len(DRONE_COLORS)] // 2 + 100, s.shape))
         pts = np.concatenate(segs).astype(np.float32) if segs else np.zeros((0, 2, 3), np.float32)
         colors = np.concatenate(cols).astype(np.uint8) if cols else np.zeros((0, 2, 3), np.uint8)
-        self._segments("/lanes", "lanes", pts, colors, 1.5)
+        self._segments("/lanes", pts, colors, 1.5)
