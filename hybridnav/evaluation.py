@@ -81,7 +81,7 @@ class PolicySource:
             return f"checkpoint {self.checkpoint}"
         if self.policy is not None:
             return f"policy {type(self.policy).__name__}"
-        return ("default policy (the shipped checkpoint of the scenario's role where one fits: reach2d, "
+        return ("default policy (the scenario's own shipped checkpoint, else its role's where one fits: reach2d, "
                 "reach2d-obstacles, reach3d for the main reward T-O-dD with Manhattan distance; "
                 "else the hand-written greedy policy)")
 
@@ -522,6 +522,30 @@ def _cmd(ev: Evaluation) -> str:
     return f"`{ev.command}`"
 
 
+def learned_slot_note(rows: Sequence[PaperRow], policies: Sequence[str]) -> str:
+    """The sentence of docs/results.md on what fills the learned slot, from the checkpoints present."""
+    from hybridnav.agents import default_checkpoint
+
+    bare = sorted({r.scenario for r in rows if r.controller in ("hybrid", "learned")
+                   and default_checkpoint(load_scenario(r.scenario)) is None})
+    text = "Learned slot: " + "; ".join(policies) + ".  "
+    if not bare:
+        return text + ("Every hybrid and learned row flies a shipped PPO checkpoint (an ablation row its own, "
+                       "trained from scratch on its reward).")
+    search = [n for n in bare if load_scenario(n).task == "search"]
+    other = [n for n in bare if n not in search]
+    parts = []
+    if other:
+        parts.append(f"Rows without a shipped checkpoint ({', '.join(other)}) run the hand-written greedy policy, "
+                     "not PPO: they say how far the observation alone takes a drone, not what the paper's "
+                     "network learned.")
+    if search:
+        parts.append("The search rows fly their local search with the hand-written greedy policy: the shipped "
+                     "PPO local policy did no better there (`hybridnav eval search2d-groups-1 --controller hybrid "
+                     "--checkpoint checkpoints/search-local.pt`).")
+    return text + "  ".join(parts)
+
+
 def render_results(rows: Sequence[PaperRow], runs: dict[tuple[str, str], Evaluation], episodes: int, seed: int,
                    wall: float) -> str:
     """docs/results.md: per table, the paper's figure beside ours, the oracle row, the command."""
@@ -535,9 +559,7 @@ def render_results(rows: Sequence[PaperRow], runs: dict[tuple[str, str], Evaluat
         f"{seeds[0]}–{seeds[-1]} (evaluation seeds start at {EVAL_SEED_BASE}; training uses seeds below it), "
         f"the same episodes for every controller of a scenario; {wall / 60:.1f} min in all.",
         "",
-        "Learned slot: " + "; ".join(policies) + ".  Rows without a shipped checkpoint (the reward "
-        "ablations, search) run the hand-written greedy policy, not PPO: they say how far the observation "
-        "alone takes a drone, not what the paper's network learned.",
+        learned_slot_note(rows, policies),
         "",
         "The oracle (ours) plans on the full map (every security zone, the true targets) with the best "
         "assignment: its success rate is the ceiling of a scenario — targets that fall inside a security zone "

@@ -27,7 +27,7 @@ def default_checkpoint(config: ScenarioConfig) -> Path | None:
     """The shipped checkpoint for a scenario, or None.
 
     A checkpoint named after the scenario wins; otherwise the one of its role — reach 2D without
-    obstacles, reach 2D with obstacles, reach 3D, search 2D local — but only for the paper's main reward
+    obstacles, reach 2D with obstacles, reach 3D — but only for the paper's main reward
     (T - O - dD, Manhattan): an ablation row must not borrow a model trained on another reward.
     """
     candidates = [CHECKPOINT_DIR / f"{config.name}.pt"]
@@ -36,9 +36,10 @@ def default_checkpoint(config: ScenarioConfig) -> Path | None:
     if config.task == "reach" and main_reward:
         role = "reach3d" if config.dims == 3 else ("reach2d-obstacles" if config.n_obstacles else "reach2d")
         candidates.append(CHECKPOINT_DIR / f"{role}.pt")
-    elif config.task == "search" and config.dims == 2 and main_reward:
-        # The local search's slot: flying to waypoints at the search's move length (search2d-local).
-        candidates.append(CHECKPOINT_DIR / "search-local.pt")
+    # Search has no role default: checkpoints/search-local.pt (PPO on waypoints at 1 cell per move)
+    # flew the local search no better than the greedy policy — search2d-groups-1 hybrid/sweep 0.754
+    # against 0.715, 0.751 against 0.71 among obstacles (docs/results.md, 200 and 40 episodes) — so
+    # it is used only when asked for (--checkpoint checkpoints/search-local.pt).
     return next((c for c in candidates if c.is_file()), None)
 
 
