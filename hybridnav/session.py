@@ -45,6 +45,7 @@ from hybridnav.config import ScenarioConfig, load_scenario
 from hybridnav.errors import HybridnavError
 from hybridnav.mission import play_cycle
 from hybridnav.world import ACTIVE, ESCAPED, REACHED, World, new_world, refresh_focus
+from hybridnav.world.generate import warm_kernels
 
 log = logging.getLogger(__name__)
 
@@ -499,6 +500,7 @@ class Session:
     def _build(self, cfg: ScenarioConfig, seed: int, kind: str) -> tuple[World, list[Controller], Policy]:
         policy = self._policy_for(cfg)
         controllers = make_controllers(cfg, kind, policy=policy)
+        warm_kernels(cfg)
         world = new_world(cfg, seed)
         return world, controllers, policy
 

@@ -230,10 +230,10 @@ class StateBase:
 @pytest.fixture(scope="module")
 def state_bases(tmp_path_factory: pytest.TempPathFactory) -> list[StateBase]:
     tmp = tmp_path_factory.mktemp("state-fuzz")
-    # Reach in avoidance (with the shipped policy, seed 6 starts going round an obstacle at cycle
-    # 46: the file holds live rule memory), search with one drone in local search, and a 3D world.
-    bases = [StateBase(tmp, "reach2d-obstacles", 6, 30, until_avoiding=100),
-             StateBase(tmp, "search2d-obstacles-groups-2", 5, 45),
+    # Reach in avoidance (with the shipped policy, seed 13 starts going round an obstacle at cycle
+    # 33: the file holds live rule memory), search with drone 1 in local search at cycle 45, and a 3D world.
+    bases = [StateBase(tmp, "reach2d-obstacles", 13, 30, until_avoiding=100),
+             StateBase(tmp, "search2d-obstacles-groups-2", 147, 45),
              StateBase(tmp, "reach3d-obstacles-4", 3, 20)]
     yield bases
     for b in bases:

@@ -251,3 +251,15 @@ def test_imitation_observations_are_real_and_near_obstacles(cfg):
     assert np.all(x >= -1) and np.all(x <= 1)
     # placed 1-4 cells off a security zone: nearly every window shows a wall
     assert (x == -1).any(axis=(1, 2, 3)).mean() > 0.9
+
+
+def test_default_checkpoint_never_takes_a_path_from_the_scenario_name():
+    """A scenario name read from a user's state file reaches no file system call (a fuzzed state
+    once named a 5,000-character scenario: OSError, file name too long)."""
+    from hybridnav.agents import CHECKPOINT_DIR, default_checkpoint
+    from hybridnav.config import load_scenario
+
+    base = load_scenario("reach2d-obstacles")
+    for name in ("x" * 5000, "../../etc/passwd", "reach2d/../reach2d", "/abs"):
+        got = default_checkpoint(base.replace(name=name))
+        assert got is None or got.parent == CHECKPOINT_DIR and got.stem == "reach2d-obstacles"

@@ -252,7 +252,8 @@ def test_a_state_whose_memory_does_not_fit_its_world_is_refused_at_load(tmp_path
         target["controllers"][0]["sweep"]["plan"] = [999]
         p = tmp_path / f"bad-{where}.json"
         p.write_text(json.dumps(bad))
-        with pytest.raises(HybridnavError, match=r"memory does not fit this world; playing on fails with IndexError"):
+        with pytest.raises(HybridnavError,
+                           match=r"does not play on: controller memory sweep\.plan names lane 999; this scenario has"):
             s.load_file(p)
         assert _snapshot(s) == before
     s.close()

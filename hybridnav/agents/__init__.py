@@ -6,6 +6,7 @@ drone; the CLI, the evaluation and the session all go through it.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from hybridnav.agents.base import MODES, Controller, Decision, Policy, PolicyController
@@ -30,7 +31,10 @@ def default_checkpoint(config: ScenarioConfig) -> Path | None:
     obstacles, reach 2D with obstacles, reach 3D — but only for the paper's main reward
     (T - O - dD, Manhattan): an ablation row must not borrow a model trained on another reward.
     """
-    candidates = [CHECKPOINT_DIR / f"{config.name}.pt"]
+    # The scenario's own file only for a plain name: a name read from a user's state file may be
+    # anything (a path, "..", thousands of characters) and must not reach the file system.
+    plain = re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_-]{0,100}", config.name) is not None
+    candidates = [CHECKPOINT_DIR / f"{config.name}.pt"] if plain else []
     main_reward = (config.reward_target and config.reward_distance and config.distance == "manhattan"
                    and (config.reward_obstacle or config.n_obstacles == 0))
     if config.task == "reach" and main_reward:

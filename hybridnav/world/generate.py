@@ -250,3 +250,26 @@ def place(world: World, drones: Any = None, targets: Any = None, obstacles: Any 
     assign_targets(world, b)
     refresh_focus(world)
     return world
+
+
+_WARM: set[tuple[int, str, str]] = set()
+
+
+def warm_kernels(cfg: ScenarioConfig) -> None:
+    """Compile (or load from numba's on-disk cache) every kernel a mission on ``cfg`` calls, now.
+
+    A long-running process (the web supervisor) should pay numba's compile time and memory (tens of
+    MB of LLVM state) when it starts, not at the first new episode an hour later.  Runs on a scratch
+    world: the caller's worlds and RNG streams are untouched.
+    """
+    key = (cfg.dims, cfg.task, cfg.distance)
+    if not _kernels.HAVE_NUMBA or key in _WARM:
+        return
+    from hybridnav.world.dynamics import step
+    from hybridnav.world.observe import observe
+
+    w = new_world(cfg, 0)
+    reset_world(w, 0)
+    step(w, np.zeros((1, cfg.n_drones), dtype=np.int64))
+    observe(w, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64))
+    _WARM.add(key)
