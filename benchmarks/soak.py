@@ -352,11 +352,16 @@ def run_soak(minutes: float = 1.0, clients: int = 5, *, browser: int = 0, histor
             # The first LIME explanation of a process costs ~150 MiB once (LIME's and scikit-learn's
             # lazy imports and buffers; measured: later ones add < 1 MiB), and the first maps shown
             # in the panel load the image encoder: pay both before the start figure, through the
-            # app's own path, so that growth during the soak means growth.
-            app._explain(("lime",), None)
-            if not app._explaining.acquire(timeout=180):
-                failures.append("the warm-up explanation did not finish in 180 s")
-            else:
+            # app's own path, so that growth during the soak means growth.  Twice: in a process that
+            # already holds a large, fragmented heap (the test suite's, ~1.3 GB; malloc's trim and mmap
+            # thresholds are raised for training, see the Makefile) the second explanation still
+            # raised the allocator's high-water mark by ~50 MiB once (measured in CI); later ones add
+            # nothing.
+            for _ in range(2):
+                app._explain(("lime",), None)
+                if not app._explaining.acquire(timeout=180):
+                    failures.append("the warm-up explanation did not finish in 180 s")
+                    break
                 app._explaining.release()
         session.play()
         t0 = time.monotonic()
