@@ -210,7 +210,7 @@ class Session:
         self._subscribers: list[Callable[[SessionEvent], None]] = []
         self._checkpoint = None if checkpoint is None else str(checkpoint)
         self._policies: dict[ScenarioConfig, Policy] = {}
-        self._lanes_cache: dict[ScenarioConfig, list[Any]] = {}
+        self._lanes_cache: dict[tuple[ScenarioConfig, str], list[Any]] = {}
         self._history: deque[Frame] = deque(maxlen=history_size)
         self._saves: dict[str, tuple[str, dict[str, Any]]] = {}
         self._seq = itertools.count()
@@ -996,26 +996,27 @@ class Session:
                 lanes=self._lanes())
 
     def _lanes(self) -> list[list[tuple[tuple[float, ...], tuple[float, ...]]]]:
-        """Search: each drone's sweep lanes as (start, end) cell pairs (the rule engine's plan).
+        """Search: each drone's first-pass sweep as (start, end) cell pairs (the rule engine's plan).
 
-        The plan depends on the scenario only (``hybridnav.agents.rules.lane_split``), so it is
-        computed once per scenario.  Reach missions have none.
+        The plan depends on the scenario and the controllers' sweep pattern only
+        (``hybridnav.agents.rules.sweep_plans``), so it is computed once per pair.  Reach
+        missions have none.
         """
         cfg = self._world.config
         if cfg.task != "search":
             return [[] for _ in range(cfg.n_drones)]
-        cached = self._lanes_cache.get(cfg)
+        sweep = getattr(self._controllers[0], "sweep", None) if self._controllers else None
+        pattern = str(getattr(sweep, "pattern", "lanes"))
+        cached = self._lanes_cache.get((cfg, pattern))
         if cached is None:
             try:
-                from hybridnav.agents.rules import lane_ends, lane_split, lane_xs
+                from hybridnav.agents.rules import sweep_plans
             except ImportError:  # a display aid: without the rule engine there is nothing to show
                 return [[] for _ in range(cfg.n_drones)]
-            xs = lane_xs(cfg)
-            y_lo, y_hi = lane_ends(cfg)
             z = (cfg.depth // 2,) if cfg.dims == 3 else ()
-            cached = [[((float(xs[k]), float(y_lo), *z), (float(xs[k]), float(y_hi), *z)) for k in lanes]
-                      for lanes in lane_split(cfg)]
-            self._lanes_cache[cfg] = cached
+            cached = [[((float(x0), float(y0), *z), (float(x1), float(y1), *z)) for x0, y0, x1, y1 in plan]
+                      for plan in sweep_plans(cfg, pattern)]
+            self._lanes_cache[(cfg, pattern)] = cached
         return cached
 
     # ----- lifecycle ------------------------------------------------------------------------------

@@ -86,7 +86,9 @@ def _search_world():
 def test_search_state_machine_local_then_back_to_sweep():
     cfg, w = _search_world()
     pol = GreedyPolicy(4, 1)
-    ctrls = [HybridSearchController(pol, local_timeout=60), HybridSearchController(pol, local_timeout=60)]
+    # Groups of 2 searched locally before the endgame (min_group_size 2), on the paper's lanes.
+    ctrls = [HybridSearchController(pol, local_timeout=60, min_group_size=2, sweep_pattern="lanes")
+             for _ in range(2)]
     history = []
     while not w.done()[0] and w.cycle[0] < 3000:
         rec = play_cycle(w, ctrls)
@@ -108,11 +110,12 @@ def test_search_state_machine_local_then_back_to_sweep():
 
 def test_search_hybrid_is_faster_than_the_sweep_on_one_group():
     cfg = load_scenario("search2d-groups-1")
-    seeds = range(2_000_000, 2_000_004)
+    # Episodes vary by 4x (where the group lies against the sweep's order): 36 of them.
+    seeds = range(2_000_000, 2_000_036)
     hyb = [run_episode(new_world(cfg, s), make_controllers(cfg, "hybrid")) for s in seeds]
     swp = [run_episode(new_world(cfg, s), make_controllers(cfg, "sweep")) for s in seeds]
     assert all(r.success for r in hyb + swp)
-    assert sum(r.cycles for r in hyb) < sum(r.cycles for r in swp)
+    assert sum(r.cycles for r in hyb) < 0.9 * sum(r.cycles for r in swp)
     # The phases of a search episode add up to its cycles.
     for r in hyb:
         ph = r.phase_cycles

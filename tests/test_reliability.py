@@ -239,7 +239,7 @@ def test_truncated_foreign_and_special_files_are_refused_clearly(tmp_path: Path)
 
 
 def test_a_state_whose_memory_does_not_fit_its_world_is_refused_at_load(tmp_path: Path) -> None:
-    """A sweep plan with lane 999 passes the controller's own field checks but fails at the first Step:
+    """A sweep pass at x = 999 passes the controller's own field checks but fails at the first Step:
     the session's trial cycles (on copies) refuse it at load, for the state and for a named save in it."""
     s = Session("search2d-obstacles-groups-2", 5, start_thread=False)
     s.step(45)
@@ -249,11 +249,13 @@ def test_a_state_whose_memory_does_not_fit_its_world_is_refused_at_load(tmp_path
     for where in ("state", "save"):
         bad = json.loads(json.dumps(doc))
         target = bad if where == "state" else bad["saves"]["mark"]
-        target["controllers"][0]["sweep"]["plan"] = [999]
+        target["controllers"][0]["sweep"]["plan"] = [[999, 15, 999, 184]]
+        target["controllers"][0]["sweep"]["cursor"] = 0
         p = tmp_path / f"bad-{where}.json"
         p.write_text(json.dumps(bad))
         with pytest.raises(HybridnavError,
-                           match=r"does not play on: controller memory sweep\.plan names lane 999; this scenario has"):
+                           match=r"does not play on: controller memory sweep\.plan pass 0 \[999, 15, 999, 184\] lies outside "
+                                 r"this 200x200 world"):
             s.load_file(p)
         assert _snapshot(s) == before
     s.close()

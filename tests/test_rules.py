@@ -1,5 +1,6 @@
 """The rule engine on hand-built worlds: assignment, stuck detection, avoidance, the sweep's coverage."""
 
+import json
 import math
 
 import numpy as np
@@ -8,6 +9,7 @@ import pytest
 from hybridnav.agents import GreedyPolicy, PolicyController
 from hybridnav.agents.hybrid import HybridReachController, SweepController
 from hybridnav.agents.rules import (
+    SWEEP_PATTERNS,
     Avoider,
     StuckDetector,
     SweepRule,
@@ -19,6 +21,7 @@ from hybridnav.agents.rules import (
     move_is_free,
     segment_is_free,
     spiral_offsets,
+    sweep_plans,
 )
 from hybridnav.config import ScenarioConfig, load_scenario
 from hybridnav.errors import HybridnavError
@@ -203,13 +206,15 @@ def _reachable(world, start):
     return seen
 
 
-def _sweep_once(world, cycles):
-    """Fly two sweep controllers until both finished their own lanes; return every cell visited."""
+def _sweep_once(world, cycles, pattern="lanes"):
+    """Fly two sweep controllers until both finished their first pass; return every cell visited."""
     cfg = world.config
     ctrls = [SweepController(), SweepController()]
+    for c in ctrls:
+        c.sweep = SweepRule(pattern=pattern)
     world.t_state[0] = REACHED      # nothing to find: the sweep just flies (the episode never ends)
     visited = [tuple(p) for p in world.pos[0]]
-    own = [len(s) for s in lane_split(cfg)]
+    own = [len(s) for s in sweep_plans(cfg, pattern)]
     for _ in range(cycles):
         play_cycle(world, ctrls)
         assert world.alive[0].all()
@@ -221,38 +226,83 @@ def _sweep_once(world, cycles):
     return visited
 
 
-def test_sweep_covers_every_cell_without_obstacles():
+@pytest.mark.parametrize("pattern", SWEEP_PATTERNS)
+def test_sweep_covers_every_cell_without_obstacles(pattern):
     cfg = ScenarioConfig(task="search", width=70, height=60, margin=5, detect_radius=3, move_length=1,
                          drone_start="corner", max_cycles=5000)
     w = new_world(cfg, 0)
-    visited = _sweep_once(w, 3000)
+    visited = _sweep_once(w, 3000, pattern)
     cov = _covered(cfg, visited, cfg.shape)
     assert cov[w.free_mask(0)].all()
 
 
-@pytest.mark.parametrize("centre", [(26, 30), (31, 22), (45, 40)])
-def test_sweep_covers_every_reachable_cell_round_an_obstacle(centre):
+@pytest.mark.parametrize("pattern", SWEEP_PATTERNS)
+@pytest.mark.parametrize("centre", [(26, 30), (31, 22), (45, 40), (8, 30), (35, 53)])
+def test_sweep_covers_every_reachable_cell_round_an_obstacle(centre, pattern):
     cfg = ScenarioConfig(task="search", width=70, height=60, margin=5, detect_radius=3, move_length=1,
                          n_obstacles=1, obstacle_radius=5.0, drone_start="corner", max_cycles=5000)
     w = new_world(cfg, 0)
     w.obstacles[0] = [centre]
     w.rebuild_forbidden(0)
-    visited = _sweep_once(w, 4000)
+    visited = _sweep_once(w, 4000, pattern)
     cov = _covered(cfg, visited, cfg.shape)
     reach = _reachable(w, w.pos[0, 0])
     missing = np.argwhere(reach & ~cov)
     assert missing.size == 0, missing[:10]
 
 
-def test_sweep_rule_state_round_trips():
+@pytest.mark.parametrize("pattern", SWEEP_PATTERNS)
+def test_sweep_rule_state_round_trips(pattern):
     cfg = load_scenario("search2d-obstacles-groups-1")
     w = new_world(cfg, 3)
-    rule = SweepRule()
+    rule = SweepRule(pattern=pattern)
     for _ in range(30):
         a, _why = rule.decide(w, 0, 0)
         step(w, np.array([[a, 0]]))
-    back = SweepRule.from_dict(rule.to_dict())
+    back = SweepRule.from_dict(json.loads(json.dumps(rule.to_dict())))
     assert back == rule
+    with pytest.raises(HybridnavError, match=r"sweep\.plan\[0\] must be a pass along x or along y"):
+        SweepRule.from_dict({**rule.to_dict(), "plan": [[1, 2, 3, 4]]})
+    with pytest.raises(HybridnavError, match="sweep.pattern must be one of 'lanes', 'core-first'"):
+        SweepRule.from_dict({**rule.to_dict(), "pattern": "spiral"})
+
+
+@pytest.mark.parametrize("n_drones", [1, 2, 3])
+def test_core_first_plan_covers_the_area_with_the_core_before_the_rim(n_drones):
+    cfg = ScenarioConfig(task="search", width=200, height=160, margin=10, detect_radius=5, move_length=1,
+                         n_drones=n_drones, drone_start="corner", max_cycles=9000)
+    plans = sweep_plans(cfg, "core-first")
+    assert len(plans) == n_drones
+    r, s = cfg.detect_radius, 2 * cfg.detect_radius + 1
+    inner = np.zeros(cfg.shape, dtype=bool)
+    inner[cfg.margin:cfg.width - cfg.margin, cfg.margin:cfg.height - cfg.margin] = True
+    cov = np.zeros(cfg.shape, dtype=bool)
+    lengths = []
+    for plan in plans:
+        first_rim = None
+        for k, (x0, y0, x1, y1) in enumerate(plan):
+            assert x0 == x1 or y0 == y1
+            cov[min(x0, x1) - r:max(x0, x1) + r + 1, min(y0, y1) - r:max(y0, y1) + r + 1] = True
+            on_rim = min(x0, x1) < cfg.margin + s or max(x0, x1) >= cfg.width - cfg.margin - s \
+                or min(y0, y1) < cfg.margin + s or max(y0, y1) >= cfg.height - cfg.margin - s
+            if on_rim and first_rim is None:
+                first_rim = k
+            if first_rim is not None:
+                assert on_rim, f"pass {k} {plan[k]} is in the core after the rim began"
+        lengths.append(sum(abs(x1 - x0) + abs(y1 - y0) for x0, y0, x1, y1 in plan))
+    assert cov[inner].all()
+    # Each drone's share of the plan is balanced; the whole is at most 10% longer than the lanes.
+    lanes = sum(abs(x1 - x0) + abs(y1 - y0) for plan in sweep_plans(cfg, "lanes") for x0, y0, x1, y1 in plan)
+    assert sum(lengths) <= 1.10 * lanes
+    assert max(lengths) <= 1.25 * min(lengths)
+
+
+def test_core_first_falls_back_to_lanes_in_a_small_world():
+    cfg = ScenarioConfig(task="search", width=30, height=30, margin=5, detect_radius=5, move_length=1,
+                         drone_start="corner", max_cycles=3000)
+    assert sweep_plans(cfg, "core-first") == sweep_plans(cfg, "lanes")
+    with pytest.raises(HybridnavError, match="sweep pattern must be one of lanes, core-first, got 'zigzag'"):
+        sweep_plans(cfg, "zigzag")
 
 
 def test_free_actions_and_spiral():

@@ -21,6 +21,7 @@ rule-based (``avoid``).
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import Any
 
@@ -30,6 +31,7 @@ from hybridnav.agents.base import Decision, Policy, drone_observation
 from hybridnav.agents.rules import (
     Avoider,
     StuckDetector,
+    SWEEP_PATTERNS,
     SweepRule,
     as_choice,
     as_int,
@@ -84,6 +86,32 @@ def as_share(v: Any, where: str) -> list[int]:
             or not 1 <= v[1] <= 1024 or not 0 <= v[0] < v[1]):
         raise HybridnavError(f"controller memory {where} must be [rank, helpers] with 0 <= rank < helpers <= 1024")
     return [int(v[0]), int(v[1])]
+
+
+def _assign_zones(world: World, b: int, live: list[int], zones: list[list[list[float]]]) -> list[int]:
+    """The zone index of each live drone: every zone gets a drone when there are enough, and the
+    latest arrival (Manhattan distance to the zone's first point) is smallest, then the total.
+
+    Exhaustive over the assignments (zones ** drones, a few hundred at most for the paper's
+    missions); beyond 4096 of them, drone k takes zone k mod zones.
+    """
+    Z, N = len(zones), len(live)
+    if Z ** N > 4096:
+        return [k % Z for k in range(N)]
+    pts = np.array([z[0][:2] for z in zones], dtype=np.float64)
+    d = np.abs(world.pos[b, live, None, :2].astype(np.float64) - pts[None]).sum(axis=2)   # (N, Z)
+    best: tuple[float, float] | None = None
+    choice = [k % Z for k in range(N)]
+    for combo in itertools.product(range(Z), repeat=N):
+        covered = set(combo)
+        if len(covered) < min(Z, N):
+            continue
+        # A zone's time is its nearest drone's; a zone with none waits for a drone to be free.
+        arrive = [min(d[k, z] for k in range(N) if combo[k] == z) for z in covered]
+        score = (max(arrive), float(sum(d[k, combo[k]] for k in range(N))))
+        if best is None or score < best:
+            best, choice = score, list(combo)
+    return choice
 
 
 def _check_state(state: Any, kind: str) -> dict[str, Any]:
@@ -199,7 +227,7 @@ class SweepController:
 
 
 class HybridSearchController:
-    """Search: sweep -> local (policy) on this drone's detection -> sweep after a timeout.
+    """Search: core-first sweep -> local (policy) on a detection -> sweep after a timeout; endgame.
 
     The local search uses the scenario's pattern, as the paper's local policy learned it: the
     targets come in groups, each inside a square of ``group_frac`` of the world, so the rest of a
@@ -218,27 +246,39 @@ class HybridSearchController:
     group can (``ceil(n_targets / n_groups)``).  A detection outside the box starts a new zone.
 
     Local search only reorders what the sweep would see anyway, and the episode lasts until the
-    last target is found: it pays when that last target is likely in the zone just found.  So it
-    is only started when groups hold ``min_group_size`` targets on average (``n_targets /
-    n_groups``; 4 targets: 1 or 2 groups).  Measured on training seeds 0-59 (greedy policy),
-    ``search2d-groups-3`` (groups of 2, 1, 1) takes 1188 cycles with the sweep alone and 1285-1378
-    with local searches (timeouts 100-400, 1-4 rings); ``search2d-groups-2`` 1189 and 1043.
-    With fleeing targets the box drifts toward y = 0 at the flee speed.  Avoidance during local
-    search is the reach task's (``avoid``).
+    last target is found: it pays when that last target is likely in the zone just found.  So
+    before the endgame it is only started when groups hold ``min_group_size`` targets on average
+    (``n_targets / n_groups``; 4 targets and the default 3: one group only).  Measured on training
+    seeds 0-59 (greedy policy, the paper's lanes), ``search2d-groups-3`` (groups of 2, 1, 1) takes
+    1188 cycles with the sweep alone and 1285-1378 with local searches (timeouts 100-400, 1-4
+    rings).  With the core-first sweep and the endgame, a local search round the first group of
+    ``search2d-groups-2`` delays locating the second more than it gains (evaluation seeds
+    1,005,000+, 60 episodes): 0.911 of the sweep's cycles with it (``min_group_size=2``), 0.801
+    without; with 5 obstacles 0.942 and 0.809.  With fleeing targets the box drifts toward
+    y = 0 at the flee speed.  Avoidance during local search is the reach task's (``avoid``).
 
     The endgame (static targets): once the targets found by any drone form as many zones as there
     are groups, every unfound target lies in a zone that still lacks targets, so every drone
     leaves the sweep for such a zone (see :meth:`_endgame`).  On ``search2d-groups-1`` (evaluation
     seeds, 60 episodes) this took the hybrid from 0.76 to 0.73 of the sweep's cycles.
+
+    The sweep (``sweep_pattern``, see :data:`hybridnav.agents.rules.SWEEP_PATTERNS`) is
+    ``"core-first"``: the middle of the area, where the target prior is dense, before the rim.
+    On the same 60 episodes it took ``search2d-groups-3`` from 1.000 to 0.835 of the (lane)
+    sweep's cycles and ``search2d-groups-4`` from 1.000 to 0.862.
     """
 
     kind = "hybrid-search"
 
     def __init__(self, policy: Policy, local_timeout: int = LOCAL_TIMEOUT, local_steer: str = "spiral",
                  rings: int | None = None, stuck_window: int = STUCK_WINDOW,
-                 angle_deg: float = AVOID_ANGLE_DEG, min_group_size: float = 2.0) -> None:
+                 angle_deg: float = AVOID_ANGLE_DEG, min_group_size: float = 3.0,
+                 sweep_pattern: str = "core-first") -> None:
         if local_steer not in ("spiral", "reference"):
             raise HybridnavError(f"local_steer must be 'spiral' or 'reference', got {local_steer!r}")
+        if sweep_pattern not in SWEEP_PATTERNS:
+            raise HybridnavError(f"sweep_pattern must be one of {', '.join(SWEEP_PATTERNS)}, got {sweep_pattern!r}")
+        self.sweep_pattern = sweep_pattern
         self.policy = policy
         self.min_group_size = min_group_size
         self.local_timeout = local_timeout
@@ -249,7 +289,7 @@ class HybridSearchController:
         self.reset()
 
     def reset(self) -> None:
-        self.sweep = SweepRule()
+        self.sweep = SweepRule(pattern=self.sweep_pattern)
         self.mode = "sweep"
         self.found = 0
         self.found_sum: list[float] | None = None
@@ -264,6 +304,9 @@ class HybridSearchController:
         self.done_zones: list[list[float]] = []
         #: indices of the targets found by any drone, in the order this drone learnt of them
         self.known: list[int] = []
+        #: the endgame's open zones (first points) and live drones, and the zone of each live drone
+        self.eg_key: list[list[float]] = []
+        self.eg_assign: list[int] = []
         self.stuck = StuckDetector(window=self.stuck_window)
         self.avoider = Avoider(angle=self.angle)
 
@@ -382,8 +425,9 @@ class HybridSearchController:
         """(zone, rank, helpers) when every group has been located and some surely incomplete.
 
         Then every target still unfound lies in one of the located groups' boxes, so sweeping the
-        rest of the area is wasted: each live drone takes an incomplete zone (drone k the
-        (k mod zones)-th) and the drones sharing a zone split its waypoints by sector.  A wrong
+        rest of the area is wasted: each live drone takes an incomplete zone (the assignment
+        that brings a drone soonest to every zone, :func:`_assign_zones`) and the drones sharing a
+        zone split its waypoints (the nearest inside out, the others outside in).  A wrong
         clustering (overlapping groups) only costs time: a zone searched in vain ends when its
         waypoints run out, and the drone sweeps again.
         """
@@ -405,9 +449,16 @@ class HybridSearchController:
         live = [int(n) for n in np.flatnonzero(world.alive[b])]
         if drone not in live:
             return None
+        key = [[float(v) for v in c[0]] for c in open_zones] + [[float(n)] for n in live]
+        if key != self.eg_key or len(self.eg_assign) != len(live):
+            # Fixed when the open zones (or the live drones) change: every controller computes it
+            # from the same world at the same cycle, so they agree without talking.
+            self.eg_key = key
+            self.eg_assign = _assign_zones(world, b, live, open_zones)
         k = live.index(drone)
-        zone = open_zones[k % len(open_zones)]
-        sharing = [n for j, n in enumerate(live) if j % len(open_zones) == k % len(open_zones)]
+        zi = self.eg_assign[k]
+        zone = open_zones[zi]
+        sharing = [n for j, n in enumerate(live) if self.eg_assign[j] == zi]
         centre = np.asarray(zone[0][:2])
         sharing.sort(key=lambda n: (float(np.abs(world.pos[b, n, :2] - centre).sum()), n))
         return zone, sharing.index(drone), len(sharing)
@@ -502,7 +553,7 @@ class HybridSearchController:
         return {"kind": self.kind, "sweep": self.sweep.to_dict(), "mode": self.mode, "found": self.found,
                 "found_sum": self.found_sum, "zone": self.zone, "timer": self.timer, "wp": self.wp,
                 "t_detect": self.t_detect, "share": self.share, "done_zones": self.done_zones,
-                "known": self.known,
+                "known": self.known, "eg_key": self.eg_key, "eg_assign": self.eg_assign,
                 "stuck": self.stuck.to_dict(), "avoider": self.avoider.to_dict()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -513,6 +564,8 @@ class HybridSearchController:
             "t_detect": as_int(0), "share": as_share,
             "done_zones": as_list(as_point(optional=False), max_len=10_000),
             "known": as_list(as_int(0, 1_000_000), max_len=1_000_000),
+            "eg_key": as_list(as_point(optional=False), max_len=10_000),
+            "eg_assign": as_list(as_int(0, 10_000), max_len=10_000),
             "stuck": lambda v, w: StuckDetector.from_dict(v),
             "avoider": lambda v, w: Avoider.from_dict(v)})
         if f["mode"] == "local" and not f["zone"]:
@@ -520,4 +573,5 @@ class HybridSearchController:
         self.sweep, self.mode, self.found, self.found_sum = f["sweep"], f["mode"], f["found"], f["found_sum"]
         self.zone, self.timer, self.wp, self.t_detect = f["zone"], f["timer"], f["wp"], f["t_detect"]
         self.share, self.done_zones, self.known = f["share"], f["done_zones"], f["known"]
+        self.eg_key, self.eg_assign = f["eg_key"], f["eg_assign"]
         self.stuck, self.avoider = f["stuck"], f["avoider"]

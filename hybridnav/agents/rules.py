@@ -27,7 +27,9 @@ Rules
 * **Exhaustive search** (:class:`SweepRule`) — vertical lanes ``2 * detect_radius + 1`` apart so
   that every cell is within detection of a lane, split among drones in contiguous blocks balanced
   for the travel from the start corner (Figure 10); the movement priority of Figure 9 (back to the
-  lane first, then along it, then around whatever blocks both) with the same avoidance.
+  lane first, then along it, then around whatever blocks both) with the same avoidance.  The
+  hybrid flies the same passes in another order, the dense core of the target prior before the
+  rim (:func:`core_first_plans`).
 """
 
 from __future__ import annotations
@@ -120,8 +122,9 @@ def load_fields(name: str, d: Any, spec: dict[str, Conv]) -> dict[str, Any]:
 
 
 __all__ = [
-    "Avoider", "StuckDetector", "SweepRule", "assign_targets", "free_actions", "lane_xs", "lane_split",
-    "local_obstacle", "move_is_free", "rule_move", "segment_is_free", "spiral_offsets", "window_forbidden",
+    "SWEEP_PATTERNS", "Avoider", "StuckDetector", "SweepRule", "assign_targets", "core_first_plans",
+    "free_actions", "lane_plan", "lane_xs", "lane_split", "local_obstacle", "move_is_free", "rule_move",
+    "segment_is_free", "spiral_offsets", "sweep_plans", "window_forbidden",
 ]
 
 
@@ -602,27 +605,225 @@ def spiral_offsets(step: int, rings: int) -> list[tuple[int, int]]:
     return out
 
 
+# ----- sweep plans: straight passes (segments) each drone flies in order ------------------------------
+#: A pass of the sweep: ``[x0, y0, x1, y1]``, flown from (x0, y0) to (x1, y1); axis-aligned.
+Segment = list[int]
+
+#: how a sweep orders its passes: the paper's lanes, or the dense core of the target prior first
+SWEEP_PATTERNS = ("lanes", "core-first")
+
+
+def lane_segment(cfg: ScenarioConfig, k: int, direction: int) -> Segment:
+    """Lane ``k`` of :func:`lane_xs`, flown up (``direction`` 1) or down (-1)."""
+    x = lane_xs(cfg)[k]
+    y_lo, y_hi = lane_ends(cfg)
+    return [x, y_lo, x, y_hi] if direction > 0 else [x, y_hi, x, y_lo]
+
+
+def lane_plan(cfg: ScenarioConfig, lanes: list[int], direction: int) -> list[Segment]:
+    """The lanes ``lanes`` in order, alternating direction (a boustrophedon), the first one ``direction``."""
+    out = []
+    for k in lanes:
+        out.append(lane_segment(cfg, k, direction))
+        direction = -direction
+    return out
+
+
+def _spread(lo: int, hi: int, r: int) -> list[int]:
+    """Centres of bands ``2r + 1`` wide that cover the cells lo..hi (inclusive), left to right."""
+    s = 2 * r + 1
+    n = max(1, math.ceil((hi - lo + 1) / s))
+    last = max(lo, hi - r)
+    return [min(lo + r + k * s, last) for k in range(n)]
+
+
+def _loop_point(corners: list[tuple[int, int]], t: float) -> tuple[int, int]:
+    """The point at arc length ``t`` along the closed polyline ``corners``."""
+    n = len(corners)
+    for i in range(n):
+        (ax, ay), (bx, by) = corners[i], corners[(i + 1) % n]
+        seg = abs(bx - ax) + abs(by - ay)
+        if t <= seg:
+            f = t / seg if seg else 0.0
+            return int(round(ax + (bx - ax) * f)), int(round(ay + (by - ay) * f))
+        t -= seg
+    return corners[0]
+
+
+def _loop_arc(corners: list[tuple[int, int]], t0: float, length: float) -> list[Segment]:
+    """The passes along the closed polyline ``corners`` from arc length ``t0``, ``length`` long."""
+    n = len(corners)
+    cum = [0.0]
+    for i in range(n):
+        (ax, ay), (bx, by) = corners[i], corners[(i + 1) % n]
+        cum.append(cum[-1] + abs(bx - ax) + abs(by - ay))
+    P = cum[-1]
+    if P == 0 or length <= 0:
+        return []
+    pts = [_loop_point(corners, t0)]
+    # The corners passed on the way (twice round covers a start late in the loop), then the end.
+    for k in range(1, 2 * n + 1):
+        c = cum[k % n] + P * (k // n)
+        if t0 < c < t0 + length:
+            pts.append(corners[k % n])
+    pts.append(_loop_point(corners, (t0 + length) % P))
+    return [[a[0], a[1], b[0], b[1]] for a, b in zip(pts, pts[1:]) if a != b]
+
+
+def _loop_param(corners: list[tuple[int, int]], p: tuple[int, int]) -> float:
+    """Arc length of the point of the closed polyline nearest to ``p`` (first such, from corner 0)."""
+    best, best_t, t = math.inf, 0.0, 0.0
+    n = len(corners)
+    for i in range(n):
+        (ax, ay), (bx, by) = corners[i], corners[(i + 1) % n]
+        seg = abs(bx - ax) + abs(by - ay)
+        # Axis-aligned: clamp p onto the segment.
+        qx = min(max(p[0], min(ax, bx)), max(ax, bx))
+        qy = min(max(p[1], min(ay, by)), max(ay, by))
+        d = abs(qx - p[0]) + abs(qy - p[1])
+        if d < best:
+            best, best_t = d, t + abs(qx - ax) + abs(qy - ay)
+        t += seg
+    return best_t
+
+
+def core_first_plans(cfg: ScenarioConfig) -> list[list[Segment]] | None:
+    """Each drone's first pass when the dense core of the target prior is swept before the rim.
+
+    A search group's zone is a square of side ``group_frac`` placed uniformly inside the
+    geofence, so a target's density along each axis is a trapezoid: flat in the middle and
+    falling to a quarter or less in the outermost band of ``2 * detect_radius + 1`` cells (a
+    corner cell is ~16x less likely than a central one).  The plan sweeps the core (everything
+    but that outer band) with vertical lanes, split among the drones in contiguous blocks, each
+    block flown from its end nearest the world's centre column outward; then the rim as one
+    closed loop of passes cut in as many equal arcs as there are drones, placed so that the
+    longest flight from a block's end to its drone's arc is shortest.  It covers every cell inside the geofence, like the lanes.
+
+    ``None`` when the world is too small for a core (the lanes are used then).  The plan depends
+    on the scenario only, so every drone computes the same one.
+    """
+    r = cfg.detect_radius
+    s = 2 * r + 1
+    x_lo, x_hi = cfg.margin, cfg.width - cfg.margin - 1
+    y_lo, y_hi = cfg.margin, cfg.height - cfg.margin - 1
+    cx_lo, cx_hi, cy_lo, cy_hi = x_lo + s, x_hi - s, y_lo + s, y_hi - s
+    N = cfg.n_drones
+    if cx_hi - cx_lo + 1 < s * N or cy_hi - cy_lo + 1 < s:
+        return None
+    xs = _spread(cx_lo, cx_hi, r)
+    ys = _spread(cy_lo, cy_hi, r)
+    ya, yb = ys[0], ys[-1]
+    n = len(xs)
+    sizes = [n // N + (1 if k < n % N else 0) for k in range(N)]
+    centre = (x_lo + x_hi) / 2
+    plans: list[list[Segment]] = []
+    ends: list[tuple[int, int]] = []
+    k0 = 0
+    for size in sizes:
+        block = xs[k0: k0 + size]
+        k0 += size
+        if block and abs(block[-1] - centre) < abs(block[0] - centre):
+            block = block[::-1]
+        segs, up = [], True
+        for x in block:
+            segs.append([x, ya, x, yb] if up else [x, yb, x, ya])
+            up = not up
+        plans.append(segs)
+        ends.append((segs[-1][2], segs[-1][3]) if segs else (x_lo, y_lo))
+    # The rim: one loop of passes detect_radius inside the geofence, counter-clockwise.
+    fx0, fx1 = x_lo + r, max(x_hi - r, x_lo + r)
+    fy0, fy1 = y_lo + r, max(y_hi - r, y_lo + r)
+    corners = [(fx0, fy0), (fx1, fy0), (fx1, fy1), (fx0, fy1)]
+    P = 2.0 * ((fx1 - fx0) + (fy1 - fy0))
+    cuts = [_loop_param(corners, e) for e in ends]
+    best: list[list[Segment]] = []
+    best_cost = (math.inf, math.inf)
+    for rotation in (1, -1):
+        # Clockwise is the counter-clockwise loop walked backwards: mirror the arc lengths.
+        loop = corners if rotation > 0 else [corners[0], *corners[:0:-1]]
+        cut = [c if rotation > 0 else (P - c) % P for c in cuts]
+        for first in range(N):
+            # N equal arcs from drone `first`'s cut; the drones take them in their order round the loop.
+            seq = sorted(range(N), key=lambda i: ((cut[i] - cut[first]) % P, i))
+            arcs: list[list[Segment]] = [[] for _ in range(N)]
+            travel = []
+            for j, i in enumerate(seq):
+                arc = _loop_arc(loop, cut[first] + j * P / N, P / N)
+                if arc:
+                    # Flown from whichever end is nearer to where the drone finished its block.
+                    d0 = abs(arc[0][0] - ends[i][0]) + abs(arc[0][1] - ends[i][1])
+                    d1 = abs(arc[-1][2] - ends[i][0]) + abs(arc[-1][3] - ends[i][1])
+                    if d1 < d0:
+                        arc = [[x1, y1, x0, y0] for x0, y0, x1, y1 in reversed(arc)]
+                    travel.append(min(d0, d1))
+                arcs[i] = arc
+            cost = (max(travel, default=0.0), sum(travel))
+            if cost < best_cost:
+                best, best_cost = arcs, cost
+    return [plan + arc for plan, arc in zip(plans, best)]
+
+
+def sweep_plans(cfg: ScenarioConfig, pattern: str = "lanes") -> list[list[Segment]]:
+    """Every drone's first pass of the sweep ``pattern`` (see :data:`SWEEP_PATTERNS`).
+
+    Lanes are shown flown up first; a drone flies its first lane from the end nearer to it.
+    """
+    if pattern not in SWEEP_PATTERNS:
+        raise HybridnavError(f"sweep pattern must be one of {', '.join(SWEEP_PATTERNS)}, got {pattern!r}")
+    if pattern == "core-first":
+        plans = core_first_plans(cfg)
+        if plans is not None:
+            return plans
+    split = lane_split(cfg)
+    return [lane_plan(cfg, split[d] if d < len(split) else [], 1) for d in range(cfg.n_drones)]
+
+
+def _axis(seg: Segment) -> int:
+    """0 for a pass along x, 1 along y (a point counts as along y)."""
+    return 0 if seg[1] == seg[3] and seg[0] != seg[2] else 1
+
+
+def _heading(seg: Segment) -> int:
+    """+1 or -1: the sign of the pass along its axis (a point: +1)."""
+    a = _axis(seg)
+    d = seg[2 + a] - seg[a]
+    return 1 if d >= 0 else -1
+
+
+def _band(seg: Segment, r: int, upto: int | None = None) -> tuple[int, int, int, int]:
+    """(x0, x1, y0, y1) inclusive: the cells within ``r`` of the pass (of its part up to ``upto``)."""
+    a = _axis(seg)
+    p0, p1 = [seg[0], seg[1]], [seg[2], seg[3]]
+    if upto is not None:
+        p1[a] = upto
+    return (min(p0[0], p1[0]) - r, max(p0[0], p1[0]) + r, min(p0[1], p1[1]) - r, max(p0[1], p1[1]) + r)
+
+
 #: detours round obstacles allowed on one leg of the sweep before the leg is given up
 MAX_DETOURS = 8
 
 
 @dataclass
 class SweepRule:
-    """One drone's exhaustive search: its lanes in order, then everything again (a second pass).
+    """One drone's exhaustive search: its passes in order, then every lane again (a second pass).
 
-    Memory (JSON): the leg (``"to_lane"`` flying to the start of a lane, ``"lane"`` along it,
-    ``"resume"`` back to where the lane was left), the position in the plan, the lane direction,
-    the farthest y reached on the lane (where a local search left it) and the avoidance state.
-    The goal of every leg is a point; the moves toward it follow Figure 9's priority: first back
-    onto the lane's column (x), then along the lane (y), and when both are blocked, round the
-    obstacle (:class:`Avoider`) until a free straight path to the goal exists again.
+    ``pattern`` orders the first pass (:data:`SWEEP_PATTERNS`): ``"lanes"`` is the paper's
+    (vertical lanes, contiguous blocks, :func:`lane_split`); ``"core-first"`` sweeps the dense
+    middle of the target prior before the rim (:func:`core_first_plans`).
+
+    Memory (JSON): the plan (passes ``[x0, y0, x1, y1]``), the position in it, the leg
+    (``"to_lane"`` flying to the start of a pass, ``"lane"`` along it, ``"resume"`` back to where
+    the pass was left), the farthest coordinate reached along the pass (where a local search left
+    it) and the avoidance state.  The goal of every leg is a point; the moves toward it follow
+    Figure 9's priority: first onto the pass's line, then along it, and when both are blocked,
+    round the obstacle (:class:`Avoider`) until a free straight path to the goal exists again.
     """
 
-    plan: list[int] = field(default_factory=list)
+    pattern: str = "lanes"
+    plan: list[Segment] = field(default_factory=list)
     cursor: int = 0
-    direction: int = 1
     leg: str = "to_lane"
-    reach_y: int | None = None
+    reach: int | None = None
     started: bool = False
     avoider: Avoider = field(default_factory=Avoider)
     legs_done: int = 0
@@ -630,13 +831,17 @@ class SweepRule:
 
     # -- the plan --------------------------------------------------------------------------
     def _begin(self, cfg: ScenarioConfig, drone: int, pos: np.ndarray) -> None:
-        split = lane_split(cfg)
-        own = split[drone] if drone < len(split) else []
-        self.plan = list(own)
-        self.cursor, self.direction, self.leg, self.started = 0, 1, "to_lane", True
-        y_lo, y_hi = lane_ends(cfg)
-        # Start with the lane end nearest to the drone (corner starts: the bottom).
-        self.direction = 1 if abs(int(pos[1]) - y_lo) <= abs(int(pos[1]) - y_hi) else -1
+        self.cursor, self.leg, self.started, self.reach = 0, "to_lane", True, None
+        plans = core_first_plans(cfg) if self.pattern == "core-first" else None
+        if plans is not None:
+            self.plan = [list(s) for s in plans[drone]] if drone < len(plans) else []
+        else:
+            split = lane_split(cfg)
+            own = split[drone] if drone < len(split) else []
+            y_lo, y_hi = lane_ends(cfg)
+            # Start with the lane end nearest to the drone (corner starts: the bottom).
+            direction = 1 if abs(int(pos[1]) - y_lo) <= abs(int(pos[1]) - y_hi) else -1
+            self.plan = lane_plan(cfg, list(own), direction)
         if not self.plan:
             self._second_pass(cfg, pos)
 
@@ -646,24 +851,29 @@ class SweepRule:
         order = list(range(len(xs)))
         if abs(xs[-1] - int(pos[0])) < abs(xs[0] - int(pos[0])):
             order.reverse()
-        self.plan.extend(order)
+        last = self.plan[-1] if self.plan else None
+        if last is not None and _axis(last) == 1:
+            direction = -_heading(last)
+        else:
+            y_lo, y_hi = lane_ends(cfg)
+            direction = 1 if abs(int(pos[1]) - y_lo) <= abs(int(pos[1]) - y_hi) else -1
+        self.plan.extend(lane_plan(cfg, order, direction))
 
-    def lane_x(self, cfg: ScenarioConfig, pos: np.ndarray) -> int:
-        """The current lane's x, on the drone's lattice (moves of L cells keep x mod L)."""
-        return _snap(lane_xs(cfg)[self.plan[self.cursor]], int(pos[0]), cfg)
+    def segment(self) -> Segment:
+        return self.plan[self.cursor]
 
     def goal(self, cfg: ScenarioConfig, pos: np.ndarray) -> np.ndarray:
-        """(D,) the current leg's goal cell."""
-        y_lo, y_hi = lane_ends(cfg)
-        x = self.lane_x(cfg, pos)
+        """(D,) the current leg's goal cell, on the drone's lattice (moves of L cells keep x, y mod L)."""
+        seg = self.segment()
+        a = _axis(seg)
         if self.leg == "to_lane":
-            y = y_lo if self.direction > 0 else y_hi
-        elif self.leg == "resume" and self.reach_y is not None:
-            y = self.reach_y
+            x, y = seg[0], seg[1]
         else:
-            y = y_hi if self.direction > 0 else y_lo
+            x, y = seg[2], seg[3]
+            if self.leg == "resume" and self.reach is not None:
+                x, y = (self.reach, y) if a == 0 else (x, self.reach)
         g = np.array(pos, dtype=np.int64).copy()
-        g[0], g[1] = x, _snap(y, int(pos[1]), cfg)
+        g[0], g[1] = _snap(x, int(pos[0]), cfg), _snap(y, int(pos[1]), cfg)
         return g
 
     def _next_leg(self, cfg: ScenarioConfig, pos: np.ndarray) -> None:
@@ -672,10 +882,9 @@ class SweepRule:
         if self.leg in ("to_lane", "resume"):
             self.leg = "lane"
             return
-        # A lane is done: on to the next one, in the other direction.
+        # A pass is done: on to the next one.
         self.cursor += 1
-        self.direction = -self.direction
-        self.reach_y = None
+        self.reach = None
         if self.cursor >= len(self.plan):
             self._second_pass(cfg, pos)
         self.leg = "to_lane"
@@ -683,30 +892,28 @@ class SweepRule:
     def swept(self, cfg: ScenarioConfig, lo: np.ndarray, hi: np.ndarray) -> bool:
         """Whether this drone's own sweep has already seen every cell of the box [lo, hi] (x, y).
 
-        Seen: the band of ``detect_radius`` round each lane it finished, and round the current
-        lane between its start and the farthest y reached.  (Detours leave the band seen too, as
-        the coverage tests check; the other drones' progress is not known.)
+        Seen: the band of ``detect_radius`` round each pass it finished, and round the current
+        pass between its start and the farthest point reached.  (Detours leave the band seen too,
+        as the coverage tests check; the other drones' progress is not known.)
         """
         if not self.started:
             return False
-        xs = lane_xs(cfg)
         r = cfg.detect_radius
-        y_lo, y_hi = lane_ends(cfg)
         x0, x1, y0, y1 = int(lo[0]), int(hi[0]), int(lo[1]), int(hi[1])
-        seen = np.zeros(x1 - x0 + 1, dtype=bool)
-        done = self.plan[: self.cursor]
-        for k in done:
-            seen[max(xs[k] - r - x0, 0): max(xs[k] + r - x0 + 1, 0)] = True
-        if self.cursor < len(self.plan) and self.leg in ("lane", "resume") and self.reach_y is not None:
-            start = y_lo - r if self.direction > 0 else y_hi + r
-            a, b = sorted((start, self.reach_y + (r if self.direction > 0 else -r)))
-            if a <= y0 and y1 <= b:
-                k = self.plan[self.cursor]
-                seen[max(xs[k] - r - x0, 0): max(xs[k] + r - x0 + 1, 0)] = True
+        if x1 < x0 or y1 < y0:
+            return True
+        seen = np.zeros((x1 - x0 + 1, y1 - y0 + 1), dtype=bool)
+        bands = [_band(s, r) for s in self.plan[: self.cursor]]
+        if self.cursor < len(self.plan) and self.leg in ("lane", "resume") and self.reach is not None:
+            bands.append(_band(self.segment(), r, upto=self.reach))
+        for bx0, bx1, by0, by1 in bands:
+            if bx1 < x0 or bx0 > x1 or by1 < y0 or by0 > y1:
+                continue
+            seen[max(bx0 - x0, 0): bx1 - x0 + 1, max(by0 - y0, 0): by1 - y0 + 1] = True
         return bool(seen.all())
 
     def resume(self) -> None:
-        """After a local search: fly back to where the lane was left, then go on along it."""
+        """After a local search: fly back to where the pass was left, then go on along it."""
         if self.leg == "lane":
             self.leg = "resume"
         self.avoider.stop()
@@ -718,9 +925,11 @@ class SweepRule:
         pos = world.pos[b, drone]
         if not self.started:
             self._begin(cfg, drone, pos)
-        elif max(self.plan) >= len(lane_xs(cfg)):
-            raise HybridnavError(f"controller memory sweep.plan names lane {max(self.plan)}; this scenario has "
-                                 f"{len(lane_xs(cfg))} lanes")
+        seg = self.segment()
+        if not (0 <= min(seg[0], seg[2]) and max(seg[0], seg[2]) < cfg.width
+                and 0 <= min(seg[1], seg[3]) and max(seg[1], seg[3]) < cfg.height):
+            raise HybridnavError(f"controller memory sweep.plan pass {self.cursor} {seg} lies outside this "
+                                 f"{cfg.width}x{cfg.height} world")
         for _ in range(4):
             goal = self._adjust_goal(world, b, pos)
             if self._arrived(cfg, pos, goal):
@@ -731,11 +940,14 @@ class SweepRule:
         else:
             goal = self.goal(cfg, pos)
         L = cfg.move_length
-        lane_x = self.lane_x(cfg, pos)
-        if self.leg == "lane" and int(pos[0]) == lane_x:
-            y = int(pos[1])
-            self.reach_y = y if self.reach_y is None else (max(self.reach_y, y) if self.direction > 0
-                                                           else min(self.reach_y, y))
+        seg = self.segment()
+        a_ax = _axis(seg)
+        p_ax = 1 - a_ax
+        line = _snap(seg[p_ax], int(pos[p_ax]), cfg)
+        if self.leg == "lane" and int(pos[p_ax]) == line:
+            v = int(pos[a_ax])
+            self.reach = v if self.reach is None else (max(self.reach, v) if _heading(seg) > 0
+                                                       else min(self.reach, v))
         dist = float(np.abs(goal[:2] - pos[:2]).sum())
         if self.avoider.active:
             if self.avoider.exhausted() or self.detours > MAX_DETOURS:
@@ -748,18 +960,19 @@ class SweepRule:
                 self.avoider.stop()
             else:
                 a, _, why = self.avoider.step(world, b, pos, goal)
-                return a, f"sweep lane {self.cursor}: {why}"
-        # Figure 9's priority: onto the lane's column, then along the lane.
-        dx, dy = int(goal[0] - pos[0]), int(goal[1] - pos[1])
+                return a, f"sweep pass {self.cursor}: {why}"
+        # Figure 9's priority: onto the pass's line, then along it.
+        d = [int(goal[0] - pos[0]), int(goal[1] - pos[1])]
+        moves = ((3, 2), (0, 1))   # (+, -) actions along x, along y
         cands = []
-        if abs(dx) >= L:
-            cands.append(3 if dx > 0 else 2)
-        if abs(dy) >= L:
-            cands.append(0 if dy > 0 else 1)
+        for ax in (p_ax, a_ax):
+            if abs(d[ax]) >= L:
+                cands.append(moves[ax][0] if d[ax] > 0 else moves[ax][1])
         for a in cands:
             if move_is_free(world, b, pos, a):
-                what = "to lane" if a in (2, 3) else ("along lane" if self.leg == "lane" else "to lane end")
-                return a, f"sweep lane {self.cursor} ({self.leg}): {what}"
+                along = (a in (0, 1)) == (a_ax == 1)
+                what = ("along pass" if self.leg == "lane" else "to pass end") if along else "to pass"
+                return a, f"sweep pass {self.cursor} ({self.leg}): {what}"
         # Both blocked: round the obstacle toward the goal.
         self.detours += 1
         if self.detours > MAX_DETOURS:
@@ -768,42 +981,69 @@ class SweepRule:
             return self.decide(world, drone, b)
         self.avoider.start(world, b, pos, goal, dist, side=self._detour_side(cfg, world, b, pos, goal))
         a, _, why = self.avoider.step(world, b, pos, goal)
-        return a, f"sweep lane {self.cursor}: {why}"
+        return a, f"sweep pass {self.cursor}: {why}"
 
     def _detour_side(self, cfg: ScenarioConfig, world: World, b: int, pos: np.ndarray,
                      goal: np.ndarray) -> int | None:
-        """Round an obstacle on the lane on the side the lane passes it, so the lane's band is seen."""
+        """Round an obstacle on a pass on the side the pass's line runs past it, so its band is seen."""
         c = local_obstacle(world, b, pos, goal)
         if c is None or self.leg != "lane":
             return None
-        lane_x = self.lane_x(cfg, pos)
-        go_left = lane_x < c[0] or (lane_x == round(c[0]) and self.cursor == 0)
-        # Heading +y with the obstacle ahead: passing on its left (-x) is clockwise.
-        if self.direction > 0:
-            return -1 if go_left else 1
-        return 1 if go_left else -1
+        seg = self.segment()
+        a_ax = _axis(seg)
+        p_ax = 1 - a_ax
+        line = _snap(seg[p_ax], int(pos[p_ax]), cfg)
+        # The line on the obstacle's low side (-x for a vertical pass); a tie: the first pass goes
+        # round on the low side (the geofence's side, with no band next to it), the others high.
+        low = line < c[p_ax] or (line == round(c[p_ax]) and self.cursor == 0)
+        # Heading +y, passing on the -x side is clockwise (-1); every other heading is a rotation
+        # of that one: heading +x the low side (-y) is on the right, counter-clockwise.
+        left_is_low = (a_ax == 1) == (_heading(seg) > 0)
+        return -1 if low == left_is_low else 1
 
     def _arrived(self, cfg: ScenarioConfig, pos: np.ndarray, goal: np.ndarray) -> bool:
         L = cfg.move_length
         if self.leg == "lane":
-            # A lane is done once its end row is reached or passed (also round an obstacle that
-            # hides the end: the end is then pulled back in front of it, see _adjust_goal).
-            return (int(goal[1]) - int(pos[1])) * self.direction < L
+            # A pass is done once its end is reached or passed (also round an obstacle that hides
+            # the end: the end is then pulled back in front of it, see _adjust_goal).
+            seg = self.segment()
+            ax = _axis(seg)
+            return (int(goal[ax]) - int(pos[ax])) * _heading(seg) < L
         return abs(int(goal[0]) - int(pos[0])) < L and abs(int(goal[1]) - int(pos[1])) < L
 
     def _adjust_goal(self, world: World, b: int, pos: np.ndarray) -> np.ndarray:
-        """The leg's goal; one seen inside a security zone is pulled back along the lane to a free cell."""
+        """The leg's goal; one seen inside a security zone is moved along the pass to a free cell.
+
+        A pass's start is pushed on along it; its end (or a resume point) pulled back in front
+        of the zone — except the end of a pass that stops short of the geofence (the core-first
+        sweep's lanes), which is pushed on past the zone, so the cells behind it are seen too.
+        """
         cfg = world.config
         goal = self.goal(cfg, pos)
         h = cfg.obs_size // 2
-        # A lane's start is pushed on along the lane; its end (or a resume point) pulled back.
-        step = self.direction if self.leg == "to_lane" else -self.direction
-        for _ in range(cfg.height):
+        seg = self.segment()
+        ax = _axis(seg)
+        head = _heading(seg)
+        if np.abs(goal[:2] - pos[:2]).max() >= h or not world.is_forbidden(b, goal):
+            return goal
+        if self.leg == "lane":
+            lo, hi = cfg.margin, (cfg.width, cfg.height)[ax] - cfg.margin - 1
+            edge = hi if head > 0 else lo
+            if (edge - int(goal[ax])) * head > cfg.detect_radius:
+                ahead = goal.copy()
+                # Only what the drone's window shows: a cell beyond it is taken as free for now.
+                while (lo <= int(ahead[ax]) <= hi and np.abs(ahead[:2] - pos[:2]).max() < h
+                       and world.is_forbidden(b, ahead)):
+                    ahead[ax] += head * cfg.move_length
+                if lo <= int(ahead[ax]) <= hi:
+                    return ahead
+        step = head if self.leg == "to_lane" else -head
+        for _ in range(max(cfg.width, cfg.height)):
             rel = goal[:2] - pos[:2]
             if np.abs(rel).max() >= h or not world.is_forbidden(b, goal):
                 break
             goal = goal.copy()
-            goal[1] += step * cfg.move_length
+            goal[ax] += step * cfg.move_length
         return goal
 
     def to_dict(self) -> dict[str, Any]:
@@ -815,18 +1055,29 @@ class SweepRule:
     def from_dict(cls, d: dict[str, Any]) -> "SweepRule":
         """Refuses (HybridnavError) anything :meth:`to_dict` cannot have written.
 
-        Whether the lane indices exist in the scenario is checked at the first decision.
+        Whether the passes lie inside the scenario is checked at the first decision.
         """
         f = load_fields("sweep", d, {
-            "plan": as_list(as_int(0, 100_000)), "cursor": as_int(0), "direction": as_choice(1, -1),
+            "pattern": as_choice(*SWEEP_PATTERNS),
+            "plan": as_list(as_segment, max_len=100_000), "cursor": as_int(0),
             "leg": as_choice("to_lane", "lane", "resume"),
-            "reach_y": lambda v, w: None if v is None else as_int()(v, w), "started": as_bool,
+            "reach": lambda v, w: None if v is None else as_int(-1_000_000, 1_000_000)(v, w),
+            "started": as_bool,
             "avoider": lambda v, w: Avoider.from_dict(v), "legs_done": as_int(0), "detours": as_int(0)})
         if f["started"] and f["cursor"] >= len(f["plan"]):
             raise HybridnavError(f"controller memory sweep.cursor {f['cursor']} is past its plan of "
-                                 f"{len(f['plan'])} lanes")
+                                 f"{len(f['plan'])} passes")
         return cls(**f)
 
+
+def as_segment(v: Any, where: str) -> Segment:
+    """A pass ``[x0, y0, x1, y1]`` of integers, along x or along y."""
+    if not isinstance(v, list | tuple) or len(v) != 4:
+        raise _bad(where, "a pass [x0, y0, x1, y1]", v)
+    seg = [as_int(-1_000_000, 1_000_000)(c, f"{where}[{i}]") for i, c in enumerate(v)]
+    if seg[0] != seg[2] and seg[1] != seg[3]:
+        raise _bad(where, "a pass along x or along y (x0 == x1 or y0 == y1)", v)
+    return seg
 
 def _snap(v: int, ref: int, cfg: ScenarioConfig) -> int:
     """``v`` moved to the nearest value ``== ref (mod move_length)``, the cells a drone at ref reaches."""
