@@ -254,8 +254,8 @@ def test_a_state_whose_memory_does_not_fit_its_world_is_refused_at_load(tmp_path
         p = tmp_path / f"bad-{where}.json"
         p.write_text(json.dumps(bad))
         with pytest.raises(HybridnavError,
-                           match=r"does not play on: controller memory sweep\.plan pass 0 \[999, 15, 999, 184\] lies outside "
-                                 r"this 200x200 world"):
+                           match=r"does not play on: controller memory sweep\.plan pass 0 "
+                                 r"\[999, 15, 999, 184\] lies outside this 200x200 world"):
             s.load_file(p)
         assert _snapshot(s) == before
     s.close()

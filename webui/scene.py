@@ -7,8 +7,9 @@ axes keep the world's orientation (forward = +y, right = +x) and z is up.
 Node names form a tree (DESIGN.md):
 
 =====================  ====================================================================
-/world/lines/{k}       every static line, as thin quads in one plain mesh per colour (see
-                       :func:`ribbons`): the ground grid (a line every 10 cells, darker every 50),
+/world/lines/{k}       every static line, as thin quads in one mesh per colour (see
+                       :func:`ribbons`, :func:`_batched_of_one`): the ground grid (a line every
+                       25 cells, darker every 50),
                        the hatched border margin, each security zone's edge (a ring in 2D, three
                        great circles in 3D), the free volume's edges (3D)
 /world/obstacles       one batched mesh for every obstacle centre
@@ -16,11 +17,11 @@ Node names form a tree (DESIGN.md):
 /drones/d{i}           the drone's transform gizmo (drag it to move the drone)
 /drones/d{i}/body      the drone, a child of the gizmo so that it follows a drag at once
 /drones/d{i}/label     "d0 · learned"
-/trails/d{i}           drone i's recent path, a line-segments node
-/links                 each drone to its current target (real or fictitious)
-/fictitious            fictitious targets of drones that are avoiding an obstacle
-/waypoints             points chosen by the supervisor
-/lanes                 the sweep lanes of each drone (search missions)
+/trails/d{i}           drone i's recent path, a ribbon mesh updated in place
+/links                 a bar from each drone to its current target (real or fictitious)
+/fictitious            fictitious targets of drones that are avoiding an obstacle (a slot each)
+/waypoints             points chosen by the supervisor (a slot per drone)
+/lanes/d{i}            the sweep passes of drone i (search missions)
 =====================  ====================================================================
 
 Only what changed since the last draw is sent: every ``h.prop = value`` is one small message.
@@ -36,7 +37,7 @@ import numpy as np
 import viser
 
 from hybridnav.config import ScenarioConfig
-from hybridnav.session import SessionView
+from hybridnav.session import TRAIL_FRAMES, SessionView
 from hybridnav.world import ACTIVE, ESCAPED, REACHED
 
 CELLS_PER_UNIT = 10.0
@@ -263,6 +264,12 @@ def hatch(x0: float, y0: float, x1: float, y1: float, step: float) -> list[tuple
 
 #: width of the static lines (grid, margin, zone edges), scene units: ~1.5 px at the default view
 LINE_WIDTH = 0.04
+#: width of a drone's trail, in scene units (a ribbon, like the static lines)
+TRAIL_WIDTH = 0.07
+#: size of a fictitious-target or waypoint marker, in scene units
+MARKER_SCALE = 0.12
+#: width of the bar from a drone to its target, in scene units
+LINK_WIDTH = 0.05
 
 
 def ribbons(segs: np.ndarray, width: float, crossed: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -294,7 +301,13 @@ def ribbons(segs: np.ndarray, width: float, crossed: bool = False) -> tuple[np.n
         verts.append(np.concatenate([a - off, a + off, b + off, b - off]))   # 4 corners, n each
         k = np.arange(n) + 4 * n * q
         faces += [np.stack([k, k + n, k + 2 * n], axis=1), np.stack([k, k + 2 * n, k + 3 * n], axis=1)]
-    return np.concatenate(verts).astype(np.float32), np.concatenate(faces).astype(np.uint32)
+    v = np.concatenate(verts)
+    f = np.concatenate(faces)
+    # Both windings, on a copy of the vertices: seen from either side under front-face culling (the
+    # solids' material), with normals that do not cancel out (shared vertices would shade black).
+    v = np.concatenate([v, v])
+    f = np.concatenate([f, f[:, ::-1] + len(v) // 2])
+    return v.astype(np.float32), f.astype(np.uint32)
 
 
 _IDENTITY = np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32)
@@ -303,6 +316,34 @@ _IDENTITY = np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32)
 #: program cost little, so all solids are batched meshes with identical material settings and all
 #: lines are screen-space line segments
 _INSTANCED: dict[str, Any] = {"cast_shadow": False, "receive_shadow": False, "lod": "off"}
+
+
+def bar_mesh() -> tuple[np.ndarray, np.ndarray]:
+    """A unit bar along +x from 0 to 1, 1 wide: two crossed quads (seen from any side)."""
+    seg = np.array([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]])
+    return ribbons(seg, 1.0, crossed=True)
+
+
+def _x_to(v: np.ndarray) -> np.ndarray:
+    """The rotation (w, x, y, z) taking +x onto the direction of ``v`` (3,)."""
+    u = np.asarray(v, dtype=np.float64) / np.linalg.norm(v)
+    q = np.array([1.0 + u[0], 0.0, -u[2], u[1]])
+    n = np.linalg.norm(q)
+    if n < 1e-9:   # v along -x: half a turn about z
+        return np.array([0.0, 0.0, 0.0, 1.0], dtype=np.float32)
+    return (q / n).astype(np.float32)
+
+
+def _batched_of_one(scene: viser.SceneApi, name: str, verts: np.ndarray, faces: np.ndarray, color: Any) -> Any:
+    """A mesh drawn as a batched mesh of one instance at the origin.
+
+    Under software WebGL each shader program a frame uses costs ~10 ms of fixed time; a batched
+    mesh with the solids' settings shares their program, where a plain mesh adds one (measured:
+    hiding the three static-line plain meshes raised the rendered update rate from 20 to 26 Hz).
+    """
+    return scene.add_batched_meshes_simple(
+        name, verts, faces, batched_wxyzs=_wxyzs(1), batched_positions=np.zeros((1, 3), np.float32),
+        batched_scales=np.ones(1, dtype=np.float32), batched_colors=color, **_INSTANCED)
 
 
 def _wxyzs(n: int) -> np.ndarray:
@@ -325,6 +366,7 @@ class _Drawn:
     segments: dict[str, np.ndarray] = field(default_factory=dict)   # line-segments nodes, by name
     fict: np.ndarray | None = None
     waypoints: np.ndarray | None = None
+    marker_on: dict[str, np.ndarray] = field(default_factory=dict)   # which marker slots show, by node
 
 
 class SceneView:
@@ -356,7 +398,10 @@ class SceneView:
 
     def build(self, view: SessionView) -> None:
         """(Re)create every node for the view's scenario and obstacles."""
-        for name in ("/world", "/targets", "/drones", "/trails", "/links", "/fictitious", "/waypoints", "/lanes"):
+        # Per-drone nodes (/trails/d{i}, /lanes/d{i}) have no parent node: removed one by one.
+        names = ["/world", "/targets", "/drones", "/links", "/fictitious", "/waypoints",
+                 *(k for k in self._nodes if k.startswith(("/trails/", "/lanes/")))]
+        for name in names:
             self.scene.remove_by_name(name)
         self._nodes.clear()
         self._gizmos, self._bodies, self._labels = [], [], []
@@ -382,8 +427,7 @@ class SceneView:
             # One plain mesh per colour (a mesh has a single colour; there are three).
             for color in np.unique(cols, axis=0):
                 verts, faces = ribbons(seg[(cols == color).all(axis=1)], LINE_WIDTH, crossed=crossed)
-                self.scene.add_mesh_simple(f"/world/lines/{k}", verts, faces, color=color, side="double",
-                                           cast_shadow=False, receive_shadow=False)
+                _batched_of_one(self.scene, f"/world/lines/{k}", verts, faces, color)
                 k += 1
         if len(view.obstacles):
             self._obstacle_cores(view)
@@ -395,6 +439,18 @@ class SceneView:
             batched_scales=np.full(T, 0.3, dtype=np.float32),
             batched_colors=np.array([TARGET_COLORS[s] for s in target_states(view)], dtype=np.uint8),
             **_INSTANCED)
+        mv, mf = sphere_mesh(1)
+        n = len(view.pos)
+        bv, bf = bar_mesh()
+        self._nodes["/links"] = self.scene.add_batched_meshes_simple(
+            "/links", bv, bf, batched_wxyzs=_wxyzs(n), batched_positions=np.zeros((n, 3), np.float32),
+            batched_scales=np.zeros((n, 3), dtype=np.float32), batched_colors=np.zeros((n, 3), np.uint8),
+            **_INSTANCED)
+        for name, kind in (("/fictitious", "avoid"), ("/waypoints", "manual")):
+            # A slot per drone, all hidden (scale 0) until _draw_markers shows them.
+            self._nodes[name] = self.scene.add_batched_meshes_simple(
+                name, mv, mf, batched_wxyzs=_wxyzs(n), batched_positions=np.zeros((n, 3), np.float32),
+                batched_scales=np.zeros(n, dtype=np.float32), batched_colors=MODE_COLORS[kind], **_INSTANCED)
         sv, sf = sphere_mesh(2)
         for i in range(len(view.pos)):
             r, g, b = (int(c) for c in DRONE_COLORS[i % len(DRONE_COLORS)])
@@ -512,41 +568,15 @@ class SceneView:
         self._draw_markers(view)
         self._draw_lanes(view)
 
-    def _segments(self, name: str, segs: np.ndarray, colors: Any, thickness: float) -> None:
-        """Create, update or hide one line-segments node (an empty node cannot be sent).
-
-        ``colors`` is one RGB colour or one per point ((K, 2, 3)).  A node of one colour is updated
-        in place whatever its length; one with per-point colours is recreated when its length
-        changes (points and colours must change together).
-        """
-        old = self._drawn.segments.get(name)
-        if old is not None and old.shape == segs.shape and np.array_equal(old, segs):
-            return
-        self._drawn.segments[name] = segs
-        h = self._nodes.get(name)
-        if len(segs) == 0:
-            if h is not None:
-                h.visible = False
-            return
-        single = np.shape(colors) == (3,)
-        if h is None or (not single and h.points.shape != segs.shape):
-            if h is not None:
-                h.remove()
-            self._nodes[name] = self.scene.add_line_segments(name, segs, colors=colors, thickness=thickness,
-                                                             thickness_units="screen")
-        else:
-            h.points = segs
-            if not single:
-                h.colors = colors
-            h.visible = True
-
     def _draw_trails(self, view: SessionView) -> None:
-        # One node of one colour per drone: a trail grows every cycle, and a node of one colour takes
-        # new points in place, where a node with per-point colours would be rebuilt in the browser
-        # (a new geometry and material) at every redraw.
+        # One ribbon mesh per drone (see ribbons()), with room for a whole trail: a trail that grows
+        # moves vertices (the unused quads collapse to a point) and keeps its faces, so each redraw
+        # sends one array, and the frame draws one plain mesh per drone where line segments were
+        # an instance per segment (~25% of a software-rendered frame while playing).
         cfg = view.config
         jump = cfg.move_length + 1
         z = DRONE_Z if cfg.dims == 2 else 0.0
+        crossed = cfg.dims == 3
         for i, tr in enumerate(view.trails):
             seg = np.zeros((0, 2, 3), np.float32)
             if len(tr) >= 2:
@@ -554,57 +584,103 @@ class SceneView:
                 # A manual move is a jump, not a path flown: leave it out of the trail.
                 ok = np.abs(b - a).max(axis=1) <= jump
                 seg = np.stack([to_scene(cfg, a[ok], z), to_scene(cfg, b[ok], z)], axis=1).astype(np.float32)
-            tint = (DRONE_COLORS[i % len(DRONE_COLORS)].astype(np.int64) + 255) // 2   # lighter than the drone
-            self._segments(f"/trails/d{i}", seg, tuple(int(c) for c in tint), 3.0)
+            name = f"/trails/d{i}"
+            old = self._drawn.segments.get(name)
+            if old is not None and old.shape == seg.shape and np.array_equal(old, seg):
+                continue
+            self._drawn.segments[name] = seg
+            room = max(TRAIL_FRAMES - 1, len(seg))
+            full = np.zeros((room, 2, 3), np.float32)
+            full[: len(seg)] = seg
+            if len(seg):
+                full[len(seg):] = seg[-1, 1]
+            elif len(tr):
+                full[:] = to_scene(cfg, tr[-1], z)
+            verts, faces = ribbons(full, TRAIL_WIDTH, crossed=crossed)
+            h = self._nodes.get(name)
+            if h is None or len(h.vertices) != len(verts):
+                if h is not None:
+                    h.remove()
+                tint = (DRONE_COLORS[i % len(DRONE_COLORS)].astype(np.int64) + 255) // 2   # lighter than the drone
+                self._nodes[name] = _batched_of_one(self.scene, name, verts, faces, tuple(int(c) for c in tint))
+            else:
+                h.vertices = verts
 
     def _draw_links(self, view: SessionView) -> None:
+        # One instance of a unit bar per drone (made in build), stretched from the drone to its
+        # target and tinted by mode; a drone without a target has scale 0.  Instances of the solids'
+        # program, where line segments would add a shader program to every frame (see _batched_of_one).
         cfg = view.config
-        segs, cols = [], []
-        for i in range(len(view.pos)):
-            if not view.alive[i]:
-                continue
-            tgt, mode = drone_target(view, i)
+        n = len(view.pos)
+        z = LINK_Z if cfg.dims == 2 else 0.0
+        pos = np.zeros((n, 3), np.float32)
+        quat = np.tile(_IDENTITY, (n, 1))
+        scale = np.zeros((n, 3), np.float32)
+        cols = np.zeros((n, 3), np.uint8)
+        for i in range(n):
+            tgt, mode = drone_target(view, i) if view.alive[i] else (None, "")
             if tgt is None:
                 continue
-            z = LINK_Z if cfg.dims == 2 else 0.0
-            segs.append([to_scene(cfg, view.pos[i], z), to_scene(cfg, tgt, z)])
-            c = MODE_COLORS.get(mode, (120, 120, 120))
-            cols.append([c, c])
-        pts = np.array(segs, dtype=np.float32).reshape(-1, 2, 3)
-        self._segments("/links", pts, np.array(cols, dtype=np.uint8).reshape(-1, 2, 3), 2.0)
+            a, b = to_scene(cfg, view.pos[i], z), to_scene(cfg, tgt, z)
+            length = float(np.linalg.norm(b - a))
+            if length < 1e-9:
+                continue
+            pos[i], quat[i] = a, _x_to(b - a)
+            scale[i] = (length, LINK_WIDTH, LINK_WIDTH)
+            cols[i] = MODE_COLORS.get(mode, (120, 120, 120))
+        drawn = np.concatenate([pos.ravel(), quat.ravel(), scale.ravel(), cols.ravel().astype(np.float32)])
+        old = self._drawn.segments.get("/links")
+        if old is not None and np.array_equal(old, drawn):
+            return
+        self._drawn.segments["/links"] = drawn
+        h = self._nodes["/links"]
+        h.batched_positions = pos
+        h.batched_wxyzs = quat.astype(np.float32)
+        h.batched_scales = scale
+        h.batched_colors = cols
 
     def _draw_markers(self, view: SessionView) -> None:
+        # One batched mesh per kind with a slot per drone, made once (build): a marker that moves
+        # or goes changes instance positions and scales in place.  Made anew at every change (a
+        # drone avoiding moves its fictitious target every cycle) it cost the browser a node, a
+        # geometry and a material per redraw.
         cfg = view.config
-        fict = [view.latest[i].target for i in range(len(view.pos))
-                if view.alive[i] and i in view.latest and view.latest[i].mode == "avoid"
-                and view.latest[i].target is not None]
-        wps = [view.waypoint[i] for i in range(len(view.pos)) if view.alive[i] and view.waypoint_on[i]]
-        for name, attr, pts, color in (("/fictitious", "fict", fict, MODE_COLORS["avoid"]),
-                                       ("/waypoints", "waypoints", wps, MODE_COLORS["manual"])):
-            arr = to_scene(cfg, np.array(pts, dtype=np.float64).reshape(-1, cfg.dims), TARGET_Z).astype(np.float32)
+        n = len(view.pos)
+        fict = np.zeros((n, cfg.dims))
+        on_f = np.zeros(n, dtype=bool)
+        for i in range(n):
+            d = view.latest.get(i)
+            if view.alive[i] and d is not None and d.mode == "avoid" and d.target is not None:
+                fict[i], on_f[i] = d.target, True
+        on_w = view.alive & view.waypoint_on
+        for name, attr, pts, on in (("/fictitious", "fict", fict, on_f),
+                                    ("/waypoints", "waypoints", view.waypoint, on_w)):
+            arr = to_scene(cfg, np.asarray(pts, dtype=np.float64).reshape(n, cfg.dims), TARGET_Z).astype(np.float32)
+            arr[~on] = 0.0
             old = getattr(self._drawn, attr)
-            if old is not None and old.shape == arr.shape and np.array_equal(old, arr):
+            was_on = self._drawn.marker_on.get(name)
+            if old is not None and was_on is not None and np.array_equal(old, arr) and np.array_equal(was_on, on):
                 continue
             setattr(self._drawn, attr, arr)
-            h = self._nodes.pop(name, None)
-            if h is not None:
-                h.remove()
-            if len(arr):
-                sv, sf = sphere_mesh(1)
-                self._nodes[name] = self.scene.add_batched_meshes_simple(
-                    name, sv, sf, batched_wxyzs=_wxyzs(len(arr)), batched_positions=arr,
-                    batched_scales=np.full(len(arr), 0.12, dtype=np.float32), batched_colors=color, **_INSTANCED)
+            self._drawn.marker_on[name] = on.copy()
+            h = self._nodes[name]
+            h.batched_positions = arr
+            h.batched_scales = np.where(on, MARKER_SCALE, 0.0).astype(np.float32)
 
     def _draw_lanes(self, view: SessionView) -> None:
         cfg = view.config
-        segs, cols = [], []
         for i, lanes in enumerate(view.lanes):
-            if not lanes:
+            name = f"/lanes/d{i}"
+            p = (to_scene(cfg, np.array(lanes, dtype=np.float64)[..., :cfg.dims], 0.03).astype(np.float32)
+                 if lanes else np.zeros((0, 2, 3), np.float32))
+            old = self._drawn.segments.get(name)
+            if old is not None and old.shape == p.shape and np.array_equal(old, p):
                 continue
-            p = np.array(lanes, dtype=np.float64)[..., :cfg.dims]          # (L, 2, D)
-            s = to_scene(cfg, p, 0.03)
-            segs.append(s)
-            cols.append(np.broadcast_to(DRONE_COLORS[i % len(DRONE_COLORS)] // 2 + 100, s.shape))
-        pts = np.concatenate(segs).astype(np.float32) if segs else np.zeros((0, 2, 3), np.float32)
-        colors = np.concatenate(cols).astype(np.uint8) if cols else np.zeros((0, 2, 3), np.uint8)
-        self._segments("/lanes", pts, colors, 1.5)
+            self._drawn.segments[name] = p
+            h = self._nodes.pop(name, None)
+            if h is not None:
+                h.remove()
+            if len(p):
+                verts, faces = ribbons(p, LINE_WIDTH, crossed=cfg.dims == 3)
+                color = tuple(int(c) for c in DRONE_COLORS[i % len(DRONE_COLORS)] // 2 + 100)
+                self._nodes[name] = _batched_of_one(self.scene, name, verts, faces, color)

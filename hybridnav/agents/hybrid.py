@@ -29,9 +29,9 @@ import numpy as np
 
 from hybridnav.agents.base import Decision, Policy, drone_observation
 from hybridnav.agents.rules import (
+    SWEEP_PATTERNS,
     Avoider,
     StuckDetector,
-    SWEEP_PATTERNS,
     SweepRule,
     as_choice,
     as_int,

@@ -692,12 +692,13 @@ def core_first_plans(cfg: ScenarioConfig) -> list[list[Segment]] | None:
 
     A search group's zone is a square of side ``group_frac`` placed uniformly inside the
     geofence, so a target's density along each axis is a trapezoid: flat in the middle and
-    falling to a quarter or less in the outermost band of ``2 * detect_radius + 1`` cells (a
-    corner cell is ~16x less likely than a central one).  The plan sweeps the core (everything
-    but that outer band) with vertical lanes, split among the drones in contiguous blocks, each
-    block flown from its end nearest the world's centre column outward; then the rim as one
-    closed loop of passes cut in as many equal arcs as there are drones, placed so that the
-    longest flight from a block's end to its drone's arc is shortest.  It covers every cell inside the geofence, like the lanes.
+    falling linearly toward the geofence (in the paper's world, zones of 40 cells: the outermost
+    band of ``2 * detect_radius + 1`` = 11 cells has 15% of the middle's density on average).
+    The plan sweeps the core (everything but that outer band) with vertical lanes, split among
+    the drones in contiguous blocks, each block flown from its end nearest the world's centre
+    column outward; then the rim as one closed loop of passes cut in as many equal arcs as there
+    are drones, placed so that the longest flight from a block's end to its drone's arc is
+    shortest.  It covers every cell inside the geofence, like the lanes.
 
     ``None`` when the world is too small for a core (the lanes are used then).  The plan depends
     on the scenario only, so every drone computes the same one.
