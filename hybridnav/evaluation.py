@@ -579,6 +579,7 @@ def render_results(rows: Sequence[PaperRow], runs: dict[tuple[str, str], Evaluat
         if table in ("table1_reach2d_no_obstacles", "table2_reach2d_4_obstacles", "figure17_reach3d"):
             out += _reach_table(table, spec, trows, runs)
         else:
+            out += [SEARCH_NOTE, ""]
             out += _search_table(table, spec, trows, runs)
         out.append("")
     return "\n".join(out)
@@ -645,6 +646,16 @@ def _reach_table(table: str, spec: dict[str, Any], trows: Sequence[PaperRow],
             f"— | — | — | {_pct(m['any_hit_rate'])} | — | {_pct(m['all_hit_rate'])} | {_num(m['mean_cycles'])} | "
             f"1.000 | {_cmd(ev)} |")
     return lines
+
+
+#: what the search rows fly (docs/results.md)
+SEARCH_NOTE = (
+    "The sweep rows fly the paper's exhaustive search (vertical lanes, one block per drone).  The hybrid "
+    "sweeps the same area in another order, the dense core of the target prior before the rim "
+    "(`core-first`, `hybridnav.agents.rules.core_first_plans`); it searches locally round the first find "
+    "of a group when groups hold 3 targets or more, and once every group has been located (static targets) "
+    "sends every drone to the groups still incomplete.  *local* counts the cycles of both.  "
+    "`python benchmarks/search_coverage.py` gives what a coverage order alone can reach.")
 
 
 def _search_table(table: str, spec: dict[str, Any], trows: Sequence[PaperRow],

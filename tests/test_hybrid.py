@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from hybridnav.agents import CONTROLLER_KINDS, GreedyPolicy, PolicyController, make_controllers
-from hybridnav.agents.hybrid import HybridReachController, HybridSearchController, SweepController
+from hybridnav.agents.hybrid import HybridReachController, HybridSearchController, SweepController, _assign_zones
 from hybridnav.config import ScenarioConfig, load_scenario
 from hybridnav.errors import HybridnavError
 from hybridnav.mission import play_cycle, run_episode
@@ -259,3 +259,14 @@ def test_one_group_endgame_brings_every_drone_to_the_zone():
     assert all(set(m.values()) <= {"local", "avoid"} for m in after), after[:5]
     ranks = sorted(c.share[0] for c in ctrls)
     assert ranks == [0, 1]
+
+
+def test_endgame_sends_each_drone_to_the_zone_it_reaches_first():
+    cfg = load_scenario("search2d-groups-2")
+    w = new_world(cfg, 0)
+    w.pos[0] = [[20, 20], [180, 180]]
+    zones = [[[170.0, 170.0]], [[30.0, 25.0]]]
+    assert _assign_zones(w, 0, [0, 1], zones) == [1, 0]
+    # One zone: both drones go (the nearer walks it inside out); one drone, two zones: the nearer zone.
+    assert _assign_zones(w, 0, [0, 1], zones[:1]) == [0, 0]
+    assert _assign_zones(w, 0, [1], zones) == [0]

@@ -305,7 +305,8 @@ class HybridSearchController:
         #: indices of the targets found by any drone, in the order this drone learnt of them
         self.known: list[int] = []
         #: the endgame's open zones (first points) and live drones, and the zone of each live drone
-        self.eg_key: list[list[float]] = []
+        self.eg_zones: list[list[float]] = []
+        self.eg_live: list[int] = []
         self.eg_assign: list[int] = []
         self.stuck = StuckDetector(window=self.stuck_window)
         self.avoider = Avoider(angle=self.angle)
@@ -449,11 +450,11 @@ class HybridSearchController:
         live = [int(n) for n in np.flatnonzero(world.alive[b])]
         if drone not in live:
             return None
-        key = [[float(v) for v in c[0]] for c in open_zones] + [[float(n)] for n in live]
-        if key != self.eg_key or len(self.eg_assign) != len(live):
+        zones = [[float(v) for v in c[0]] for c in open_zones]
+        if zones != self.eg_zones or live != self.eg_live or len(self.eg_assign) != len(live):
             # Fixed when the open zones (or the live drones) change: every controller computes it
             # from the same world at the same cycle, so they agree without talking.
-            self.eg_key = key
+            self.eg_zones, self.eg_live = zones, live
             self.eg_assign = _assign_zones(world, b, live, open_zones)
         k = live.index(drone)
         zi = self.eg_assign[k]
@@ -553,7 +554,8 @@ class HybridSearchController:
         return {"kind": self.kind, "sweep": self.sweep.to_dict(), "mode": self.mode, "found": self.found,
                 "found_sum": self.found_sum, "zone": self.zone, "timer": self.timer, "wp": self.wp,
                 "t_detect": self.t_detect, "share": self.share, "done_zones": self.done_zones,
-                "known": self.known, "eg_key": self.eg_key, "eg_assign": self.eg_assign,
+                "known": self.known, "eg_zones": self.eg_zones, "eg_live": self.eg_live,
+                "eg_assign": self.eg_assign,
                 "stuck": self.stuck.to_dict(), "avoider": self.avoider.to_dict()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -564,7 +566,8 @@ class HybridSearchController:
             "t_detect": as_int(0), "share": as_share,
             "done_zones": as_list(as_point(optional=False), max_len=10_000),
             "known": as_list(as_int(0, 1_000_000), max_len=1_000_000),
-            "eg_key": as_list(as_point(optional=False), max_len=10_000),
+            "eg_zones": as_list(as_point(optional=False), max_len=10_000),
+            "eg_live": as_list(as_int(0, 10_000), max_len=10_000),
             "eg_assign": as_list(as_int(0, 10_000), max_len=10_000),
             "stuck": lambda v, w: StuckDetector.from_dict(v),
             "avoider": lambda v, w: Avoider.from_dict(v)})
@@ -573,5 +576,8 @@ class HybridSearchController:
         self.sweep, self.mode, self.found, self.found_sum = f["sweep"], f["mode"], f["found"], f["found_sum"]
         self.zone, self.timer, self.wp, self.t_detect = f["zone"], f["timer"], f["wp"], f["t_detect"]
         self.share, self.done_zones, self.known = f["share"], f["done_zones"], f["known"]
-        self.eg_key, self.eg_assign = f["eg_key"], f["eg_assign"]
+        self.eg_zones, self.eg_live, self.eg_assign = f["eg_zones"], f["eg_live"], f["eg_assign"]
+        if len(self.eg_assign) != len(self.eg_live) or any(z >= max(len(self.eg_zones), 1) for z in self.eg_assign):
+            raise HybridnavError(f"controller memory {self.kind}.eg_assign must give each of the "
+                                 f"{len(self.eg_live)} drones in eg_live one of the {len(self.eg_zones)} zones")
         self.stuck, self.avoider = f["stuck"], f["avoider"]
