@@ -263,9 +263,10 @@ class HybridSearchController:
     seeds, 60 episodes) this took the hybrid from 0.76 to 0.73 of the sweep's cycles.
 
     The sweep (``sweep_pattern``, see :data:`hybridnav.agents.rules.SWEEP_PATTERNS`) is
-    ``"core-first"``: the middle of the area, where the target prior is dense, before the rim.
-    On the same 60 episodes it took ``search2d-groups-3`` from 1.000 to 0.835 of the (lane)
-    sweep's cycles and ``search2d-groups-4`` from 1.000 to 0.862.
+    ``"auto"``: for static targets ``"core-first"``, the middle of the area, where the target
+    prior is dense, before the rim; for fleeing ones the paper's lanes.
+    On the same 60 episodes it took ``search2d-groups-3`` from 1.000 to 0.833 of the (lane)
+    sweep's cycles and ``search2d-groups-4`` from 1.000 to 0.860.
     """
 
     kind = "hybrid-search"
@@ -273,7 +274,7 @@ class HybridSearchController:
     def __init__(self, policy: Policy, local_timeout: int = LOCAL_TIMEOUT, local_steer: str = "spiral",
                  rings: int | None = None, stuck_window: int = STUCK_WINDOW,
                  angle_deg: float = AVOID_ANGLE_DEG, min_group_size: float = 3.0,
-                 sweep_pattern: str = "core-first") -> None:
+                 sweep_pattern: str = "auto") -> None:
         if local_steer not in ("spiral", "reference"):
             raise HybridnavError(f"local_steer must be 'spiral' or 'reference', got {local_steer!r}")
         if sweep_pattern not in SWEEP_PATTERNS:
