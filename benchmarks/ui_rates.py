@@ -157,16 +157,16 @@ def main() -> None:
             c0, r0 = session.cycle, app.redraws
             session.play()
             time.sleep(0.3)
-            c1, r1, w0 = session.cycle, app.redraws, time.perf_counter()
+            c1, r1, w0, cpu0 = session.cycle, app.redraws, time.perf_counter(), time.process_time()
             res = page.evaluate(SAMPLE_JS, [DRONES, args.seconds])
-            c2, r2, w1 = session.cycle, app.redraws, time.perf_counter()
+            c2, r2, w1, cpu1 = session.cycle, app.redraws, time.perf_counter(), time.process_time()
             session.pause()
             gaps = np.diff(res["stamps"]) if len(res["stamps"]) > 1 else np.array([np.nan])
             print(f"(a) playing at {args.speed:g} cycles/s for {res['seconds']:.1f} s:")
             print(f"    scene updates rendered  {res['changes'] / res['seconds']:6.1f} Hz   (goal >= 20 Hz)")
             print(f"    render frame rate       {res['frames'] / res['seconds']:6.1f} fps")
             print(f"    server cycles           {(c2 - c1) / (w1 - w0):6.1f} /s,  "
-                  f"redraws {(r2 - r1) / (w1 - w0):.1f} /s")
+                  f"redraws {(r2 - r1) / (w1 - w0):.1f} /s, server CPU {100 * (cpu1 - cpu0) / (w1 - w0):.0f}% of a core")
             print(f"    gap between updates     median {np.median(gaps):.0f} ms, p95 {np.percentile(gaps, 95):.0f} ms,"
                   f" max {np.max(gaps):.0f} ms")
             del c0, r0
