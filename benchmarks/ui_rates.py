@@ -166,7 +166,8 @@ def main() -> None:
             print(f"    scene updates rendered  {res['changes'] / res['seconds']:6.1f} Hz   (goal >= 20 Hz)")
             print(f"    render frame rate       {res['frames'] / res['seconds']:6.1f} fps")
             print(f"    server cycles           {(c2 - c1) / (w1 - w0):6.1f} /s,  "
-                  f"redraws {(r2 - r1) / (w1 - w0):.1f} /s, server CPU {100 * (cpu1 - cpu0) / (w1 - w0):.0f}% of a core")
+                  f"redraws {(r2 - r1) / (w1 - w0):.1f} /s, "
+                  f"server CPU {100 * (cpu1 - cpu0) / (w1 - w0):.0f}% of a core")
             print(f"    gap between updates     median {np.median(gaps):.0f} ms, p95 {np.percentile(gaps, 95):.0f} ms,"
                   f" max {np.max(gaps):.0f} ms")
             del c0, r0
