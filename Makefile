@@ -8,6 +8,10 @@ STAMP   := $(VENV)/.installed
 # glibc returning memory to the OS after every PPO batch costs ~1.6x in training (measured).
 export MALLOC_MMAP_THRESHOLD_ ?= 2000000000
 export MALLOC_TRIM_THRESHOLD_ ?= 4000000000
+# With memory kept (above), every malloc arena glibc adds for a contended thread stays resident: the
+# server's threads (simulation, redraw, explanations, viser's) made the test suite's soak see a
+# one-time ~46 MiB step.  Two arenas bound that.
+export MALLOC_ARENA_MAX ?= 2
 
 .PHONY: setup demo run test lint bench soak train eval results clean chromium
 

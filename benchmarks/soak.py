@@ -356,7 +356,10 @@ def run_soak(minutes: float = 1.0, clients: int = 5, *, browser: int = 0, histor
             # already holds a large, fragmented heap (the test suite's, ~1.3 GB; malloc's trim and mmap
             # thresholds are raised for training, see the Makefile) the second explanation still
             # raised the allocator's high-water mark by ~50 MiB once (measured in CI); later ones add
-            # nothing.
+            # nothing.  While the mission plays: the first explanation computed beside the running
+            # simulation thread raised it by ~46 MiB once more (CI again, the soak's first churned
+            # explanation), most likely a malloc arena made for the contended worker thread.
+            session.play()
             for _ in range(2):
                 app._explain(("lime",), None)
                 if not app._explaining.acquire(timeout=180):
