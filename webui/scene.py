@@ -363,10 +363,15 @@ class _Drawn:
     handles: list[bool] | None = None
     target_pos: np.ndarray | None = None
     target_colors: np.ndarray | None = None
-    segments: dict[str, np.ndarray] = field(default_factory=dict)   # line-segments nodes, by name
-    fict: np.ndarray | None = None
-    waypoints: np.ndarray | None = None
-    marker_on: dict[str, np.ndarray] = field(default_factory=dict)   # which marker slots show, by node
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)   # what each dynamic node last drew, by name
+
+    def changed(self, name: str, arr: np.ndarray) -> bool:
+        """Whether node ``name`` must be sent ``arr`` (it last drew something else); notes it if so."""
+        old = self.arrays.get(name)
+        if old is not None and old.shape == arr.shape and np.array_equal(old, arr):
+            return False
+        self.arrays[name] = arr
+        return True
 
 
 class SceneView:
@@ -585,10 +590,8 @@ class SceneView:
                 ok = np.abs(b - a).max(axis=1) <= jump
                 seg = np.stack([to_scene(cfg, a[ok], z), to_scene(cfg, b[ok], z)], axis=1).astype(np.float32)
             name = f"/trails/d{i}"
-            old = self._drawn.segments.get(name)
-            if old is not None and old.shape == seg.shape and np.array_equal(old, seg):
+            if not self._drawn.changed(name, seg):
                 continue
-            self._drawn.segments[name] = seg
             room = max(TRAIL_FRAMES - 1, len(seg))
             full = np.zeros((room, 2, 3), np.float32)
             full[: len(seg)] = seg
@@ -629,10 +632,8 @@ class SceneView:
             scale[i] = (length, LINK_WIDTH, LINK_WIDTH)
             cols[i] = MODE_COLORS.get(mode, (120, 120, 120))
         drawn = np.concatenate([pos.ravel(), quat.ravel(), scale.ravel(), cols.ravel().astype(np.float32)])
-        old = self._drawn.segments.get("/links")
-        if old is not None and np.array_equal(old, drawn):
+        if not self._drawn.changed("/links", drawn):
             return
-        self._drawn.segments["/links"] = drawn
         h = self._nodes["/links"]
         h.batched_positions = pos
         h.batched_wxyzs = quat.astype(np.float32)
@@ -653,19 +654,15 @@ class SceneView:
             if view.alive[i] and d is not None and d.mode == "avoid" and d.target is not None:
                 fict[i], on_f[i] = d.target, True
         on_w = view.alive & view.waypoint_on
-        for name, attr, pts, on in (("/fictitious", "fict", fict, on_f),
-                                    ("/waypoints", "waypoints", view.waypoint, on_w)):
+        for name, pts, on in (("/fictitious", fict, on_f), ("/waypoints", view.waypoint, on_w)):
             arr = to_scene(cfg, np.asarray(pts, dtype=np.float64).reshape(n, cfg.dims), TARGET_Z).astype(np.float32)
             arr[~on] = 0.0
-            old = getattr(self._drawn, attr)
-            was_on = self._drawn.marker_on.get(name)
-            if old is not None and was_on is not None and np.array_equal(old, arr) and np.array_equal(was_on, on):
+            scales = np.where(on, MARKER_SCALE, 0.0).astype(np.float32)
+            if not self._drawn.changed(name, np.concatenate([arr.ravel(), scales])):
                 continue
-            setattr(self._drawn, attr, arr)
-            self._drawn.marker_on[name] = on.copy()
             h = self._nodes[name]
             h.batched_positions = arr
-            h.batched_scales = np.where(on, MARKER_SCALE, 0.0).astype(np.float32)
+            h.batched_scales = scales
 
     def _draw_lanes(self, view: SessionView) -> None:
         cfg = view.config
@@ -673,10 +670,8 @@ class SceneView:
             name = f"/lanes/d{i}"
             p = (to_scene(cfg, np.array(lanes, dtype=np.float64)[..., :cfg.dims], 0.03).astype(np.float32)
                  if lanes else np.zeros((0, 2, 3), np.float32))
-            old = self._drawn.segments.get(name)
-            if old is not None and old.shape == p.shape and np.array_equal(old, p):
+            if not self._drawn.changed(name, p):
                 continue
-            self._drawn.segments[name] = p
             h = self._nodes.pop(name, None)
             if h is not None:
                 h.remove()

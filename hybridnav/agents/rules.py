@@ -792,6 +792,12 @@ def sweep_plans(cfg: ScenarioConfig, pattern: str = "lanes") -> list[list[Segmen
     return [lane_plan(cfg, split[d] if d < len(split) else [], 1) for d in range(cfg.n_drones)]
 
 
+def _nearer_end(cfg: ScenarioConfig, pos: np.ndarray) -> int:
+    """1 when the lanes' lower end is the nearer to ``pos`` (fly up first), else -1."""
+    y_lo, y_hi = lane_ends(cfg)
+    return 1 if abs(int(pos[1]) - y_lo) <= abs(int(pos[1]) - y_hi) else -1
+
+
 def _axis(seg: Segment) -> int:
     """0 for a pass along x, 1 along y (a point counts as along y)."""
     return 0 if seg[1] == seg[3] and seg[0] != seg[2] else 1
@@ -852,10 +858,8 @@ class SweepRule:
         else:
             split = lane_split(cfg)
             own = split[drone] if drone < len(split) else []
-            y_lo, y_hi = lane_ends(cfg)
             # Start with the lane end nearest to the drone (corner starts: the bottom).
-            direction = 1 if abs(int(pos[1]) - y_lo) <= abs(int(pos[1]) - y_hi) else -1
-            self.plan = lane_plan(cfg, list(own), direction)
+            self.plan = lane_plan(cfg, list(own), _nearer_end(cfg, pos))
         if not self.plan:
             self._second_pass(cfg, pos)
 
@@ -866,11 +870,7 @@ class SweepRule:
         if abs(xs[-1] - int(pos[0])) < abs(xs[0] - int(pos[0])):
             order.reverse()
         last = self.plan[-1] if self.plan else None
-        if last is not None and _axis(last) == 1:
-            direction = -_heading(last)
-        else:
-            y_lo, y_hi = lane_ends(cfg)
-            direction = 1 if abs(int(pos[1]) - y_lo) <= abs(int(pos[1]) - y_hi) else -1
+        direction = -_heading(last) if last is not None and _axis(last) == 1 else _nearer_end(cfg, pos)
         self.plan.extend(lane_plan(cfg, order, direction))
 
     def segment(self) -> Segment:
