@@ -263,7 +263,7 @@ def test_sweep_rule_state_round_trips(pattern):
     assert back == rule
     with pytest.raises(HybridnavError, match=r"sweep\.plan\[0\] must be a pass along x or along y"):
         SweepRule.from_dict({**rule.to_dict(), "plan": [[1, 2, 3, 4]]})
-    with pytest.raises(HybridnavError, match="sweep.pattern must be one of 'lanes', 'core-first', 'auto'"):
+    with pytest.raises(HybridnavError, match="sweep.pattern must be one of 'lanes', 'core-first', 'prior-greedy', 'auto'"):
         SweepRule.from_dict({**rule.to_dict(), "pattern": "spiral"})
 
 
@@ -301,14 +301,18 @@ def test_core_first_falls_back_to_lanes_in_a_small_world():
     cfg = ScenarioConfig(task="search", width=30, height=30, margin=5, detect_radius=5, move_length=1,
                          drone_start="corner", max_cycles=3000)
     assert sweep_plans(cfg, "core-first") == sweep_plans(cfg, "lanes")
-    with pytest.raises(HybridnavError, match="sweep pattern must be one of lanes, core-first, auto, got 'zigzag'"):
+    with pytest.raises(HybridnavError, match="sweep pattern must be one of lanes, core-first, prior-greedy, auto, got 'zigzag'"):
         sweep_plans(cfg, "zigzag")
 
 
-def test_auto_pattern_sweeps_the_core_first_for_static_targets_and_lanes_for_fleeing_ones():
+def test_auto_pattern_orders_by_the_prior_for_static_targets_and_flies_lanes_for_fleeing_ones():
     static, moving = load_scenario("search2d-groups-4"), load_scenario("search2d-moving-groups-4")
-    assert sweep_plans(static, "auto") == sweep_plans(static, "core-first") != sweep_plans(static, "lanes")
+    assert sweep_plans(static, "auto") == sweep_plans(static, "prior-greedy")
+    assert sweep_plans(static, "prior-greedy") != sweep_plans(static, "core-first")
     assert sweep_plans(moving, "auto") == sweep_plans(moving, "lanes")
+    # Where the prior-greedy plan does not apply (random starts), it falls back to core-first.
+    scattered = static.replace(drone_start="random")
+    assert sweep_plans(scattered, "prior-greedy") == sweep_plans(scattered, "core-first")
 
 
 def test_free_actions_and_spiral():

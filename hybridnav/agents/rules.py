@@ -609,9 +609,11 @@ def spiral_offsets(step: int, rings: int) -> list[tuple[int, int]]:
 #: A pass of the sweep: ``[x0, y0, x1, y1]``, flown from (x0, y0) to (x1, y1); axis-aligned.
 Segment = list[int]
 
-#: how a sweep orders its passes: the paper's lanes, the dense core of the target prior first, or
-#: "auto" (core-first for static targets, lanes for fleeing ones: see :func:`resolve_pattern`)
-SWEEP_PATTERNS = ("lanes", "core-first", "auto")
+#: how a sweep orders its passes: the paper's lanes; the dense core of the target prior first;
+#: passes picked one by one for the most target mass seen per cycle (``prior-greedy``,
+#: :mod:`hybridnav.agents.coverage`); or "auto" (prior-greedy for static targets, lanes for
+#: fleeing ones: see :func:`resolve_pattern`)
+SWEEP_PATTERNS = ("lanes", "core-first", "prior-greedy", "auto")
 
 
 def resolve_pattern(cfg: ScenarioConfig, pattern: str) -> str:
@@ -623,7 +625,27 @@ def resolve_pattern(cfg: ScenarioConfig, pattern: str) -> str:
     """
     if pattern != "auto":
         return pattern
-    return "lanes" if cfg.target_motion == "flee" else "core-first"
+    return "lanes" if cfg.target_motion == "flee" else "prior-greedy"
+
+
+def ordered_plans(cfg: ScenarioConfig, pattern: str) -> list[list[Segment]] | None:
+    """Every drone's passes for a pattern other than the lanes; ``None`` for the lanes.
+
+    A pattern that does not apply to the scenario falls back: ``prior-greedy`` to ``core-first``
+    (3D, random starts, moves of several cells), ``core-first`` to the lanes (a world too small
+    for a core).
+    """
+    concrete = resolve_pattern(cfg, pattern)
+    if concrete == "prior-greedy":
+        from hybridnav.agents.coverage import prior_greedy_plans
+
+        plans = prior_greedy_plans(cfg)
+        if plans is not None:
+            return plans
+        concrete = "core-first"
+    if concrete == "core-first":
+        return core_first_plans(cfg)
+    return None
 
 
 def lane_segment(cfg: ScenarioConfig, k: int, direction: int) -> Segment:
@@ -784,10 +806,9 @@ def sweep_plans(cfg: ScenarioConfig, pattern: str = "lanes") -> list[list[Segmen
     """
     if pattern not in SWEEP_PATTERNS:
         raise HybridnavError(f"sweep pattern must be one of {', '.join(SWEEP_PATTERNS)}, got {pattern!r}")
-    if resolve_pattern(cfg, pattern) == "core-first":
-        plans = core_first_plans(cfg)
-        if plans is not None:
-            return plans
+    plans = ordered_plans(cfg, pattern)
+    if plans is not None:
+        return plans
     split = lane_split(cfg)
     return [lane_plan(cfg, split[d] if d < len(split) else [], 1) for d in range(cfg.n_drones)]
 
@@ -852,7 +873,7 @@ class SweepRule:
     # -- the plan --------------------------------------------------------------------------
     def _begin(self, cfg: ScenarioConfig, drone: int, pos: np.ndarray) -> None:
         self.cursor, self.leg, self.started, self.reach = 0, "to_lane", True, None
-        plans = core_first_plans(cfg) if resolve_pattern(cfg, self.pattern) == "core-first" else None
+        plans = ordered_plans(cfg, self.pattern)
         if plans is not None:
             self.plan = [list(s) for s in plans[drone]] if drone < len(plans) else []
         else:
@@ -1040,8 +1061,20 @@ class SweepRule:
         head = _heading(seg)
         if np.abs(goal[:2] - pos[:2]).max() >= h or not world.is_forbidden(b, goal):
             return goal
+        lo, hi = cfg.margin, (cfg.width, cfg.height)[ax] - cfg.margin - 1
+        if self.leg == "to_lane":
+            behind = lo if head > 0 else hi
+            if (int(goal[ax]) - behind) * head > cfg.detect_radius:
+                # A pass that starts inside a zone, short of the geofence (the prior-greedy plan's
+                # short passes): start it in front of the zone instead, so that the drone flies
+                # round the zone and sees the cells beside it, as a lane does.
+                back = goal.copy()
+                while (lo <= int(back[ax]) <= hi and np.abs(back[:2] - pos[:2]).max() < h
+                       and world.is_forbidden(b, back)):
+                    back[ax] -= head * cfg.move_length
+                if lo <= int(back[ax]) <= hi and not world.is_forbidden(b, back):
+                    return back
         if self.leg == "lane":
-            lo, hi = cfg.margin, (cfg.width, cfg.height)[ax] - cfg.margin - 1
             edge = hi if head > 0 else lo
             if (edge - int(goal[ax])) * head > cfg.detect_radius:
                 ahead = goal.copy()

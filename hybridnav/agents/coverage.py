@@ -1,0 +1,250 @@
+"""Search coverage ordered by the target prior: the ``prior-greedy`` sweep plan.
+
+Without local search, finding unknown targets is pure coverage: a target is found when a drone
+first comes within ``detect_radius`` of it, and the episode lasts until the last one is found.  The
+scenario says where targets are likely: each group's zone is a square of side ``group_frac`` placed
+uniformly inside the geofence, and its targets are uniform inside it (:func:`prior_density`).
+
+:func:`prior_greedy_plans` builds each drone's passes from that prior.  The drone that is free
+first takes, among every straight pass between two points of the sweep's lattice (the lines
+``2 * detect_radius + 1`` apart that the lanes use, so bands tile the area), the one that sees the
+most not-yet-seen target mass per cycle spent, counting the flight to its start:
+``mass / (travel + length + 1) ** alpha``.  ``alpha`` above 1 favours short, near passes over long
+ones of the same rate, which keeps the sweep from leaving holes it must fly back for.  A few
+``alpha`` values are tried and the plan with the smallest expected time until the last of
+``n_groups`` targets is seen (:func:`expected_last_seen`, exact under the prior) is kept.
+
+Measured with ``benchmarks/search_coverage.py`` on the paper's world: the expected cycle at which
+the last of 4 independent targets is seen is 0.76 of the paper's lanes, where the core-first
+order gives 0.84 and a density-ordered bound with no travel and no turns 0.69.
+
+The plan depends only on the scenario (its drones' corner start, world size, prior), so every
+drone computes the same one without talking; it is cached per scenario.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Iterator, Sequence
+
+import numpy as np
+
+from hybridnav.config import ScenarioConfig
+
+#: ``alpha`` values :func:`prior_greedy_plans` tries (paper's world: every one of them gives the
+#: same plan, 0.762 of the lanes; 1.1 gives 0.770, 1.7 0.765, 2.0 0.816)
+ALPHAS = (1.2, 1.3, 1.4, 1.5)
+
+Segment = list[int]
+EPS = 1e-3
+
+
+def prior_density(cfg: ScenarioConfig) -> np.ndarray:
+    """(W, H) the probability that one target lies in each cell, exactly, under the group model.
+
+    ``hybridnav.world.generate._group_cells``: a zone's corner is uniform over the cells that keep
+    the zone inside the geofence and a target uniform inside the zone, independently per axis.
+    """
+    lo = np.array([cfg.margin, cfg.margin])
+    hi = np.array([cfg.width - cfg.margin, cfg.height - cfg.margin])
+    side = np.maximum(1, np.round(np.array(cfg.shape[:2]) * cfg.group_frac).astype(np.int64))
+    side = np.minimum(side, hi - lo)
+    marginals = []
+    for ax, n in enumerate((cfg.width, cfg.height)):
+        g = np.zeros(n)
+        corners = range(int(lo[ax]), int(hi[ax] - side[ax]) + 1)
+        for c in corners:
+            g[c: c + side[ax]] += 1.0 / (len(corners) * side[ax])
+        marginals.append(g)
+    return np.outer(marginals[0], marginals[1])
+
+
+def pass_lines(lo: int, hi: int, r: int) -> list[int]:
+    """Centres of bands ``2r + 1`` wide that cover the cells lo..hi (inclusive), low to high."""
+    s = 2 * r + 1
+    n = max(1, math.ceil((hi - lo + 1) / s))
+    last = max(lo, hi - r)
+    return [min(lo + r + k * s, last) for k in range(n)]
+
+
+def flown_cells(start: Sequence[int], plan: Sequence[Segment]) -> Iterator[tuple[int, int]]:
+    """Every cell a drone occupies flying ``plan`` from ``start``, one per cycle (start first).
+
+    The flight to each pass is the sweep rule's (:class:`hybridnav.agents.rules.SweepRule`):
+    onto the pass's line first, then along it to the pass's start, then along the pass.
+    """
+    x, y = int(start[0]), int(start[1])
+    yield x, y
+    for x0, y0, x1, y1 in plan:
+        along_x = y0 == y1 and x0 != x1
+        legs = [(None, y0), (x0, None)] if along_x else [(x0, None), (None, y0)]
+        legs += [(x1, None), (None, y1)]
+        for gx, gy in legs:
+            while gx is not None and x != gx:
+                x += 1 if gx > x else -1
+                yield x, y
+            while gy is not None and y != gy:
+                y += 1 if gy > y else -1
+                yield x, y
+
+
+def seen_times(cfg: ScenarioConfig, starts: np.ndarray, plans: Sequence[Sequence[Segment]]) -> np.ndarray:
+    """(W, H) the cycle each cell is first within ``detect_radius`` of a drone flying its plan (inf: never)."""
+    r = cfg.detect_radius
+    seen = np.full((cfg.width, cfg.height), np.inf)
+    for start, plan in zip(starts, plans):
+        for t, (x, y) in enumerate(flown_cells(start, plan)):
+            win = seen[max(x - r, 0): x + r + 1, max(y - r, 0): y + r + 1]
+            np.minimum(win, t, out=win)
+    return seen
+
+
+def expected_last_seen(density: np.ndarray, seen: np.ndarray, n: int) -> float:
+    """E[cycle the last of ``n`` independent targets of ``density`` is seen]: sum over t of 1 - F(t)^n.
+
+    ``F(t)`` is the target mass seen by cycle t; a cell never seen counts as seen at the end of
+    ``seen``'s finite times plus one (a plan that misses mass is charged for it, not excused).
+    """
+    finite = np.isfinite(seen)
+    horizon = int(seen[finite].max()) + 2 if finite.any() else 1
+    t = np.where(finite, seen, horizon - 1).astype(np.int64).ravel()
+    mass_at = np.bincount(t, weights=density.ravel(), minlength=horizon)[:horizon]
+    F = np.cumsum(mass_at) / max(float(density.sum()), 1e-300)
+    return float(np.sum(1.0 - np.minimum(F, 1.0) ** n))
+
+
+def start_cells(cfg: ScenarioConfig) -> np.ndarray:
+    """(N, 2) where the drones of a corner-start scenario begin (the generator's row at the corner)."""
+    from hybridnav.world import new_world
+
+    return new_world(cfg.replace(n_obstacles=0, n_targets=max(cfg.n_groups, 1)), 0).pos[0][:, :2].copy()
+
+
+def greedy_plans(cfg: ScenarioConfig, starts: np.ndarray, density: np.ndarray, alpha: float,
+                 ties: int = 0) -> list[list[Segment]]:
+    """Each drone's passes, chosen one at a time by the drone free first (see the module's doc).
+
+    Ties go to the first candidate in a fixed order, so the plan is a function of the scenario
+    alone: ``ties`` 0, passes along y before passes along x, lower lines and ends first; 1, along x
+    first; 2 and 3, the same with higher lines and ends first.  (Ties are common, since passes
+    whose extra cells are already seen see the same mass, and which one is taken changes the rest
+    of the plan: :func:`prior_greedy_plans` tries each order.)
+    """
+    r = cfg.detect_radius
+    x_lo, x_hi = cfg.margin, cfg.width - cfg.margin - 1
+    y_lo, y_hi = cfg.margin, cfg.height - cfg.margin - 1
+    xs = np.array(pass_lines(x_lo, x_hi, r))
+    ys = np.array(pass_lines(y_lo, y_hi, r))
+    unseen = np.zeros((cfg.width, cfg.height), dtype=bool)
+    unseen[x_lo: x_hi + 1, y_lo: y_hi + 1] = True
+    # Integer weights, so that sums are exact and equal passes tie exactly (float round-off would
+    # break ties at random, and the plan is sensitive to them).  Cells of no prior mass are still
+    # worth a little, so that the plan covers every cell.
+    weight = np.round((density / max(float(density.max()), 1e-300) + EPS) * 1e9).astype(np.int64)
+    pos = [(int(p[0]), int(p[1])) for p in starts]
+    busy = [0] * len(pos)
+    plans: list[list[Segment]] = [[] for _ in pos]
+
+    def mark(start: tuple[int, int], seg: Segment) -> int:
+        n = 0
+        for x, y in flown_cells(start, [seg]):
+            unseen[max(x - r, 0): x + r + 1, max(y - r, 0): y + r + 1] = False
+            n += 1
+        return n - 1
+
+    for p in pos:
+        mark(p, [p[0], p[1], p[0], p[1]])
+    # Per orientation: the lines the passes run along, and the lattice their ends lie on.
+    if ties >= 2:
+        xs, ys = xs[::-1], ys[::-1]
+    orient = ((xs, ys, True), (ys, xs, False)) if ties % 2 == 0 else ((ys, xs, False), (xs, ys, True))
+    for _ in range(unseen.size):
+        if not unseen.any():
+            break
+        d = int(np.argmin(busy))
+        x, y = pos[d]
+        uw = np.where(unseen, weight, 0)
+        best: tuple[float, Segment] | None = None
+        for lines, ends, along_y in orient:
+            # band[l, v]: unseen mass within r of line l, at coordinate v along it.
+            cum = np.cumsum(np.pad(uw if along_y else uw.T, ((1, 0), (0, 0))), axis=0)
+            band = cum[np.minimum(lines + r + 1, cum.shape[0] - 1)] - cum[np.maximum(lines - r, 0)]
+            along = np.concatenate([np.zeros((len(lines), 1), dtype=np.int64), np.cumsum(band, axis=1)], axis=1)
+            ai, bi = np.triu_indices(len(ends))
+            a, b = ends[ai], ends[bi]
+            lo_end, hi_end = np.minimum(a, b), np.maximum(a, b)
+            gain = along[:, np.minimum(hi_end + r + 1, along.shape[1] - 1)] - along[:, np.maximum(lo_end - r, 0)]
+            length = (hi_end - lo_end)[None, :]
+            # Both directions of every pass: flown from a (then b) or from b (then a).
+            if along_y:
+                travel = np.stack([np.abs(lines[:, None] - x) + np.abs(e[None, :] - y) for e in (a, b)], axis=2)
+            else:
+                travel = np.stack([np.abs(e[None, :] - x) + np.abs(lines[:, None] - y) for e in (a, b)], axis=2)
+            score = np.where((gain > 0)[:, :, None], gain[:, :, None] / (travel + length[:, :, None] + 1.0) ** alpha,
+                             -np.inf)
+            li, pj, rev = np.unravel_index(int(np.argmax(score)), score.shape)
+            if best is None or score[li, pj, rev] > best[0]:
+                line = int(lines[li])
+                s0, s1 = (int(a[pj]), int(b[pj])) if rev == 0 else (int(b[pj]), int(a[pj]))
+                seg = [line, s0, line, s1] if along_y else [s0, line, s1, line]
+                best = (float(score[li, pj, rev]), seg)
+        if best is None or not math.isfinite(best[0]):
+            break
+        seg = best[1]
+        busy[d] += mark(pos[d], seg)
+        plans[d].append(seg)
+        pos[d] = (seg[2], seg[3])
+    return [merge_passes(p) for p in plans]
+
+
+def merge_passes(plan: Sequence[Segment]) -> list[Segment]:
+    """The same flight with passes that continue one another joined (a pass, then the next one
+    starting where it ended along the same line and heading), and empty passes flown onto folded in."""
+    out: list[Segment] = []
+    for seg in plan:
+        seg = list(seg)
+        if out:
+            x0, y0, x1, y1 = out[-1]
+            if (seg[0], seg[1]) == (x1, y1):
+                if seg[0] == seg[2] and seg[1] == seg[3]:
+                    continue
+                same_x = x0 == x1 == seg[0] == seg[2] and (y1 - y0) * (seg[3] - seg[1]) >= 0
+                same_y = y0 == y1 == seg[1] == seg[3] and (x1 - x0) * (seg[2] - seg[0]) >= 0
+                if same_x or same_y:
+                    out[-1] = [x0, y0, seg[2], seg[3]]
+                    continue
+        out.append(seg)
+    return out
+
+
+@functools.lru_cache(maxsize=32)
+def _cached(key: tuple) -> tuple[tuple[tuple[int, ...], ...], ...] | None:
+    cfg = ScenarioConfig(task="search", **dict(key))
+    starts = start_cells(cfg)
+    density = prior_density(cfg)
+    best: tuple[float, list[list[Segment]]] | None = None
+    for alpha in ALPHAS:
+        for ties in range(4):
+            plans = greedy_plans(cfg, starts, density, alpha, ties)
+            value = expected_last_seen(density, seen_times(cfg, starts, plans), max(cfg.n_groups, 1))
+            if best is None or value < best[0]:
+                best = (value, plans)
+    assert best is not None
+    return tuple(tuple(tuple(s) for s in plan) for plan in best[1])
+
+
+#: the scenario fields the prior-greedy plan depends on
+PLAN_FIELDS = ("width", "height", "margin", "detect_radius", "n_drones", "move_length", "group_frac",
+               "n_groups", "n_targets", "drone_start")
+
+
+def prior_greedy_plans(cfg: ScenarioConfig) -> list[list[Segment]] | None:
+    """Each drone's passes ordered by the target prior (see the module's doc); ``None`` where the plan
+    does not apply: 3D worlds, drones that start at random cells (the plan is built from the start),
+    moves longer than one cell (the plan's lattice is not the drones')."""
+    if cfg.dims != 2 or cfg.drone_start != "corner" or cfg.move_length != 1:
+        return None
+    key = tuple((f, getattr(cfg, f)) for f in PLAN_FIELDS)
+    plans = _cached(key)
+    return None if plans is None else [[list(s) for s in plan] for plan in plans]
