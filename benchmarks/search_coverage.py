@@ -10,7 +10,8 @@ own generator (``hybridnav.world.generate``) and reads off, for each group count
 
 * ``all``: the expected cycle at which the last target is seen (the episode's length for a
   controller that only sweeps), and ``first``: when the first one is;
-* for each pattern (``lanes``, the paper's; ``core-first``, the hybrid's), the ratio to the lanes.
+* for each pattern (``lanes``, the paper's; ``core-first``; ``prior-greedy``, the hybrid's), the ratio
+  of ``all`` to the lanes'.
 
 Then a bound no coverage order can beat: cells covered in order of falling target density at
 the most new cells per cycle any sensor footprint allows (each drone's ``2 * detect_radius + 1``
@@ -29,6 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from hybridnav.agents.coverage import prior_density  # noqa: E402
 from hybridnav.agents.hybrid import SweepController  # noqa: E402
 from hybridnav.agents.rules import SWEEP_PATTERNS, SweepRule  # noqa: E402
 from hybridnav.config import ScenarioConfig, load_scenario  # noqa: E402
@@ -69,27 +71,6 @@ def target_sets(cfg: ScenarioConfig, samples: int, seed: int) -> np.ndarray:
     return np.stack([generate_arrays(cfg, rng)["targets"][:, :2] for _ in range(samples)])
 
 
-def group_density(cfg: ScenarioConfig) -> np.ndarray:
-    """(W, H) one target's probability per cell under the generator's group model, exactly.
-
-    ``hybridnav.world.generate._group_cells``: a zone's corner is uniform over the cells that keep
-    the zone inside the geofence, and a target uniform inside the zone, independently per axis.
-    (A density estimated from samples would be too noisy to sort 40,000 cells by.)
-    """
-    lo = np.array([cfg.margin, cfg.margin])
-    hi = np.array([cfg.width - cfg.margin, cfg.height - cfg.margin])
-    side = np.maximum(1, np.round(np.array(cfg.shape[:2]) * cfg.group_frac).astype(np.int64))
-    side = np.minimum(side, hi - lo)
-    marg = []
-    for ax, n in enumerate((cfg.width, cfg.height)):
-        g = np.zeros(n)
-        corners = range(int(lo[ax]), int(hi[ax] - side[ax]) + 1)
-        for c in corners:
-            g[c: c + side[ax]] += 1.0 / (len(corners) * side[ax])
-        marg.append(g)
-    return np.outer(marg[0], marg[1])
-
-
 def check_density(cfg: ScenarioConfig, f: np.ndarray, samples: int, seed: int) -> float:
     """Largest gap between the exact x marginal and the generator's sampled one (per cell)."""
     pts = target_sets(cfg, samples, seed).reshape(-1, 2)
@@ -110,32 +91,37 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     base = load_scenario("search2d-groups-1")
-    maps = {p: first_seen(base, p) for p in SWEEP_PATTERNS}
-    for p, m in maps.items():
-        inner = m[base.margin:base.width - base.margin, base.margin:base.height - base.margin]
-        print(f"{p:>10}: every cell seen by cycle {int(inner.max())}")
-    print(f"\n{'groups':>6} | " + " | ".join(f"{p} all / first" for p in SWEEP_PATTERNS)
-          + " | core-first / lanes (all) | bound (all) / lanes")
+    patterns = [p for p in SWEEP_PATTERNS if p != "auto"]      # auto is one of the others
+    # The prior-greedy plan is chosen for the scenario's group count: a map per count.
+    groups = {g: load_scenario(f"search2d-groups-{g}") for g in (1, 2, 3, 4)}
+    maps = {g: {p: first_seen(cfg, p) for p in patterns} for g, cfg in groups.items()}
+    m0 = base.margin
+    for p in patterns:
+        last = sorted({int(maps[g][p][m0:base.width - m0, m0:base.height - m0].max()) for g in groups})
+        print(f"{p:>12}: every cell seen by cycle {' / '.join(map(str, last))} (one value: the same for 1-4 groups)"
+              if len(last) == 1 else f"{p:>12}: every cell seen by cycle {' / '.join(map(str, last))} (1-4 groups)")
+    others = [p for p in patterns if p != "lanes"]
+    print(f"\n{'groups':>6} | " + " | ".join(f"{p} all / first" for p in patterns)
+          + " | " + " | ".join(f"{p} / lanes" for p in others) + " | bound (all) / lanes")
     rate = base.n_drones * (2 * base.detect_radius + 1)
-    for g in (1, 2, 3, 4):
-        cfg = load_scenario(f"search2d-groups-{g}")
+    for g, cfg in groups.items():
         ts = target_sets(cfg, args.samples, args.seed + g)
         res = {}
-        for p, m in maps.items():
+        for p, m in maps[g].items():
             t = m[ts[..., 0], ts[..., 1]]
             res[p] = (float(t.max(axis=1).mean()), float(t.min(axis=1).mean()))
-        cells = " | ".join(f"{res[p][0]:7.1f} / {res[p][1]:6.1f}" for p in SWEEP_PATTERNS)
-        ratio = res["core-first"][0] / res["lanes"][0]
+        cells = " | ".join(f"{res[p][0]:7.1f} / {res[p][1]:6.1f}" for p in patterns)
+        ratio = " | ".join(f"{res[p][0] / res['lanes'][0]:.3f}" for p in others)
         bound = ""
         if cfg.n_targets == cfg.n_groups:
             # One target per group: independent, each of the one-group density.
-            f = group_density(cfg)
+            f = prior_density(cfg)
             gap = check_density(cfg, f, args.samples, args.seed + 100)
             b = ordered_bound(f, rate, cfg.n_targets)
             print(f"       (exact density vs the generator's samples: largest x-marginal gap {gap:.5f}"
                   f" per cell, marginal peak {f.sum(axis=1).max():.5f})")
             bound = f"{b:7.1f} ({b / res['lanes'][0]:.3f})"
-        print(f"{g:>6} | {cells} | {ratio:.3f} | {bound}")
+        print(f"{g:>6} | {cells} | {ratio} | {bound}")
 
 
 if __name__ == "__main__":

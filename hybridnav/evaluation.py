@@ -651,8 +651,9 @@ def _reach_table(table: str, spec: dict[str, Any], trows: Sequence[PaperRow],
 #: what the search rows fly (docs/results.md)
 SEARCH_NOTE = (
     "The sweep rows fly the paper's exhaustive search (vertical lanes, one block per drone).  With static "
-    "targets the hybrid sweeps the same area in another order, the dense core of the target prior before "
-    "the rim (`core-first`, `hybridnav.agents.rules.core_first_plans`; fleeing targets get the lanes); "
+    "targets the hybrid sweeps the same area in another order: passes picked one at a time for the most "
+    "target mass of the scenario's prior seen per cycle (`prior-greedy`, "
+    "`hybridnav.agents.coverage.prior_greedy_plans`; fleeing targets get the lanes); "
     "it searches locally round the first find "
     "of a group when groups hold 3 targets or more, and once every group has been located (static targets) "
     "sends every drone to the groups still incomplete.  *local* counts the cycles of both.  "

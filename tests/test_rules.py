@@ -263,7 +263,8 @@ def test_sweep_rule_state_round_trips(pattern):
     assert back == rule
     with pytest.raises(HybridnavError, match=r"sweep\.plan\[0\] must be a pass along x or along y"):
         SweepRule.from_dict({**rule.to_dict(), "plan": [[1, 2, 3, 4]]})
-    with pytest.raises(HybridnavError, match="sweep.pattern must be one of 'lanes', 'core-first', 'prior-greedy', 'auto'"):
+    with pytest.raises(HybridnavError,
+                       match="sweep.pattern must be one of 'lanes', 'core-first', 'prior-greedy', 'auto'"):
         SweepRule.from_dict({**rule.to_dict(), "pattern": "spiral"})
 
 
@@ -301,7 +302,8 @@ def test_core_first_falls_back_to_lanes_in_a_small_world():
     cfg = ScenarioConfig(task="search", width=30, height=30, margin=5, detect_radius=5, move_length=1,
                          drone_start="corner", max_cycles=3000)
     assert sweep_plans(cfg, "core-first") == sweep_plans(cfg, "lanes")
-    with pytest.raises(HybridnavError, match="sweep pattern must be one of lanes, core-first, prior-greedy, auto, got 'zigzag'"):
+    with pytest.raises(HybridnavError,
+                       match="sweep pattern must be one of lanes, core-first, prior-greedy, auto, got 'zigzag'"):
         sweep_plans(cfg, "zigzag")
 
 

@@ -53,7 +53,7 @@ def _kind_cases() -> list[tuple[str, str, int, int, int, str | None]]:
         for k in CONTROLLER_KINDS]
     if "hybrid" in CONTROLLER_KINDS:
         cases += [("hybrid", "reach2d-obstacles", 13, 80, 40, "avoid"),
-                  ("hybrid", "search2d-obstacles-groups-1", 330, 80, 50, "local"),
+                  ("hybrid", "search2d-obstacles-groups-1", 355, 80, 50, "local"),
                   ("hybrid", "reach3d-obstacles-4", 3, 30, 10, None)]
     return cases
 

@@ -14,9 +14,10 @@ ones of the same rate, which keeps the sweep from leaving holes it must fly back
 ``alpha`` values are tried and the plan with the smallest expected time until the last of
 ``n_groups`` targets is seen (:func:`expected_last_seen`, exact under the prior) is kept.
 
-Measured with ``benchmarks/search_coverage.py`` on the paper's world: the expected cycle at which
-the last of 4 independent targets is seen is 0.76 of the paper's lanes, where the core-first
-order gives 0.84 and a density-ordered bound with no travel and no turns 0.69.
+Measured with ``benchmarks/search_coverage.py`` on the paper's world (the real sweep rule, 4000
+target sets from the generator): the expected cycle at which the last of 4 targets in 4 groups
+is seen is 0.778 of the paper's lanes', where the core-first order gives 0.841 and a
+density-ordered bound with no travel and no turns 0.694.
 
 The plan depends only on the scenario (its drones' corner start, world size, prior), so every
 drone computes the same one without talking; it is cached per scenario.
@@ -32,12 +33,15 @@ import numpy as np
 
 from hybridnav.config import ScenarioConfig
 
-#: ``alpha`` values :func:`prior_greedy_plans` tries (paper's world: every one of them gives the
-#: same plan, 0.762 of the lanes; 1.1 gives 0.770, 1.7 0.765, 2.0 0.816)
+#: ``alpha`` values :func:`prior_greedy_plans` tries, each with the 4 tie orders of
+#: :func:`greedy_plans`.  On the paper's world (4 groups) the 16 plans take 962-1013 cycles to see
+#: the last target (expected, exact under the prior), where the core-first order takes 1034:
+#: the plan is sensitive to small choices, so several are built and the best is kept
 ALPHAS = (1.2, 1.3, 1.4, 1.5)
+#: the weight of a cell with no prior mass, relative to the densest cell's
+EPS = 1e-3
 
 Segment = list[int]
-EPS = 1e-3
 
 
 def prior_density(cfg: ScenarioConfig) -> np.ndarray:

@@ -227,7 +227,7 @@ class SweepController:
 
 
 class HybridSearchController:
-    """Search: core-first sweep -> local (policy) on a detection -> sweep after a timeout; endgame.
+    """Search: prior-ordered sweep -> local (policy) on a detection -> sweep after a timeout; endgame.
 
     The local search uses the scenario's pattern, as the paper's local policy learned it: the
     targets come in groups, each inside a square of ``group_frac`` of the world, so the rest of a
@@ -263,10 +263,13 @@ class HybridSearchController:
     seeds, 60 episodes) this took the hybrid from 0.76 to 0.73 of the sweep's cycles.
 
     The sweep (``sweep_pattern``, see :data:`hybridnav.agents.rules.SWEEP_PATTERNS`) is
-    ``"auto"``: for static targets ``"core-first"``, the middle of the area, where the target
-    prior is dense, before the rim; for fleeing ones the paper's lanes.
-    On the same 60 episodes it took ``search2d-groups-3`` from 1.000 to 0.833 of the (lane)
-    sweep's cycles and ``search2d-groups-4`` from 1.000 to 0.860.
+    ``"auto"``: for static targets ``"prior-greedy"`` (:mod:`hybridnav.agents.coverage`: passes
+    picked for the most prior target mass seen per cycle, so the dense middle of the area comes
+    before the rim); for fleeing ones the paper's lanes.  On evaluation seeds 1,005,000+ (200
+    episodes, hybrid / lane sweep cycles) ``core-first`` gave 0.729, 0.819, 0.838 and 0.868 for
+    1-4 groups, and ``prior-greedy`` 0.599, 0.732, 0.751 and 0.804.  Sending the drones to the
+    located zones also when none is sure to be incomplete (``search2d-groups-3``: three zones of
+    one find, one of which holds a second target) took 0.751 to 0.770: not done.
     """
 
     kind = "hybrid-search"

@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from hybridnav.agents.coverage import pass_lines, prior_greedy_plans
 from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
 from hybridnav.world import ACTION_DELTAS, World, assign_targets, distance
@@ -637,8 +638,6 @@ def ordered_plans(cfg: ScenarioConfig, pattern: str) -> list[list[Segment]] | No
     """
     concrete = resolve_pattern(cfg, pattern)
     if concrete == "prior-greedy":
-        from hybridnav.agents.coverage import prior_greedy_plans
-
         plans = prior_greedy_plans(cfg)
         if plans is not None:
             return plans
@@ -662,14 +661,6 @@ def lane_plan(cfg: ScenarioConfig, lanes: list[int], direction: int) -> list[Seg
         out.append(lane_segment(cfg, k, direction))
         direction = -direction
     return out
-
-
-def _spread(lo: int, hi: int, r: int) -> list[int]:
-    """Centres of bands ``2r + 1`` wide that cover the cells lo..hi (inclusive), left to right."""
-    s = 2 * r + 1
-    n = max(1, math.ceil((hi - lo + 1) / s))
-    last = max(lo, hi - r)
-    return [min(lo + r + k * s, last) for k in range(n)]
 
 
 def _loop_point(corners: list[tuple[int, int]], t: float) -> tuple[int, int]:
@@ -746,8 +737,8 @@ def core_first_plans(cfg: ScenarioConfig) -> list[list[Segment]] | None:
     N = cfg.n_drones
     if cx_hi - cx_lo + 1 < s * N or cy_hi - cy_lo + 1 < s:
         return None
-    xs = _spread(cx_lo, cx_hi, r)
-    ys = _spread(cy_lo, cy_hi, r)
+    xs = pass_lines(cx_lo, cx_hi, r)
+    ys = pass_lines(cy_lo, cy_hi, r)
     ya, yb = ys[0], ys[-1]
     n = len(xs)
     sizes = [n // N + (1 if k < n % N else 0) for k in range(N)]

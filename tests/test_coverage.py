@@ -1,0 +1,98 @@
+"""The prior-greedy sweep plan (hybridnav.agents.coverage): its prior, its model of the flight, its worth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hybridnav.agents import coverage as cv
+from hybridnav.agents.hybrid import SweepController
+from hybridnav.agents.rules import SweepRule, sweep_plans
+from hybridnav.config import ScenarioConfig, load_scenario
+from hybridnav.mission import play_cycle
+from hybridnav.world import REACHED, new_world
+from hybridnav.world.generate import generate_arrays
+
+SMALL = ScenarioConfig(task="search", width=70, height=60, margin=5, detect_radius=3, move_length=1,
+                       n_targets=2, n_groups=2, group_frac=0.3, drone_start="corner", max_cycles=5000)
+
+
+def test_prior_density_is_the_generators_target_distribution():
+    f = cv.prior_density(SMALL)
+    assert f.sum() == pytest.approx(1.0)
+    m = SMALL.margin
+    assert f[:m].sum() == f[-m:].sum() == f[:, :m].sum() == f[:, -m:].sum() == 0.0
+    rng = np.random.default_rng(0)
+    pts = np.concatenate([generate_arrays(SMALL, rng)["targets"][:, :2] for _ in range(5000)])
+    for ax in (0, 1):
+        hist = np.bincount(pts[:, ax], minlength=SMALL.shape[ax]) / len(pts)
+        # 10,000 samples: a cell's sampling error is about 0.0015 at the marginal's peak (0.024).
+        assert np.abs(hist - f.sum(axis=1 - ax)).max() < 0.006
+
+
+def test_expected_last_seen_is_the_expectation_of_the_last_sighting():
+    density = np.zeros((3, 3))
+    density[0, 0] = density[2, 2] = 0.5
+    seen = np.full((3, 3), 9.0)
+    seen[0, 0], seen[2, 2] = 2, 6
+    # One target: seen at 2 or 6, each with probability 1/2.
+    assert cv.expected_last_seen(density, seen, 1) == pytest.approx(4.0)
+    # The later of two: 2 with probability 1/4, else 6.
+    assert cv.expected_last_seen(density, seen, 2) == pytest.approx(5.0)
+    # Mass never seen is charged as seen after the last sighting, never excused.
+    seen[2, 2] = np.inf
+    assert cv.expected_last_seen(density, seen, 1) == pytest.approx(0.5 * 2 + 0.5 * 10)
+
+
+def test_merge_passes_joins_passes_that_continue_each_other():
+    plan = [[5, 0, 5, 4], [5, 4, 5, 9], [5, 9, 5, 9], [5, 9, 8, 9], [8, 9, 2, 9], [2, 3, 2, 3]]
+    assert cv.merge_passes(plan) == [[5, 0, 5, 9], [5, 9, 8, 9], [8, 9, 2, 9], [2, 3, 2, 3]]
+
+
+def test_the_plans_model_of_the_flight_is_the_sweep_rules():
+    # The greedy scores passes by the flight flown_cells describes: check it against the real rule.
+    w = new_world(SMALL, 0)
+    w.t_state[0] = REACHED               # nothing to find: the sweep flies its plan
+    plans = sweep_plans(SMALL, "prior-greedy")
+    ctrls = [SweepController() for _ in range(SMALL.n_drones)]
+    for c in ctrls:
+        c.sweep = SweepRule(pattern="prior-greedy")
+    want = [list(cv.flown_cells(w.pos[0, d, :2], plans[d])) for d in range(SMALL.n_drones)]
+    flown: list[list[tuple[int, int]]] = [[tuple(int(v) for v in w.pos[0, d, :2])] for d in range(SMALL.n_drones)]
+    for _ in range(min(len(p) for p in want) - 1):
+        play_cycle(w, ctrls)
+        for d in range(SMALL.n_drones):
+            flown[d].append(tuple(int(v) for v in w.pos[0, d, :2]))
+    for d in range(SMALL.n_drones):
+        assert flown[d] == want[d][: len(flown[d])]
+
+
+@pytest.mark.parametrize("n_drones", [1, 2, 3])
+def test_prior_greedy_plan_sees_every_cell_and_is_the_same_every_time(n_drones):
+    cfg = SMALL.replace(n_drones=n_drones)
+    plans = cv.prior_greedy_plans(cfg)
+    assert plans is not None and len(plans) == n_drones
+    seen = cv.seen_times(cfg, cv.start_cells(cfg), plans)
+    m = cfg.margin
+    assert np.isfinite(seen[m:cfg.width - m, m:cfg.height - m]).all()
+    # Built from the scenario alone (every drone computes the same), cached, and handed out as a copy.
+    plans[0].clear()
+    assert cv.prior_greedy_plans(cfg) == cv.prior_greedy_plans(cfg.replace(name="other", n_obstacles=3))
+    assert cv.prior_greedy_plans(cfg)[0]
+
+
+def test_prior_greedy_finds_the_last_target_sooner_than_core_first_and_the_lanes():
+    # The paper's world, 4 groups of one target: what the hybrid's search time mostly is.
+    cfg = load_scenario("search2d-groups-4")
+    f, starts = cv.prior_density(cfg), cv.start_cells(cfg)
+    got = {p: cv.expected_last_seen(f, cv.seen_times(cfg, starts, sweep_plans(cfg, p)), 4)
+           for p in ("lanes", "core-first", "prior-greedy")}
+    # Measured: 1236, 1034 and 962 cycles.
+    assert got["prior-greedy"] < 0.95 * got["core-first"] < 0.9 * got["lanes"]
+
+
+def test_prior_greedy_does_not_apply_where_its_model_does_not():
+    assert cv.prior_greedy_plans(SMALL.replace(drone_start="random")) is None
+    assert cv.prior_greedy_plans(SMALL.replace(move_length=2)) is None
+    cube = ScenarioConfig(task="search", dims=3, width=40, height=40, depth=10, margin=4, drone_start="corner")
+    assert cv.prior_greedy_plans(cube) is None
