@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/ui_rates.py [--seconds 6] [--speed 30] [--jumps 12] [--viewport 1280x800]
     .venv/bin/python benchmarks/ui_rates.py --checkpoint checkpoints/reach2d-obstacles.pt --screenshot docs/ui.png
+    .venv/bin/python benchmarks/ui_rates.py --dpr 0.5      # the 3D view at half resolution (no GPU)
 
 Set-up: ``reach2d-obstacles`` with 2 drones, 20 obstacles and 16 targets (scenario overrides), the
 real server (``webui.app.App``) in this process, Debian's chromium driven by Playwright (software
@@ -124,6 +125,9 @@ def main() -> None:
     ap.add_argument("--screenshot", default=None, help="write a screenshot of the UI here afterwards")
     ap.add_argument("--viewport", default="1280x800", help="browser window size, WIDTHxHEIGHT")
     ap.add_argument("--checkpoint", default=None, help="policy weights for the learned slot (default policy if none)")
+    ap.add_argument("--dpr", type=float, default=None,
+                    help="open the page with viser's ?fixedDpr=DPR (the 3D view's resolution; default: viser's own, "
+                         "which lowers it to 0.75 while frames are slow)")
     args = ap.parse_args()
 
     from playwright.sync_api import sync_playwright
@@ -143,7 +147,7 @@ def main() -> None:
             vw, vh = (int(v) for v in args.viewport.lower().split("x"))
             page = browser.new_page(viewport={"width": vw, "height": vh})
             t0 = time.perf_counter()
-            page.goto(app.url)
+            page.goto(app.url + (f"/?fixedDpr={args.dpr:g}" if args.dpr else ""))
             page.wait_for_function("!document.body.innerText.includes('Connecting...')", timeout=60_000)
             page.wait_for_function("window.__viserMutable && window.__viserMutable.nodeRefFromName['/drones/d1']",
                                    timeout=60_000)
@@ -161,10 +165,14 @@ def main() -> None:
             res = page.evaluate(SAMPLE_JS, [DRONES, args.seconds])
             c2, r2, w1, cpu1 = session.cycle, app.redraws, time.perf_counter(), time.process_time()
             session.pause()
+            size = page.evaluate("(() => { const c = window.__viserMutable.canvas; "
+                                 "return [c.width, c.height, c.clientWidth, c.clientHeight]; })()")
             gaps = np.diff(res["stamps"]) if len(res["stamps"]) > 1 else np.array([np.nan])
             print(f"(a) playing at {args.speed:g} cycles/s for {res['seconds']:.1f} s:")
             print(f"    scene updates rendered  {res['changes'] / res['seconds']:6.1f} Hz   (goal >= 20 Hz)")
-            print(f"    render frame rate       {res['frames'] / res['seconds']:6.1f} fps")
+            dpr = f", ?fixedDpr={args.dpr:g}" if args.dpr else ""
+            print(f"    render frame rate       {res['frames'] / res['seconds']:6.1f} fps   "
+                  f"(3D view {size[0]}x{size[1]} pixels drawn for {size[2]}x{size[3]} on screen{dpr})")
             print(f"    server cycles           {(c2 - c1) / (w1 - w0):6.1f} /s,  "
                   f"redraws {(r2 - r1) / (w1 - w0):.1f} /s, "
                   f"server CPU {100 * (cpu1 - cpu0) / (w1 - w0):.0f}% of a core")
