@@ -18,6 +18,8 @@ the most new cells per cycle any sensor footprint allows (each drone's ``2 * det
 per unit move), with no travel, no turns and no overlap.  For independent targets (one per group)
 ``E[all] = integral of (1 - M(t) ** n)`` where ``M(t)`` is the target mass covered by cycle ``t``.
 It shows how far an order is from the best any controller could do without local search.
+Last, for 4 groups: the prior-greedy plan with its end (from 80% or 90% of the prior seen)
+replaced by that ideal, to show how much any better end of the plan could still give.
 """
 
 from __future__ import annotations
@@ -85,6 +87,19 @@ def ordered_bound(f: np.ndarray, rate: float, n: int) -> float:
     return float(np.trapezoid(1.0 - mass ** n, t))
 
 
+def ideal_tail(f: np.ndarray, seen: np.ndarray, rate: float, n: int, from_mass: float) -> tuple[int, float]:
+    """(cycle, E[last of n seen]) for a plan flown until it has seen ``from_mass`` of the prior, then
+    the rest seen in density order at ``rate`` cells per cycle: what a perfect end of that plan gives."""
+    ok = np.isfinite(seen)
+    tv, fl = seen[ok].astype(np.int64), f[ok]
+    F = np.cumsum(np.bincount(tv, weights=fl, minlength=int(tv.max()) + 2))
+    t0 = int(np.searchsorted(F, from_mass))
+    rest = np.sort(fl[tv > t0])[::-1]
+    head = float(np.sum(1.0 - F[: t0 + 1] ** n))
+    tail = F[t0] + np.cumsum(rest)
+    return t0, head + float(np.trapezoid(1.0 - tail ** n, t0 + np.arange(1, len(rest) + 1) / rate))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--samples", type=int, default=4000, help="target sets drawn per group count")
@@ -104,6 +119,7 @@ def main() -> None:
     print(f"\n{'groups':>6} | " + " | ".join(f"{p} all / first" for p in patterns)
           + " | " + " | ".join(f"{p} / lanes" for p in others) + " | bound (all) / lanes")
     rate = base.n_drones * (2 * base.detect_radius + 1)
+    tails = []
     for g, cfg in groups.items():
         ts = target_sets(cfg, args.samples, args.seed + g)
         res = {}
@@ -121,7 +137,14 @@ def main() -> None:
             print(f"       (exact density vs the generator's samples: largest x-marginal gap {gap:.5f}"
                   f" per cell, marginal peak {f.sum(axis=1).max():.5f})")
             bound = f"{b:7.1f} ({b / res['lanes'][0]:.3f})"
+            tails.append((g, f, maps[g]["prior-greedy"], res["lanes"][0]))
         print(f"{g:>6} | {cells} | {ratio} | {bound}")
+    # How much a better end of the prior-greedy plan could still give (exact under the prior).
+    for g, f, seen, lanes in tails:
+        for q in (0.8, 0.9):
+            t0, e = ideal_tail(f, seen, rate, g, q)
+            print(f"{g} groups: prior-greedy until it has seen {q:.0%} of the prior (cycle {t0}), then the rest in "
+                  f"density order with no travel: {e:.1f} ({e / lanes:.3f} of the lanes)")
 
 
 if __name__ == "__main__":

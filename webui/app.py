@@ -281,8 +281,8 @@ def serve(scenario: str = "reach2d-obstacles", seed: int = 0, *, host: str = "12
     session = Session(scenario, seed, checkpoint=checkpoint)
     app = App(session, host=host, port=port, state_dir=state_dir)
     print(f"hybridnav: supervising {session.config.name} (seed {seed}, {session.controller_kind}) at {app.url}\n"
-          f"  (a browser without GPU acceleration: {app.url}/?fixedDpr=0.5 draws the 3D view at half "
-          f"resolution, about 1.5x as often)", flush=True)
+          f"  (a browser without GPU acceleration renders faster at {app.url}/?fixedDpr=0.5: the 3D view "
+          f"at half resolution)", flush=True)
     if play:
         session.play()
     try:
