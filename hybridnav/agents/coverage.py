@@ -159,34 +159,42 @@ def greedy_plans(cfg: ScenarioConfig, starts: np.ndarray, density: np.ndarray, a
 
     for p in pos:
         mark(p, [p[0], p[1], p[0], p[1]])
-    # Per orientation: the lines the passes run along, and the lattice their ends lie on.
+    # Per orientation, fixed for the whole plan: the lines the passes run along, every pass (a pair
+    # of ends on the lattice across), the rows of cells it sees, and which cells across each line lie
+    # within r of it (a 0/1 matrix: one product gives every line's band of unseen mass).
     if ties >= 2:
         xs, ys = xs[::-1], ys[::-1]
-    orient = ((xs, ys, True), (ys, xs, False)) if ties % 2 == 0 else ((ys, xs, False), (xs, ys, True))
+    spec = ((xs, ys, True), (ys, xs, False)) if ties % 2 == 0 else ((ys, xs, False), (xs, ys, True))
+    orient = []
+    for lines, ends, along_y in spec:
+        n_across, n_along = (cfg.width, cfg.height) if along_y else (cfg.height, cfg.width)
+        near = (np.abs(np.arange(n_across)[None, :] - lines[:, None]) <= r).astype(np.float64)
+        ai, bi = np.triu_indices(len(ends))
+        a, b = ends[ai], ends[bi]
+        lo_end, hi_end = np.minimum(a, b), np.maximum(a, b)
+        orient.append((lines, along_y, near, a, b, np.maximum(lo_end - r, 0), np.minimum(hi_end + r + 1, n_along),
+                       (hi_end - lo_end)[None, :, None]))
+    # Weights are integers held in float64: every sum below is exact (under 2**53).
+    weight_f = weight.astype(np.float64)
     for _ in range(unseen.size):
         if not unseen.any():
             break
         d = int(np.argmin(busy))
         x, y = pos[d]
-        uw = np.where(unseen, weight, 0)
+        uw = np.where(unseen, weight_f, 0.0)
         best: tuple[float, Segment] | None = None
-        for lines, ends, along_y in orient:
+        for lines, along_y, near, a, b, g_lo, g_hi, length in orient:
             # band[l, v]: unseen mass within r of line l, at coordinate v along it.
-            cum = np.cumsum(np.pad(uw if along_y else uw.T, ((1, 0), (0, 0))), axis=0)
-            band = cum[np.minimum(lines + r + 1, cum.shape[0] - 1)] - cum[np.maximum(lines - r, 0)]
-            along = np.concatenate([np.zeros((len(lines), 1), dtype=np.int64), np.cumsum(band, axis=1)], axis=1)
-            ai, bi = np.triu_indices(len(ends))
-            a, b = ends[ai], ends[bi]
-            lo_end, hi_end = np.minimum(a, b), np.maximum(a, b)
-            gain = along[:, np.minimum(hi_end + r + 1, along.shape[1] - 1)] - along[:, np.maximum(lo_end - r, 0)]
-            length = (hi_end - lo_end)[None, :]
+            band = near @ (uw if along_y else uw.T)
+            along = np.zeros((len(lines), band.shape[1] + 1))
+            np.cumsum(band, axis=1, out=along[:, 1:])
+            gain = along[:, g_hi] - along[:, g_lo]
             # Both directions of every pass: flown from a (then b) or from b (then a).
             if along_y:
                 travel = np.stack([np.abs(lines[:, None] - x) + np.abs(e[None, :] - y) for e in (a, b)], axis=2)
             else:
                 travel = np.stack([np.abs(e[None, :] - x) + np.abs(lines[:, None] - y) for e in (a, b)], axis=2)
-            score = np.where((gain > 0)[:, :, None], gain[:, :, None] / (travel + length[:, :, None] + 1.0) ** alpha,
-                             -np.inf)
+            score = np.where((gain > 0)[:, :, None], gain[:, :, None] / (travel + length + 1.0) ** alpha, -np.inf)
             li, pj, rev = np.unravel_index(int(np.argmax(score)), score.shape)
             if best is None or score[li, pj, rev] > best[0]:
                 line = int(lines[li])
