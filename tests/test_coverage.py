@@ -75,9 +75,11 @@ def test_prior_greedy_plan_sees_every_cell_and_is_the_same_every_time(n_drones):
     seen = cv.seen_times(cfg, cv.start_cells(cfg), plans)
     m = cfg.margin
     assert np.isfinite(seen[m:cfg.width - m, m:cfg.height - m]).all()
-    # Built from the scenario alone (every drone computes the same), cached, and handed out as a copy.
+    # Built from the scenario alone (every drone computes the same): built afresh, it is the same.
+    cv._cached.cache_clear()
+    assert cv.prior_greedy_plans(cfg.replace(name="other", n_obstacles=3, n_targets=6)) == plans
+    # Cached, and handed out as a copy.
     plans[0].clear()
-    assert cv.prior_greedy_plans(cfg) == cv.prior_greedy_plans(cfg.replace(name="other", n_obstacles=3))
     assert cv.prior_greedy_plans(cfg)[0]
 
 
@@ -91,8 +93,36 @@ def test_prior_greedy_finds_the_last_target_sooner_than_core_first_and_the_lanes
     assert got["prior-greedy"] < 0.95 * got["core-first"] < 0.9 * got["lanes"]
 
 
+def test_prior_greedy_plan_sees_every_reachable_cell_round_the_paper_obstacles():
+    # Seed 1000007 of the paper's 5-obstacle search: a zone near the top rim.  When the plan left the
+    # flights between its passes to the rule, a detour there left 355 free cells unseen at cycle 2500.
+    cfg = load_scenario("search2d-obstacles-groups-4")
+    w = new_world(cfg, 1000007)
+    w.t_state[0] = REACHED
+    ctrls = [SweepController() for _ in range(cfg.n_drones)]
+    for c in ctrls:
+        c.sweep = SweepRule(pattern="prior-greedy")
+    r = cfg.detect_radius
+    seen = np.zeros(cfg.shape, dtype=bool)
+    own = [len(p) for p in sweep_plans(cfg, "prior-greedy")]
+    for _ in range(3000):
+        for x, y in w.pos[0][w.alive[0]][:, :2]:
+            seen[max(x - r, 0): x + r + 1, max(y - r, 0): y + r + 1] = True
+        if all(c.sweep.cursor >= n for c, n in zip(ctrls, own)):
+            break
+        play_cycle(w, ctrls)
+    else:
+        pytest.fail("the sweep did not finish its plan in 3000 cycles")
+    assert w.alive[0].all()
+    assert int((w.free_mask(0) & ~seen).sum()) == 0
+
+
 def test_prior_greedy_does_not_apply_where_its_model_does_not():
     assert cv.prior_greedy_plans(SMALL.replace(drone_start="random")) is None
     assert cv.prior_greedy_plans(SMALL.replace(move_length=2)) is None
+    # Too large to build quickly: refused from its size, before any work.
+    big = SMALL.replace(width=1200, height=1200, margin=10, detect_radius=2)
+    assert cv.plan_cost(big) * len(cv.ALPHAS) > cv.PLAN_BUDGET
+    assert cv.prior_greedy_plans(big) is None
     cube = ScenarioConfig(task="search", dims=3, width=40, height=40, depth=10, margin=4, drone_start="corner")
     assert cv.prior_greedy_plans(cube) is None

@@ -41,6 +41,7 @@ ALPHAS = (1.2, 1.3, 1.4, 1.5)
 #: the weight of a cell with no prior mass, relative to the densest cell's
 EPS = 1e-3
 
+#: A pass of a sweep: ``[x0, y0, x1, y1]``, flown from (x0, y0) to (x1, y1); axis-aligned.
 Segment = list[int]
 
 
@@ -91,6 +92,23 @@ def flown_cells(start: Sequence[int], plan: Sequence[Segment]) -> Iterator[tuple
             while gy is not None and y != gy:
                 y += 1 if gy > y else -1
                 yield x, y
+
+
+def flight_passes(start: Sequence[int], seg: Segment) -> list[Segment]:
+    """The flight of :func:`flown_cells` to and along ``seg`` from ``start``, as explicit passes.
+
+    A plan of such passes is flown exactly as modelled: each pass starts where the drone is, and a
+    detour round an obstacle comes back to the pass's line (the sweep rule's lane logic), where a
+    flight *to* a pass would head straight for its start from wherever the detour left it.
+    """
+    x, y = int(start[0]), int(start[1])
+    x0, y0, x1, y1 = (int(v) for v in seg)
+    if y0 == y1 and x0 != x1:
+        corner = (x, y0)          # onto the pass's line (along y), then along x to its start
+    else:
+        corner = (x0, y)          # onto the pass's line (along x), then along y to its start
+    legs = [[x, y, corner[0], corner[1]], [corner[0], corner[1], x0, y0], [x0, y0, x1, y1]]
+    return [leg for leg in legs if (leg[0], leg[1]) != (leg[2], leg[3])]
 
 
 def seen_times(cfg: ScenarioConfig, starts: np.ndarray, plans: Sequence[Sequence[Segment]]) -> np.ndarray:
@@ -205,7 +223,7 @@ def greedy_plans(cfg: ScenarioConfig, starts: np.ndarray, density: np.ndarray, a
             break
         seg = best[1]
         busy[d] += mark(pos[d], seg)
-        plans[d].append(seg)
+        plans[d] += flight_passes(pos[d], seg)
         pos[d] = (seg[2], seg[3])
     return [merge_passes(p) for p in plans]
 
@@ -230,14 +248,36 @@ def merge_passes(plan: Sequence[Segment]) -> list[Segment]:
     return out
 
 
+#: the work :func:`prior_greedy_plans` may spend on one scenario, in units of :func:`plan_cost`
+#: (the paper's world: 3.9e8 a plan, 16 plans in 1.2 s); beyond it fewer tie orders are tried, and
+#: a world where one plan would cost more gets no prior-greedy plan (core-first is flown instead)
+PLAN_BUDGET = 8e9
+
+
+def plan_cost(cfg: ScenarioConfig) -> float:
+    """Rough work of one :func:`greedy_plans` run: each choice reads every line's band over the world
+    (cells x lines), and there are about as many choices as lattice points."""
+    r = cfg.detect_radius
+    nx = len(pass_lines(cfg.margin, cfg.width - cfg.margin - 1, r))
+    ny = len(pass_lines(cfg.margin, cfg.height - cfg.margin - 1, r))
+    return float(cfg.width * cfg.height * (nx + ny) * nx * ny)
+
+
 @functools.lru_cache(maxsize=32)
 def _cached(key: tuple) -> tuple[tuple[tuple[int, ...], ...], ...] | None:
-    cfg = ScenarioConfig(task="search", **dict(key))
+    fields = dict(key)
+    # The plan does not depend on how many targets there are, only on the groups' prior.
+    cfg = ScenarioConfig(task="search", n_targets=max(int(fields["n_groups"]), 1), **fields)
+    cost = plan_cost(cfg)
+    if cost * len(ALPHAS) > PLAN_BUDGET:
+        return None
+    # Tie orders 0 and 2 (lattice directions) differ most; 1 and 3 only in which axis goes first.
+    orders = (0, 2, 1, 3)[: max(1, min(4, int(PLAN_BUDGET // (cost * len(ALPHAS)))))]
     starts = start_cells(cfg)
     density = prior_density(cfg)
     best: tuple[float, list[list[Segment]]] | None = None
     for alpha in ALPHAS:
-        for ties in range(4):
+        for ties in orders:
             plans = greedy_plans(cfg, starts, density, alpha, ties)
             value = expected_last_seen(density, seen_times(cfg, starts, plans), max(cfg.n_groups, 1))
             if best is None or value < best[0]:
@@ -248,13 +288,14 @@ def _cached(key: tuple) -> tuple[tuple[tuple[int, ...], ...], ...] | None:
 
 #: the scenario fields the prior-greedy plan depends on
 PLAN_FIELDS = ("width", "height", "margin", "detect_radius", "n_drones", "move_length", "group_frac",
-               "n_groups", "n_targets", "drone_start")
+               "n_groups", "drone_start")
 
 
 def prior_greedy_plans(cfg: ScenarioConfig) -> list[list[Segment]] | None:
     """Each drone's passes ordered by the target prior (see the module's doc); ``None`` where the plan
     does not apply: 3D worlds, drones that start at random cells (the plan is built from the start),
-    moves longer than one cell (the plan's lattice is not the drones')."""
+    moves longer than one cell (the plan's lattice is not the drones'), and worlds too large (or
+    detection too short) to build it quickly (:data:`PLAN_BUDGET`)."""
     if cfg.dims != 2 or cfg.drone_start != "corner" or cfg.move_length != 1:
         return None
     key = tuple((f, getattr(cfg, f)) for f in PLAN_FIELDS)

@@ -28,8 +28,9 @@ Rules
   that every cell is within detection of a lane, split among drones in contiguous blocks balanced
   for the travel from the start corner (Figure 10); the movement priority of Figure 9 (back to the
   lane first, then along it, then around whatever blocks both) with the same avoidance.  The
-  hybrid flies the same passes in another order, the dense core of the target prior before the
-  rim (:func:`core_first_plans`).
+  hybrid covers the same area in another order: passes picked for the most prior target mass seen
+  per cycle (:mod:`hybridnav.agents.coverage`), or the dense core of the prior before the rim
+  (:func:`core_first_plans`).
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from hybridnav.agents.coverage import pass_lines, prior_greedy_plans
+from hybridnav.agents.coverage import Segment, pass_lines, prior_greedy_plans
 from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
 from hybridnav.world import ACTION_DELTAS, World, assign_targets, distance
@@ -533,12 +534,7 @@ def _turn_side(world: World, b: int, pos: np.ndarray, goal: np.ndarray, centre: 
 # ----- exhaustive search: vertical lanes ------------------------------------------------------------
 def lane_xs(cfg: ScenarioConfig) -> list[int]:
     """x of every lane: ``2 * detect_radius + 1`` apart, so each interior column is within detection."""
-    lo, hi = cfg.margin, cfg.width - cfg.margin
-    r = cfg.detect_radius
-    s = 2 * r + 1
-    n = max(1, math.ceil((hi - lo) / s))
-    last = max(lo, hi - 1 - r)
-    return [min(lo + r + k * s, last) for k in range(n)]
+    return pass_lines(cfg.margin, cfg.width - cfg.margin - 1, cfg.detect_radius)
 
 
 def lane_ends(cfg: ScenarioConfig) -> tuple[int, int]:
@@ -607,8 +603,6 @@ def spiral_offsets(step: int, rings: int) -> list[tuple[int, int]]:
 
 
 # ----- sweep plans: straight passes (segments) each drone flies in order ------------------------------
-#: A pass of the sweep: ``[x0, y0, x1, y1]``, flown from (x0, y0) to (x1, y1); axis-aligned.
-Segment = list[int]
 
 #: how a sweep orders its passes: the paper's lanes; the dense core of the target prior first;
 #: passes picked one by one for the most target mass seen per cycle (``prior-greedy``,
@@ -841,7 +835,8 @@ class SweepRule:
 
     ``pattern`` orders the first pass (:data:`SWEEP_PATTERNS`): ``"lanes"`` is the paper's
     (vertical lanes, contiguous blocks, :func:`lane_split`); ``"core-first"`` sweeps the dense
-    middle of the target prior before the rim (:func:`core_first_plans`).
+    middle of the target prior before the rim (:func:`core_first_plans`); ``"prior-greedy"``
+    flies the passes :func:`hybridnav.agents.coverage.prior_greedy_plans` picks by the prior.
 
     Memory (JSON): the plan (passes ``[x0, y0, x1, y1]``), the position in it, the leg
     (``"to_lane"`` flying to the start of a pass, ``"lane"`` along it, ``"resume"`` back to where
@@ -1040,9 +1035,12 @@ class SweepRule:
     def _adjust_goal(self, world: World, b: int, pos: np.ndarray) -> np.ndarray:
         """The leg's goal; one seen inside a security zone is moved along the pass to a free cell.
 
-        A pass's start is pushed on along it; its end (or a resume point) pulled back in front
-        of the zone — except the end of a pass that stops short of the geofence (the core-first
-        sweep's lanes), which is pushed on past the zone, so the cells behind it are seen too.
+        A pass's start that lies short of the geofence behind it (not a lane's) is moved back in
+        front of the zone, so that the drone flies the whole pass and round the zone; any other
+        start is pushed on along the pass.  Its end (or a resume point) is pulled back in front of
+        the zone — except the end of a pass that stops short of the geofence (core-first's lanes,
+        the prior-greedy plan's passes), which is pushed on past the zone, so the cells behind it
+        are seen too.  Cells beyond the drone's window count as free (it cannot see them yet).
         """
         cfg = world.config
         goal = self.goal(cfg, pos)
@@ -1053,27 +1051,21 @@ class SweepRule:
         if np.abs(goal[:2] - pos[:2]).max() >= h or not world.is_forbidden(b, goal):
             return goal
         lo, hi = cfg.margin, (cfg.width, cfg.height)[ax] - cfg.margin - 1
-        if self.leg == "to_lane":
+        point = seg[0] == seg[2] and seg[1] == seg[3]
+        if self.leg == "to_lane" and not point:
             behind = lo if head > 0 else hi
             if (int(goal[ax]) - behind) * head > cfg.detect_radius:
-                # A pass that starts inside a zone, short of the geofence (the prior-greedy plan's
-                # short passes): start it in front of the zone instead, so that the drone flies
-                # round the zone and sees the cells beside it, as a lane does.
-                back = goal.copy()
-                while (lo <= int(back[ax]) <= hi and np.abs(back[:2] - pos[:2]).max() < h
-                       and world.is_forbidden(b, back)):
-                    back[ax] -= head * cfg.move_length
-                if lo <= int(back[ax]) <= hi and not world.is_forbidden(b, back):
+                # A pass that starts inside a zone, short of the geofence (core-first's lanes, the
+                # prior-greedy plan's passes): start it in front of the zone instead, so that the
+                # drone flies round the zone and sees the cells beside it, as a lane does.
+                back = self._walk_out(world, b, pos, goal, ax, -head, lo, hi)
+                if back is not None:
                     return back
         if self.leg == "lane":
             edge = hi if head > 0 else lo
             if (edge - int(goal[ax])) * head > cfg.detect_radius:
-                ahead = goal.copy()
-                # Only what the drone's window shows: a cell beyond it is taken as free for now.
-                while (lo <= int(ahead[ax]) <= hi and np.abs(ahead[:2] - pos[:2]).max() < h
-                       and world.is_forbidden(b, ahead)):
-                    ahead[ax] += head * cfg.move_length
-                if lo <= int(ahead[ax]) <= hi:
+                ahead = self._walk_out(world, b, pos, goal, ax, head, lo, hi)
+                if ahead is not None:
                     return ahead
         step = head if self.leg == "to_lane" else -head
         for _ in range(max(cfg.width, cfg.height)):
@@ -1083,6 +1075,20 @@ class SweepRule:
             goal = goal.copy()
             goal[ax] += step * cfg.move_length
         return goal
+
+    @staticmethod
+    def _walk_out(world: World, b: int, pos: np.ndarray, goal: np.ndarray, ax: int, step: int, lo: int,
+                  hi: int) -> np.ndarray | None:
+        """The first cell from ``goal`` along axis ``ax`` (``step`` +1 or -1) out of the zone, within
+        the geofence (lo..hi); None if the geofence comes first.  Only what the drone's window shows
+        counts: a cell beyond it is taken as free for now."""
+        cfg = world.config
+        h = cfg.obs_size // 2
+        out = goal.copy()
+        while (lo <= int(out[ax]) <= hi and np.abs(out[:2] - pos[:2]).max() < h
+               and world.is_forbidden(b, out)):
+            out[ax] += step * cfg.move_length
+        return out if lo <= int(out[ax]) <= hi else None
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
