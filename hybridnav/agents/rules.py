@@ -910,6 +910,28 @@ class SweepRule:
             self._second_pass(cfg, pos)
         self.leg = "to_lane"
 
+    def _give_up_leg(self, cfg: ScenarioConfig, pos: np.ndarray) -> None:
+        """The current leg cannot be flown from here.  Along a pass, only the blocked part is
+        skipped: the pass starts again one window (``obs_size``) beyond the farthest point reached,
+        and the drone flies round to there, so the rest of the pass is still seen (a long pass cut
+        by a cluster of zones lost all of its far side before).  A shorter rest, or any other leg,
+        is given up."""
+        seg = self.segment()
+        if self.leg in ("lane", "resume"):
+            ax, head = _axis(seg), _heading(seg)
+            here = int(pos[ax])
+            if self.reach is not None:
+                here = max(here, self.reach) if head > 0 else min(here, self.reach)
+            start = here + head * cfg.obs_size
+            if (seg[2 + ax] - start) * head > 0:
+                rest = list(seg)
+                rest[ax] = start
+                self.plan[self.cursor] = rest
+                self.leg, self.reach, self.detours = "to_lane", None, 0
+                self.legs_done += 1
+                return
+        self._next_leg(cfg, pos)
+
     def swept(self, cfg: ScenarioConfig, lo: np.ndarray, hi: np.ndarray) -> bool:
         """Whether this drone's own sweep has already seen every cell of the box [lo, hi] (x, y).
 
@@ -974,7 +996,7 @@ class SweepRule:
             if self.avoider.exhausted() or self.detours > MAX_DETOURS:
                 # Unreachable from here (a pocket, a goal inside a zone): give the leg up.
                 self.avoider.stop()
-                self._next_leg(cfg, pos)
+                self._give_up_leg(cfg, pos)
                 return self.decide(world, drone, b)
             if (self.avoider.steps > 0 and dist < self.avoider.entry_dist
                     and segment_is_free(world, b, pos, goal, clearance=0)):
@@ -998,7 +1020,7 @@ class SweepRule:
         self.detours += 1
         if self.detours > MAX_DETOURS:
             # Round and back again and again (a goal tucked behind an obstacle): give the leg up.
-            self._next_leg(cfg, pos)
+            self._give_up_leg(cfg, pos)
             return self.decide(world, drone, b)
         self.avoider.start(world, b, pos, goal, dist, side=self._detour_side(cfg, world, b, pos, goal))
         a, _, why = self.avoider.step(world, b, pos, goal)
