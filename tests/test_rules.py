@@ -364,3 +364,20 @@ def test_corner_starts_are_never_dead_ends():
         w = new_world(cfg, seed)
         for n in range(cfg.n_drones):
             assert free_actions(w, 0, w.pos[0, n]).any(), (seed, n, w.pos[0, n])
+
+
+def test_a_pass_the_sweep_cannot_get_past_is_cut_not_dropped():
+    # Round an obstacle cluster the avoidance gives up: the pass goes on one window further along
+    # (the drone flies round to there), so its far side is still seen; a short rest is dropped.
+    cfg = ScenarioConfig(task="search", width=100, height=60, margin=5, detect_radius=3, move_length=1,
+                         drone_start="corner", max_cycles=3000)
+    rule = SweepRule(plan=[[10, 20, 90, 20], [90, 30, 10, 30]], cursor=0, leg="lane", reach=30, started=True)
+    rule._give_up_leg(cfg, np.array([28, 24]))
+    assert rule.plan[0] == [30 + cfg.obs_size, 20, 90, 20] and rule.cursor == 0 and rule.leg == "to_lane"
+    # Heading -x: "further along" is lower x; the drone's own position counts when it is farther.
+    rule = SweepRule(plan=[[90, 30, 10, 30]], cursor=0, leg="lane", reach=70, started=True)
+    rule._give_up_leg(cfg, np.array([64, 33]))
+    assert rule.plan[0] == [64 - cfg.obs_size, 30, 10, 30]
+    rule = SweepRule(plan=[[10, 20, 90, 20], [90, 30, 10, 30]], cursor=0, leg="lane", reach=80, started=True)
+    rule._give_up_leg(cfg, np.array([80, 20]))
+    assert rule.cursor == 1 and rule.plan[0] == [10, 20, 90, 20]
