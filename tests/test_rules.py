@@ -381,3 +381,12 @@ def test_a_pass_the_sweep_cannot_get_past_is_cut_not_dropped():
     rule = SweepRule(plan=[[10, 20, 90, 20], [90, 30, 10, 30]], cursor=0, leg="lane", reach=80, started=True)
     rule._give_up_leg(cfg, np.array([80, 20]))
     assert rule.cursor == 1 and rule.plan[0] == [10, 20, 90, 20]
+    # A drone that never got onto the pass's line (stuck in a pocket between zones short of it)
+    # drops the pass and heads elsewhere; cutting would send it back at the same pocket.
+    rule = SweepRule(plan=[[26, 160, 26, 15], [37, 15, 37, 184]], cursor=0, leg="lane", started=True)
+    rule._give_up_leg(cfg, np.array([18, 180]))
+    assert rule.cursor == 1 and rule.plan[0] == [26, 160, 26, 15]
+    # Cut again after some progress: the start moves on past both the old start and the drone.
+    rule = SweepRule(plan=[[26, 160, 26, 15]], cursor=0, leg="lane", reach=150, started=True)
+    rule._give_up_leg(cfg, np.array([24, 170]))
+    assert rule.plan[0] == [26, 150 - cfg.obs_size, 26, 15]

@@ -914,14 +914,17 @@ class SweepRule:
         """The current leg cannot be flown from here.  Along a pass, only the blocked part is
         skipped: the pass starts again one window (``obs_size``) beyond the farthest point reached,
         and the drone flies round to there, so the rest of the pass is still seen (a long pass cut
-        by a cluster of zones lost all of its far side before).  A shorter rest, or any other leg,
-        is given up."""
+        by a cluster of zones lost all of its far side before).  A shorter rest, a pass the drone
+        never got onto, or any other leg, is given up."""
         seg = self.segment()
-        if self.leg in ("lane", "resume"):
+        # Only once the drone has flown part of the pass on its line: one stuck in a pocket short of
+        # the pass (it never got onto the line) drops the pass, as before, and heads elsewhere.
+        if self.leg in ("lane", "resume") and self.reach is not None:
             ax, head = _axis(seg), _heading(seg)
-            here = int(pos[ax])
-            if self.reach is not None:
-                here = max(here, self.reach) if head > 0 else min(here, self.reach)
+            # The farthest of the drone, the farthest point reached and the pass's start: each cut
+            # moves the start on, so a drone that cannot get anywhere near the pass ends it.
+            along = [int(pos[ax]), int(seg[ax])] + ([self.reach] if self.reach is not None else [])
+            here = max(along) if head > 0 else min(along)
             start = here + head * cfg.obs_size
             if (seg[2 + ax] - start) * head > 0:
                 rest = list(seg)
