@@ -923,7 +923,7 @@ class SweepRule:
             ax, head = _axis(seg), _heading(seg)
             # The farthest of the drone, the farthest point reached and the pass's start: each cut
             # moves the start on, so a drone that cannot get anywhere near the pass ends it.
-            along = [int(pos[ax]), int(seg[ax])] + ([self.reach] if self.reach is not None else [])
+            along = [int(pos[ax]), int(seg[ax]), self.reach]
             here = max(along) if head > 0 else min(along)
             start = here + head * cfg.obs_size
             if (seg[2 + ax] - start) * head > 0:
