@@ -213,6 +213,40 @@ def compare_paths(records: Sequence[dict[str, Any]], oracle: Sequence[dict[str, 
             "path_ratio": ours / theirs if theirs else None}
 
 
+#: resamples and level of :func:`paired_ratio_interval`
+BOOTSTRAP_RESAMPLES = 4000
+BOOTSTRAP_LEVEL = 0.95
+
+
+def paired_ratio_interval(records: Sequence[dict[str, Any]], baseline: Sequence[dict[str, Any]],
+                          key: str = "cycles", level: float = BOOTSTRAP_LEVEL,
+                          resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float, float]:
+    """(ratio, low, high): mean ``key`` of ``records`` over the baseline's on the same seeds, with a
+    paired bootstrap interval (episodes resampled together, so the two controllers' shared luck
+    cancels).
+
+    A search episode's length varies by a factor of 3 with where the targets fall, so a ratio of two
+    200-episode means moves by a few hundredths between seed sets; the interval says how much.  The
+    resampling is seeded: the same records give the same interval.
+    """
+    import numpy as np
+
+    by_seed = {r["seed"]: r[key] for r in baseline}
+    pairs = [(float(r[key]), float(by_seed[r["seed"]])) for r in records if r["seed"] in by_seed]
+    if not pairs:
+        raise HybridnavError("no episodes in common with the baseline (compare runs on the same seeds)")
+    if not 0.0 < level < 1.0:
+        raise HybridnavError(f"level must be between 0 and 1, got {level!r}")
+    a, b = np.array(pairs).T
+    if b.sum() <= 0:
+        raise HybridnavError(f"the baseline's total {key} is 0: no ratio")
+    idx = np.random.default_rng(0).integers(0, len(a), size=(resamples, len(a)))
+    ratios = a[idx].sum(axis=1) / np.maximum(b[idx].sum(axis=1), 1e-300)
+    tail = (1.0 - level) / 2.0
+    low, high = np.quantile(ratios, [tail, 1.0 - tail])
+    return float(a.sum() / b.sum()), float(low), float(high)
+
+
 @dataclass
 class Evaluation:
     """One controller on one scenario: the records, their metrics, and the oracle's when compared."""
@@ -657,13 +691,20 @@ SEARCH_NOTE = (
     "it searches locally round the first find "
     "of a group when groups hold 3 targets or more, and once every group has been located (static targets) "
     "sends every drone to the groups still incomplete.  *local* counts the cycles of both.  "
-    "`python benchmarks/search_coverage.py` gives what a coverage order alone can reach.")
+    "`python benchmarks/search_coverage.py` gives what a coverage order alone can reach.  The interval beside "
+    "each hybrid / sweep ratio is a paired bootstrap over the row's episodes "
+    "(`hybridnav.evaluation.paired_ratio_interval`): a search episode's length varies threefold with where the "
+    "targets fall, so another set of 200 seeds can give any ratio in it.")
+
+
+def _ratio_cell(r: tuple[float, float, float] | None) -> str:
+    return "—" if r is None else f"{r[0]:.3f} ({r[1]:.3f}–{r[2]:.3f})"
 
 
 def _search_table(table: str, spec: dict[str, Any], trows: Sequence[PaperRow],
                   runs: dict[tuple[str, str], Evaluation]) -> list[str]:
     head = ("| paper row | ours: scenario [controller] | initial sweep paper / ours | local (RL) paper / ours | "
-            "posterior sweep paper / ours | total paper / ours | total / sweep (same episodes) | "
+            "posterior sweep paper / ours | total paper / ours | total / sweep (same episodes; 95% interval) | "
             "success % paper / ours | any hit % ours | path / oracle | command |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     scen_seen: list[str] = []
@@ -672,7 +713,8 @@ def _search_table(table: str, spec: dict[str, Any], trows: Sequence[PaperRow],
         m = ev.metrics
         ph = m["phase_cycles"]
         sweep = runs.get((r.scenario, "sweep"))
-        vs = (m["mean_cycles"] / sweep.metrics["mean_cycles"]) if sweep and r.controller != "sweep" else None
+        vs = (paired_ratio_interval(ev.records, sweep.records)
+              if sweep and r.controller != "sweep" else None)
         prow = r.row if r.row in spec["rows"] else None
         cols = ("initial_sweep", "rl_search", "posterior_sweep", "total")
         ours = (ph["initial_sweep"], ph["local"], ph["posterior_sweep"], ph["total"])
@@ -684,7 +726,7 @@ def _search_table(table: str, spec: dict[str, Any], trows: Sequence[PaperRow],
         ratio = ev.paths.get("path_ratio") if ev.paths else None
         succ_p = _fmt_paper(_paper_value(spec, prow, "success_pct")) if prow else "—"
         lines.append(f"| {r.row} | {r.scenario} [{r.controller}] | " + " | ".join(cells) +
-                     f" | {_num(vs, 3)} | {succ_p} / {_pct(m['success_rate'])} | {_pct(m['any_hit_rate'])} | "
+                     f" | {_ratio_cell(vs)} | {succ_p} / {_pct(m['success_rate'])} | {_pct(m['any_hit_rate'])} | "
                      f"{_num(ratio, 3)} | {_cmd(ev)} |")
         if r.scenario not in scen_seen:
             scen_seen.append(r.scenario)

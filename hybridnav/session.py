@@ -501,6 +501,13 @@ class Session:
         policy = self._policy_for(cfg)
         controllers = make_controllers(cfg, kind, policy=policy)
         warm_kernels(cfg)
+        sweep = getattr(controllers[0], "sweep", None) if controllers else None
+        if sweep is not None:
+            # The prior-greedy plan takes about a second: built while the supervisor looks at the
+            # new mission, not at its first cycle (which waits for it if it comes sooner).
+            from hybridnav.agents.rules import warm_sweep_plans
+
+            warm_sweep_plans(cfg, str(sweep.pattern))
         world = new_world(cfg, seed)
         return world, controllers, policy
 

@@ -83,6 +83,33 @@ def test_prior_greedy_plan_sees_every_cell_and_is_the_same_every_time(n_drones):
     assert cv.prior_greedy_plans(cfg)[0]
 
 
+def test_a_plan_being_built_in_the_background_is_waited_for_not_built_twice():
+    cfg = SMALL.replace(n_drones=2)
+    cv._cached.cache_clear()
+    t = cv.warm_prior_greedy_plans(cfg)
+    plans = cv.prior_greedy_plans(cfg)           # comes while the thread builds: waits for it
+    t.join(timeout=60)
+    assert not t.is_alive()
+    info = cv._cached.cache_info()
+    assert info.misses == 1 and info.hits == 1
+    cv._cached.cache_clear()
+    assert cv.prior_greedy_plans(cfg) == plans
+
+
+def test_a_search_session_builds_its_plan_before_the_first_cycle():
+    from waiting import wait_until
+
+    from hybridnav.session import Session
+
+    cv._cached.cache_clear()
+    with Session("search2d-groups-4", start_thread=False) as s:
+        # Nothing stepped: the supervisor's set-up started the build in the background.
+        wait_until(lambda: cv._cached.cache_info().currsize == 1, timeout=60, what="the plan to be built")
+        assert s.cycle == 0
+        s.step(1)
+        assert cv._cached.cache_info().misses == 1
+
+
 def test_prior_greedy_finds_the_last_target_sooner_than_core_first_and_the_lanes():
     # The paper's world, 4 groups of one target: what the hybrid's search time mostly is.
     cfg = load_scenario("search2d-groups-4")

@@ -51,6 +51,23 @@ def test_summarize_computes_the_papers_metrics():
         ev.summarize([])
 
 
+def test_the_ratio_to_the_sweep_comes_with_a_paired_interval():
+    sweep = [_record(seed=s, cycles=c) for s, c in enumerate([400, 900, 1200, 1500, 2000, 700])]
+    # Half the sweep's cycles on every episode: the pairs carry all the spread, so no resample moves it.
+    half = [_record(seed=r["seed"], cycles=r["cycles"] / 2) for r in sweep]
+    assert ev.paired_ratio_interval(half, sweep) == pytest.approx((0.5, 0.5, 0.5))
+    # Unpaired luck: the ratio is still the ratio of the means, the interval around it and seeded.
+    noisy = [_record(seed=r["seed"], cycles=c) for r, c in zip(sweep, [300, 800, 500, 1400, 900, 600])]
+    ratio, lo, hi = ev.paired_ratio_interval(noisy, list(reversed(sweep)))
+    assert ratio == pytest.approx(4500 / 6700)
+    assert lo < ratio < hi and hi - lo > 0.05
+    assert ev.paired_ratio_interval(noisy, sweep) == (ratio, lo, hi)
+    with pytest.raises(HybridnavError, match="same seeds"):
+        ev.paired_ratio_interval(noisy, [_record(seed=99)])
+    with pytest.raises(HybridnavError, match="level"):
+        ev.paired_ratio_interval(noisy, sweep, level=95)
+
+
 def test_evaluate_in_one_or_two_processes_gives_the_same_episodes():
     one = ev.evaluate("reach2d-obstacles", "hybrid", episodes=4, seed=7, workers=1, progress=False)
     two = ev.evaluate("reach2d-obstacles", "hybrid", episodes=4, seed=7, workers=2, progress=False,
@@ -141,4 +158,7 @@ def test_paper_report_renders_the_papers_figures_beside_ours(tmp_path):
     assert "| expert rules (hybrid) | reach2d-obstacles [hybrid] | 200 | 70 |" in text
     assert "`hybridnav eval reach2d-obstacles --episodes 2 --seed 0 --controller hybrid`" in text
     assert "oracle (ours)" in text and "1232.4" in text and "829.1" in text
+    # The hybrid / sweep ratio with its paired interval, e.g. "| 0.612 (0.541–0.700) |".
+    import re
+    assert re.search(r"\| \d\.\d{3} \(\d\.\d{3}–\d\.\d{3}\) \|", text)
     assert (tmp_path / "reports" / "paper" / "search2d-groups-1-sweep-s0-n2.json").is_file()

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 from collections.abc import Iterator, Sequence
 
 import numpy as np
@@ -178,15 +179,15 @@ def greedy_plans(cfg: ScenarioConfig, starts: np.ndarray, density: np.ndarray, a
     for p in pos:
         mark(p, [p[0], p[1], p[0], p[1]])
     # Per orientation, fixed for the whole plan: the lines the passes run along, every pass (a pair
-    # of ends on the lattice across), the rows of cells it sees, and which cells across each line lie
-    # within r of it (a 0/1 matrix: one product gives every line's band of unseen mass).
+    # of ends on the lattice across), the rows of cells it sees, and the rows within r of each line
+    # (a difference of two prefix sums across gives every line's band of unseen mass at once).
     if ties >= 2:
         xs, ys = xs[::-1], ys[::-1]
     spec = ((xs, ys, True), (ys, xs, False)) if ties % 2 == 0 else ((ys, xs, False), (xs, ys, True))
     orient = []
     for lines, ends, along_y in spec:
         n_across, n_along = (cfg.width, cfg.height) if along_y else (cfg.height, cfg.width)
-        near = (np.abs(np.arange(n_across)[None, :] - lines[:, None]) <= r).astype(np.float64)
+        near = (np.maximum(lines - r, 0), np.minimum(lines + r + 1, n_across))
         ai, bi = np.triu_indices(len(ends))
         a, b = ends[ai], ends[bi]
         lo_end, hi_end = np.minimum(a, b), np.maximum(a, b)
@@ -203,7 +204,11 @@ def greedy_plans(cfg: ScenarioConfig, starts: np.ndarray, density: np.ndarray, a
         best: tuple[float, Segment] | None = None
         for lines, along_y, near, a, b, g_lo, g_hi, length in orient:
             # band[l, v]: unseen mass within r of line l, at coordinate v along it.
-            band = near @ (uw if along_y else uw.T)
+            # Prefix sums, not a 0/1 matrix product: BLAS threads spin against a busy second core
+            # (measured: a build of 1.5 s took 34 s while another process ran).
+            rows = np.zeros((uw.shape[0 if along_y else 1] + 1, uw.shape[1 if along_y else 0]))
+            np.cumsum(uw if along_y else uw.T, axis=0, out=rows[1:])
+            band = rows[near[1]] - rows[near[0]]
             along = np.zeros((len(lines), band.shape[1] + 1))
             np.cumsum(band, axis=1, out=along[:, 1:])
             gain = along[:, g_hi] - along[:, g_lo]
@@ -299,5 +304,29 @@ def prior_greedy_plans(cfg: ScenarioConfig) -> list[list[Segment]] | None:
     if cfg.dims != 2 or cfg.drone_start != "corner" or cfg.move_length != 1:
         return None
     key = tuple((f, getattr(cfg, f)) for f in PLAN_FIELDS)
-    plans = _cached(key)
+    # One build at a time: a caller that comes while the plan is being built (the first decision,
+    # while warm_prior_greedy_plans runs) waits for it instead of building it a second time.
+    with _BUILD_LOCK:
+        plans = _cached(key)
     return None if plans is None else [[list(s) for s in plan] for plan in plans]
+
+
+_BUILD_LOCK = threading.Lock()
+
+
+def warm_prior_greedy_plans(cfg: ScenarioConfig) -> threading.Thread:
+    """Build (and cache) ``cfg``'s plan in a background thread, now; returns the started thread.
+
+    The paper's world takes about a second.  A long-running process (the web supervisor) starts
+    it when a search mission is set up, so that the mission's first cycle does not stall on it.
+    A failure is left for the first real call to report, where the caller handles it.
+    """
+    def build() -> None:
+        try:
+            prior_greedy_plans(cfg)
+        except Exception:  # noqa: BLE001 - reported by the mission's own call, not a stray thread
+            pass
+
+    t = threading.Thread(target=build, name="hybridnav-plan", daemon=True)
+    t.start()
+    return t

@@ -36,6 +36,7 @@ Rules
 from __future__ import annotations
 
 import math
+import threading
 from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -43,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from hybridnav.agents.coverage import Segment, pass_lines, prior_greedy_plans
+from hybridnav.agents.coverage import Segment, pass_lines, prior_greedy_plans, warm_prior_greedy_plans
 from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
 from hybridnav.world import ACTION_DELTAS, World, assign_targets, distance
@@ -782,6 +783,14 @@ def core_first_plans(cfg: ScenarioConfig) -> list[list[Segment]] | None:
             if cost < best_cost:
                 best, best_cost = arcs, cost
     return [plan + arc for plan, arc in zip(plans, best)]
+
+
+def warm_sweep_plans(cfg: ScenarioConfig, pattern: str) -> threading.Thread | None:
+    """Start building the sweep's plan in the background where it takes long (``prior-greedy``:
+    about a second on the paper's world); the thread, or ``None`` where there is nothing to build."""
+    if cfg.task != "search" or resolve_pattern(cfg, pattern) != "prior-greedy":
+        return None
+    return warm_prior_greedy_plans(cfg)
 
 
 def sweep_plans(cfg: ScenarioConfig, pattern: str = "lanes") -> list[list[Segment]]:
