@@ -52,10 +52,11 @@ def prior_density(cfg: ScenarioConfig) -> np.ndarray:
     ``hybridnav.world.generate._group_cells``: a zone's corner is uniform over the cells that keep
     the zone inside the geofence and a target uniform inside the zone, independently per axis.
     """
+    from hybridnav.world.generate import group_side
+
     lo = np.array([cfg.margin, cfg.margin])
     hi = np.array([cfg.width - cfg.margin, cfg.height - cfg.margin])
-    side = np.maximum(1, np.round(np.array(cfg.shape[:2]) * cfg.group_frac).astype(np.int64))
-    side = np.minimum(side, hi - lo)
+    side = group_side(cfg)
     marginals = []
     for ax, n in enumerate((cfg.width, cfg.height)):
         g = np.zeros(n)

@@ -45,6 +45,7 @@ from hybridnav.agents.rules import (
 )
 from hybridnav.errors import HybridnavError
 from hybridnav.world import World
+from hybridnav.world.generate import group_side
 from hybridnav.world.state import ACTIVE, REACHED
 
 #: Default rule parameters.  On reach2d-obstacles training seeds 0-299 (greedy policy) success is
@@ -319,8 +320,7 @@ class HybridSearchController:
 
     # -- the local zone ----------------------------------------------------------------------
     def _side(self, world: World) -> np.ndarray:
-        cfg = world.config
-        return np.maximum(1, np.round(np.array([cfg.width, cfg.height]) * cfg.group_frac))
+        return group_side(world.config).astype(np.float64)
 
     def _drift(self, world: World, b: int) -> float:
         cfg = world.config

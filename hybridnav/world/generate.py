@@ -116,11 +116,18 @@ def _near_border_cells(rng: np.random.Generator, cfg: ScenarioConfig, n: int) ->
     return cells
 
 
+def group_side(cfg: ScenarioConfig) -> np.ndarray:
+    """(2,) cells on each side of a search group's zone: ``group_frac`` of the world, at least one
+    cell and at most the area inside the margins (the controllers' local zones use the same)."""
+    lo, hi = _interior_bounds(cfg)
+    side = np.maximum(1, np.round(np.array(cfg.shape[:2]) * cfg.group_frac).astype(np.int64))
+    return np.minimum(side, hi[:2] - lo[:2])
+
+
 def _group_cells(rng: np.random.Generator, cfg: ScenarioConfig) -> np.ndarray:
     """Search targets: n_groups square zones of group_frac of the world; targets split evenly."""
     lo, hi = _interior_bounds(cfg)
-    side = np.maximum(1, np.round(np.array(cfg.shape[:2]) * cfg.group_frac).astype(np.int64))
-    side = np.minimum(side, hi[:2] - lo[:2])
+    side = group_side(cfg)
     counts = [cfg.n_targets // cfg.n_groups + (1 if g < cfg.n_targets % cfg.n_groups else 0)
               for g in range(cfg.n_groups)]
     cells = []
