@@ -169,6 +169,50 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_plan(args: argparse.Namespace) -> int:
+    import json
+    import os
+    import tempfile
+    from pathlib import Path
+
+    from tqdm import tqdm
+
+    from hybridnav.agents.plan_tuning import tune_plan
+    from hybridnav.config import load_scenario
+    from hybridnav.evaluation import git_revision
+
+    cfg = load_scenario(args.scenario)
+    if isinstance(args.moves, bool) or args.moves < 0:
+        raise HybridnavError(f"--moves must be an integer >= 0, got {args.moves!r}")
+    out = Path(args.out)
+    if out.suffix != ".json":
+        raise HybridnavError(f"--out must be a .json file, got {str(out)!r}")
+    bar = tqdm(total=args.moves, desc=f"plan {cfg.name}", unit="move", file=sys.stderr, disable=args.quiet)
+
+    def progress(it: int, cur: float, best: float) -> None:
+        bar.n = it
+        bar.set_postfix(best=f"{best:.1f}", current=f"{cur:.1f}", refresh=True)
+
+    try:
+        record = tune_plan(cfg, args.moves, seed=args.seed, progress=progress)
+    finally:
+        bar.close()
+    record["command"] = f"hybridnav plan {args.scenario} --moves {args.moves} --seed {args.seed} --out {args.out}"
+    record["code_revision"] = git_revision()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=out.name, suffix=".tmp")
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        json.dump(record, f, separators=(",", ":"))
+        f.write("\n")
+    os.chmod(tmp, 0o644)
+    os.replace(tmp, out)
+    obj = record["objective"]
+    print(f"{out}: expected last sighting {obj['expected_last_seen']:.1f} cycles "
+          f"(greedy {obj['greedy_expected_last_seen']:.1f}), {args.moves} moves in "
+          f"{record['tuning']['wall_seconds']} s")
+    return 0
+
+
 def _cmd_curves(args: argparse.Namespace) -> int:
     from hybridnav.training import plot_learning_curves
 
@@ -208,6 +252,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="'greedy' (behaviour clone of the rule expert) or a checkpoint to start from")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_cmd_train)
+
+    s = sub.add_parser("plan", help="tune a search scenario's sweep plan offline (long: see make plans)")
+    s.add_argument("scenario", help="shipped scenario name or path to a .toml file (2D search, corner start)")
+    s.add_argument("--moves", type=int, default=800_000, help="annealing moves tried (about 1 ms each)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", required=True, help="plan file to write, e.g. checkpoints/plans/search2d-groups-4.json")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=_cmd_plan)
 
     s = sub.add_parser("curves", help="plot the learning curves of the trained checkpoints")
     s.add_argument("--checkpoints", default="checkpoints", help="folder with *.curve.csv files")

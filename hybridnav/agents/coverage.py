@@ -29,6 +29,7 @@ import functools
 import math
 import threading
 from collections.abc import Iterator, Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -147,6 +148,26 @@ def start_cells(cfg: ScenarioConfig) -> np.ndarray:
 
 def greedy_plans(cfg: ScenarioConfig, starts: np.ndarray, density: np.ndarray, alpha: float,
                  ties: int = 0) -> list[list[Segment]]:
+    """Each drone's flight (:func:`task_plans` of :func:`greedy_tasks`): its passes, chosen one at a
+    time by the drone free first (see the module's doc)."""
+    return task_plans(starts, greedy_tasks(cfg, starts, density, alpha, ties))
+
+
+def task_plans(starts: np.ndarray, tasks: Sequence[Sequence[Segment]]) -> list[list[Segment]]:
+    """Each drone's flight of its ``tasks`` (passes to fly, in order, from ``starts``), with the
+    flight to each pass's start made explicit (:func:`flight_passes`)."""
+    plans = []
+    for start, mine in zip(starts, tasks):
+        pos, plan = (int(start[0]), int(start[1])), []
+        for seg in mine:
+            plan += flight_passes(pos, seg)
+            pos = (int(seg[2]), int(seg[3]))
+        plans.append(merge_passes(plan))
+    return plans
+
+
+def greedy_tasks(cfg: ScenarioConfig, starts: np.ndarray, density: np.ndarray, alpha: float,
+                 ties: int = 0) -> list[list[Segment]]:
     """Each drone's passes, chosen one at a time by the drone free first (see the module's doc).
 
     Ties go to the first candidate in a fixed order, so the plan is a function of the scenario
@@ -168,7 +189,7 @@ def greedy_plans(cfg: ScenarioConfig, starts: np.ndarray, density: np.ndarray, a
     weight = np.round((density / max(float(density.max()), 1e-300) + EPS) * 1e9).astype(np.int64)
     pos = [(int(p[0]), int(p[1])) for p in starts]
     busy = [0] * len(pos)
-    plans: list[list[Segment]] = [[] for _ in pos]
+    tasks: list[list[Segment]] = [[] for _ in pos]
 
     def mark(start: tuple[int, int], seg: Segment) -> int:
         n = 0
@@ -229,9 +250,9 @@ def greedy_plans(cfg: ScenarioConfig, starts: np.ndarray, density: np.ndarray, a
             break
         seg = best[1]
         busy[d] += mark(pos[d], seg)
-        plans[d] += flight_passes(pos[d], seg)
+        tasks[d].append(seg)
         pos[d] = (seg[2], seg[3])
-    return [merge_passes(p) for p in plans]
+    return tasks
 
 
 def merge_passes(plan: Sequence[Segment]) -> list[Segment]:
@@ -302,8 +323,11 @@ def prior_greedy_plans(cfg: ScenarioConfig) -> list[list[Segment]] | None:
     does not apply: 3D worlds, drones that start at random cells (the plan is built from the start),
     moves longer than one cell (the plan's lattice is not the drones'), and worlds too large (or
     detection too short) to build it quickly (:data:`PLAN_BUDGET`)."""
-    if cfg.dims != 2 or cfg.drone_start != "corner" or cfg.move_length != 1:
+    if not plan_applies(cfg):
         return None
+    tuned = shipped_plan(cfg)
+    if tuned is not None:
+        return tuned
     key = tuple((f, getattr(cfg, f)) for f in PLAN_FIELDS)
     # One build at a time: a caller that comes while the plan is being built (the first decision,
     # while warm_prior_greedy_plans runs) waits for it instead of building it a second time.
@@ -331,3 +355,111 @@ def warm_prior_greedy_plans(cfg: ScenarioConfig) -> threading.Thread:
     t = threading.Thread(target=build, name="hybridnav-plan", daemon=True)
     t.start()
     return t
+
+
+# ----- tuned plans, shipped as files -------------------------------------------------------------
+#: the ``format`` of a plan file (``checkpoints/plans/*.json``, written by ``hybridnav plan``)
+PLAN_FORMAT = "hybridnav-search-plan-1"
+#: where shipped plan files are looked for
+PLANS_DIR = Path(__file__).resolve().parents[2] / "checkpoints" / "plans"
+#: the largest plan file read (a plan of the paper's world is ~20 kB)
+PLAN_FILE_MAX_BYTES = 2_000_000
+
+
+def plan_applies(cfg: ScenarioConfig) -> bool:
+    """Whether a prior-greedy plan can be built for ``cfg``: a 2D world, drones that start at the
+    corner (the plan is built from there) and moves of one cell (the plan's lattice is the drones')."""
+    return cfg.dims == 2 and cfg.drone_start == "corner" and cfg.move_length == 1
+
+
+def _plan_key(fields: dict) -> tuple:
+    return tuple((f, fields[f]) for f in PLAN_FIELDS)
+
+
+def load_plan_file(path: str | Path) -> tuple[dict, list[list[Segment]]]:
+    """(scenario fields, each drone's passes) of a plan file, checked: its format, its fields, every
+    pass axis-aligned inside the geofence, one plan per drone, and every cell of the area seen.
+
+    A file that fails a check is refused with a :class:`~hybridnav.errors.HybridnavError` naming
+    the file and what is wrong.  The file is JSON (never unpickled).
+    """
+    import json
+
+    from hybridnav.errors import HybridnavError
+
+    p = Path(path)
+    where = f"plan file {p}"
+    try:
+        size = p.stat().st_size
+        if size > PLAN_FILE_MAX_BYTES:
+            raise HybridnavError(f"{where} is {size} bytes; a plan file is at most {PLAN_FILE_MAX_BYTES}")
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise HybridnavError(f"{where} cannot be read: {e.strerror or e}") from None
+    except (UnicodeDecodeError, ValueError) as e:
+        raise HybridnavError(f"{where} is not JSON: {e}") from None
+    if not isinstance(doc, dict) or doc.get("format") != PLAN_FORMAT:
+        got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+        raise HybridnavError(f"{where}: format must be {PLAN_FORMAT!r}, got {got!r}")
+    fields = doc.get("fields")
+    if not isinstance(fields, dict) or set(fields) != set(PLAN_FIELDS):
+        raise HybridnavError(f"{where}: 'fields' must give exactly {', '.join(PLAN_FIELDS)}")
+    try:
+        cfg = ScenarioConfig(task="search", n_targets=max(int(fields["n_groups"]), 1), **fields)
+    except (TypeError, ValueError, HybridnavError) as e:
+        raise HybridnavError(f"{where}: its scenario fields are not valid: {e}") from None
+    if not plan_applies(cfg):
+        raise HybridnavError(f"{where}: a plan is for a 2D world, corner starts and moves of one cell")
+    plans = doc.get("plans")
+    if not isinstance(plans, list) or len(plans) != cfg.n_drones:
+        raise HybridnavError(f"{where}: 'plans' must be a list of {cfg.n_drones} plans (one per drone)")
+    lo = (cfg.margin, cfg.margin)
+    hi = (cfg.width - cfg.margin - 1, cfg.height - cfg.margin - 1)
+    for d, plan in enumerate(plans):
+        if not isinstance(plan, list):
+            raise HybridnavError(f"{where}: plan {d} must be a list of passes [x0, y0, x1, y1]")
+        for k, seg in enumerate(plan):
+            ok = (isinstance(seg, list) and len(seg) == 4
+                  and all(isinstance(v, int) and not isinstance(v, bool) for v in seg))
+            if not ok:
+                raise HybridnavError(f"{where}: plan {d} pass {k} must be 4 integers [x0, y0, x1, y1], got {seg!r}")
+            if not (seg[0] == seg[2] or seg[1] == seg[3]):
+                raise HybridnavError(f"{where}: plan {d} pass {k} {seg} is not along x or y")
+            if not all(lo[i % 2] <= v <= hi[i % 2] for i, v in enumerate(seg)):
+                raise HybridnavError(f"{where}: plan {d} pass {k} {seg} leaves the geofence "
+                                     f"(x in {lo[0]}..{hi[0]}, y in {lo[1]}..{hi[1]})")
+    seen = seen_times(cfg, start_cells(cfg), plans)
+    missed = int(np.isinf(seen[lo[0]: hi[0] + 1, lo[1]: hi[1] + 1]).sum())
+    if missed:
+        raise HybridnavError(f"{where}: the plan never sees {missed} cells of the area (a plan must see them all)")
+    return fields, plans
+
+
+@functools.lru_cache(maxsize=4)
+def _shipped_index(folder: str) -> dict[tuple, str]:
+    """Scenario key -> plan file, for the files of ``folder`` (read once per process)."""
+    import json
+
+    index: dict[tuple, str] = {}
+    for f in sorted(Path(folder).glob("*.json")):
+        try:
+            doc = json.loads(f.read_text(encoding="utf-8"))
+            index[_plan_key(doc["fields"])] = str(f)
+        except (OSError, ValueError, KeyError, TypeError):
+            # Not a plan file (or a broken one): it is named when a scenario it claims asks for it.
+            index.setdefault(("unreadable", str(f)), str(f))
+    return index
+
+
+@functools.lru_cache(maxsize=32)
+def _shipped(path: str) -> tuple[tuple[tuple[int, ...], ...], ...]:
+    return tuple(tuple(tuple(s) for s in plan) for plan in load_plan_file(path)[1])
+
+
+def shipped_plan(cfg: ScenarioConfig, folder: str | Path | None = None) -> list[list[Segment]] | None:
+    """The tuned plan shipped for ``cfg``'s plan fields (``checkpoints/plans/``), or None."""
+    key = tuple((f, getattr(cfg, f)) for f in PLAN_FIELDS)
+    path = _shipped_index(str(PLANS_DIR if folder is None else folder)).get(key)
+    if path is None:
+        return None
+    return [[list(s) for s in plan] for plan in _shipped(path)]
