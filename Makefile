@@ -13,7 +13,7 @@ export MALLOC_TRIM_THRESHOLD_ ?= 4000000000
 # one-time ~46 MiB step.  Two arenas bound that.
 export MALLOC_ARENA_MAX ?= 2
 
-.PHONY: setup demo run test lint bench soak train eval results clean chromium
+.PHONY: setup demo run test lint bench soak train plans eval results clean chromium
 
 setup: $(STAMP)
 
@@ -61,6 +61,17 @@ train: setup
 	$(BIN)/hybridnav train reach2d-obstacles-no-penalty --steps 300000 --out checkpoints/reach2d-obstacles-no-penalty.pt
 	$(BIN)/hybridnav train reach2d-reward-t --steps 300000 --out checkpoints/reach2d-reward-t.pt
 	$(BIN)/hybridnav curves
+
+# The search's tuned sweep plans (hybridnav.agents.plan_tuning), two at a time, 5-10 minutes each per
+# 800,000 moves on one core.  4 groups, the hardest row, gets 2,000,000 moves, then 1,000,000 more from
+# that plan.  The obstacle variants share these worlds' plan fields (fleeing targets fly the lanes).
+PLAN := env OMP_NUM_THREADS=1 $(BIN)/hybridnav plan
+plans: setup
+	printf '%s\n' 1 2 3 | xargs -P 2 -I G $(PLAN) search2d-groups-G --moves 800000 --seed 0 \
+		--out checkpoints/plans/search2d-groups-G.json --quiet
+	$(PLAN) search2d-groups-4 --moves 2000000 --seed 2 --out checkpoints/plans/search2d-groups-4.json --quiet
+	$(PLAN) search2d-groups-4 --moves 1000000 --seed SEED4 --start checkpoints/plans/search2d-groups-4.json \
+		--out checkpoints/plans/search2d-groups-4.json --quiet
 
 eval: setup
 	$(BIN)/hybridnav eval reach2d-obstacles --episodes 200 --seed 100000

@@ -10,8 +10,9 @@ own generator (``hybridnav.world.generate``) and reads off, for each group count
 
 * ``all``: the expected cycle at which the last target is seen (the episode's length for a
   controller that only sweeps), and ``first``: when the first one is;
-* for each pattern (``lanes``, the paper's; ``core-first``; ``prior-greedy``, the hybrid's), the ratio
-  of ``all`` to the lanes'.
+* for each pattern (``lanes``, the paper's; ``core-first``; ``prior-greedy``, the hybrid's: the tuned
+  plan shipped in ``checkpoints/plans/``; ``greedy``, the plan prior-greedy builds where none is
+  shipped), the ratio of ``all`` to the lanes'.
 
 Then a bound no coverage order can beat: cells covered in order of falling target density at
 the most new cells per cycle any sensor footprint allows (each drone's ``2 * detect_radius + 1``
@@ -32,6 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from hybridnav.agents import coverage  # noqa: E402
 from hybridnav.agents.coverage import prior_density  # noqa: E402
 from hybridnav.agents.hybrid import SweepController  # noqa: E402
 from hybridnav.agents.rules import SWEEP_PATTERNS, SweepRule  # noqa: E402
@@ -42,7 +44,17 @@ from hybridnav.world.generate import generate_arrays  # noqa: E402
 
 
 def first_seen(cfg: ScenarioConfig, pattern: str) -> np.ndarray:
-    """(W, H) cycle at which each cell is first within detection of a drone (inf: never)."""
+    """(W, H) cycle at which each cell is first within detection of a drone (inf: never).
+
+    ``greedy``: prior-greedy with no shipped plan (the plan it builds itself).
+    """
+    if pattern == "greedy":
+        shipped = coverage.PLANS_DIR
+        coverage.PLANS_DIR = Path("/nonexistent/no-shipped-plans")
+        try:
+            return first_seen(cfg, "prior-greedy")
+        finally:
+            coverage.PLANS_DIR = shipped
     w = new_world(cfg, 0)
     w.t_state[0] = REACHED            # nothing to find: the sweep flies its whole plan
     ctrls = [SweepController() for _ in range(cfg.n_drones)]
@@ -106,7 +118,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     base = load_scenario("search2d-groups-1")
-    patterns = [p for p in SWEEP_PATTERNS if p != "auto"]      # auto is one of the others
+    patterns = [p for p in SWEEP_PATTERNS if p != "auto"] + ["greedy"]     # auto is one of the others
     # The prior-greedy plan is chosen for the scenario's group count: a map per count.
     groups = {g: load_scenario(f"search2d-groups-{g}") for g in (1, 2, 3, 4)}
     maps = {g: {p: first_seen(cfg, p) for p in patterns} for g, cfg in groups.items()}

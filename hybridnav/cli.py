@@ -193,11 +193,24 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         bar.n = it
         bar.set_postfix(best=f"{best:.1f}", current=f"{cur:.1f}", refresh=True)
 
+    start = None
+    if args.start:
+        from hybridnav.agents.coverage import PLAN_FIELDS, load_plan_file
+
+        fields, start = load_plan_file(args.start)
+        if fields != {f: getattr(cfg, f) for f in PLAN_FIELDS}:
+            bar.close()
+            raise HybridnavError(f"--start {args.start} is a plan for other scenario fields than {cfg.name!r}'s")
     try:
-        record = tune_plan(cfg, args.moves, seed=args.seed, progress=progress)
+        record = tune_plan(cfg, args.moves, seed=args.seed, progress=progress, start=start)
     finally:
         bar.close()
-    record["command"] = f"hybridnav plan {args.scenario} --moves {args.moves} --seed {args.seed} --out {args.out}"
+    record["command"] = (f"hybridnav plan {args.scenario} --moves {args.moves} --seed {args.seed} --out {args.out}"
+                         + (f" --start {args.start}" if args.start else ""))
+    if args.start:
+        # How the plan gone on from was made, so that the file says its whole history.
+        prev = json.loads(Path(args.start).read_text(encoding="utf-8"))
+        record["tuning"]["started"].update(command=prev.get("command"), tuning=prev.get("tuning"))
     record["code_revision"] = git_revision()
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=out.name, suffix=".tmp")
@@ -258,6 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--moves", type=int, default=800_000, help="annealing moves tried (about 1 ms each)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", required=True, help="plan file to write, e.g. checkpoints/plans/search2d-groups-4.json")
+    s.add_argument("--start", default=None, help="a plan file of the same scenario to go on tuning from")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_cmd_plan)
 

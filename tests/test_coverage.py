@@ -102,7 +102,8 @@ def test_a_search_session_builds_its_plan_before_the_first_cycle():
     from hybridnav.session import Session
 
     cv._cached.cache_clear()
-    with Session("search2d-groups-4", start_thread=False) as s:
+    # A world no tuned plan is shipped for (checkpoints/plans/), so the greedy builds one.
+    with Session("search2d-groups-4", start_thread=False, overrides={"width": 150, "height": 150}) as s:
         # Nothing stepped: the supervisor's set-up started the build in the background.
         wait_until(lambda: cv._cached.cache_info().currsize == 1, timeout=60, what="the plan to be built")
         assert s.cycle == 0

@@ -21,6 +21,11 @@ density-ordered bound with no travel and no turns 0.694.
 
 The plan depends only on the scenario (its drones' corner start, world size, prior), so every
 drone computes the same one without talking; it is cached per scenario.
+
+Where a plan tuned offline is shipped for the scenario's plan fields (``checkpoints/plans/*.json``,
+written by ``hybridnav plan``: the greedy plan annealed on the exact objective, see
+:mod:`hybridnav.agents.plan_tuning`), that plan is flown instead; :func:`load_plan_file` checks
+it first (its format and fields, every pass inside the geofence, every cell seen).
 """
 
 from __future__ import annotations
@@ -319,7 +324,8 @@ PLAN_FIELDS = ("width", "height", "margin", "detect_radius", "n_drones", "move_l
 
 
 def prior_greedy_plans(cfg: ScenarioConfig) -> list[list[Segment]] | None:
-    """Each drone's passes ordered by the target prior (see the module's doc); ``None`` where the plan
+    """Each drone's passes ordered by the target prior (see the module's doc): the shipped tuned plan
+    for ``cfg``'s plan fields if there is one, else the best greedy plan.  ``None`` where the plan
     does not apply: 3D worlds, drones that start at random cells (the plan is built from the start),
     moves longer than one cell (the plan's lattice is not the drones'), and worlds too large (or
     detection too short) to build it quickly (:data:`PLAN_BUDGET`)."""

@@ -43,6 +43,7 @@ from hybridnav.agents.coverage import (
 from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
 
+_nb: Any
 try:
     import numba as _nb
 except ImportError:  # pragma: no cover - numba is a dependency; the message says what to install
@@ -264,8 +265,10 @@ def anneal_tasks(cfg: ScenarioConfig, starts: np.ndarray, density: np.ndarray, t
 
 
 def tune_plan(cfg: ScenarioConfig, moves: int, seed: int = 0, n: int | None = None,
-              progress: Callable[[int, float, float], None] | None = None) -> dict[str, Any]:
-    """The best greedy plan of ``cfg`` annealed for ``moves`` tries, as a plan file's record.
+              progress: Callable[[int, float, float], None] | None = None,
+              start: Sequence[Sequence[Segment]] | None = None) -> dict[str, Any]:
+    """The best greedy plan of ``cfg`` (or ``start``: a plan to go on from, each drone's passes)
+    annealed for ``moves`` tries, as a plan file's record.
 
     ``n`` (default ``n_groups``) is how many independent targets the objective waits for, as the
     greedy's choice among its variants does.
@@ -287,6 +290,13 @@ def tune_plan(cfg: ScenarioConfig, moves: int, seed: int = 0, n: int | None = No
                 best = (v, tasks, alpha, ties)
     assert best is not None
     greedy_v, tasks, alpha, ties = best
+    started = {"from": "greedy", "expected_last_seen": round(greedy_v, 3)}
+    if start is not None:
+        if len(start) != cfg.n_drones:
+            raise HybridnavError(f"the plan to start from has {len(start)} drone plans; {cfg.name!r} has "
+                                 f"{cfg.n_drones} drones")
+        tasks = [[list(s) for s in mine] for mine in start]
+        started = {"from": "plan", "expected_last_seen": round(score_tasks(cfg, starts, density, tasks, n)[0], 3)}
     tuned, tuned_v, kept = anneal_tasks(cfg, starts, density, tasks, n, moves, seed, progress=progress)
     plans = task_plans(starts, tuned)
     exact = expected_last_seen(density, seen_times(cfg, starts, plans), n)
@@ -295,5 +305,5 @@ def tune_plan(cfg: ScenarioConfig, moves: int, seed: int = 0, n: int | None = No
                           "greedy_expected_last_seen": round(greedy_v, 3), "greedy_alpha": alpha,
                           "greedy_ties": ties},
             "tuning": {"moves": moves, "seed": seed, "wall_seconds": round(time.perf_counter() - t0, 1),
-                       "improving_moves_kept": kept},
+                       "started": started, "improving_moves_kept": kept},
             "plans": plans}
