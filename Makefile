@@ -62,16 +62,22 @@ train: setup
 	$(BIN)/hybridnav train reach2d-reward-t --steps 300000 --out checkpoints/reach2d-reward-t.pt
 	$(BIN)/hybridnav curves
 
-# The search's tuned sweep plans (hybridnav.agents.plan_tuning), two at a time, 5-10 minutes each per
-# 800,000 moves on one core.  4 groups, the hardest row, gets 2,000,000 moves, then 1,000,000 more from
-# that plan.  The obstacle variants share these worlds' plan fields (fleeing targets fly the lanes).
+# The search's tuned sweep plans (hybridnav.agents.plan_tuning), 5-10 minutes per 1,000,000 moves on one
+# core.  3 and 4 groups, the hardest rows, go on from their first plan at a lower temperature (one
+# annealing run varies by ~2% with its seed).  The obstacle variants share these worlds' plan fields
+# (fleeing targets fly the lanes).
 PLAN := env OMP_NUM_THREADS=1 $(BIN)/hybridnav plan
+PLANS := checkpoints/plans
 plans: setup
 	printf '%s\n' 1 2 3 | xargs -P 2 -I G $(PLAN) search2d-groups-G --moves 800000 --seed 0 \
-		--out checkpoints/plans/search2d-groups-G.json --quiet
-	$(PLAN) search2d-groups-4 --moves 2000000 --seed 2 --out checkpoints/plans/search2d-groups-4.json --quiet
-	$(PLAN) search2d-groups-4 --moves 1000000 --seed SEED4 --start checkpoints/plans/search2d-groups-4.json \
-		--out checkpoints/plans/search2d-groups-4.json --quiet
+		--out $(PLANS)/search2d-groups-G.json --quiet
+	$(PLAN) search2d-groups-3 --moves 1000000 --seed 1 --start $(PLANS)/search2d-groups-3.json --temperature 0.3 \
+		--out $(PLANS)/search2d-groups-3.json --quiet
+	$(PLAN) search2d-groups-4 --moves 2000000 --seed 2 --out $(PLANS)/search2d-groups-4.json --quiet
+	$(PLAN) search2d-groups-4 --moves 1000000 --seed 4 --start $(PLANS)/search2d-groups-4.json \
+		--out $(PLANS)/search2d-groups-4.json --quiet
+	$(PLAN) search2d-groups-4 --moves 1000000 --seed 6 --start $(PLANS)/search2d-groups-4.json --temperature 0.3 \
+		--out $(PLANS)/search2d-groups-4.json --quiet
 
 eval: setup
 	$(BIN)/hybridnav eval reach2d-obstacles --episodes 200 --seed 100000

@@ -171,6 +171,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     import json
+    import math
     import os
     import tempfile
     from pathlib import Path
@@ -184,6 +185,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     cfg = load_scenario(args.scenario)
     if isinstance(args.moves, bool) or args.moves < 0:
         raise HybridnavError(f"--moves must be an integer >= 0, got {args.moves!r}")
+    if not (args.temperature > 0 and math.isfinite(args.temperature)):
+        raise HybridnavError(f"--temperature must be a number > 0, got {args.temperature!r}")
     out = Path(args.out)
     if out.suffix != ".json":
         raise HybridnavError(f"--out must be a .json file, got {str(out)!r}")
@@ -202,11 +205,13 @@ def _cmd_plan(args: argparse.Namespace) -> int:
             bar.close()
             raise HybridnavError(f"--start {args.start} is a plan for other scenario fields than {cfg.name!r}'s")
     try:
-        record = tune_plan(cfg, args.moves, seed=args.seed, progress=progress, start=start)
+        record = tune_plan(cfg, args.moves, seed=args.seed, progress=progress, start=start,
+                           t_start=args.temperature)
     finally:
         bar.close()
     record["command"] = (f"hybridnav plan {args.scenario} --moves {args.moves} --seed {args.seed} --out {args.out}"
-                         + (f" --start {args.start}" if args.start else ""))
+                         + (f" --start {args.start}" if args.start else "")
+                         + (f" --temperature {args.temperature:g}" if args.temperature != 1.0 else ""))
     if args.start:
         # How the plan gone on from was made, so that the file says its whole history.
         prev = json.loads(Path(args.start).read_text(encoding="utf-8"))
@@ -272,6 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", required=True, help="plan file to write, e.g. checkpoints/plans/search2d-groups-4.json")
     s.add_argument("--start", default=None, help="a plan file of the same scenario to go on tuning from")
+    s.add_argument("--temperature", type=float, default=1.0,
+                   help="starting temperature, in cycles of the objective (falls 100-fold over the moves)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_cmd_plan)
 

@@ -131,6 +131,8 @@ def test_cli_plan_writes_a_plan_file_and_refuses_bad_arguments(tmp_path, capsys)
     assert "no prior-greedy plan" in capsys.readouterr().err
     assert cli.main(["plan", str(toml), "--moves", "10", "--out", str(tmp_path / "x.txt"), "--quiet"]) == 2
     assert "--out must be a .json file" in capsys.readouterr().err
+    assert cli.main(["plan", str(toml), "--moves", "10", "--temperature", "0", "--out", str(out), "--quiet"]) == 2
+    assert "--temperature must be a number > 0" in capsys.readouterr().err
 
 
 def test_the_shipped_plans_fit_their_scenarios_and_beat_the_greedy():

@@ -266,9 +266,9 @@ def anneal_tasks(cfg: ScenarioConfig, starts: np.ndarray, density: np.ndarray, t
 
 def tune_plan(cfg: ScenarioConfig, moves: int, seed: int = 0, n: int | None = None,
               progress: Callable[[int, float, float], None] | None = None,
-              start: Sequence[Sequence[Segment]] | None = None) -> dict[str, Any]:
+              start: Sequence[Sequence[Segment]] | None = None, t_start: float = 1.0) -> dict[str, Any]:
     """The best greedy plan of ``cfg`` (or ``start``: a plan to go on from, each drone's passes)
-    annealed for ``moves`` tries, as a plan file's record.
+    annealed for ``moves`` tries from temperature ``t_start``, as a plan file's record.
 
     ``n`` (default ``n_groups``) is how many independent targets the objective waits for, as the
     greedy's choice among its variants does.
@@ -297,13 +297,15 @@ def tune_plan(cfg: ScenarioConfig, moves: int, seed: int = 0, n: int | None = No
                                  f"{cfg.n_drones} drones")
         tasks = [[list(s) for s in mine] for mine in start]
         started = {"from": "plan", "expected_last_seen": round(score_tasks(cfg, starts, density, tasks, n)[0], 3)}
-    tuned, tuned_v, kept = anneal_tasks(cfg, starts, density, tasks, n, moves, seed, progress=progress)
+    tuned, tuned_v, kept = anneal_tasks(cfg, starts, density, tasks, n, moves, seed, t_start=t_start,
+                                        progress=progress)
     plans = task_plans(starts, tuned)
     exact = expected_last_seen(density, seen_times(cfg, starts, plans), n)
     return {"format": PLAN_FORMAT, "fields": {f: getattr(cfg, f) for f in PLAN_FIELDS},
             "objective": {"targets_waited_for": n, "expected_last_seen": round(exact, 3),
                           "greedy_expected_last_seen": round(greedy_v, 3), "greedy_alpha": alpha,
                           "greedy_ties": ties},
-            "tuning": {"moves": moves, "seed": seed, "wall_seconds": round(time.perf_counter() - t0, 1),
-                       "started": started, "improving_moves_kept": kept},
+            "tuning": {"moves": moves, "seed": seed, "temperature": t_start,
+                       "wall_seconds": round(time.perf_counter() - t0, 1), "started": started,
+                       "improving_moves_kept": kept},
             "plans": plans}

@@ -607,7 +607,8 @@ def spiral_offsets(step: int, rings: int) -> list[tuple[int, int]]:
 
 #: how a sweep orders its passes: the paper's lanes; the dense core of the target prior first;
 #: passes picked one by one for the most target mass seen per cycle (``prior-greedy``,
-#: :mod:`hybridnav.agents.coverage`); or "auto" (prior-greedy for static targets, lanes for
+#: :mod:`hybridnav.agents.coverage`; the plan tuned offline where one is shipped for the scenario's
+#: plan fields, ``checkpoints/plans/``); or "auto" (prior-greedy for static targets, lanes for
 #: fleeing ones: see :func:`resolve_pattern`)
 SWEEP_PATTERNS = ("lanes", "core-first", "prior-greedy", "auto")
 
