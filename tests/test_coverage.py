@@ -117,7 +117,7 @@ def test_prior_greedy_finds_the_last_target_sooner_than_core_first_and_the_lanes
     f, starts = cv.prior_density(cfg), cv.start_cells(cfg)
     got = {p: cv.expected_last_seen(f, cv.seen_times(cfg, starts, sweep_plans(cfg, p)), 4)
            for p in ("lanes", "core-first", "prior-greedy")}
-    # Measured: 1236, 1034 and 962 cycles.
+    # Measured: 1236, 1034 and 925 cycles (the shipped tuned plan; the greedy alone: 962).
     assert got["prior-greedy"] < 0.95 * got["core-first"] < 0.9 * got["lanes"]
 
 

@@ -266,10 +266,12 @@ class HybridSearchController:
     The sweep (``sweep_pattern``, see :data:`hybridnav.agents.rules.SWEEP_PATTERNS`) is
     ``"auto"``: for static targets ``"prior-greedy"`` (:mod:`hybridnav.agents.coverage`: passes
     picked for the most prior target mass seen per cycle, so the dense middle of the area comes
-    before the rim); for fleeing ones the paper's lanes.  On evaluation seeds 1,005,000+ (200
-    episodes, hybrid / lane sweep cycles) ``core-first`` gave 0.729, 0.819, 0.838 and 0.868 for
-    1-4 groups, and ``prior-greedy`` 0.599, 0.732, 0.751 and 0.804 (``docs/results.md``'s 200
-    evaluation episodes gave 0.584, 0.731, 0.802 and 0.776: sets of 200 differ by up to 0.05).
+    before the rim; on the paper's worlds the plan annealed offline, ``checkpoints/plans/``); for
+    fleeing ones the paper's lanes.  On seeds 1,005,000+ (200 episodes, hybrid / lane sweep
+    cycles) ``core-first`` gave 0.729, 0.819, 0.838 and 0.868 for 1-4 groups, the greedy
+    ``prior-greedy`` plan 0.597, 0.732, 0.751 and 0.804, and the tuned plan 0.584, 0.725, 0.732
+    and 0.771 (sets of 200 episodes differ by up to 0.05: ``docs/results.md`` gives each ratio
+    with its interval).
     Sending the drones to the located zones also when none is sure to be incomplete
     (``search2d-groups-3``: three zones of one find, one of which holds a second target) took
     0.751 to 0.770: not done.

@@ -11,9 +11,12 @@ scored, and it is kept if it is better, or worse by little at a temperature that
 run.  A plan that leaves a cell of the area unseen is never kept.
 
 Measured on the paper's world with :func:`tune_plan` (``hybridnav plan``; figures in the shipped
-files' ``objective``): 900,000 moves (about 7 minutes on one core) take 4 groups from 962.2 to
-about 927 cycles.  That is far too long for a mission's start, and the plan depends only on the
-scenario, so tuned plans are built by ``make plans`` and shipped as JSON in ``checkpoints/plans/``
+files' ``objective``, recipe in ``make plans``): 4 million moves in three runs (about 22 minutes
+on one core) take 4 groups from 962.2 to 925.1 cycles (0.748 of the lanes' 1236.5); 800,000
+moves take 1 group from 573.4 to 553.6 and 2 groups from 771.5 to 747.1.  One run's result
+varies by about 2% with its seed (2 million moves from the greedy: 929.8 with seed 2, 946.7 with
+seed 1).  That is far too long for a mission's start, and the plan depends only on the scenario,
+so tuned plans are built by ``make plans`` and shipped as JSON in ``checkpoints/plans/``
 (:func:`hybridnav.agents.coverage.shipped_plan` picks the one that fits a scenario).
 
 Scoring a plan takes about half a millisecond with numba (a flight of ~4000 cells, a window
