@@ -198,10 +198,10 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
     start = None
     if args.start:
-        from hybridnav.agents.coverage import PLAN_FIELDS, load_plan_file
+        from hybridnav.agents.coverage import load_plan_file, plan_fields
 
         fields, start = load_plan_file(args.start)
-        if fields != {f: getattr(cfg, f) for f in PLAN_FIELDS}:
+        if fields != plan_fields(cfg):
             bar.close()
             raise HybridnavError(f"--start {args.start} is a plan for other scenario fields than {cfg.name!r}'s")
     try:

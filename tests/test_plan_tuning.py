@@ -61,7 +61,7 @@ def _write_small_plan(tmp_path, moves=500):
 def test_a_plan_file_round_trips_and_is_used_for_the_scenarios_it_fits(tmp_path):
     record, path = _write_small_plan(tmp_path)
     fields, plans = cv.load_plan_file(path)
-    assert fields == {f: getattr(SMALL, f) for f in cv.PLAN_FIELDS} and plans == record["plans"]
+    assert fields == cv.plan_fields(SMALL) and plans == record["plans"]
     assert record["objective"]["expected_last_seen"] <= record["objective"]["greedy_expected_last_seen"]
     # Any scenario with the same plan fields gets it (obstacles, target counts are not plan fields).
     assert cv.shipped_plan(SMALL.replace(n_obstacles=2, n_targets=5), folder=tmp_path) == plans
@@ -87,6 +87,14 @@ def test_a_bad_plan_file_is_refused_naming_what_is_wrong(tmp_path, edit, message
     with pytest.raises(HybridnavError, match=message) as e:
         cv.load_plan_file(path)
     assert str(path) in str(e.value)
+
+
+def test_an_unreadable_file_among_the_plans_is_named_and_the_others_still_used(tmp_path, caplog):
+    record, path = _write_small_plan(tmp_path, moves=0)
+    (tmp_path / "broken.json").write_text("{not json")
+    with caplog.at_level("WARNING"):
+        assert cv.shipped_plan(SMALL, folder=tmp_path) == record["plans"]
+    assert "broken.json" in caplog.text and "not a readable plan file" in caplog.text
 
 
 def test_a_plan_file_that_is_not_json_or_too_large_is_refused(tmp_path):
@@ -142,7 +150,7 @@ def test_the_shipped_plans_fit_their_scenarios_and_beat_the_greedy():
         fields, plans = cv.load_plan_file(f)
         doc = json.loads(f.read_text())
         cfg = load_scenario(f.stem)
-        assert fields == {k: getattr(cfg, k) for k in cv.PLAN_FIELDS}
+        assert fields == cv.plan_fields(cfg)
         # The sweep flies it, and it is what its file says.
         assert cv.prior_greedy_plans(cfg) == plans
         starts, density = cv.start_cells(cfg), cv.prior_density(cfg)

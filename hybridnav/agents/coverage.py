@@ -31,6 +31,7 @@ it first (its format and fields, every pass inside the geofence, every cell seen
 from __future__ import annotations
 
 import functools
+import logging
 import math
 import threading
 from collections.abc import Iterator, Sequence
@@ -334,7 +335,7 @@ def prior_greedy_plans(cfg: ScenarioConfig) -> list[list[Segment]] | None:
     tuned = shipped_plan(cfg)
     if tuned is not None:
         return tuned
-    key = tuple((f, getattr(cfg, f)) for f in PLAN_FIELDS)
+    key = _plan_key(plan_fields(cfg))
     # One build at a time: a caller that comes while the plan is being built (the first decision,
     # while warm_prior_greedy_plans runs) waits for it instead of building it a second time.
     with _BUILD_LOCK:
@@ -376,6 +377,11 @@ def plan_applies(cfg: ScenarioConfig) -> bool:
     """Whether a prior-greedy plan can be built for ``cfg``: a 2D world, drones that start at the
     corner (the plan is built from there) and moves of one cell (the plan's lattice is the drones')."""
     return cfg.dims == 2 and cfg.drone_start == "corner" and cfg.move_length == 1
+
+
+def plan_fields(cfg: ScenarioConfig) -> dict:
+    """The scenario fields a plan depends on (:data:`PLAN_FIELDS`), as a plan file gives them."""
+    return {f: getattr(cfg, f) for f in PLAN_FIELDS}
 
 
 def _plan_key(fields: dict) -> tuple:
@@ -451,9 +457,11 @@ def _shipped_index(folder: str) -> dict[tuple, str]:
         try:
             doc = json.loads(f.read_text(encoding="utf-8"))
             index[_plan_key(doc["fields"])] = str(f)
-        except (OSError, ValueError, KeyError, TypeError):
-            # Not a plan file (or a broken one): it is named when a scenario it claims asks for it.
-            index.setdefault(("unreadable", str(f)), str(f))
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            # Which scenario it is for cannot be told, so no mission can be refused for it: say so
+            # once, and fly the greedy plan there.  (A file whose fields can be read is checked in
+            # full, and refused with the reason, by the first mission it fits.)
+            logging.getLogger(__name__).warning("ignoring %s: not a readable plan file (%s)", f, e)
     return index
 
 
@@ -464,7 +472,7 @@ def _shipped(path: str) -> tuple[tuple[tuple[int, ...], ...], ...]:
 
 def shipped_plan(cfg: ScenarioConfig, folder: str | Path | None = None) -> list[list[Segment]] | None:
     """The tuned plan shipped for ``cfg``'s plan fields (``checkpoints/plans/``), or None."""
-    key = tuple((f, getattr(cfg, f)) for f in PLAN_FIELDS)
+    key = _plan_key(plan_fields(cfg))
     path = _shipped_index(str(PLANS_DIR if folder is None else folder)).get(key)
     if path is None:
         return None

@@ -276,7 +276,7 @@ def tune_plan(cfg: ScenarioConfig, moves: int, seed: int = 0, n: int | None = No
     ``n`` (default ``n_groups``) is how many independent targets the objective waits for, as the
     greedy's choice among its variants does.
     """
-    from hybridnav.agents.coverage import PLAN_FIELDS, PLAN_FORMAT, plan_applies
+    from hybridnav.agents.coverage import PLAN_FORMAT, plan_applies, plan_fields
 
     if not plan_applies(cfg):
         raise HybridnavError(f"scenario {cfg.name!r} has no prior-greedy plan to tune: it needs a 2D search "
@@ -304,7 +304,7 @@ def tune_plan(cfg: ScenarioConfig, moves: int, seed: int = 0, n: int | None = No
                                         progress=progress)
     plans = task_plans(starts, tuned)
     exact = expected_last_seen(density, seen_times(cfg, starts, plans), n)
-    return {"format": PLAN_FORMAT, "fields": {f: getattr(cfg, f) for f in PLAN_FIELDS},
+    return {"format": PLAN_FORMAT, "fields": plan_fields(cfg),
             "objective": {"targets_waited_for": n, "expected_last_seen": round(exact, 3),
                           "greedy_expected_last_seen": round(greedy_v, 3), "greedy_alpha": alpha,
                           "greedy_ties": ties},
