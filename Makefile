@@ -62,8 +62,8 @@ train: setup
 	$(BIN)/hybridnav train reach2d-reward-t --steps 300000 --out checkpoints/reach2d-reward-t.pt
 	$(BIN)/hybridnav curves
 
-# The search's tuned sweep plans (hybridnav.agents.plan_tuning), 5-10 minutes per 1,000,000 moves on one
-# core.  3 and 4 groups, the hardest rows, go on from their first plan at a lower temperature (one
+# The search's tuned sweep plans (hybridnav.agents.plan_tuning), about 6.5 minutes per 1,000,000 moves on
+# one core (measured: 379 s).  3 and 4 groups, the hardest rows, go on from their first plan at a lower temperature (one
 # annealing run varies by ~2% with its seed).  The obstacle variants share these worlds' plan fields
 # (fleeing targets fly the lanes).
 PLAN := env OMP_NUM_THREADS=1 $(BIN)/hybridnav plan

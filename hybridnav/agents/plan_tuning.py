@@ -11,8 +11,8 @@ scored, and it is kept if it is better, or worse by little at a temperature that
 run.  A plan that leaves a cell of the area unseen is never kept.
 
 Measured on the paper's world with :func:`tune_plan` (``hybridnav plan``; figures in the shipped
-files' ``objective``, recipe in ``make plans``): 4 million moves in three runs (about 22 minutes
-on one core) take 4 groups from 962.2 to 925.1 cycles (0.748 of the lanes' 1236.5); 800,000
+files' ``objective``, recipe in ``make plans``): 4 million moves in three runs (about 25 minutes
+on one core: 379 s a million) take 4 groups from 962.2 to 925.1 cycles (0.748 of the lanes' 1236.5); 800,000
 moves take 1 group from 573.4 to 553.6 and 2 groups from 771.5 to 747.1.  One run's result
 varies by about 2% with its seed (2 million moves from the greedy: 929.8 with seed 2, 946.7 with
 seed 1).  That is far too long for a mission's start, and the plan depends only on the scenario,
