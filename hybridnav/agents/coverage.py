@@ -42,7 +42,7 @@ import numpy as np
 from hybridnav.config import ScenarioConfig
 
 #: ``alpha`` values :func:`prior_greedy_plans` tries, each with the 4 tie orders of
-#: :func:`greedy_plans`.  On the paper's world (4 groups) the 16 plans take 962-1013 cycles to see
+#: :func:`greedy_tasks`.  On the paper's world (4 groups) the 16 plans take 962-1013 cycles to see
 #: the last target (expected, exact under the prior), where the core-first order takes 1034:
 #: the plan is sensitive to small choices, so several are built and the best is kept
 ALPHAS = (1.2, 1.3, 1.4, 1.5)
@@ -150,13 +150,6 @@ def start_cells(cfg: ScenarioConfig) -> np.ndarray:
     from hybridnav.world import new_world
 
     return new_world(cfg.replace(n_obstacles=0, n_targets=max(cfg.n_groups, 1)), 0).pos[0][:, :2].copy()
-
-
-def greedy_plans(cfg: ScenarioConfig, starts: np.ndarray, density: np.ndarray, alpha: float,
-                 ties: int = 0) -> list[list[Segment]]:
-    """Each drone's flight (:func:`task_plans` of :func:`greedy_tasks`): its passes, chosen one at a
-    time by the drone free first (see the module's doc)."""
-    return task_plans(starts, greedy_tasks(cfg, starts, density, alpha, ties))
 
 
 def task_plans(starts: np.ndarray, tasks: Sequence[Sequence[Segment]]) -> list[list[Segment]]:
@@ -288,7 +281,7 @@ PLAN_BUDGET = 8e9
 
 
 def plan_cost(cfg: ScenarioConfig) -> float:
-    """Rough work of one :func:`greedy_plans` run: each choice reads every line's band over the world
+    """Rough work of one :func:`greedy_tasks` run: each choice reads every line's band over the world
     (cells x lines), and there are about as many choices as lattice points."""
     r = cfg.detect_radius
     nx = len(pass_lines(cfg.margin, cfg.width - cfg.margin - 1, r))
@@ -296,27 +289,39 @@ def plan_cost(cfg: ScenarioConfig) -> float:
     return float(cfg.width * cfg.height * (nx + ny) * nx * ny)
 
 
+def best_greedy_tasks(cfg: ScenarioConfig, orders: Sequence[int] = (0, 2, 1, 3), n: int | None = None
+                      ) -> tuple[float, list[list[Segment]], float, int]:
+    """(value, tasks, alpha, ties) of the best greedy variant (:data:`ALPHAS` x tie ``orders``): the
+    one whose flight sees the last of ``n`` (default ``n_groups``) targets soonest, in expectation."""
+    n = max(int(cfg.n_groups if n is None else n), 1)
+    starts, density = start_cells(cfg), prior_density(cfg)
+    best: tuple[float, list[list[Segment]], float, int] | None = None
+    for alpha in ALPHAS:
+        for ties in orders:
+            tasks = greedy_tasks(cfg, starts, density, alpha, ties)
+            value = expected_last_seen(density, seen_times(cfg, starts, task_plans(starts, tasks)), n)
+            if best is None or value < best[0]:
+                best = (value, tasks, alpha, ties)
+    if best is None:
+        raise ValueError("no tie order to try")
+    return best
+
+
+def _plan_config(fields: dict) -> ScenarioConfig:
+    # The plan does not depend on how many targets there are, only on the groups' prior.
+    return ScenarioConfig(task="search", n_targets=max(int(fields["n_groups"]), 1), **fields)
+
+
 @functools.lru_cache(maxsize=32)
 def _cached(key: tuple) -> tuple[tuple[tuple[int, ...], ...], ...] | None:
-    fields = dict(key)
-    # The plan does not depend on how many targets there are, only on the groups' prior.
-    cfg = ScenarioConfig(task="search", n_targets=max(int(fields["n_groups"]), 1), **fields)
+    cfg = _plan_config(dict(key))
     cost = plan_cost(cfg)
     if cost * len(ALPHAS) > PLAN_BUDGET:
         return None
     # Tie orders 0 and 2 (lattice directions) differ most; 1 and 3 only in which axis goes first.
     orders = (0, 2, 1, 3)[: max(1, min(4, int(PLAN_BUDGET // (cost * len(ALPHAS)))))]
-    starts = start_cells(cfg)
-    density = prior_density(cfg)
-    best: tuple[float, list[list[Segment]]] | None = None
-    for alpha in ALPHAS:
-        for ties in orders:
-            plans = greedy_plans(cfg, starts, density, alpha, ties)
-            value = expected_last_seen(density, seen_times(cfg, starts, plans), max(cfg.n_groups, 1))
-            if best is None or value < best[0]:
-                best = (value, plans)
-    assert best is not None
-    return tuple(tuple(tuple(s) for s in plan) for plan in best[1])
+    tasks = best_greedy_tasks(cfg, orders)[1]
+    return tuple(tuple(tuple(s) for s in plan) for plan in task_plans(start_cells(cfg), tasks))
 
 
 #: the scenario fields the prior-greedy plan depends on
@@ -417,7 +422,7 @@ def load_plan_file(path: str | Path) -> tuple[dict, list[list[Segment]]]:
     if not isinstance(fields, dict) or set(fields) != set(PLAN_FIELDS):
         raise HybridnavError(f"{where}: 'fields' must give exactly {', '.join(PLAN_FIELDS)}")
     try:
-        cfg = ScenarioConfig(task="search", n_targets=max(int(fields["n_groups"]), 1), **fields)
+        cfg = _plan_config(fields)
     except (TypeError, ValueError, HybridnavError) as e:
         raise HybridnavError(f"{where}: its scenario fields are not valid: {e}") from None
     if not plan_applies(cfg):

@@ -34,10 +34,9 @@ from typing import Any
 import numpy as np
 
 from hybridnav.agents.coverage import (
-    ALPHAS,
     Segment,
+    best_greedy_tasks,
     expected_last_seen,
-    greedy_tasks,
     prior_density,
     seen_times,
     start_cells,
@@ -284,15 +283,7 @@ def tune_plan(cfg: ScenarioConfig, moves: int, seed: int = 0, n: int | None = No
     n = max(int(cfg.n_groups if n is None else n), 1)
     starts, density = start_cells(cfg), prior_density(cfg)
     t0 = time.perf_counter()
-    best: tuple[float, list[list[Segment]], float, int] | None = None
-    for alpha in ALPHAS:
-        for ties in (0, 2, 1, 3):
-            tasks = greedy_tasks(cfg, starts, density, alpha, ties)
-            v = score_tasks(cfg, starts, density, tasks, n)[0]
-            if best is None or v < best[0]:
-                best = (v, tasks, alpha, ties)
-    assert best is not None
-    greedy_v, tasks, alpha, ties = best
+    greedy_v, tasks, alpha, ties = best_greedy_tasks(cfg, n=n)
     started = {"from": "greedy", "expected_last_seen": round(greedy_v, 3)}
     if start is not None:
         if len(start) != cfg.n_drones:
