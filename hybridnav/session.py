@@ -1003,7 +1003,8 @@ class Session:
                 lanes=self._lanes())
 
     def _lanes(self) -> list[list[tuple[tuple[float, ...], tuple[float, ...]]]]:
-        """Search: each drone's first-pass sweep as (start, end) cell pairs (the rule engine's plan).
+        """Search: each drone's first-pass sweep as (start, end) cell pairs (the rule engine's plan;
+        after a posterior detour, the drone's plan from there).
 
         The plan depends on the scenario and the controllers' sweep pattern only
         (``hybridnav.agents.rules.sweep_plans``), so it is computed once per pair.  Reach
@@ -1024,7 +1025,14 @@ class Session:
             cached = [[((float(x0), float(y0), *z), (float(x1), float(y1), *z)) for x0, y0, x1, y1 in plan]
                       for plan in sweep_plans(cfg, pattern)]
             self._lanes_cache[(cfg, pattern)] = cached
-        return cached
+        # A posterior detour replaces a drone's plan from where it was chosen: show that one.
+        current = getattr(self._controllers[0], "team_plans", None) if self._controllers else None
+        plans = current() if callable(current) else None
+        if plans is None:
+            return cached
+        z = (cfg.depth // 2,) if cfg.dims == 3 else ()
+        return [[((float(x0), float(y0), *z), (float(x1), float(y1), *z)) for x0, y0, x1, y1 in plans[i]]
+                if i < len(plans) else lanes for i, lanes in enumerate(cached)]
 
     # ----- lifecycle ------------------------------------------------------------------------------
     def close(self) -> None:

@@ -9,6 +9,7 @@ Search (Section 3.2.2)::
 
     sweep ──this drone detects a target──► local ──timeout without a new detection──► sweep
     local ──stuck──► avoid (still the local phase) ──free path to the waypoint──► local
+    sweep ──a find, groups too small for local search──► sweep with a detour, if one pays
 
 Each controller drives one drone; the other drones keep their own state (a drone searching
 locally does not stop the others' sweep).  The policy in the ``learned`` / ``local`` slot is any
@@ -28,6 +29,8 @@ from typing import Any
 import numpy as np
 
 from hybridnav.agents.base import Decision, Policy, drone_observation
+from hybridnav.agents.coverage import start_cells
+from hybridnav.agents.posterior import MAX_HYPOTHESES, SearchPosterior, TeamSearch, group_counts, shared_choice
 from hybridnav.agents.rules import (
     SWEEP_PATTERNS,
     Avoider,
@@ -37,12 +40,15 @@ from hybridnav.agents.rules import (
     as_int,
     as_list,
     as_point,
+    as_segment,
     free_actions,
     load_fields,
+    ordered_plans,
     real_distance,
     segment_is_free,
     spiral_offsets,
 )
+from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
 from hybridnav.world import World
 from hybridnav.world.generate import group_side
@@ -57,6 +63,8 @@ STUCK_WINDOW = 4
 AVOID_ANGLE_DEG = 45.0
 GIVE_UP_COOLDOWN = 10
 LOCAL_TIMEOUT = 400
+#: cycles between two posterior detour choices with no new find (see HybridSearchController)
+REDECIDE_EVERY = 100
 
 
 def _tuple(v: np.ndarray) -> tuple[float, ...]:
@@ -113,6 +121,15 @@ def _assign_zones(world: World, b: int, live: list[int], zones: list[list[list[f
         if best is None or score < best:
             best, choice = score, list(combo)
     return choice
+
+
+def as_detour(v: Any, where: str) -> list[Any]:
+    """Validator for the [cycle, cycles saved] memory field."""
+    if (not isinstance(v, list) or len(v) != 2 or isinstance(v[0], bool) or not isinstance(v[0], int)
+            or v[0] < 0 or isinstance(v[1], bool) or not isinstance(v[1], (int, float)) or not math.isfinite(v[1])):
+        raise HybridnavError(f"controller memory {where} must be [cycle, cycles saved]: an integer >= 0 "
+                             f"and a finite number")
+    return [int(v[0]), float(v[1])]
 
 
 def _check_state(state: Any, kind: str) -> dict[str, Any]:
@@ -275,6 +292,14 @@ class HybridSearchController:
     Sending the drones to the located zones also when none is sure to be incomplete
     (``search2d-groups-3``: three zones of one find, one of which holds a second target) took
     0.751 to 0.770: not done.
+
+    Posterior detours (``detours``, :mod:`hybridnav.agents.posterior`): where local search is off
+    and some group holds more than one target (``search2d-groups-2``, ``-3``), each find (and every
+    ``redecide_every`` cycles after the first) the drones weigh, exactly under the prior, every
+    short detour beside a find against none, and the one that saves the most expected cycles is
+    flown (in ``sweep`` mode; its reason says so).  Every controller keeps the same picture of the
+    search (the cells the drones have seen, from their shared positions; each drone's plan) and
+    so makes the same choice.  DETOUR_FIGURES
     """
 
     kind = "hybrid-search"
@@ -282,12 +307,17 @@ class HybridSearchController:
     def __init__(self, policy: Policy, local_timeout: int = LOCAL_TIMEOUT, local_steer: str = "spiral",
                  rings: int | None = None, stuck_window: int = STUCK_WINDOW,
                  angle_deg: float = AVOID_ANGLE_DEG, min_group_size: float = 3.0,
-                 sweep_pattern: str = "auto") -> None:
+                 sweep_pattern: str = "auto", detours: bool = True, redecide_every: int = REDECIDE_EVERY) -> None:
         if local_steer not in ("spiral", "reference"):
             raise HybridnavError(f"local_steer must be 'spiral' or 'reference', got {local_steer!r}")
         if sweep_pattern not in SWEEP_PATTERNS:
             raise HybridnavError(f"sweep_pattern must be one of {', '.join(SWEEP_PATTERNS)}, got {sweep_pattern!r}")
         self.sweep_pattern = sweep_pattern
+        if isinstance(redecide_every, bool) or not isinstance(redecide_every, int) or redecide_every < 0:
+            raise HybridnavError(f"redecide_every must be an integer >= 0 (0: only on finds), got {redecide_every!r}")
+        self.detours = bool(detours)
+        self.redecide_every = redecide_every
+        self._posterior: SearchPosterior | None = None
         self.policy = policy
         self.min_group_size = min_group_size
         self.local_timeout = local_timeout
@@ -319,6 +349,70 @@ class HybridSearchController:
         self.eg_assign: list[int] = []
         self.stuck = StuckDetector(window=self.stuck_window)
         self.avoider = Avoider(angle=self.angle)
+        #: the search as every drone knows it (posterior detours; None where they do not apply)
+        self.team: TeamSearch | None = None
+        self._team_saved: dict[str, Any] | None = None
+        #: [cycle until which this drone flies a detour, cycles it saves in expectation]
+        self.detour = [0, 0.0]
+
+    # -- posterior detours (hybridnav.agents.posterior) --------------------------------------
+    def _detours_apply(self, cfg: ScenarioConfig) -> bool:
+        """Static targets in groups too small for a local search, some of more than one target,
+        and a sweep plan of passes (the prior-ordered one) to go back to after a detour."""
+        return (self.detours and cfg.task == "search" and cfg.dims == 2 and cfg.target_motion == "static"
+                and cfg.move_length == 1 and cfg.n_groups >= 1
+                and cfg.n_targets / cfg.n_groups < self.min_group_size and max(group_counts(cfg)) >= 2
+                and len(group_counts(cfg)) ** cfg.n_targets <= MAX_HYPOTHESES
+                and ordered_plans(cfg, self.sweep_pattern) is not None)
+
+    def team_plans(self) -> list[list[list[int]]] | None:
+        """Each drone's plan in the shared picture (after a detour: from where it was chosen), or None."""
+        if self.team is not None:
+            return self.team.plans
+        if not isinstance(self._team_saved, dict):
+            return None
+        try:   # loaded, and checked in full at the next decision: until then only shown
+            return as_list(as_list(as_segment), max_len=1024)(self._team_saved.get("plans"), f"{self.kind}.team.plans")
+        except HybridnavError:
+            return None
+
+    def _team_step(self, world: World, drone: int, b: int) -> None:
+        """Update the shared picture; on new finds, the detour every drone computes alike."""
+        cfg = world.config
+        if self.team is None and self._team_saved is not None:
+            self.team = TeamSearch.from_dict(cfg, self._team_saved, f"{self.kind}.team")
+            self._team_saved = None
+        if self.team is None:
+            if not self._detours_apply(cfg):
+                return
+            plans = ordered_plans(cfg, self.sweep_pattern) or []
+            starts = [[int(v) for v in p] for p in start_cells(cfg)]
+            self.team = TeamSearch(cfg, starts[: len(plans)], plans)
+        cycle = int(world.cycle[b])
+        positions = {int(n): (int(world.pos[b, n, 0]), int(world.pos[b, n, 1]))
+                     for n in np.flatnonzero(world.alive[b]) if int(n) < len(self.team.plans)}
+        self.team.observe(positions, cycle)
+        found = np.flatnonzero(world.t_state[b] == REACHED)
+        # Again every `redecide_every` cycles: a detour that did not pay at the find may pay once
+        # the sweep has moved away from it.
+        every = self.redecide_every
+        again = every > 0 and len(found) > 0 and cycle % every == 0
+        if len(found) <= self.team.finds and not again:
+            return
+        self.team.finds = len(found)
+        if not (world.t_state[b] == ACTIVE).any():
+            return
+        finds = [(int(x), int(y)) for x, y in world.targets[b, found, :2]]
+        if self._posterior is None or self._posterior.cfg != cfg:
+            self._posterior = SearchPosterior(cfg)
+        choice = shared_choice(cfg, self._posterior, self.team, finds, positions, cycle)
+        if choice is None:
+            return
+        d, path, n_detour, gain = choice
+        segs = self.team.replan(d, positions[d], path, cycle)
+        if d == drone:
+            self.sweep.replace_plan(segs)
+            self.detour = [cycle + n_detour, float(gain)]
 
     # -- the local zone ----------------------------------------------------------------------
     def _side(self, world: World) -> np.ndarray:
@@ -477,6 +571,8 @@ class HybridSearchController:
         pos = world.pos[b, drone]
         finds = self._new_finds(world, b, drone)
         end = self._endgame(world, drone, b) if cfg.task == "search" else None
+        if cfg.task == "search" and (end is None or self.team is not None):
+            self._team_step(world, drone, b)
         if end is not None:
             zone, rank, helpers = end
             if self.mode != "local" or not self.zone or not np.allclose(self.zone[0], zone[0]):
@@ -532,6 +628,8 @@ class HybridSearchController:
             else:
                 return self._local(world, drone, b, pos, w)
         a, why = self.sweep.decide(world, drone, b)
+        if int(world.cycle[b]) < self.detour[0]:
+            why += f"; a detour round the finds (saves {self.detour[1]:.0f} cycles in expectation)"
         return Decision(a, "sweep", _tuple(self.sweep.goal(cfg, pos)), why)
 
     def _local(self, world: World, drone: int, b: int, pos: np.ndarray, w: np.ndarray) -> Decision:
@@ -564,10 +662,17 @@ class HybridSearchController:
                 "t_detect": self.t_detect, "share": self.share, "done_zones": self.done_zones,
                 "known": self.known, "eg_zones": self.eg_zones, "eg_live": self.eg_live,
                 "eg_assign": self.eg_assign,
+                "team": self._team_saved if self.team is None else self.team.to_dict(),
+                "detour": self.detour,
                 "stuck": self.stuck.to_dict(), "avoider": self.avoider.to_dict()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        f = load_fields(self.kind, _check_state(state, self.kind), {
+        state = dict(_check_state(state, self.kind))
+        # Saved before posterior detours existed: none chosen yet, the shared picture starts afresh.
+        state.setdefault("team", None)
+        state.setdefault("detour", [0, 0.0])
+        f = load_fields(self.kind, state, {
+            "team": lambda v, w: v, "detour": as_detour,
             "kind": as_choice(self.kind), "sweep": lambda v, w: SweepRule.from_dict(v),
             "mode": as_choice("sweep", "local"), "found": as_int(0), "found_sum": as_point(),
             "zone": as_list(as_point(optional=False), max_len=10_000), "timer": as_int(0), "wp": as_int(0),
@@ -589,3 +694,6 @@ class HybridSearchController:
             raise HybridnavError(f"controller memory {self.kind}.eg_assign must give each of the "
                                  f"{len(self.eg_live)} drones in eg_live one of the {len(self.eg_zones)} zones")
         self.stuck, self.avoider = f["stuck"], f["avoider"]
+        # The shared picture's seen map needs the world's size: built (and checked) at the next decision.
+        self.team, self._team_saved = None, f["team"]
+        self.detour = f["detour"]

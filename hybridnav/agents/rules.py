@@ -968,6 +968,15 @@ class SweepRule:
             seen[max(bx0 - x0, 0): bx1 - x0 + 1, max(by0 - y0, 0): by1 - y0 + 1] = True
         return bool(seen.all())
 
+    def replace_plan(self, plan: list[Segment]) -> None:
+        """Fly ``plan`` from here on (a detour and the rest of the sweep, see
+        :mod:`hybridnav.agents.posterior`); the lanes' second pass still follows it."""
+        self.plan = [list(map(int, s)) for s in plan]
+        self.cursor, self.leg, self.reach, self.started, self.detours = 0, "to_lane", None, True, 0
+        if not self.plan:
+            raise HybridnavError("a sweep plan needs at least one pass")
+        self.avoider.stop()
+
     def resume(self) -> None:
         """After a local search: fly back to where the pass was left, then go on along it."""
         if self.leg == "lane":

@@ -1,0 +1,214 @@
+"""Posterior detours (hybridnav.agents.posterior): the belief's sums, the flights, the shared choice."""
+
+from __future__ import annotations
+
+import itertools
+import json
+
+import numpy as np
+import pytest
+
+from hybridnav.agents import coverage as cv
+from hybridnav.agents import posterior as po
+from hybridnav.agents.hybrid import HybridSearchController
+from hybridnav.agents.policy import GreedyPolicy
+from hybridnav.config import ScenarioConfig, load_scenario
+from hybridnav.errors import HybridnavError
+from hybridnav.mission import play_cycle, run_episode
+from hybridnav.world import new_world
+from hybridnav.world.state import ACTIVE
+
+#: a world small enough to enumerate every placement of the targets: 3 targets in 2 groups (2, 1)
+TINY = ScenarioConfig(task="search", width=9, height=8, margin=1, detect_radius=1, move_length=1,
+                      n_targets=3, n_groups=2, group_frac=0.3, drone_start="corner", max_cycles=500)
+
+
+def _random_flight(cfg, rng, unseen):
+    """Seen times from now for a random order of the unseen cells (a few left never seen)."""
+    seen_at = np.full(unseen.shape, po.NEVER, dtype=np.int64)
+    cells = np.argwhere(unseen)
+    order = rng.permutation(len(cells))
+    for t, k in enumerate(order[: len(order) - 2], start=1):
+        seen_at[tuple(cells[k])] = t // 2 + 1         # two cells a cycle, so ties occur
+    return seen_at
+
+
+def _brute_force(cfg, finds, unseen, seen_at):
+    """E[cycles left] by enumerating every zone corner and target cell of every group."""
+    from hybridnav.world.generate import group_side
+
+    side = group_side(cfg)
+    counts = po.group_counts(cfg)
+    m = cfg.margin
+    corners = list(itertools.product(range(m, cfg.width - m - side[0] + 1), range(m, cfg.height - m - side[1] + 1)))
+    finite = seen_at[unseen & (seen_at < po.NEVER)]
+    horizon = int(finite.max()) + 2
+    t_at = np.where(seen_at < po.NEVER, seen_at, horizon - 1)
+    # every placement: for each group a corner and its targets' cells (labelled targets)
+    per_group = []
+    for n in counts:
+        opts = []
+        for cx, cy in corners:
+            cells = list(itertools.product(range(cx, cx + side[0]), range(cy, cy + side[1])))
+            opts += list(itertools.product(cells, repeat=n))
+        per_group.append(opts)
+    want = sorted(tuple(f) for f in finds)
+    done_by = np.zeros(horizon)
+    total = 0
+    for placement in itertools.product(*per_group):
+        targets = [c for group in placement for c in group]
+        found = sorted(c for c in targets if not unseen[c])
+        # consistent: the targets outside the unseen cells are exactly the finds
+        if found != want:
+            continue
+        last = max((t_at[c] for c in targets if unseen[c]), default=0)
+        total += 1
+        done_by[last:] += 1
+    return float(np.sum(1.0 - done_by / total))
+
+
+@pytest.mark.parametrize("n_finds", [0, 1, 2])
+def test_the_belief_is_the_exact_expectation_by_enumeration(n_finds):
+    rng = np.random.default_rng(n_finds)
+    m = TINY.margin
+    unseen = np.zeros((TINY.width, TINY.height), dtype=bool)
+    unseen[m: TINY.width - m, m: TINY.height - m] = True
+    # finds in seen cells: the left columns are seen, the finds lie there
+    unseen[m: m + 2, :] = False
+    finds = [(1, 2), (2, 4)][:n_finds]
+    seen_at = _random_flight(TINY, rng, unseen)
+    post = po.SearchPosterior(TINY, stride=1)
+    assert post.expected_remaining(finds, unseen, seen_at) == pytest.approx(
+        _brute_force(TINY, finds, unseen, seen_at), rel=1e-9)
+
+
+def test_with_single_target_groups_and_no_finds_it_is_expected_last_seen():
+    cfg = load_scenario("search2d-groups-4")
+    starts = cv.start_cells(cfg)
+    plans = cv.prior_greedy_plans(cfg)
+    seen = cv.seen_times(cfg, starts, plans)
+    m = cfg.margin
+    unseen = np.zeros(seen.shape, dtype=bool)
+    unseen[m:-m, m:-m] = True
+    unseen &= seen > 0
+    seen_at = np.where(np.isfinite(seen), seen, po.NEVER).astype(np.int64)
+    got = po.SearchPosterior(cfg).expected_remaining([], unseen, seen_at)
+    # expected_last_seen also counts the cells seen at cycle 0 (the start), which are mass seen "by 0"
+    density = cv.prior_density(cfg) * unseen
+    assert got == pytest.approx(cv.expected_last_seen(density, np.where(unseen, seen, 0), 4), rel=1e-9)
+
+
+def test_the_zone_stride_changes_the_expectation_little():
+    cfg = load_scenario("search2d-groups-3")
+    starts = cv.start_cells(cfg)
+    seen = cv.seen_times(cfg, starts, cv.prior_greedy_plans(cfg))
+    m = cfg.margin
+    unseen = np.zeros(seen.shape, dtype=bool)
+    unseen[m:-m, m:-m] = True
+    unseen &= seen > 0
+    seen_at = np.where(np.isfinite(seen), seen, po.NEVER).astype(np.int64)
+    exact = po.SearchPosterior(cfg, stride=1).expected_remaining([], unseen, seen_at)
+    fast = po.SearchPosterior(cfg).expected_remaining([], unseen, seen_at)
+    assert abs(fast - exact) < 1.0                     # cycles, of about 900
+
+
+def test_path_segments_fly_the_path_they_were_made_from():
+    rng = np.random.default_rng(3)
+    cells = [(10, 10)]
+    for _ in range(300):
+        dx, dy = [(1, 0), (-1, 0), (0, 1), (0, -1)][rng.integers(4)]
+        cells.append((cells[-1][0] + dx, cells[-1][1] + dy))
+    segs = po.path_segments(cells)
+    assert all(s[0] == s[2] or s[1] == s[3] for s in segs)
+    assert list(cv.flown_cells(cells[0], segs)) == cells
+
+
+def test_a_trimmed_path_is_connected_sees_everything_new_and_is_never_longer():
+    cfg = load_scenario("search2d-groups-3")
+    starts = cv.start_cells(cfg)
+    plan = cv.prior_greedy_plans(cfg)[0]
+    path = np.asarray(list(cv.flown_cells(starts[0], plan))[1:], dtype=np.int64)
+    rng = np.random.default_rng(0)
+    r = cfg.detect_radius
+    unseen = np.zeros((cfg.width, cfg.height), dtype=bool)
+    m = cfg.margin
+    unseen[m:-m, m:-m] = rng.random((cfg.width - 2 * m, cfg.height - 2 * m)) < 0.001
+    start = (40, 40)                     # not on the path: the trimmed path first flies to it
+    out = po.trimmed_path(start, path, unseen, r)
+    steps = np.abs(np.diff(np.vstack([start, out]), axis=0)).sum(axis=1)
+    assert (steps == 1).all()
+    assert len(out) <= len(path) + abs(path[0][0] - 40) + abs(path[0][1] - 40)
+
+    def seen_by(p):
+        s = np.zeros_like(unseen)
+        for x, y in p:
+            s[max(x - r, 0): x + r + 1, max(y - r, 0): y + r + 1] = True
+        return s & unseen
+
+    assert (seen_by(out) == seen_by(path)).all()
+    # 0.1% of cells unseen: the corners between useful stretches are cut (a straight stretch stays)
+    assert len(out) < 0.85 * len(path)
+
+
+def _episode(cfg, seed, **kw):
+    ctrls = [HybridSearchController(GreedyPolicy(4, 2), **kw) for _ in range(cfg.n_drones)]
+    return run_episode(new_world(cfg, seed), ctrls, seed=seed), ctrls
+
+
+def test_every_drone_makes_the_same_choice_and_the_detour_is_flown_as_planned():
+    cfg = load_scenario("search2d-groups-3")
+    # a tuning seed where a detour round the first finds pays (1229 cycles without, 978 with)
+    seed = 1_005_009
+    w = new_world(cfg, seed)
+    ctrls = [HybridSearchController(GreedyPolicy(4, 2)) for _ in range(cfg.n_drones)]
+    detoured = set()
+    while (w.t_state[0] == ACTIVE).any() and w.cycle[0] < cfg.max_cycles:
+        play_cycle(w, ctrls)
+        a, b = (c.team for c in ctrls)
+        assert a.plans == b.plans and a.index == b.index and (a.seen == b.seen).all()
+        for d, c in enumerate(ctrls):
+            if c.detour[0] > int(w.cycle[0]):
+                detoured.add(d)
+                # on its flight: the team's picture of where it is, is where it is (no obstacles)
+                # (the picture was updated before this cycle's move)
+                assert tuple(a.cells(d)[a.index[d] + 1]) == tuple(w.pos[0, d, :2])
+                assert c.sweep.plan == a.plans[d] or c.sweep.cursor > 0
+    assert detoured
+    plain, _ = _episode(cfg, seed, detours=False)
+    assert int(w.cycle[0]) < plain.cycles
+
+
+def test_the_detour_memory_round_trips_and_old_states_load():
+    cfg = load_scenario("search2d-groups-3")
+    w = new_world(cfg, 1_005_009)
+    ctrls = [HybridSearchController(GreedyPolicy(4, 2)) for _ in range(cfg.n_drones)]
+    for _ in range(300):
+        play_cycle(w, ctrls)
+    state = json.loads(json.dumps(ctrls[0].state_dict()))
+    assert state["team"] is not None and len(state["team"]["seen"]) < 4000
+    again = HybridSearchController(GreedyPolicy(4, 2))
+    again.load_state_dict(state)
+    assert again.state_dict() == state
+    # a state saved before detours existed: loads, and the picture starts afresh at the next cycle
+    old = {k: v for k, v in state.items() if k not in ("team", "detour")}
+    again.load_state_dict(old)
+    assert again.team is None
+    bad = json.loads(json.dumps(state))
+    bad["team"]["seen"] = "bm90IGEgbWFw"
+    again.load_state_dict(bad)
+    with pytest.raises(HybridnavError, match="seen"):
+        play_cycle(w, [again, ctrls[1]])
+    bad = json.loads(json.dumps(state))
+    bad["team"]["plans"][0][0] = [0, 0, 5000, 0]
+    again.load_state_dict(bad)
+    with pytest.raises(HybridnavError, match="outside"):
+        play_cycle(w, [again, ctrls[1]])
+
+
+def test_no_detours_where_a_local_search_runs_or_targets_are_alone():
+    for name in ("search2d-groups-1", "search2d-groups-4"):
+        c = HybridSearchController(GreedyPolicy(4, 2))
+        assert not c._detours_apply(load_scenario(name))
+    assert HybridSearchController(GreedyPolicy(4, 2))._detours_apply(load_scenario("search2d-groups-3"))
+    with pytest.raises(HybridnavError, match="redecide_every"):
+        HybridSearchController(GreedyPolicy(4, 2), redecide_every=-1)
