@@ -39,7 +39,13 @@ with the other drones flying theirs, is scored by the expected time left; the sm
 saves more than :data:`MIN_GAIN` cycles.  Every drone's controller computes the same choice from
 the same shared picture (:class:`TeamSearch`), so they agree without talking.
 
-MEASURED_HERE
+Measured with the hybrid on training seeds 1,005,000+ (the same episodes with and without
+detours; hybrid / lane sweep cycles): ``search2d-groups-3`` (200 episodes) 0.732 -> 0.722,
+``search2d-groups-2`` (200) 0.725 -> 0.704; with 5 obstacles (100 each) 0.792 -> 0.795 and
+0.731 -> 0.722 (the flight model ignores obstacles).  Choosing only on finds gave 0.727 for 3
+groups; detours of up to 7 bands, 0.721 at twice the cost.  Each choice scores about 100 flights
+in 0.2-0.4 s; an episode of 3 groups takes about 2 s where it took 0.1.  The evaluation's figures
+are in ``docs/results.md``.
 """
 
 from __future__ import annotations
