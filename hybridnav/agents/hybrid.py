@@ -319,6 +319,7 @@ class HybridSearchController:
         self.detours = bool(detours)
         self.redecide_every = redecide_every
         self._posterior: SearchPosterior | None = None
+        self._applies: tuple[ScenarioConfig, bool] | None = None
         self.policy = policy
         self.min_group_size = min_group_size
         self.local_timeout = local_timeout
@@ -384,7 +385,10 @@ class HybridSearchController:
             self.team = TeamSearch.from_dict(cfg, self._team_saved, f"{self.kind}.team")
             self._team_saved = None
         if self.team is None:
-            if not self._detours_apply(cfg):
+            # Asked every cycle until it applies: the answer depends on the scenario only.
+            if self._applies is None or self._applies[0] != cfg:
+                self._applies = (cfg, self._detours_apply(cfg))
+            if not self._applies[1]:
                 return
             plans = ordered_plans(cfg, self.sweep_pattern) or []
             starts = [[int(v) for v in p] for p in start_cells(cfg)]
