@@ -212,3 +212,36 @@ def test_no_detours_where_a_local_search_runs_or_targets_are_alone():
     assert HybridSearchController(GreedyPolicy(4, 2))._detours_apply(load_scenario("search2d-groups-3"))
     with pytest.raises(HybridnavError, match="redecide_every"):
         HybridSearchController(GreedyPolicy(4, 2), redecide_every=-1)
+
+
+def test_the_supervisor_shows_a_detour_and_goes_back_to_before_it(tmp_path):
+    from hybridnav.session import Session
+
+    s = Session("search2d-groups-3", 1_005_009, start_thread=False, history_size=3000)
+    try:
+        before = s.view().lanes
+        detour_cycle = None
+        for _ in range(60):
+            s.step(25)
+            c = s._controllers
+            d = next((i for i, ctrl in enumerate(c) if ctrl.detour[0] > 0), None)
+            if d is not None:
+                detour_cycle = s.view().cycle
+                break
+        assert detour_cycle is not None
+        view = s.view()
+        team = s._controllers[0].team
+        # the detouring drone's lines are its new plan, from where the detour was chosen
+        assert view.lanes[d] != before[d]
+        assert [[list(map(int, a[:2])) + list(map(int, b[:2]))] for a, b in view.lanes[d]] == [[p] for p in team.plans[d]]
+        # back in the history to before the detour: the lines are the plan as it was then
+        s.goto(0)
+        assert s.view().lanes == before
+        # saved to a file and loaded: the detour (and the picture behind it) comes back
+        s.goto(-1)
+        path = tmp_path / "mission.json"
+        s.save_file(str(path))
+        s.load_file(str(path))
+        assert s.view().lanes[d] == view.lanes[d]
+    finally:
+        s.close()
