@@ -68,7 +68,8 @@ def main() -> None:
             print(f"{name:30} {sw:7.1f} {pl:7.1f} {de:7.1f} {pl / sw:8.3f} {de / sw:7.3f} "
                   f"{int((res['detours'][:, 0] < res['plain'][:, 0]).sum()):7d} "
                   f"{int((res['detours'][:, 0] > res['plain'][:, 0]).sum()):6d} "
-                  f"{res['detours'][:, 1].mean():6.3f} {res['plain'][:, 2].mean():10.2f} {res['detours'][:, 2].mean():8.2f}",
+                  f"{res['detours'][:, 1].mean():6.3f} {res['plain'][:, 2].mean():10.2f} "
+                  f"{res['detours'][:, 2].mean():8.2f}",
                   flush=True)
 
 

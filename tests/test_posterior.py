@@ -35,10 +35,10 @@ def _random_flight(cfg, rng, unseen):
 
 def _brute_force(cfg, finds, unseen, seen_at):
     """E[cycles left] by enumerating every zone corner and target cell of every group."""
-    from hybridnav.world.generate import group_side
+    from hybridnav.world.generate import group_counts, group_side
 
     side = group_side(cfg)
-    counts = po.group_counts(cfg)
+    counts = group_counts(cfg)
     m = cfg.margin
     corners = list(itertools.product(range(m, cfg.width - m - side[0] + 1), range(m, cfg.height - m - side[1] + 1)))
     finite = seen_at[unseen & (seen_at < po.NEVER)]
@@ -210,6 +210,9 @@ def test_no_detours_where_a_local_search_runs_or_targets_are_alone():
         c = HybridSearchController(GreedyPolicy(4, 2))
         assert not c._detours_apply(load_scenario(name))
     assert HybridSearchController(GreedyPolicy(4, 2))._detours_apply(load_scenario("search2d-groups-3"))
+    # random starts: the picture could not follow the drones along plans built for the corner
+    anywhere = load_scenario("search2d-groups-3").replace(drone_start="random")
+    assert not HybridSearchController(GreedyPolicy(4, 2))._detours_apply(anywhere)
     with pytest.raises(HybridnavError, match="redecide_every"):
         HybridSearchController(GreedyPolicy(4, 2), redecide_every=-1)
 
@@ -233,7 +236,8 @@ def test_the_supervisor_shows_a_detour_and_goes_back_to_before_it(tmp_path):
         team = s._controllers[0].team
         # the detouring drone's lines are its new plan, from where the detour was chosen
         assert view.lanes[d] != before[d]
-        assert [[list(map(int, a[:2])) + list(map(int, b[:2]))] for a, b in view.lanes[d]] == [[p] for p in team.plans[d]]
+        drawn = [[int(v) for v in (*a[:2], *b[:2])] for a, b in view.lanes[d]]
+        assert drawn == team.plans[d]
         # back in the history to before the detour: the lines are the plan as it was then
         s.goto(0)
         assert s.view().lanes == before

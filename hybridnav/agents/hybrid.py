@@ -30,7 +30,7 @@ import numpy as np
 
 from hybridnav.agents.base import Decision, Policy, drone_observation
 from hybridnav.agents.coverage import start_cells
-from hybridnav.agents.posterior import MAX_HYPOTHESES, SearchPosterior, TeamSearch, group_counts, shared_choice
+from hybridnav.agents.posterior import MAX_HYPOTHESES, SearchPosterior, TeamSearch, shared_choice
 from hybridnav.agents.rules import (
     SWEEP_PATTERNS,
     Avoider,
@@ -51,7 +51,7 @@ from hybridnav.agents.rules import (
 from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
 from hybridnav.world import World
-from hybridnav.world.generate import group_side
+from hybridnav.world.generate import group_counts, group_side
 from hybridnav.world.state import ACTIVE, REACHED
 
 #: Default rule parameters.  On reach2d-obstacles training seeds 0-299 (greedy policy) success is
@@ -361,8 +361,9 @@ class HybridSearchController:
     def _detours_apply(self, cfg: ScenarioConfig) -> bool:
         """Static targets in groups too small for a local search, some of more than one target,
         and a sweep plan of passes (the prior-ordered one) to go back to after a detour."""
+        # Corner starts: the shared picture follows each drone along the plan from its start cell.
         return (self.detours and cfg.task == "search" and cfg.dims == 2 and cfg.target_motion == "static"
-                and cfg.move_length == 1 and cfg.n_groups >= 1
+                and cfg.move_length == 1 and cfg.drone_start == "corner" and cfg.n_groups >= 1
                 and cfg.n_targets / cfg.n_groups < self.min_group_size and max(group_counts(cfg)) >= 2
                 and len(group_counts(cfg)) ** cfg.n_targets <= MAX_HYPOTHESES
                 and ordered_plans(cfg, self.sweep_pattern) is not None)

@@ -63,6 +63,7 @@ import numpy as np
 from hybridnav.agents.coverage import Segment
 from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
+from hybridnav.world.generate import group_counts
 
 try:
     import numba as _nb
@@ -153,12 +154,6 @@ def _sees_new(unseen: np.ndarray, path: np.ndarray, r: int) -> np.ndarray:
     return out
 
 
-def group_counts(cfg: ScenarioConfig) -> list[int]:
-    """Targets per search group, as the generator splits them (4 in 3 groups: 2, 1, 1)."""
-    g = max(cfg.n_groups, 1)
-    return [cfg.n_targets // g + (1 if i < cfg.n_targets % g else 0) for i in range(g)]
-
-
 class SearchPosterior:
     """The expected time until every target is seen, for a flight from now, given the finds."""
 
@@ -218,9 +213,11 @@ class Belief:
     def __init__(self, post: SearchPosterior, finds: list[tuple[int, int]], unseen: np.ndarray) -> None:
         self.post, self.finds = post, finds
         self.ux, self.uy = (a.astype(np.int64) for a in np.nonzero(unseen))
-        self.hyps = [(ways, [(n - sum(1 for gg in groups if gg == g), tuple(i for i, gg in enumerate(groups) if gg == g))
-                             for g, n in enumerate(post.counts)])
-                     for groups, ways in post.hypotheses(len(finds))]
+        # each hypothesis: its label count, and per group (unfound targets, the finds it holds)
+        self.hyps = []
+        for groups, ways in post.hypotheses(len(finds)):
+            held = [tuple(i for i, gg in enumerate(groups) if gg == g) for g in range(len(post.counts))]
+            self.hyps.append((ways, [(n - len(h), h) for n, h in zip(post.counts, held)]))
         # Per group term (unfound m, finds held): its corner box, and for m = 1 each unseen cell's weight.
         self.terms: dict[tuple[int, tuple[int, ...]], tuple[tuple[int, int, int, int], np.ndarray | None]] = {}
         for _, parts in self.hyps:
@@ -320,7 +317,10 @@ def path_segments(cells: Sequence[Sequence[int]]) -> list[Segment]:
 def _trim(x: int, y: int, path: np.ndarray, useful: np.ndarray) -> np.ndarray:
     """The kernel of :func:`trimmed_path`."""
     n = len(path)
-    out = np.empty((n + 4 * (n + 1) + abs(path[0, 0] - x) + abs(path[0, 1] - y), 2), np.int64) if n else np.empty((0, 2), np.int64)
+    if n == 0:
+        return np.empty((0, 2), np.int64)
+    # each cell kept costs one step, a cut run fewer than the cells it replaces, the first leg its length
+    out = np.empty((n + abs(path[0, 0] - x) + abs(path[0, 1] - y), 2), np.int64)
     k = 0
     i = 0
     while i < n:

@@ -124,12 +124,17 @@ def group_side(cfg: ScenarioConfig) -> np.ndarray:
     return np.minimum(side, hi[:2] - lo[:2])
 
 
+def group_counts(cfg: ScenarioConfig) -> list[int]:
+    """Targets per search group, split as evenly as they go (4 in 3 groups: 2, 1, 1)."""
+    g = max(cfg.n_groups, 1)
+    return [cfg.n_targets // g + (1 if i < cfg.n_targets % g else 0) for i in range(g)]
+
+
 def _group_cells(rng: np.random.Generator, cfg: ScenarioConfig) -> np.ndarray:
     """Search targets: n_groups square zones of group_frac of the world; targets split evenly."""
     lo, hi = _interior_bounds(cfg)
     side = group_side(cfg)
-    counts = [cfg.n_targets // cfg.n_groups + (1 if g < cfg.n_targets % cfg.n_groups else 0)
-              for g in range(cfg.n_groups)]
+    counts = group_counts(cfg)
     cells = []
     for count in counts:
         corner = rng.integers(lo[:2], hi[:2] - side + 1)
