@@ -7,8 +7,7 @@ For each scenario: the mean cycles to find every target of the lane sweep (the p
 hybrid without posterior detours (``HybridSearchController(detours=False)``, as before them) and
 with them (the default), the ratios hybrid / sweep, how many episodes the detours made shorter or
 longer, the share of targets found, and the wall time per episode of each.  The seeds default to
-1,005,000+, episodes that no tuning or evaluation in this project uses as its held-out set
-(``hybridnav eval`` uses 1,000,000+).
+1,005,000+, the episodes the search was tuned on; ``hybridnav eval`` holds out 1,000,000+.
 """
 
 from __future__ import annotations
