@@ -299,8 +299,9 @@ class HybridSearchController:
     short detour beside a find against none, and the one that saves the most expected cycles is
     flown (in ``sweep`` mode; its reason says so).  Every controller keeps the same picture of the
     search (the cells the drones have seen, from their shared positions; each drone's plan) and
-    so makes the same choice.  On seeds 1,005,000+ (hybrid / lane sweep cycles, 200 episodes)
-    this took 3 groups from 0.732 to 0.722 and 2 groups from 0.725 to 0.704.
+    so makes the same choice.  On seeds 1,005,000+ (hybrid / lane sweep cycles, 200 episodes,
+    ``python benchmarks/search_detours.py``) this took 3 groups from 0.732 to 0.722 and 2 groups
+    from 0.725 to 0.704.
     """
 
     kind = "hybrid-search"

@@ -39,13 +39,13 @@ with the other drones flying theirs, is scored by the expected time left; the sm
 saves more than :data:`MIN_GAIN` cycles.  Every drone's controller computes the same choice from
 the same shared picture (:class:`TeamSearch`), so they agree without talking.
 
-Measured with the hybrid on training seeds 1,005,000+ (the same episodes with and without
-detours; hybrid / lane sweep cycles): ``search2d-groups-3`` (200 episodes) 0.732 -> 0.722,
-``search2d-groups-2`` (200) 0.725 -> 0.704; with 5 obstacles (100 each) 0.792 -> 0.795 and
-0.731 -> 0.722 (the flight model ignores obstacles).  Choosing only on finds gave 0.727 for 3
-groups; detours of up to 7 bands, 0.721 at twice the cost.  Each choice scores about 100 flights
-in 0.2-0.4 s; an episode of 3 groups takes about 2 s where it took 0.1.  The evaluation's figures
-are in ``docs/results.md``.
+Measured with ``python benchmarks/search_detours.py`` (the hybrid on training seeds 1,005,000+,
+200 episodes per row, the same episodes with and without detours; hybrid / lane sweep cycles):
+``search2d-groups-2`` 0.725 -> 0.704, ``search2d-groups-3`` 0.732 -> 0.722; with 5 obstacles
+0.738 -> 0.726 and 0.781 -> 0.782 (the flight model ignores obstacles).  Choosing only on finds
+gave 0.727 for 3 groups; detours of up to 7 bands, 0.721 at twice the cost.  Each choice scores
+about 100 flights in 0.2-0.4 s: an episode with detours takes 2.2-2.4 s on one core where it took
+0.1-0.25.  The evaluation's figures are in ``docs/results.md``.
 """
 
 from __future__ import annotations
