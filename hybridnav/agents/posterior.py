@@ -50,6 +50,7 @@ about 100 flights in 0.2-0.4 s: an episode with detours takes 2.2-2.4 s on one c
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import itertools
 import json
@@ -424,22 +425,23 @@ def choose_detour(cfg: ScenarioConfig, post: SearchPosterior, finds: Sequence[Se
     belief = post.given(finds, unseen)
     futures = {d: np.asarray(futures[d], dtype=np.int64).reshape(-1, 2) for d in drones}
 
-    def score(paths: dict[int, np.ndarray]) -> float:
-        arr = np.concatenate([paths[d] for d in drones]) if drones else np.zeros((0, 2), np.int64)
-        offs = np.cumsum([0] + [len(paths[d]) for d in drones]).astype(np.int64)
-        return belief.expected_remaining(_future_seen(unseen, arr, offs, r))
+    def seen_by(path: np.ndarray) -> np.ndarray:
+        return _future_seen(unseen, path, np.array([0, len(path)], dtype=np.int64), r)
 
-    base = score(futures)
+    # Each drone's flight seen on its own; a candidate changes one drone's, so the others' are
+    # combined once per drone (the first sighting over several flights is the least of theirs).
+    own = {d: seen_by(futures[d]) for d in drones}
+    never = np.full(unseen.shape, NEVER, dtype=np.int64)
+    others = {d: functools.reduce(np.minimum, [own[e] for e in drones if e != d], never) for d in drones}
+    base = belief.expected_remaining(functools.reduce(np.minimum, own.values(), never))
     best: tuple[int, np.ndarray, int, float] | None = None
     for d in drones:
         for find in finds:
             for cells in detour_paths(cfg, positions[d], find, unseen):
                 detour = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
-                after = unseen.copy()
-                for x, y in cells:
-                    after[max(x - r, 0): x + r + 1, max(y - r, 0): y + r + 1] = False
+                after = unseen & (seen_by(detour) == NEVER)
                 path = np.concatenate([detour, trimmed_path(cells[-1], futures[d], after, r)])
-                value = score({**futures, d: path})
+                value = belief.expected_remaining(np.minimum(others[d], seen_by(path)))
                 if base - value > MIN_GAIN and (best is None or value < best[3]):
                     best = (d, path, len(detour), value)
     return None if best is None else (best[0], best[1], best[2], base - best[3])
