@@ -33,53 +33,108 @@ def _random_flight(cfg, rng, unseen):
     return seen_at
 
 
-def _brute_force(cfg, finds, unseen, seen_at):
-    """E[cycles left] by enumerating every zone corner and target cell of every group."""
+def _placements(cfg, finds, unseen):
+    """Every placement of the targets (each group a corner and its targets' cells, labelled) that
+    the finds allow: the targets outside the unseen cells are exactly the finds."""
     from hybridnav.world.generate import group_counts, group_side
 
     side = group_side(cfg)
-    counts = group_counts(cfg)
     m = cfg.margin
     corners = list(itertools.product(range(m, cfg.width - m - side[0] + 1), range(m, cfg.height - m - side[1] + 1)))
-    finite = seen_at[unseen & (seen_at < po.NEVER)]
-    horizon = int(finite.max()) + 2
-    t_at = np.where(seen_at < po.NEVER, seen_at, horizon - 1)
-    # every placement: for each group a corner and its targets' cells (labelled targets)
     per_group = []
-    for n in counts:
+    for n in group_counts(cfg):
         opts = []
         for cx, cy in corners:
             cells = list(itertools.product(range(cx, cx + side[0]), range(cy, cy + side[1])))
             opts += list(itertools.product(cells, repeat=n))
         per_group.append(opts)
     want = sorted(tuple(f) for f in finds)
-    done_by = np.zeros(horizon)
-    total = 0
     for placement in itertools.product(*per_group):
         targets = [c for group in placement for c in group]
-        found = sorted(c for c in targets if not unseen[c])
-        # consistent: the targets outside the unseen cells are exactly the finds
-        if found != want:
-            continue
+        if sorted(c for c in targets if not unseen[c]) == want:
+            yield targets
+
+
+def _brute_force(cfg, finds, unseen, seen_at):
+    """E[cycles left] by enumerating every placement of the targets."""
+    finite = seen_at[unseen & (seen_at < po.NEVER)]
+    horizon = int(finite.max()) + 2
+    t_at = np.where(seen_at < po.NEVER, seen_at, horizon - 1)
+    done_by = np.zeros(horizon)
+    total = 0
+    for targets in _placements(cfg, finds, unseen):
         last = max((t_at[c] for c in targets if unseen[c]), default=0)
         total += 1
         done_by[last:] += 1
     return float(np.sum(1.0 - done_by / total))
 
 
-@pytest.mark.parametrize("n_finds", [0, 1, 2])
-def test_the_belief_is_the_exact_expectation_by_enumeration(n_finds):
-    rng = np.random.default_rng(n_finds)
+def _tiny_unseen():
+    """TINY's area less its two left columns (seen: the finds lie there)."""
     m = TINY.margin
     unseen = np.zeros((TINY.width, TINY.height), dtype=bool)
     unseen[m: TINY.width - m, m: TINY.height - m] = True
-    # finds in seen cells: the left columns are seen, the finds lie there
     unseen[m: m + 2, :] = False
+    return unseen
+
+
+@pytest.mark.parametrize("n_finds", [0, 1, 2])
+def test_the_belief_is_the_exact_expectation_by_enumeration(n_finds):
+    rng = np.random.default_rng(n_finds)
+    unseen = _tiny_unseen()
     finds = [(1, 2), (2, 4)][:n_finds]
     seen_at = _random_flight(TINY, rng, unseen)
     post = po.SearchPosterior(TINY, stride=1)
     assert post.expected_remaining(finds, unseen, seen_at) == pytest.approx(
         _brute_force(TINY, finds, unseen, seen_at), rel=1e-9)
+
+
+@pytest.mark.parametrize("finds", [[], [(1, 2)], [(1, 2), (2, 4)], [(1, 1), (2, 6)]])
+def test_the_cells_that_can_hold_a_target_are_those_of_the_enumeration(finds):
+    unseen = _tiny_unseen()
+    support = np.zeros_like(unseen)
+    for targets in _placements(TINY, finds, unseen):
+        for c in targets:
+            support[c] |= bool(unseen[c])
+    possible = po.SearchPosterior(TINY).given(finds, unseen).possible
+    assert (possible == support).all()
+    if finds == [(1, 1), (2, 6)]:
+        # too far apart for one zone: both groups are located, the pair's partner lies beside one
+        assert support.sum() < unseen.sum()
+
+
+@pytest.mark.parametrize("finds", [[], [(1, 2)], [(1, 2), (2, 4)], [(1, 1), (2, 6)]])
+def test_where_the_unfound_targets_are_is_the_enumeration_s(finds):
+    unseen = _tiny_unseen()
+    count = np.zeros(unseen.shape)
+    n = 0
+    for targets in _placements(TINY, finds, unseen):
+        n += 1
+        for c in targets:
+            count[c] += unseen[c]
+    got = po.SearchPosterior(TINY).given(finds, unseen).unfound_density()
+    np.testing.assert_allclose(got, count / n, rtol=1e-9, atol=1e-12)
+    assert got.sum() == pytest.approx(3 - len(finds))
+
+
+def test_a_plan_from_the_middle_of_a_search_sees_where_the_density_is_and_no_more():
+    cfg = load_scenario("search2d-groups-3")
+    unseen = np.zeros((cfg.width, cfg.height), dtype=bool)
+    unseen[60:130, 40:100] = True
+    density = np.zeros(unseen.shape)
+    density[70:90, 50:60] = 1.0
+    density[120:130, 90:100] = 3.0
+    here = np.array([[20, 20], [180, 180]])
+    plans = cv.task_plans(here, cv.greedy_tasks(cfg, here, density, 1.4, 0, unseen=unseen))
+    seen = cv.seen_times(cfg, here, plans)
+    assert np.isfinite(seen[density > 0]).all()
+    # only the two patches, not the rest of the unseen cells, nor the area as a whole plan would
+    def flown(plans):
+        return sum(len(list(cv.flown_cells(h, p))) for h, p in zip(here, plans))
+
+    whole = cv.task_plans(here, cv.greedy_tasks(cfg, here, density, 1.4, 0))
+    covering = cv.task_plans(here, cv.greedy_tasks(cfg, here, unseen.astype(float), 1.4, 0, unseen=unseen))
+    assert flown(plans) < flown(covering) < flown(whole) / 4
 
 
 def test_with_single_target_groups_and_no_finds_it_is_expected_last_seen():
@@ -155,9 +210,9 @@ def _episode(cfg, seed, **kw):
     return run_episode(new_world(cfg, seed), ctrls, seed=seed), ctrls
 
 
-def test_every_drone_makes_the_same_choice_and_the_detour_is_flown_as_planned():
+def test_every_drone_makes_the_same_choice_and_the_new_flight_is_flown_as_planned():
     cfg = load_scenario("search2d-groups-3")
-    # a tuning seed where a detour round the first finds pays (1229 cycles without, 978 with)
+    # a tuning seed where new plans from the posterior pay (1229 cycles without, 928 with)
     seed = 1_005_009
     w = new_world(cfg, seed)
     ctrls = [HybridSearchController(GreedyPolicy(4, 2)) for _ in range(cfg.n_drones)]
@@ -168,14 +223,36 @@ def test_every_drone_makes_the_same_choice_and_the_detour_is_flown_as_planned():
         assert a.plans == b.plans and a.index == b.index and (a.seen == b.seen).all()
         for d, c in enumerate(ctrls):
             if c.detour[0] > int(w.cycle[0]):
-                detoured.add(d)
+                detoured.add((d, c.detour[2]))
                 # on its flight: the team's picture of where it is, is where it is (no obstacles)
                 # (the picture was updated before this cycle's move)
                 assert tuple(a.cells(d)[a.index[d] + 1]) == tuple(w.pos[0, d, :2])
                 assert c.sweep.plan == a.plans[d] or c.sweep.cursor > 0
-    assert detoured
+    assert {kind for _, kind in detoured} == {"replan"} and len(detoured) == 2
     plain, _ = _episode(cfg, seed, detours=False)
     assert int(w.cycle[0]) < plain.cycles
+
+
+def test_a_drone_with_nothing_left_takes_over_the_end_of_another_s_flight():
+    cfg = load_scenario("search2d-groups-3")
+    unseen = np.zeros((cfg.width, cfg.height), dtype=bool)
+    unseen[40:106, 40:106] = True
+    # drone 1 sweeps the block in six passes along y; drone 0, beside it, has nothing to fly
+    cells = [(45, 40)]
+    for k, x in enumerate(range(45, 106, 11)):
+        ys = range(40, 106) if k % 2 == 0 else range(105, 39, -1)
+        cells += [(x - 11 + i, cells[-1][1]) for i in range(1, 12)] if k else []
+        cells += [(x, y) for y in ys][1:]
+    flight = np.array(cells[1:], dtype=np.int64)
+    positions = {0: (110, 100), 1: cells[0]}
+    choice = po.choose_flights(cfg, po.SearchPosterior(cfg), [], unseen, positions,
+                               {0: np.empty((0, 2), np.int64), 1: flight})
+    assert choice is not None and choice.kind == "handover" and choice.drone == 0 and choice.gain > 50
+    mine, theirs = choice.paths[0], choice.paths[1]
+    # drone 1 stops short; drone 0 flies there and back along the rest of drone 1's flight
+    assert (theirs == flight[: len(theirs)]).all()
+    rest = flight[len(theirs):][::-1]
+    assert (mine[-len(rest) + 1:] == rest[1:]).all() and choice.length == len(rest)
 
 
 def test_the_detour_memory_round_trips_and_old_states_load():
@@ -193,6 +270,11 @@ def test_the_detour_memory_round_trips_and_old_states_load():
     old = {k: v for k, v in state.items() if k not in ("team", "detour")}
     again.load_state_dict(old)
     assert again.team is None
+    # ... and one saved before handovers and replans: its detour was round the finds
+    again.load_state_dict({**state, "detour": [310, 12.5]})
+    assert again.detour == [310, 12.5, "detour", -1]
+    with pytest.raises(HybridnavError, match="detour, handover, replan"):
+        again.load_state_dict({**state, "detour": [310, 12.5, "teleport", -1]})
     bad = json.loads(json.dumps(state))
     bad["team"]["seen"] = "bm90IGEgbWFw"
     again.load_state_dict(bad)

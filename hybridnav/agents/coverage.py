@@ -166,8 +166,12 @@ def task_plans(starts: np.ndarray, tasks: Sequence[Sequence[Segment]]) -> list[l
 
 
 def greedy_tasks(cfg: ScenarioConfig, starts: np.ndarray, density: np.ndarray, alpha: float,
-                 ties: int = 0) -> list[list[Segment]]:
+                 ties: int = 0, unseen: np.ndarray | None = None) -> list[list[Segment]]:
     """Each drone's passes, chosen one at a time by the drone free first (see the module's doc).
+
+    ``unseen`` (W, H): the cells still to see, for a plan from the middle of a search (drones at
+    ``starts`` now); only cells of some ``density`` are then worth flying to.  By default the whole
+    area is, every cell worth a little, so that the plan covers every cell.
 
     Ties go to the first candidate in a fixed order, so the plan is a function of the scenario
     alone: ``ties`` 0, passes along y before passes along x, lower lines and ends first; 1, along x
@@ -180,12 +184,16 @@ def greedy_tasks(cfg: ScenarioConfig, starts: np.ndarray, density: np.ndarray, a
     y_lo, y_hi = cfg.margin, cfg.height - cfg.margin - 1
     xs = np.array(pass_lines(x_lo, x_hi, r))
     ys = np.array(pass_lines(y_lo, y_hi, r))
-    unseen = np.zeros((cfg.width, cfg.height), dtype=bool)
-    unseen[x_lo: x_hi + 1, y_lo: y_hi + 1] = True
     # Integer weights, so that sums are exact and equal passes tie exactly (float round-off would
     # break ties at random, and the plan is sensitive to them).  Cells of no prior mass are still
-    # worth a little, so that the plan covers every cell.
-    weight = np.round((density / max(float(density.max()), 1e-300) + EPS) * 1e9).astype(np.int64)
+    # worth a little in a whole plan, so that it covers every cell.
+    if unseen is None:
+        unseen = np.zeros((cfg.width, cfg.height), dtype=bool)
+        unseen[x_lo: x_hi + 1, y_lo: y_hi + 1] = True
+        floor = EPS
+    else:
+        unseen, floor = np.array(unseen, dtype=bool), 0.0
+    weight = np.round((density / max(float(density.max()), 1e-300) + floor) * 1e9).astype(np.int64)
     pos = [(int(p[0]), int(p[1])) for p in starts]
     busy = [0] * len(pos)
     tasks: list[list[Segment]] = [[] for _ in pos]

@@ -65,6 +65,8 @@ GIVE_UP_COOLDOWN = 10
 LOCAL_TIMEOUT = 400
 #: cycles between two posterior detour choices with no new find (see HybridSearchController)
 REDECIDE_EVERY = 100
+#: cycles between two choices while some drone has nothing left to fly
+IDLE_REDECIDE = 20
 
 
 def _tuple(v: np.ndarray) -> tuple[float, ...]:
@@ -123,13 +125,27 @@ def _assign_zones(world: World, b: int, live: list[int], zones: list[list[list[f
     return choice
 
 
+#: what a drone's change of flight was (:class:`hybridnav.agents.posterior.Choice`'s kinds that
+#: a drone flies on its own)
+DETOUR_KINDS = ("detour", "handover", "replan")
+
+
 def as_detour(v: Any, where: str) -> list[Any]:
-    """Validator for the [cycle, cycles saved] memory field."""
-    if (not isinstance(v, list) or len(v) != 2 or isinstance(v[0], bool) or not isinstance(v[0], int)
-            or v[0] < 0 or isinstance(v[1], bool) or not isinstance(v[1], (int, float)) or not math.isfinite(v[1])):
-        raise HybridnavError(f"controller memory {where} must be [cycle, cycles saved]: an integer >= 0 "
-                             f"and a finite number")
-    return [int(v[0]), float(v[1])]
+    """Validator for the [until cycle, cycles saved, kind, drone taken over from (-1: none)] memory
+    field; states saved before handovers and replans have only the first two (a detour)."""
+    if isinstance(v, list) and len(v) == 2:
+        v = [*v, "detour", -1]
+
+    def is_int(x: Any) -> bool:
+        return isinstance(x, int) and not isinstance(x, bool)
+
+    if (not isinstance(v, list) or len(v) != 4 or not is_int(v[0]) or v[0] < 0 or isinstance(v[1], bool)
+            or not isinstance(v[1], (int, float)) or not math.isfinite(v[1]) or v[2] not in DETOUR_KINDS
+            or not is_int(v[3]) or v[3] < -1):
+        raise HybridnavError(f"controller memory {where} must be [cycle, cycles saved, kind, drone]: an integer "
+                             f">= 0, a finite number, one of {', '.join(DETOUR_KINDS)} and a drone index "
+                             f"(-1: none)")
+    return [int(v[0]), float(v[1]), v[2], int(v[3])]
 
 
 def _check_state(state: Any, kind: str) -> dict[str, Any]:
@@ -295,11 +311,13 @@ class HybridSearchController:
 
     Posterior detours (``detours``, :mod:`hybridnav.agents.posterior`): where local search is off
     and some group holds more than one target (``search2d-groups-2``, ``-3``), each find (and every
-    ``redecide_every`` cycles after the first) the drones weigh, exactly under the prior, every
-    short detour beside a find against none, and the one that saves the most expected cycles is
-    flown (in ``sweep`` mode; its reason says so).  Every controller keeps the same picture of the
-    search (the cells the drones have seen, from their shared positions; each drone's plan) and
-    so makes the same choice.  On seeds 1,005,000+ (hybrid / lane sweep cycles, 200 episodes,
+    ``redecide_every`` cycles after the first, every ``IDLE_REDECIDE`` while a drone has nothing
+    left to fly) the drones weigh, exactly under the prior, changes to their flights against
+    flying on: cutting what cannot hold a target, a short detour beside a find, one drone taking
+    over the end of another's flight, a new plan from the posterior; the change that saves the
+    most expected cycles is flown (in ``sweep`` mode; its reason says so).  Every controller keeps
+    the same picture of the search (the cells the drones have seen, from their shared positions;
+    each drone's plan) and so makes the same choice.  On seeds 1,005,000+ (hybrid / lane sweep cycles, 200 episodes,
     ``python benchmarks/search_detours.py``) this took 3 groups from 0.732 to 0.722 and 2 groups
     from 0.725 to 0.704.
     """
@@ -356,7 +374,7 @@ class HybridSearchController:
         self.team: TeamSearch | None = None
         self._team_saved: dict[str, Any] | None = None
         #: [cycle until which this drone flies a detour, cycles it saves in expectation]
-        self.detour = [0, 0.0]
+        self.detour: list[Any] = [0, 0.0, "detour", -1]
 
     # -- posterior detours (hybridnav.agents.posterior) --------------------------------------
     def _detours_apply(self, cfg: ScenarioConfig) -> bool:
@@ -404,7 +422,10 @@ class HybridSearchController:
         # the sweep has moved away from it.
         every = self.redecide_every
         again = every > 0 and len(found) > 0 and cycle % every == 0
-        if len(found) <= self.team.finds and not again:
+        # A drone with nothing left to fly asks again soon: the others' flights may be worth sharing.
+        idle = len(found) > 0 and cycle % IDLE_REDECIDE == 0 and any(
+            not len(self.team.future(d)) for d in positions)
+        if len(found) <= self.team.finds and not (again or idle):
             return
         self.team.finds = len(found)
         if not (world.t_state[b] == ACTIVE).any():
@@ -415,11 +436,15 @@ class HybridSearchController:
         choice = shared_choice(cfg, self._posterior, self.team, finds, positions, cycle)
         if choice is None:
             return
-        d, path, n_detour, gain = choice
-        segs = self.team.replan(d, positions[d], path, cycle)
-        if d == drone:
-            self.sweep.replace_plan(segs)
-            self.detour = [cycle + n_detour, float(gain)]
+        for d, path in choice.paths.items():
+            segs = self.team.replan(d, positions[d], path, cycle)
+            if d == drone:
+                self.sweep.replace_plan(segs)
+        if choice.kind == "replan" and drone in choice.paths:
+            self.detour = [cycle + len(choice.paths[drone]), float(choice.gain), "replan", -1]
+        elif choice.kind in ("detour", "handover") and choice.drone == drone:
+            other = next((d for d in choice.paths if d != drone), -1) if choice.kind == "handover" else -1
+            self.detour = [cycle + choice.length, float(choice.gain), choice.kind, int(other)]
 
     # -- the local zone ----------------------------------------------------------------------
     def _side(self, world: World) -> np.ndarray:
@@ -636,7 +661,9 @@ class HybridSearchController:
                 return self._local(world, drone, b, pos, w)
         a, why = self.sweep.decide(world, drone, b)
         if int(world.cycle[b]) < self.detour[0]:
-            why += f"; a detour round the finds (saves {self.detour[1]:.0f} cycles in expectation)"
+            what = {"detour": "a detour round the finds", "replan": "searching where the last target can be",
+                    "handover": f"taking over the end of drone {self.detour[3]}'s sweep"}[self.detour[2]]
+            why += f"; {what} (saves {self.detour[1]:.0f} cycles in expectation)"
         return Decision(a, "sweep", _tuple(self.sweep.goal(cfg, pos)), why)
 
     def _local(self, world: World, drone: int, b: int, pos: np.ndarray, w: np.ndarray) -> Decision:

@@ -29,15 +29,26 @@ are taken over every ``ZONE_STRIDE``-th corner on each axis and scaled back: on 
 (3 groups, the shipped plan, no finds) 901.98 cycles against the exact 901.13, in 11 ms instead of
 40.  A stride of 6 was off by 12 cycles: the zones' corners alias with the plan's 11-cell bands.
 
-**The choice** (:func:`choose_detour`).  On each find (and every ``redecide_every`` cycles
-after the first, see :class:`hybridnav.agents.hybrid.HybridSearchController`) the candidates are:
-no detour, and for each live drone and each find, a short boustrophedon of passes beside the find
-(along x or y; the find's band and/or the bands next to it on either side; reaching 1, 2 or 3
-bands' widths along it), flown now.  After it the drone goes on with its plan, flying straight
-past every stretch that would see nothing new (:func:`trimmed_path`).  Each candidate's flight,
-with the other drones flying theirs, is scored by the expected time left; the smallest wins if it
-saves more than :data:`MIN_GAIN` cycles.  Every drone's controller computes the same choice from
-the same shared picture (:class:`TeamSearch`), so they agree without talking.
+**The choice** (:func:`choose_flights`).  On each find (and every ``redecide_every`` cycles
+after the first, see :class:`hybridnav.agents.hybrid.HybridSearchController`) each drone's flight
+is first cut to what can still hold a target (:attr:`Belief.possible`: three finds too far apart
+to share a zone, in groups of 2, 1 and 1, leave only the partner of one of them to find, so the
+rest of the area need not be seen), flying straight past every stretch that would see nothing
+of it (:func:`trimmed_path`).  On top of that flight the candidates are:
+
+* for each live drone and each find, a short boustrophedon of passes beside the find (along x
+  or y; the find's band and/or the bands next to it on either side; reaching 1, 2 or 3 bands'
+  widths along it), flown now, the drone's flight after it cut to what the detour left;
+* for each pair of drones, the end of one's flight taken over by the other, flown back from its
+  last cell (:func:`_handovers`): the flights can end far apart once they are cut;
+* when one target is left, a new plan for every drone from where it is, over the cells it can be
+  in (:meth:`Belief.last_target_density`, the greedy of :func:`hybridnav.agents.coverage.greedy_tasks`
+  on that density): the sweep's plan was ordered for the prior, not for three finds.
+
+Each candidate, with the other drones flying theirs, is scored by the expected time left; the
+smallest wins if it saves more than :data:`MIN_GAIN` cycles against flying on as planned.  Every
+drone's controller computes the same choice from the same shared picture (:class:`TeamSearch`),
+so they agree without talking.
 
 Measured with ``python benchmarks/search_detours.py`` (the hybrid on training seeds 1,005,000+,
 200 episodes per row, the same episodes with and without detours; hybrid / lane sweep cycles):
@@ -58,10 +69,11 @@ import math
 import threading
 from collections import OrderedDict
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
-from hybridnav.agents.coverage import Segment
+from hybridnav.agents.coverage import Segment, flown_cells, greedy_tasks, task_plans
 from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
 from hybridnav.world.generate import group_counts
@@ -79,6 +91,11 @@ ZONE_STRIDE = 3
 DETOUR_REACH = (1, 2, 3)
 #: the bands a detour flies, as offsets from the find's band
 DETOUR_BANDS = ((1,), (-1,), (-1, 1), (0,), (-1, 0, 1), (1, 2), (-2, -1))
+#: the greedy's exponents and tie orders tried for a plan of the last target's search
+REPLAN_ALPHAS = (1.0, 1.4)
+REPLAN_TIES = (0, 1)
+#: a new plan from the posterior is tried from this many finds on
+REPLAN_FINDS = 1
 #: a detour is only taken when it saves more than this many cycles in expectation
 MIN_GAIN = 0.5
 #: at most this many hypotheses (ways of giving the finds to groups) are summed; past it, no detour
@@ -233,6 +250,89 @@ class Belief:
                     w = (post._zones_with(0, xs, unseen.shape[0])[self.ux]
                          * post._zones_with(1, ys, unseen.shape[1])[self.uy])
                 self.terms[key] = ((cx0, cx1, cy0, cy1), w)
+        self.shape = unseen.shape
+        self.possible = self._possible(unseen)
+
+    def _possible(self, unseen: np.ndarray) -> np.ndarray:
+        """(W, H) the unseen cells that can hold an unfound target under some hypothesis.
+
+        A hypothesis can hold when each of its groups has a zone left (and, with targets unfound, an
+        unseen cell in one); its unfound targets can then lie in any unseen cell of those zones.
+        Three finds far apart in three groups of 2, 1 and 1, for example, leave only the partner of
+        one of them unfound, so nothing outside their three boxes needs to be seen.
+        """
+        side_x, side_y = self.post.side
+        out = np.zeros(unseen.shape, dtype=bool)
+        for _, parts in self.hyps:
+            boxes = []
+            for key in parts:
+                (cx0, cx1, cy0, cy1), _ = self.terms[key]
+                box = (slice(cx0, cx1 + side_x), slice(cy0, cy1 + side_y))
+                if cx1 < cx0 or cy1 < cy0 or (key[0] > 0 and not unseen[box].any()):
+                    break
+                if key[0] > 0:
+                    boxes.append(box)
+            else:
+                for box in boxes:
+                    out[box] |= unseen[box]
+        return out
+
+    def unfound_density(self) -> np.ndarray | None:
+        """(W, H) the expected number of unfound targets in each cell (None when none is unfound).
+
+        Exact: a hypothesis weighs its label count and each group's sum over zones of (unseen cells
+        of the zone) ** (its unfound targets); given a zone, each unfound target is uniform on the
+        zone's unseen cells, so a group of m unfound adds m * sum over zones holding the cell of
+        u_c ** (m - 1), over its weight.  Zone counts come from prefix sums (every corner, no stride).
+        """
+        if sum(self.post.counts) <= len(self.finds):
+            return None
+        side_x, side_y = self.post.side
+        unseen = np.zeros(self.shape)
+        unseen[self.ux, self.uy] = 1.0
+        W, H = self.shape
+        cum = np.zeros((W + 1, H + 1))
+        cum[1:, 1:] = unseen.cumsum(0).cumsum(1)
+        per_term: dict[tuple[int, tuple[int, ...]], tuple[float, np.ndarray | None]] = {}
+        for _, parts in self.hyps:
+            for key in parts:
+                if key in per_term:
+                    continue
+                m = key[0]
+                (cx0, cx1, cy0, cy1), _ = self.terms[key]
+                if cx1 < cx0 or cy1 < cy0:
+                    per_term[key] = (0.0, None)
+                    continue
+                if m == 0:
+                    per_term[key] = (float((cx1 - cx0 + 1) * (cy1 - cy0 + 1)), None)
+                    continue
+                cx, cy = np.arange(cx0, cx1 + 1)[:, None], np.arange(cy0, cy1 + 1)[None, :]
+                u = cum[cx + side_x, cy + side_y] - cum[cx, cy + side_y] - cum[cx + side_x, cy] + cum[cx, cy]
+                # each cell's sum of u_c ** (m - 1) over the corners in range whose zone holds it
+                q = np.zeros((W + 1, H + 1))
+                q[cx0 + 1: cx1 + 2, cy0 + 1: cy1 + 2] = u ** (m - 1)
+                q = q.cumsum(0).cumsum(1)
+                x0 = np.clip(np.arange(W) - side_x + 1, cx0, cx1 + 1)
+                x1 = np.clip(np.arange(W), cx0 - 1, cx1) + 1
+                y0 = np.clip(np.arange(H) - side_y + 1, cy0, cy1 + 1)
+                y1 = np.clip(np.arange(H), cy0 - 1, cy1) + 1
+                dens = (q[x1][:, y1] - q[x0][:, y1] - q[x1][:, y0] + q[x0][:, y0]) * unseen
+                per_term[key] = (float((u ** m).sum()), m * dens)
+        total = np.zeros(self.shape)
+        den = 0.0
+        for ways, parts in self.hyps:
+            weights = [per_term[key][0] for key in parts]
+            weight = ways * math.prod(weights)
+            if weight <= 0:
+                continue
+            den += weight
+            for key, wk in zip(parts, weights):
+                d = per_term[key][1]
+                if d is not None:
+                    total += (weight / wk) * d
+        if not den > 0:
+            return None
+        return total / den
 
     def _curve(self, key: tuple[int, tuple[int, ...]], ut: np.ndarray,
                order: tuple[np.ndarray, np.ndarray, np.ndarray], horizon: int) -> np.ndarray:
@@ -411,40 +511,111 @@ def detour_paths(cfg: ScenarioConfig, pos: Sequence[int], find: Sequence[int], u
     return out
 
 
-def choose_detour(cfg: ScenarioConfig, post: SearchPosterior, finds: Sequence[Sequence[int]],
+@dataclass(frozen=True)
+class Choice:
+    """What the team flies from now on, as :func:`choose_flights` picked it.
+
+    ``paths``: the new flight of each drone whose flight changes (cells from its position,
+    excluded); ``kind``: ``"detour"`` (``drone`` flies round a find first), ``"handover"``
+    (``drone`` takes over the end of another's flight, flown back towards it) or ``"trim"`` (only
+    stretches that cannot see a target are cut); ``length``: the cycles of the detour or the flight
+    taken over; ``gain``: expected cycles saved against every drone flying on as planned.
+    """
+
+    paths: dict[int, np.ndarray]
+    kind: str
+    drone: int
+    length: int
+    gain: float
+
+
+def _handovers(pos: Sequence[int], mine: np.ndarray, theirs: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """Ways for a drone at ``pos`` flying ``mine`` to take over the end of another's ``theirs``:
+    (my new path, their new path, the cells I take over).  I fly mine, then to their last cell and
+    back along their flight; they stop where I would meet them.  The split points are round where
+    both would finish together."""
+    n = len(theirs)
+    if n < 2:
+        return []
+    here = (int(mine[-1][0]), int(mine[-1][1])) if len(mine) else (int(pos[0]), int(pos[1]))
+    far = (int(theirs[-1][0]), int(theirs[-1][1]))
+    to_far = np.asarray(l_path(here, far, x_first=True), dtype=np.int64).reshape(-1, 2)
+    even = (n + len(mine) + len(to_far)) // 2
+    out = []
+    for k in sorted({even - n // 4, even - n // 8, even, even + n // 8}):
+        if not 1 <= k < n:
+            continue
+        path = np.concatenate([mine, to_far, theirs[k:-1][::-1]])
+        out.append((path, theirs[:k], n - k))
+    return out
+
+
+def choose_flights(cfg: ScenarioConfig, post: SearchPosterior, finds: Sequence[Sequence[int]],
                   unseen: np.ndarray, positions: dict[int, tuple[int, int]],
-                  futures: dict[int, np.ndarray]) -> tuple[int, np.ndarray, int, float] | None:
-    """(drone, its new path from its position (excluded), the detour's length, cycles saved) for
-    the best detour, or None when none saves :data:`MIN_GAIN` cycles.
+                  futures: dict[int, np.ndarray]) -> Choice | None:
+    """The best change to the drones' flights, or None when none saves :data:`MIN_GAIN` cycles.
 
     ``positions`` and ``futures``: each live drone's cell and the cells (n, 2) it will fly from
-    there.  The new path is the detour and then the drone's future with what the detour saw cut out.
+    there.  Every flight is first cut to what can still hold a target (:attr:`Belief.possible`,
+    with :func:`trimmed_path`); on top of that, the candidates are a detour round a find by one
+    drone (then its flight, less what the detour saw) and a handover of the end of one drone's
+    flight to another (:func:`_handovers`).
     """
     r = cfg.detect_radius
     drones = sorted(positions)
     belief = post.given(finds, unseen)
-    futures = {d: np.asarray(futures[d], dtype=np.int64).reshape(-1, 2) for d in drones}
+    possible = belief.possible
+    never = np.full(unseen.shape, NEVER, dtype=np.int64)
 
     def seen_by(path: np.ndarray) -> np.ndarray:
         return _future_seen(unseen, path, np.array([0, len(path)], dtype=np.int64), r)
 
-    # Each drone's flight seen on its own; a candidate changes one drone's, so the others' are
-    # combined once per drone (the first sighting over several flights is the least of theirs).
-    own = {d: seen_by(futures[d]) for d in drones}
-    never = np.full(unseen.shape, NEVER, dtype=np.int64)
+    def value(flights: dict[int, np.ndarray]) -> float:
+        return belief.expected_remaining(functools.reduce(np.minimum, flights.values(), never))
+
+    futures = {d: np.asarray(futures[d], dtype=np.int64).reshape(-1, 2) for d in drones}
+    planned = value({d: seen_by(futures[d]) for d in drones})
+    trimmed = {d: trimmed_path(positions[d], futures[d], possible, r) for d in drones}
+    # Each drone's flight seen on its own; a candidate changes one or two drones' flights, so the
+    # rest are combined once (the first sighting over several flights is the least of theirs).
+    own = {d: seen_by(trimmed[d]) for d in drones}
     others = {d: functools.reduce(np.minimum, [own[e] for e in drones if e != d], never) for d in drones}
-    base = belief.expected_remaining(functools.reduce(np.minimum, own.values(), never))
-    best: tuple[int, np.ndarray, int, float] | None = None
+    cut = {d: trimmed[d] for d in drones if len(trimmed[d]) < len(futures[d])}
+    best = (value(own), Choice(cut, "trim", min(cut) if cut else -1, 0, 0.0))
     for d in drones:
         for find in finds:
-            for cells in detour_paths(cfg, positions[d], find, unseen):
+            for cells in detour_paths(cfg, positions[d], find, possible):
                 detour = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
-                after = unseen & (seen_by(detour) == NEVER)
+                after = possible & (seen_by(detour) == NEVER)
                 path = np.concatenate([detour, trimmed_path(cells[-1], futures[d], after, r)])
-                value = belief.expected_remaining(np.minimum(others[d], seen_by(path)))
-                if base - value > MIN_GAIN and (best is None or value < best[3]):
-                    best = (d, path, len(detour), value)
-    return None if best is None else (best[0], best[1], best[2], base - best[3])
+                v = belief.expected_remaining(np.minimum(others[d], seen_by(path)))
+                if v < best[0]:
+                    best = (v, Choice({**cut, d: path}, "detour", d, len(detour), 0.0))
+        for e in drones:
+            if e == d:
+                continue
+            rest = functools.reduce(np.minimum, [own[f] for f in drones if f not in (d, e)], never)
+            for mine, theirs, n in _handovers(positions[d], trimmed[d], trimmed[e]):
+                mine = trimmed_path(positions[d], mine, possible, r)
+                v = belief.expected_remaining(np.minimum(rest, np.minimum(seen_by(mine), seen_by(theirs))))
+                if v < best[0]:
+                    best = (v, Choice({**cut, d: mine, e: theirs}, "handover", d, n, 0.0))
+    # The last target: a plan of its own over where it can be, from where the drones are.
+    last = belief.unfound_density() if len(finds) >= REPLAN_FINDS else None
+    if last is not None:
+        here = np.array([positions[d] for d in drones], dtype=np.int64)
+        for alpha, ties in itertools.product(REPLAN_ALPHAS, REPLAN_TIES):
+            plans = task_plans(here, greedy_tasks(cfg, here, last, alpha, ties, unseen=possible))
+            paths = {d: np.asarray(list(flown_cells(positions[d], plan))[1:], dtype=np.int64).reshape(-1, 2)
+                     for d, plan in zip(drones, plans)}
+            v = value({d: seen_by(p) for d, p in paths.items()})
+            if v < best[0]:
+                best = (v, Choice(paths, "replan", drones[0], max(len(p) for p in paths.values()), 0.0))
+    v, choice = best
+    if planned - v <= MIN_GAIN or not choice.paths:
+        return None
+    paths = {d: p for d, p in choice.paths.items() if len(p)}
+    return Choice(paths, choice.kind, choice.drone, choice.length, planned - v)
 
 
 # -- what every drone knows alike ------------------------------------------------------------
@@ -495,8 +666,6 @@ class TeamSearch:
 
     def cells(self, d: int) -> np.ndarray:
         """(n, 2) the cells of drone d's flight (its start first)."""
-        from hybridnav.agents.coverage import flown_cells
-
         c = self._cells[d]
         if c is None:
             c = np.asarray(list(flown_cells(self.starts[d], self.plans[d])), dtype=np.int64).reshape(-1, 2)
@@ -573,13 +742,13 @@ class TeamSearch:
         return team
 
 
-_CHOICES: "OrderedDict[str, tuple[int, np.ndarray, int, float] | None]" = OrderedDict()
+_CHOICES: "OrderedDict[str, Choice | None]" = OrderedDict()
 _CHOICES_LOCK = threading.Lock()
 
 
 def shared_choice(cfg: ScenarioConfig, post: SearchPosterior, team: TeamSearch, finds: Sequence[Sequence[int]],
-                  positions: dict[int, tuple[int, int]], cycle: int) -> tuple[int, np.ndarray, int, float] | None:
-    """:func:`choose_detour` for the team's picture, computed once per picture.
+                  positions: dict[int, tuple[int, int]], cycle: int) -> Choice | None:
+    """:func:`choose_flights` for the team's picture, computed once per picture.
 
     Every drone's controller asks on the same cycle with the same picture; the answer is a pure
     function of it, so the second asks a cache instead of scoring the candidates again.
@@ -591,7 +760,7 @@ def shared_choice(cfg: ScenarioConfig, post: SearchPosterior, team: TeamSearch, 
         if key in _CHOICES:
             _CHOICES.move_to_end(key)
             return _CHOICES[key]
-    choice = choose_detour(cfg, post, finds, team.unseen(), positions, {d: team.future(d) for d in positions})
+    choice = choose_flights(cfg, post, finds, team.unseen(), positions, {d: team.future(d) for d in positions})
     with _CHOICES_LOCK:
         _CHOICES[key] = choice
         while len(_CHOICES) > 16:
