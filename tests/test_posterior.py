@@ -217,8 +217,10 @@ def test_every_drone_makes_the_same_choice_and_the_new_flight_is_flown_as_planne
     w = new_world(cfg, seed)
     ctrls = [HybridSearchController(GreedyPolicy(4, 2)) for _ in range(cfg.n_drones)]
     detoured = set()
+    reasons = set()
     while (w.t_state[0] == ACTIVE).any() and w.cycle[0] < cfg.max_cycles:
-        play_cycle(w, ctrls)
+        rec = play_cycle(w, ctrls)
+        reasons |= {d.reason.split("; ", 1)[1] for d in rec.decisions.values() if "; " in d.reason}
         a, b = (c.team for c in ctrls)
         assert a.plans == b.plans and a.index == b.index and (a.seen == b.seen).all()
         for d, c in enumerate(ctrls):
@@ -229,6 +231,8 @@ def test_every_drone_makes_the_same_choice_and_the_new_flight_is_flown_as_planne
                 assert tuple(a.cells(d)[a.index[d] + 1]) == tuple(w.pos[0, d, :2])
                 assert c.sweep.plan == a.plans[d] or c.sweep.cursor > 0
     assert {kind for _, kind in detoured} == {"replan"} and len(detoured) == 2
+    # the drone panel says why: "searching where the targets left can be (saves 23 cycles in expectation)"
+    assert any(r.startswith("searching where the targets left can be (saves ") for r in reasons), reasons
     plain, _ = _episode(cfg, seed, detours=False)
     assert int(w.cycle[0]) < plain.cycles
 

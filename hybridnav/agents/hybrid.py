@@ -318,8 +318,9 @@ class HybridSearchController:
     most expected cycles is flown (in ``sweep`` mode; its reason says so).  Every controller keeps
     the same picture of the search (the cells the drones have seen, from their shared positions;
     each drone's plan) and so makes the same choice.  On seeds 1,005,000+ (hybrid / lane sweep cycles, 200 episodes,
-    ``python benchmarks/search_detours.py``) this took 3 groups from 0.732 to 0.722 and 2 groups
-    from 0.725 to 0.704.
+    ``python benchmarks/search_detours.py``) detours alone took 3 groups from 0.732 to 0.722 and 2
+    groups from 0.725 to 0.704; the other changes, 3 groups from 893.2 to 874.8 cycles on held-out
+    seeds 2,000,000+ (see :mod:`hybridnav.agents.posterior`).
     """
 
     kind = "hybrid-search"
@@ -661,7 +662,7 @@ class HybridSearchController:
                 return self._local(world, drone, b, pos, w)
         a, why = self.sweep.decide(world, drone, b)
         if int(world.cycle[b]) < self.detour[0]:
-            what = {"detour": "a detour round the finds", "replan": "searching where the last target can be",
+            what = {"detour": "a detour round the finds", "replan": "searching where the targets left can be",
                     "handover": f"taking over the end of drone {self.detour[3]}'s sweep"}[self.detour[2]]
             why += f"; {what} (saves {self.detour[1]:.0f} cycles in expectation)"
         return Decision(a, "sweep", _tuple(self.sweep.goal(cfg, pos)), why)

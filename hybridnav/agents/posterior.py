@@ -57,6 +57,17 @@ Measured with ``python benchmarks/search_detours.py`` (the hybrid on training se
 gave 0.727 for 3 groups; detours of up to 7 bands, 0.721 at twice the cost.  Each choice scores
 about 100 flights in 0.2-0.4 s: an episode with detours takes 2.2-2.4 s on one core where it took
 0.1-0.25.  The evaluation's figures are in ``docs/results.md``.
+
+The cuts, handovers and new plans came after, measured on seeds none of this was tuned on
+(``python benchmarks/search_detours.py search2d-groups-3 --seed 2000000 --episodes 300``, the
+*detours* column, mean cycles): 893.2 with detours alone (``b964584``), 879.8 with the cuts,
+handovers and new plans for the last target only, 874.8 with new plans from the first find on
+(paired difference -18.4 cycles, standard error 8.9; 88 episodes shorter, 73 longer).  On
+model states, without an episode's noise (``python benchmarks/search_choices.py``: the shipped
+plan flown to the k-th find, 40 draws from the generator), the choice expects to save 2.57
+cycles at the first find with new plans and 0.73 without them, 4.92 and 0.34 at the second,
+27.29 and 12.67 at the third.  It costs time: a choice takes 0.5-1.2 s there (with an
+evaluation beside it), an episode about 4.5 s on one core.
 """
 
 from __future__ import annotations
