@@ -41,9 +41,10 @@ of it (:func:`trimmed_path`).  On top of that flight the candidates are:
   widths along it), flown now, the drone's flight after it cut to what the detour left;
 * for each pair of drones, the end of one's flight taken over by the other, flown back from its
   last cell (:func:`_handovers`): the flights can end far apart once they are cut;
-* when one target is left, a new plan for every drone from where it is, over the cells it can be
-  in (:meth:`Belief.last_target_density`, the greedy of :func:`hybridnav.agents.coverage.greedy_tasks`
-  on that density): the sweep's plan was ordered for the prior, not for three finds.
+* from :data:`REPLAN_FINDS` finds on, a new plan for every drone from where it is, over the cells
+  that can hold a target: the greedy of :func:`hybridnav.agents.coverage.greedy_tasks` on the
+  unfound targets' exact density (:meth:`Belief.unfound_density`), with :data:`REPLAN_ALPHAS` x
+  :data:`REPLAN_TIES` variants; the sweep's plan was ordered for the prior, not for the finds.
 
 Each candidate, with the other drones flying theirs, is scored by the expected time left; the
 smallest wins if it saves more than :data:`MIN_GAIN` cycles against flying on as planned.  Every
@@ -569,8 +570,9 @@ def choose_flights(cfg: ScenarioConfig, post: SearchPosterior, finds: Sequence[S
     ``positions`` and ``futures``: each live drone's cell and the cells (n, 2) it will fly from
     there.  Every flight is first cut to what can still hold a target (:attr:`Belief.possible`,
     with :func:`trimmed_path`); on top of that, the candidates are a detour round a find by one
-    drone (then its flight, less what the detour saw) and a handover of the end of one drone's
-    flight to another (:func:`_handovers`).
+    drone (then its flight, less what the detour saw), a handover of the end of one drone's
+    flight to another (:func:`_handovers`) and, from :data:`REPLAN_FINDS` finds on, new plans for
+    every drone over where the unfound targets can be.
     """
     r = cfg.detect_radius
     drones = sorted(positions)
@@ -611,12 +613,13 @@ def choose_flights(cfg: ScenarioConfig, post: SearchPosterior, finds: Sequence[S
                 v = belief.expected_remaining(np.minimum(rest, np.minimum(seen_by(mine), seen_by(theirs))))
                 if v < best[0]:
                     best = (v, Choice({**cut, d: mine, e: theirs}, "handover", d, n, 0.0))
-    # The last target: a plan of its own over where it can be, from where the drones are.
-    last = belief.unfound_density() if len(finds) >= REPLAN_FINDS else None
-    if last is not None:
+    # New plans from where the drones are, on the unfound targets' density over the cells that can
+    # hold them: the sweep's plan was ordered for the prior, not for the finds.
+    density = belief.unfound_density() if len(finds) >= REPLAN_FINDS else None
+    if density is not None:
         here = np.array([positions[d] for d in drones], dtype=np.int64)
         for alpha, ties in itertools.product(REPLAN_ALPHAS, REPLAN_TIES):
-            plans = task_plans(here, greedy_tasks(cfg, here, last, alpha, ties, unseen=possible))
+            plans = task_plans(here, greedy_tasks(cfg, here, density, alpha, ties, unseen=possible))
             paths = {d: np.asarray(list(flown_cells(positions[d], plan))[1:], dtype=np.int64).reshape(-1, 2)
                      for d, plan in zip(drones, plans)}
             v = value({d: seen_by(p) for d, p in paths.items()})
