@@ -251,7 +251,8 @@ def test_a_drone_with_nothing_left_takes_over_the_end_of_another_s_flight():
     positions = {0: (110, 100), 1: cells[0]}
     choice = po.choose_flights(cfg, po.SearchPosterior(cfg), [], unseen, positions,
                                {0: np.empty((0, 2), np.int64), 1: flight})
-    assert choice is not None and choice.kind == "handover" and choice.drone == 0 and choice.gain > 50
+    assert choice is not None and choice.kind == "handover" and (choice.drone, choice.other) == (0, 1)
+    assert choice.gain > 50
     mine, theirs = choice.paths[0], choice.paths[1]
     # drone 1 stops short; drone 0 flies there and back along the rest of drone 1's flight
     assert (theirs == flight[: len(theirs)]).all()

@@ -374,7 +374,8 @@ class HybridSearchController:
         #: the search as every drone knows it (posterior detours; None where they do not apply)
         self.team: TeamSearch | None = None
         self._team_saved: dict[str, Any] | None = None
-        #: [cycle until which this drone flies a detour, cycles it saves in expectation]
+        #: [cycle until which this drone flies a change of flight, cycles it saves in expectation,
+        #: its kind (DETOUR_KINDS), the drone it takes over from (-1: none)]
         self.detour: list[Any] = [0, 0.0, "detour", -1]
 
     # -- posterior detours (hybridnav.agents.posterior) --------------------------------------
@@ -444,8 +445,7 @@ class HybridSearchController:
         if choice.kind == "replan" and drone in choice.paths:
             self.detour = [cycle + len(choice.paths[drone]), float(choice.gain), "replan", -1]
         elif choice.kind in ("detour", "handover") and choice.drone == drone:
-            other = next((d for d in choice.paths if d != drone), -1) if choice.kind == "handover" else -1
-            self.detour = [cycle + choice.length, float(choice.gain), choice.kind, int(other)]
+            self.detour = [cycle + choice.length, float(choice.gain), choice.kind, int(choice.other)]
 
     # -- the local zone ----------------------------------------------------------------------
     def _side(self, world: World) -> np.ndarray:

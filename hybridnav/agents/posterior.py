@@ -531,7 +531,8 @@ class Choice:
     excluded); ``kind``: ``"detour"`` (``drone`` flies round a find first), ``"handover"``
     (``drone`` takes over the end of another's flight, flown back towards it) or ``"trim"`` (only
     stretches that cannot see a target are cut); ``length``: the cycles of the detour or the flight
-    taken over; ``gain``: expected cycles saved against every drone flying on as planned.
+    taken over; ``gain``: expected cycles saved against every drone flying on as planned;
+    ``other``: for a handover, the drone whose flight ``drone`` takes over (else -1).
     """
 
     paths: dict[int, np.ndarray]
@@ -539,6 +540,7 @@ class Choice:
     drone: int
     length: int
     gain: float
+    other: int = -1
 
 
 def _handovers(pos: Sequence[int], mine: np.ndarray, theirs: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, int]]:
@@ -612,7 +614,7 @@ def choose_flights(cfg: ScenarioConfig, post: SearchPosterior, finds: Sequence[S
                 mine = trimmed_path(positions[d], mine, possible, r)
                 v = belief.expected_remaining(np.minimum(rest, np.minimum(seen_by(mine), seen_by(theirs))))
                 if v < best[0]:
-                    best = (v, Choice({**cut, d: mine, e: theirs}, "handover", d, n, 0.0))
+                    best = (v, Choice({**cut, d: mine, e: theirs}, "handover", d, n, 0.0, e))
     # New plans from where the drones are, on the unfound targets' density over the cells that can
     # hold them: the sweep's plan was ordered for the prior, not for the finds.
     density = belief.unfound_density() if len(finds) >= REPLAN_FINDS else None
@@ -629,7 +631,7 @@ def choose_flights(cfg: ScenarioConfig, post: SearchPosterior, finds: Sequence[S
     if planned - v <= MIN_GAIN or not choice.paths:
         return None
     paths = {d: p for d, p in choice.paths.items() if len(p)}
-    return Choice(paths, choice.kind, choice.drone, choice.length, planned - v)
+    return Choice(paths, choice.kind, choice.drone, choice.length, planned - v, choice.other)
 
 
 # -- what every drone knows alike ------------------------------------------------------------
