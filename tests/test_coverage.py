@@ -67,6 +67,49 @@ def test_the_plans_model_of_the_flight_is_the_sweep_rules():
         assert flown[d] == want[d][: len(flown[d])]
 
 
+@pytest.mark.parametrize("alpha, ties", [(1.0, 0), (1.4, 1), (1.2, 2), (1.3, 3)])
+def test_each_greedy_pick_is_a_pass_of_the_most_unseen_mass_per_cycle(alpha, ties):
+    """The compiled pick against brute force: every pass of the lattice, both ways, from where the drone is."""
+    rng = np.random.default_rng(ties)
+    density = rng.random((SMALL.width, SMALL.height)) * cv.prior_density(SMALL)
+    starts = np.array([[5, 5], [6, 5]])
+    tasks = cv.greedy_tasks(SMALL, starts, density, alpha, ties)
+    r, m = SMALL.detect_radius, SMALL.margin
+    weight = np.round((density / density.max() + cv.EPS) * 1e9)
+    unseen = np.zeros(density.shape, dtype=bool)
+    unseen[m: SMALL.width - m, m: SMALL.height - m] = True
+    xs = cv.pass_lines(m, SMALL.width - m - 1, r)
+    ys = cv.pass_lines(m, SMALL.height - m - 1, r)
+
+    def fly(start, seg):
+        cells = list(cv.flown_cells(start, [seg]))
+        for x, y in cells:
+            unseen[max(x - r, 0): x + r + 1, max(y - r, 0): y + r + 1] = False
+        return len(cells) - 1
+
+    pos, busy, taken = [tuple(int(v) for v in p) for p in starts], [0, 0], [0, 0]
+    for p in pos:
+        fly(p, [p[0], p[1], p[0], p[1]])
+    for _ in range(10):
+        d = int(np.argmin(busy))
+        (x, y), uw = pos[d], np.where(unseen, weight, 0.0)
+        scores = {}
+        for along_y, lines, ends in ((True, xs, ys), (False, ys, xs)):
+            for line in lines:
+                for a in ends:
+                    for b in ends:
+                        band = (slice(line - r, line + r + 1), slice(min(a, b) - r, max(a, b) + r + 1))
+                        mass = float(uw[band if along_y else band[::-1]].sum())
+                        travel = abs(line - x) + abs(a - y) if along_y else abs(a - x) + abs(line - y)
+                        seg = (line, a, line, b) if along_y else (a, line, b, line)
+                        scores[seg] = mass / (travel + abs(a - b) + 1.0) ** alpha
+        seg = tasks[d][taken[d]]
+        assert scores[tuple(seg)] == pytest.approx(max(scores.values()), rel=1e-12)
+        taken[d] += 1
+        busy[d] += fly(pos[d], seg)
+        pos[d] = (seg[2], seg[3])
+
+
 @pytest.mark.parametrize("n_drones", [1, 2, 3])
 def test_prior_greedy_plan_sees_every_cell_and_is_the_same_every_time(n_drones):
     cfg = SMALL.replace(n_drones=n_drones)

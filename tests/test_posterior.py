@@ -10,7 +10,7 @@ import pytest
 
 from hybridnav.agents import coverage as cv
 from hybridnav.agents import posterior as po
-from hybridnav.agents.hybrid import HybridSearchController
+from hybridnav.agents.hybrid import DETOUR_KINDS, HybridSearchController
 from hybridnav.agents.policy import GreedyPolicy
 from hybridnav.config import ScenarioConfig, load_scenario
 from hybridnav.errors import HybridnavError
@@ -212,7 +212,7 @@ def _episode(cfg, seed, **kw):
 
 def test_every_drone_makes_the_same_choice_and_the_new_flight_is_flown_as_planned():
     cfg = load_scenario("search2d-groups-3")
-    # a tuning seed where new plans from the posterior pay (1229 cycles without, 928 with)
+    # a tuning seed where new plans from the posterior pay (1229 cycles without, 1131 with)
     seed = 1_005_009
     w = new_world(cfg, seed)
     ctrls = [HybridSearchController(GreedyPolicy(4, 2)) for _ in range(cfg.n_drones)]
@@ -230,7 +230,9 @@ def test_every_drone_makes_the_same_choice_and_the_new_flight_is_flown_as_planne
                 # (the picture was updated before this cycle's move)
                 assert tuple(a.cells(d)[a.index[d] + 1]) == tuple(w.pos[0, d, :2])
                 assert c.sweep.plan == a.plans[d] or c.sweep.cursor > 0
-    assert {kind for _, kind in detoured} == {"replan"} and len(detoured) == 2
+    # both drones fly a new plan (and, on the way, one takes over the end of the other's)
+    assert {d for d, kind in detoured if kind == "replan"} == {0, 1}
+    assert {kind for _, kind in detoured} <= set(DETOUR_KINDS)
     # the drone panel says why: "searching where the targets left can be (saves 23 cycles in expectation)"
     assert any(r.startswith("searching where the targets left can be (saves ") for r in reasons), reasons
     plain, _ = _episode(cfg, seed, detours=False)

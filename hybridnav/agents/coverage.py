@@ -37,6 +37,7 @@ import threading
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
+import numba as nb
 import numpy as np
 
 from hybridnav.config import ScenarioConfig
@@ -165,6 +166,85 @@ def task_plans(starts: np.ndarray, tasks: Sequence[Sequence[Segment]]) -> list[l
     return plans
 
 
+@nb.njit(cache=True)
+def _best_pass(band: np.ndarray, along_y: bool, lines: np.ndarray, a: np.ndarray, b: np.ndarray,
+               g_lo: np.ndarray, g_hi: np.ndarray, length: np.ndarray, x: int, y: int,
+               cost: np.ndarray) -> tuple[float, int, int, int]:
+    """One pick of :func:`greedy_tasks` among the passes of one orientation: (best score, line
+    index, pass index, 1 if flown from b to a), the first best in (line, pass, direction) order.
+
+    ``band[l, v]``: the unseen mass within r of line l at coordinate v along it.  The masses are
+    integers held in float64, so every sum is exact whatever its order.  ``cost[n]``: ``n ** alpha``
+    (a table: the power was most of a pick's time).
+    """
+    n_along = band.shape[1]
+    best, bl, bp, br = -np.inf, 0, 0, 0
+    along = np.zeros(n_along + 1)
+    for li in range(len(lines)):
+        acc = 0.0
+        for v in range(n_along):
+            acc += band[li, v]
+            along[v + 1] = acc
+        line = lines[li]
+        for pj in range(len(a)):
+            gain = along[g_hi[pj]] - along[g_lo[pj]]
+            if not gain > 0:
+                continue
+            for rev in range(2):
+                e = a[pj] if rev == 0 else b[pj]
+                travel = (abs(line - x) + abs(e - y)) if along_y else (abs(e - x) + abs(line - y))
+                score = gain / cost[travel + length[pj] + 1]
+                if score > best:
+                    best, bl, bp, br = score, li, pj, rev
+    return best, bl, bp, br
+
+
+@nb.njit(cache=True)
+def _mark_pass(unseen: np.ndarray, uw: np.ndarray, x: int, y: int, seg: np.ndarray, r: int,
+               near_x: np.ndarray, band_x: np.ndarray, near_y: np.ndarray, band_y: np.ndarray) -> int:
+    """Fly ``seg`` from (x, y) as :func:`flown_cells` does, clearing what it sees from ``unseen``,
+    ``uw`` and the bands of the lines along y (``near_x``: the x rows within r of each, (L, 2);
+    ``band_x[l, y]``) and along x (``near_y``, ``band_y[l, x]``); returns the cycles flown."""
+    W, H = unseen.shape
+    x0, y0, x1, y1 = seg[0], seg[1], seg[2], seg[3]
+    along_x = y0 == y1 and x0 != x1
+    n = 0
+    for leg in range(5):
+        if leg == 0:
+            gx, gy = x, y                      # the cell it starts from is seen too
+        elif leg == 1:
+            gx, gy = (x, y0) if along_x else (x0, y)
+        elif leg == 2:
+            gx, gy = (x0, y) if along_x else (x, y0)
+        elif leg == 3:
+            gx, gy = x1, y
+        else:
+            gx, gy = x, y1
+        while True:
+            for i in range(max(x - r, 0), min(x + r + 1, W)):
+                for j in range(max(y - r, 0), min(y + r + 1, H)):
+                    if not unseen[i, j]:
+                        continue
+                    w = uw[i, j]
+                    if w != 0.0:
+                        for k in range(near_x.shape[0]):
+                            if near_x[k, 0] <= i < near_x[k, 1]:
+                                band_x[k, j] -= w
+                        for k in range(near_y.shape[0]):
+                            if near_y[k, 0] <= j < near_y[k, 1]:
+                                band_y[k, i] -= w
+                    unseen[i, j] = False
+                    uw[i, j] = 0.0
+            if x != gx:
+                x += 1 if gx > x else -1
+            elif y != gy:
+                y += 1 if gy > y else -1
+            else:
+                break
+            n += 1
+    return n
+
+
 def greedy_tasks(cfg: ScenarioConfig, starts: np.ndarray, density: np.ndarray, alpha: float,
                  ties: int = 0, unseen: np.ndarray | None = None) -> list[list[Segment]]:
     """Each drone's passes, chosen one at a time by the drone free first (see the module's doc).
@@ -197,66 +277,55 @@ def greedy_tasks(cfg: ScenarioConfig, starts: np.ndarray, density: np.ndarray, a
     pos = [(int(p[0]), int(p[1])) for p in starts]
     busy = [0] * len(pos)
     tasks: list[list[Segment]] = [[] for _ in pos]
+    # Weights are integers held in float64: every sum is exact (under 2**53).  ``uw``: the weight
+    # of each cell still unseen; per line, the band of unseen mass within r of it at each point
+    # along it, kept up to date as the plan's flights see cells (so a pick reads, not sums, them).
+    uw = np.where(unseen, weight.astype(np.float64), 0.0)
+    bands = {}
+    for along_y, lines, n_across in ((True, xs, cfg.width), (False, ys, cfg.height)):
+        near = np.stack([np.maximum(lines - r, 0), np.minimum(lines + r + 1, n_across)], axis=1).astype(np.int64)
+        rows = np.zeros((n_across + 1, uw.shape[1] if along_y else uw.shape[0]))
+        np.cumsum(uw if along_y else uw.T, axis=0, out=rows[1:])
+        bands[along_y] = (near, rows[near[:, 1]] - rows[near[:, 0]])
 
-    def mark(start: tuple[int, int], seg: Segment) -> int:
-        n = 0
-        for x, y in flown_cells(start, [seg]):
-            unseen[max(x - r, 0): x + r + 1, max(y - r, 0): y + r + 1] = False
-            n += 1
-        return n - 1
+    def fly(p: tuple[int, int], seg: Segment) -> int:
+        return int(_mark_pass(unseen, uw, p[0], p[1], np.array(seg, dtype=np.int64), r, *bands[True], *bands[False]))
 
     for p in pos:
-        mark(p, [p[0], p[1], p[0], p[1]])
-    # Per orientation, fixed for the whole plan: the lines the passes run along, every pass (a pair
-    # of ends on the lattice across), the rows of cells it sees, and the rows within r of each line
-    # (a difference of two prefix sums across gives every line's band of unseen mass at once).
-    if ties >= 2:
-        xs, ys = xs[::-1], ys[::-1]
+        fly(p, [p[0], p[1], p[0], p[1]])
+    # Per orientation, fixed for the whole plan: the lines the passes run along and every pass (a
+    # pair of ends on the lattice across) with the cells along it that it sees.
+    order = slice(None, None, -1) if ties >= 2 else slice(None)
     spec = ((xs, ys, True), (ys, xs, False)) if ties % 2 == 0 else ((ys, xs, False), (xs, ys, True))
     orient = []
     for lines, ends, along_y in spec:
-        n_across, n_along = (cfg.width, cfg.height) if along_y else (cfg.height, cfg.width)
-        near = (np.maximum(lines - r, 0), np.minimum(lines + r + 1, n_across))
+        n_along = cfg.height if along_y else cfg.width
+        ends = ends[order]
         ai, bi = np.triu_indices(len(ends))
-        a, b = ends[ai], ends[bi]
+        a, b = ends[ai].astype(np.int64), ends[bi].astype(np.int64)
         lo_end, hi_end = np.minimum(a, b), np.maximum(a, b)
-        orient.append((lines, along_y, near, a, b, np.maximum(lo_end - r, 0), np.minimum(hi_end + r + 1, n_along),
-                       (hi_end - lo_end)[None, :, None]))
-    # Weights are integers held in float64: every sum below is exact (under 2**53).
-    weight_f = weight.astype(np.float64)
-    for _ in range(unseen.size):
-        if not unseen.any():
-            break
+        # the lines in tie order (idx: their rows in the bands)
+        idx = np.arange(len(lines))[order]
+        orient.append((along_y, lines[idx].astype(np.int64), idx, a, b, np.maximum(lo_end - r, 0),
+                       np.minimum(hi_end + r + 1, n_along), (hi_end - lo_end).astype(np.int64)))
+    # every flight to a pass and along it is shorter than this
+    cost = np.arange(2 * (cfg.width + cfg.height) + 2, dtype=np.float64) ** float(alpha)
+    while unseen.any():
         d = int(np.argmin(busy))
         x, y = pos[d]
-        uw = np.where(unseen, weight_f, 0.0)
         best: tuple[float, Segment] | None = None
-        for lines, along_y, near, a, b, g_lo, g_hi, length in orient:
-            # band[l, v]: unseen mass within r of line l, at coordinate v along it.
-            # Prefix sums, not a 0/1 matrix product: BLAS threads spin against a busy second core
-            # (measured: a build of 1.5 s took 34 s while another process ran).
-            rows = np.zeros((uw.shape[0 if along_y else 1] + 1, uw.shape[1 if along_y else 0]))
-            np.cumsum(uw if along_y else uw.T, axis=0, out=rows[1:])
-            band = rows[near[1]] - rows[near[0]]
-            along = np.zeros((len(lines), band.shape[1] + 1))
-            np.cumsum(band, axis=1, out=along[:, 1:])
-            gain = along[:, g_hi] - along[:, g_lo]
-            # Both directions of every pass: flown from a (then b) or from b (then a).
-            if along_y:
-                travel = np.stack([np.abs(lines[:, None] - x) + np.abs(e[None, :] - y) for e in (a, b)], axis=2)
-            else:
-                travel = np.stack([np.abs(e[None, :] - x) + np.abs(lines[:, None] - y) for e in (a, b)], axis=2)
-            score = np.where((gain > 0)[:, :, None], gain[:, :, None] / (travel + length + 1.0) ** alpha, -np.inf)
-            li, pj, rev = np.unravel_index(int(np.argmax(score)), score.shape)
-            if best is None or score[li, pj, rev] > best[0]:
+        for along_y, lines, idx, a, b, g_lo, g_hi, length in orient:
+            band = bands[along_y][1][idx]
+            score, li, pj, rev = _best_pass(band, along_y, lines, a, b, g_lo, g_hi, length, x, y, cost)
+            if best is None or score > best[0]:
                 line = int(lines[li])
                 s0, s1 = (int(a[pj]), int(b[pj])) if rev == 0 else (int(b[pj]), int(a[pj]))
                 seg = [line, s0, line, s1] if along_y else [s0, line, s1, line]
-                best = (float(score[li, pj, rev]), seg)
+                best = (float(score), seg)
         if best is None or not math.isfinite(best[0]):
             break
         seg = best[1]
-        busy[d] += mark(pos[d], seg)
+        busy[d] += fly(pos[d], seg)
         tasks[d].append(seg)
         pos[d] = (seg[2], seg[3])
     return tasks

@@ -103,9 +103,12 @@ ZONE_STRIDE = 3
 DETOUR_REACH = (1, 2, 3)
 #: the bands a detour flies, as offsets from the find's band
 DETOUR_BANDS = ((1,), (-1,), (-1, 1), (0,), (-1, 0, 1), (1, 2), (-2, -1))
-#: the greedy's exponents and tie orders tried for a plan of the last target's search
-REPLAN_ALPHAS = (1.0, 1.4)
-REPLAN_TIES = (0, 1)
+#: the greedy's exponents and tie orders tried for a new plan from the posterior.  On model states
+#: (``python benchmarks/search_choices.py``, 40 per find) 2 x 2 variants saved 2.57, 4.92 and
+#: 27.29 cycles in expectation at the 1st, 2nd and 3rd finds; 5 x 4 save 4.37, 8.32 and 27.83
+#: (7 x 2: 3.38, 8.18, 28.01), for 0.5-0.7 s more a choice
+REPLAN_ALPHAS = (0.8, 1.0, 1.2, 1.4, 1.7)
+REPLAN_TIES = (0, 1, 2, 3)
 #: a new plan from the posterior is tried from this many finds on
 REPLAN_FINDS = 1
 #: a detour is only taken when it saves more than this many cycles in expectation
@@ -264,6 +267,8 @@ class Belief:
                 self.terms[key] = ((cx0, cx1, cy0, cy1), w)
         self.shape = unseen.shape
         self.possible = self._possible(unseen)
+        #: the last unfound target's weights on the unseen cells, once computed (see _last_weights)
+        self._last: tuple[np.ndarray | None] | None = None
 
     def _possible(self, unseen: np.ndarray) -> np.ndarray:
         """(W, H) the unseen cells that can hold an unfound target under some hypothesis.
@@ -346,6 +351,14 @@ class Belief:
             return None
         return total / den
 
+    def _last_weights(self) -> np.ndarray | None:
+        """The last unfound target's density on the unseen cells (``ux``, ``uy``), or None (no weight)."""
+        if self._last is None:
+            dens = self.unfound_density()
+            w = None if dens is None else dens[self.ux, self.uy]
+            self._last = (w if w is not None and w.sum() > 0 else None,)
+        return self._last[0]
+
     def _curve(self, key: tuple[int, tuple[int, ...]], ut: np.ndarray,
                order: tuple[np.ndarray, np.ndarray, np.ndarray], horizon: int) -> np.ndarray:
         """N_g(t), t in 0..horizon-1 (its last value is L_g)."""
@@ -374,6 +387,14 @@ class Belief:
         finite = ut < NEVER
         horizon = int(ut[finite].max()) + 2 if finite.any() else 2
         ut = np.minimum(ut, horizon - 1).astype(np.int64)
+        if sum(self.post.counts) - len(self.finds) == 1:
+            # One target unfound: P(seen by t) is the mass of its density seen by t, one sum
+            # instead of a product per hypothesis (the same figure to 1e-12, in half the time).
+            w = self._last_weights()
+            if w is None:
+                return 0.0
+            seen = np.cumsum(np.bincount(ut, weights=w, minlength=horizon)[:horizon])
+            return float(np.sum(1.0 - np.minimum(seen / w.sum(), 1.0)))
         order: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         curves: dict[tuple[int, tuple[int, ...]], np.ndarray] = {}
         num = np.zeros(horizon)
