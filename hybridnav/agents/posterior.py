@@ -69,6 +69,15 @@ plan flown to the k-th find, 40 draws from the generator), the choice expects to
 cycles at the first find with new plans and 0.73 without them, 4.92 and 0.34 at the second,
 27.29 and 12.67 at the third.  It costs time: a choice takes 0.5-1.2 s there (with an
 evaluation beside it), an episode about 4.5 s on one core.
+
+Then more new plans, for the cost of fewer: 5 greedy exponents x 4 tie orders
+(:data:`REPLAN_ALPHAS`, :data:`REPLAN_TIES`) instead of 2 x 2 save 4.37, 8.32 and 27.83 cycles
+at the three finds (the same 40 model states; 7 exponents x 2 orders, 3.38, 8.18 and 28.01).
+The tie orders matter more than the exponents: where several passes see the same mass, which one
+comes first sets the rest of the plan.  They cost 2.19, 2.58 and 1.06 s a choice against 1.53,
+1.84 and 0.57 for 2 x 2 (two such runs side by side), once the greedy's pick was compiled
+(``python benchmarks/search_greedy.py --against <an earlier checkout>``: the same plans, about
+ten times faster) and a last target's expectation reduced to one sum over its density.
 """
 
 from __future__ import annotations
