@@ -352,7 +352,8 @@ def merge_passes(plan: Sequence[Segment]) -> list[Segment]:
 
 
 #: the work :func:`prior_greedy_plans` may spend on one scenario, in units of :func:`plan_cost`
-#: (the paper's world: 3.9e8 a plan, 16 plans in 1.2 s); beyond it fewer tie orders are tried, and
+#: (the paper's world: 3.9e8 a plan; its 16 plans, with two other processes on the 2 cores, in 3.1 s
+#: where they took 15.9 before the pick was compiled); beyond it fewer tie orders are tried, and
 #: a world where one plan would cost more gets no prior-greedy plan (core-first is flown instead)
 PLAN_BUDGET = 8e9
 
