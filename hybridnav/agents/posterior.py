@@ -276,8 +276,9 @@ class Belief:
                 self.terms[key] = ((cx0, cx1, cy0, cy1), w)
         self.shape = unseen.shape
         self.possible = self._possible(unseen)
-        #: the last unfound target's weights on the unseen cells, once computed (see _last_weights)
+        #: the last unfound target's weights on the unseen cells, and the unfound density, once computed
         self._last: tuple[np.ndarray | None] | None = None
+        self._density: tuple[np.ndarray | None] | None = None
 
     def _possible(self, unseen: np.ndarray) -> np.ndarray:
         """(W, H) the unseen cells that can hold an unfound target under some hypothesis.
@@ -311,6 +312,11 @@ class Belief:
         zone's unseen cells, so a group of m unfound adds m * sum over zones holding the cell of
         u_c ** (m - 1), over its weight.  Zone counts come from prefix sums (every corner, no stride).
         """
+        if self._density is None:
+            self._density = (self._unfound_density(),)
+        return self._density[0]
+
+    def _unfound_density(self) -> np.ndarray | None:
         if sum(self.post.counts) <= len(self.finds):
             return None
         side_x, side_y = self.post.side
