@@ -82,8 +82,9 @@ plans: setup
 eval: setup
 	$(BIN)/hybridnav eval reach2d-obstacles --episodes 200 --seed 100000
 
+# Two to three hours on 2 cores; an interrupted run goes on where it stopped (runs made by other code are played again).
 results: setup
-	$(BIN)/hybridnav eval --paper
+	$(BIN)/hybridnav eval --paper --resume
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache reports

@@ -127,12 +127,15 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     from hybridnav import evaluation as ev
 
+    if args.resume and not args.paper:
+        raise HybridnavError("--resume goes with --paper (it reads back the runs of an interrupted --paper)")
     if args.paper:
         if args.scenarios or args.json or args.checkpoint:
             raise HybridnavError("--paper runs every paper row itself: give no scenarios, --json or --checkpoint "
                                  "(use --checkpoint-dir for trained weights)")
         path = ev.paper_report(episodes=args.episodes, seed=args.seed, workers=args.workers,
-                               checkpoint_dir=args.checkpoint_dir, progress=not args.quiet)
+                               reports_dir=Path(args.reports), checkpoint_dir=args.checkpoint_dir,
+                               progress=not args.quiet, resume=args.resume)
         print(path)
         return 0
     if not args.scenarios:
@@ -323,6 +326,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-oracle", action="store_true", help="skip the oracle run used for the path comparison")
     s.add_argument("--reports", default="reports", help="directory for the JSON / Markdown / PNG reports")
     s.add_argument("--paper", action="store_true", help="run every row of the paper's tables; rewrite docs/results.md")
+    s.add_argument("--resume", action="store_true",
+                   help="with --paper: read back the runs an earlier --paper left in reports/paper when they were "
+                        "made by the same code (git trees of hybridnav/ and checkpoints/, package versions) and "
+                        "command, and play only the others")
     s.add_argument("--checkpoint-dir", default=None,
                    help="with --paper: use DIR/<scenario>.pt for a scenario's learned slot when it exists")
     s.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -518,36 +518,122 @@ def git_revision() -> str:
         return "unknown"
 
 
+def behaviour_key() -> str | None:
+    """What an evaluation's figures depend on, as a short hash: the git trees of ``hybridnav/`` and
+    ``checkpoints/`` at HEAD, the Python version and the versions of the packages that compute them.
+
+    None when either folder has uncommitted changes (or this is not a git checkout): such code has
+    no name, so no earlier run can be known to match it.
+    """
+    import hashlib
+    from importlib import metadata
+
+    try:
+        def git(*args: str) -> str:
+            out = subprocess.run(["git", *args], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10)
+            if out.returncode:
+                raise OSError(out.stderr.strip())
+            return out.stdout.strip()
+
+        if git("status", "--porcelain", "--", "hybridnav", "checkpoints"):
+            return None
+        trees = git("rev-parse", "HEAD:hybridnav", "HEAD:checkpoints").split()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    parts = trees + [f"python {sys.version_info[0]}.{sys.version_info[1]}"]
+    for pkg in KEY_PACKAGES:
+        try:
+            parts.append(f"{pkg} {metadata.version(pkg)}")
+        except metadata.PackageNotFoundError:
+            parts.append(f"{pkg} -")
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
+
+
+#: the packages whose versions are part of :func:`behaviour_key`
+KEY_PACKAGES = ("numpy", "numba", "scipy", "torch", "stable-baselines3", "gymnasium", "pettingzoo")
+
+
+def _file_digest(path: str) -> str:
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+def load_run(path: Path, key: str, command: str) -> Evaluation | None:
+    """The run a ``--paper`` left in ``path`` when it was made by the same code (``key``) and
+    ``command``; None when it is missing, unreadable, or from other code (it is then run again)."""
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(d, dict) or d.get("behaviour") != key or d.get("command") != command:
+        return None
+    known = {"scenario", "controller", "seed", "world_seeds", "policy", "command", "metrics", "oracle",
+             "paths_vs_oracle", "episodes"}
+    try:
+        ev = Evaluation(scenario=str(d["scenario"]), controller=str(d["controller"]), seed=int(d["seed"]),
+                        policy=str(d["policy"]), records=list(d["episodes"]), metrics=dict(d["metrics"]),
+                        oracle_metrics=d.get("oracle"), paths=d.get("paths_vs_oracle"), command=command,
+                        extra={k: v for k, v in d.items() if k not in known})
+        ev.metrics["wall_seconds"] = float(ev.metrics["wall_seconds"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return ev
+
+
 def paper_report(episodes: int = 200, seed: int = 0, workers: int = 2, out: Path = RESULTS_PATH,
                  reports_dir: Path = REPORTS_DIR, checkpoint_dir: str | None = None, progress: bool = True,
-                 names: Iterable[str] | None = None) -> Path:
+                 names: Iterable[str] | None = None, resume: bool = False) -> Path:
     """Run every paper row (and each scenario's oracle) and write ``docs/results.md``.
 
     With ``checkpoint_dir``, ``<dir>/<scenario>.pt`` fills a scenario's learned slot when present.
+    Each run's report is written under ``reports_dir/paper`` as soon as it ends, tagged with
+    :func:`behaviour_key`; with ``resume``, a run whose report has the same key and command is read
+    back instead of played again, so an interrupted ``--paper`` (two to three hours on 2 cores) goes
+    on where it stopped.
     """
-    t_start = time.perf_counter()
     rows = paper_rows(names)
+    key = behaviour_key()
+    if resume and key is None:
+        print("--resume: hybridnav/ or checkpoints/ has uncommitted changes (or this is no git checkout), "
+              "so no earlier run can be matched: every run is played", file=sys.stderr)
+    store = reports_dir / "paper"
     runs: dict[tuple[str, str], Evaluation] = {}
     oracles: dict[str, list[dict[str, Any]]] = {}
+    reused = 0
+
+    def run(scen: str, controller: str, ckpt: str | None) -> Evaluation:
+        nonlocal reused
+        run_key = None if key is None else key + (f"+{_file_digest(ckpt)}" if ckpt else "")
+        command = eval_command(scen, controller, episodes, seed, ckpt)
+        path = store / f"{scen}-{controller}-s{seed}-n{episodes}.json"
+        if resume and run_key is not None:
+            done = load_run(path, run_key, command)
+            if done is not None:
+                reused += 1
+                return done
+        e = evaluate(scen, controller, episodes, seed, workers, checkpoint=ckpt, progress=progress,
+                     oracle_records=oracles.get(scen))
+        if run_key is not None:
+            e.extra["behaviour"] = run_key
+        write_reports([e], store, oracles)
+        return e
+
     for r in rows:
         if r.scenario not in oracles:
-            oracles[r.scenario] = []
-    for scen in oracles:
-        ev = evaluate(scen, "oracle", episodes, seed, workers, progress=progress)
-        runs[(scen, "oracle")] = ev
-        oracles[scen] = ev.records
+            runs[(r.scenario, "oracle")] = ev = run(r.scenario, "oracle", None)
+            oracles[r.scenario] = ev.records
     for r in rows:
-        key = (r.scenario, r.controller)
-        if key in runs:
+        key_rc = (r.scenario, r.controller)
+        if key_rc in runs:
             continue
         ckpt = None
         if checkpoint_dir and r.controller in ("hybrid", "learned"):
             cand = Path(checkpoint_dir) / f"{r.scenario}.pt"
             ckpt = str(cand) if cand.is_file() else None
-        runs[key] = evaluate(r.scenario, r.controller, episodes, seed, workers, checkpoint=ckpt,
-                             progress=progress, oracle_records=oracles[r.scenario])
-    write_reports(list(runs.values()), reports_dir / "paper", oracles)
-    text = render_results(rows, runs, episodes, seed, time.perf_counter() - t_start)
+        runs[key_rc] = run(r.scenario, r.controller, ckpt)
+    wall = sum(float(e.metrics["wall_seconds"]) for e in runs.values())
+    text = render_results(rows, runs, episodes, seed, wall, reused=reused, key=key)
     _atomic_write_text(out, text)
     return out
 
@@ -581,8 +667,11 @@ def learned_slot_note(rows: Sequence[PaperRow], policies: Sequence[str]) -> str:
 
 
 def render_results(rows: Sequence[PaperRow], runs: dict[tuple[str, str], Evaluation], episodes: int, seed: int,
-                   wall: float) -> str:
-    """docs/results.md: per table, the paper's figure beside ours, the oracle row, the command."""
+                   wall: float, reused: int = 0, key: str | None = None) -> str:
+    """docs/results.md: per table, the paper's figure beside ours, the oracle row, the command.
+
+    ``wall`` is the runs' time summed; ``reused`` of them were read back by ``--resume`` (made by
+    the code of behaviour key ``key``)."""
     seeds = episode_seeds(seed, episodes)
     policies = sorted({e.policy for e in runs.values() if e.controller in ("hybrid", "learned")})
     out = [
@@ -591,7 +680,9 @@ def render_results(rows: Sequence[PaperRow], runs: dict[tuple[str, str], Evaluat
         "Generated by `hybridnav eval --paper` — do not edit by hand; rerun it. "
         f"Code revision {git_revision()}; {episodes} episodes per row on world seeds "
         f"{seeds[0]}–{seeds[-1]} (evaluation seeds start at {EVAL_SEED_BASE}; training uses seeds below it), "
-        f"the same episodes for every controller of a scenario; {wall / 60:.1f} min in all.",
+        f"the same episodes for every controller of a scenario; {wall / 60:.1f} min of runs in all"
+        + (f" ({reused} of {len(runs)} runs read back by `--resume`, made by the same code: behaviour key {key})"
+           if reused else "") + ".",
         "",
         learned_slot_note(rows, policies),
         "",

@@ -1,6 +1,7 @@
 """The evaluation harness: seeds, metrics, parallel runs, reports, the CLI and docs/results.md."""
 
 import json
+import subprocess
 
 import pytest
 
@@ -126,6 +127,7 @@ def test_cli_eval_json_prints_exactly_the_metrics(tmp_path, capsys):
     (["eval", "--episodes", "1"], "give one or more scenarios"),
     (["eval", "reach2d", "--episodes", "0"], "--episodes"),
     (["eval", "reach2d", "--workers", "0", "--episodes", "1"], "--workers"),
+    (["eval", "reach2d", "--resume", "--episodes", "1"], "--resume goes with --paper"),
 ])
 def test_cli_eval_errors_are_one_line(argv, message, capsys, tmp_path):
     rc = cli.main([*argv, "--quiet", "--no-oracle", "--reports", str(tmp_path)])
@@ -162,3 +164,57 @@ def test_paper_report_renders_the_papers_figures_beside_ours(tmp_path):
     import re
     assert re.search(r"\| \d\.\d{3} \(\d\.\d{3}–\d\.\d{3}\) \|", text)
     assert (tmp_path / "reports" / "paper" / "search2d-groups-1-sweep-s0-n2.json").is_file()
+
+
+def test_an_interrupted_paper_run_resumes_from_the_runs_it_left(tmp_path, monkeypatch, capsys):
+    out, reports = tmp_path / "results.md", tmp_path / "reports"
+    names = ["reach2d-obstacles"]
+    monkeypatch.setattr(ev, "behaviour_key", lambda: "code-a")
+    played = []
+    real = ev.evaluate
+
+    def counting(scen, controller, *a, **k):
+        played.append((scen, controller))
+        return real(scen, controller, *a, **k)
+
+    monkeypatch.setattr(ev, "evaluate", counting)
+    ev.paper_report(episodes=2, seed=0, workers=1, out=out, reports_dir=reports, progress=False, names=names)
+    first = out.read_text()
+    assert sorted(played) == [("reach2d-obstacles", c) for c in ("hybrid", "learned", "oracle")]
+    # One run's report lost (as if the run had been interrupted there), one damaged: both played again.
+    (reports / "paper" / "reach2d-obstacles-hybrid-s0-n2.json").unlink()
+    (reports / "paper" / "reach2d-obstacles-learned-s0-n2.json").write_text("{not json")
+    played.clear()
+    ev.paper_report(episodes=2, seed=0, workers=1, out=out, reports_dir=reports, progress=False, names=names,
+                    resume=True)
+    assert sorted(played) == [("reach2d-obstacles", "hybrid"), ("reach2d-obstacles", "learned")]
+    second = out.read_text()
+    assert "1 of 3 runs read back by `--resume`" in second and "behaviour key code-a" in second
+    # The tables are the same figures whether a run was played now or read back.
+    table = lambda text: [ln for ln in text.splitlines() if ln.startswith("| ")]  # noqa: E731
+    assert table(second) == table(first)
+    # Everything read back when nothing is missing; nothing when the code changed.
+    played.clear()
+    ev.paper_report(episodes=2, seed=0, workers=1, out=out, reports_dir=reports, progress=False, names=names,
+                    resume=True)
+    assert played == [] and "3 of 3 runs read back" in out.read_text()
+    monkeypatch.setattr(ev, "behaviour_key", lambda: "code-b")
+    ev.paper_report(episodes=2, seed=0, workers=1, out=out, reports_dir=reports, progress=False, names=names,
+                    resume=True)
+    assert len(played) == 3 and "read back" not in out.read_text()
+    # With uncommitted code no run can be matched: it says so, and plays them all.
+    monkeypatch.setattr(ev, "behaviour_key", lambda: None)
+    played.clear()
+    ev.paper_report(episodes=2, seed=0, workers=1, out=out, reports_dir=reports, progress=False, names=names,
+                    resume=True)
+    assert len(played) == 3 and "uncommitted changes" in capsys.readouterr().err
+
+
+def test_the_behaviour_key_names_the_code_and_is_none_when_it_has_no_name():
+    key = ev.behaviour_key()
+    dirty = subprocess.run(["git", "status", "--porcelain", "--", "hybridnav", "checkpoints"], cwd=ev.REPO_ROOT,
+                           capture_output=True, text=True).stdout.strip()
+    if dirty:
+        assert key is None
+    else:
+        assert isinstance(key, str) and len(key) == 16 and key == ev.behaviour_key()
