@@ -39,7 +39,8 @@ lint: setup
 	$(BIN)/mypy
 
 test: setup chromium lint
-	$(BIN)/python -m pytest -q
+	# The slowest tests are listed at the end, to keep the suite within its ~20 minutes on 2 cores.
+	$(BIN)/python -m pytest -q --durations=25
 
 bench: setup
 	-$(BIN)/python -m pip install -q dsse
