@@ -19,6 +19,9 @@ from hybridnav.world import World, new_world
 FUZZ = settings(max_examples=10_000, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 
+#: 10,000 inputs take minutes (the state-file fuzz ~600 s with an evaluation beside it on the 2 cores);
+#: pytest's 600 s per test is for a hang
+pytestmark = pytest.mark.timeout(1800)
 scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6), st.floats(allow_nan=True),
                     st.text(max_size=12), st.lists(st.integers(-5, 5), max_size=3))
 keys = st.one_of(st.sampled_from(field_names()), st.text(max_size=10))

@@ -52,6 +52,9 @@ N_EXAMPLES = int(os.environ.get("HYBRIDNAV_FUZZ_EXAMPLES", "10000"))
 FUZZ = settings(max_examples=N_EXAMPLES, deadline=None, database=None, derandomize=True,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
                                        HealthCheck.function_scoped_fixture, HealthCheck.data_too_large])
+#: 10,000 inputs take minutes (the state-file fuzz ~600 s with an evaluation beside it on the 2 cores);
+#: pytest's 600 s per test is for a hang, which each input's own limit already catches
+pytestmark = pytest.mark.timeout(1800)
 #: one input may take at most this long (a hang shows up as a failed example, not a stuck run)
 DEADLINE_S = 5.0
 #: outcomes per fuzz test and input kind, printed at the end of the module (pytest -s) for docs/reliability.md
