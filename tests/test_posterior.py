@@ -117,6 +117,40 @@ def test_where_the_unfound_targets_are_is_the_enumeration_s(finds):
     assert got.sum() == pytest.approx(3 - len(finds))
 
 
+@pytest.mark.parametrize("m,stride", [(2, 3), (2, 1), (3, 2)])
+def test_the_zone_power_sums_are_those_counted_zone_by_zone(m, stride):
+    # Cells seen as strips along x and y (a drone's new cells), single cells and, at the end, a
+    # block of every cell left (more than the kernel sorts by insertion).
+    rng = np.random.default_rng(m * 10 + stride)
+    W = H = 40
+    cells, times = [], []
+    for t in range(1, 60):
+        for _ in range(int(rng.integers(0, 3))):
+            x, y = int(rng.integers(0, W - 7)), int(rng.integers(0, H - 7))
+            strip = [(x, y + i) for i in range(7)] if rng.random() < 0.5 else [(x + i, y) for i in range(7)]
+            cells += strip
+            times += [t] * len(strip)
+        cells.append((int(rng.integers(0, W)), int(rng.integers(0, H))))
+        times.append(t)
+    first: dict[tuple[int, int], int] = {}
+    for c, t in zip(cells, times):
+        first.setdefault(c, t)
+    for c in itertools.product(range(W), range(H)):
+        first.setdefault(c, 70)
+    order = sorted(first, key=lambda c: first[c])
+    xs, ys = (np.array([c[k] for c in order], dtype=np.int64) for k in (0, 1))
+    ts = np.array([first[c] for c in order], dtype=np.int64)
+    side_x, side_y, cx0, cx1, cy0, cy1, horizon = 9, 7, 2, 30, 1, 32, 72
+    got = po._power_curve(xs, ys, ts, side_x, side_y, cx0, cx1, cy0, cy1, stride, m, horizon)
+    seen_by = np.zeros((W, H), dtype=np.int64)
+    want = []
+    for t in range(horizon):
+        seen_by[xs[ts == t], ys[ts == t]] = 1
+        want.append(sum(int(seen_by[cx: cx + side_x, cy: cy + side_y].sum()) ** m
+                        for cx in range(cx0, cx1 + 1, stride) for cy in range(cy0, cy1 + 1, stride)))
+    assert got.tolist() == [float(w) for w in want]
+
+
 def test_a_plan_from_the_middle_of_a_search_sees_where_the_density_is_and_no_more():
     cfg = load_scenario("search2d-groups-3")
     unseen = np.zeros((cfg.width, cfg.height), dtype=bool)

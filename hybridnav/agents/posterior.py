@@ -142,37 +142,119 @@ def _future_seen(unseen: np.ndarray, paths: np.ndarray, offsets: np.ndarray, r: 
 
 
 @_nb.njit(cache=True)
+def _sorted_keys(a: np.ndarray, b: np.ndarray, buf: np.ndarray, big: int) -> None:
+    """buf[:len(a)] = a * big + b, sorted (insertion sort for a cycle's few dozen new cells)."""
+    n = len(a)
+    for i in range(n):
+        buf[i] = a[i] * big + b[i]
+    if n > 64:
+        buf[:n] = np.sort(buf[:n])
+        return
+    for i in range(1, n):
+        key = buf[i]
+        j = i - 1
+        while j >= 0 and buf[j] > key:
+            buf[j + 1] = buf[j]
+            j -= 1
+        buf[j + 1] = key
+
+
+@_nb.njit(cache=True)
+def _add_run(n: np.ndarray, acc: int, fixed: int, vals: np.ndarray, cnt: int, side_f: int, side_v: int,
+             c0f: int, c0v: int, nf: int, nv: int, stride: int, m: int, swap: bool) -> int:
+    """Add to every zone count the cells (fixed, vals[:cnt]) (vals sorted; ``swap``: the fixed
+    coordinate is y) and to ``acc`` what that adds to the sum of the counts ** m."""
+    # corner lattice indices whose zone holds the fixed coordinate: c0f + i * stride in [fixed - side + 1, fixed]
+    i0 = max(0, (fixed - side_f + 1 - c0f + stride - 1) // stride)
+    i1 = min(nf - 1, (fixed - c0f) // stride) if fixed >= c0f else -1
+    j0 = max(0, (vals[0] - side_v + 1 - c0v + stride - 1) // stride)
+    j1 = min(nv - 1, (vals[cnt - 1] - c0v) // stride) if vals[cnt - 1] >= c0v else -1
+    a = 0
+    b = 0
+    for j in range(j0, j1 + 1):
+        # the run's cells in this corner's zone along the run: vals[a:b]
+        c = c0v + j * stride
+        while a < cnt and vals[a] < c:
+            a += 1
+        while b < cnt and vals[b] < c + side_v:
+            b += 1
+        k = b - a
+        if k == 0:
+            continue
+        for i in range(i0, i1 + 1):
+            v = n[j, i] if swap else n[i, j]
+            if m == 2:
+                acc += (2 * v + k) * k
+            else:
+                up, down = 1, 1
+                for _ in range(m):
+                    up *= v + k
+                    down *= v
+                acc += up - down
+            if swap:
+                n[j, i] = v + k
+            else:
+                n[i, j] = v + k
+    return acc
+
+
+@_nb.njit(cache=True)
 def _power_curve(xs: np.ndarray, ys: np.ndarray, ts: np.ndarray, side_x: int, side_y: int, cx0: int, cx1: int,
                  cy0: int, cy1: int, stride: int, m: int, horizon: int) -> np.ndarray:
     """sum over zone corners c in [cx0, cx1] x [cy0, cy1] (every ``stride``-th, from cx0 and cy0) of
-    n_c(t) ** m, for t in 0..horizon-1; the cells (xs, ys) are seen at ts, sorted by time."""
+    n_c(t) ** m, for t in 0..horizon-1; the cells (xs, ys) are seen at ts, sorted by time.
+
+    A cycle's new cells are a drone's strip or two, so they are added as runs along a line: a run
+    of k cells meets each corner's zone once (+k, and (v + k) ** m - v ** m to the sum) instead of
+    once per cell.  Any split of a cycle's cells into runs gives the same integer sums.
+    """
     nx = (cx1 - cx0) // stride + 1
     ny = (cy1 - cy0) // stride + 1
     n = np.zeros((nx, ny), np.int64)
     out = np.zeros(horizon, np.float64)
+    N = len(ts)
+    big = 1 << 32
+    kx = np.empty(max(N, 1), np.int64)
+    ky = np.empty(max(N, 1), np.int64)
+    lx = np.empty(max(N, 1), np.int64)
+    ly = np.empty(max(N, 1), np.int64)
+    vals = np.empty(max(N, 1), np.int64)
     acc = 0
     k = 0
     for t in range(horizon):
-        while k < len(ts) and ts[k] <= t:
-            x, y = xs[k], ys[k]
-            # corner lattice indices whose zone holds (x, y): cx0 + i * stride in [x - side + 1, x]
-            i0 = max(0, (x - side_x + 1 - cx0 + stride - 1) // stride)
-            i1 = min(nx - 1, (x - cx0) // stride) if x >= cx0 else -1
-            j0 = max(0, (y - side_y + 1 - cy0 + stride - 1) // stride)
-            j1 = min(ny - 1, (y - cy0) // stride) if y >= cy0 else -1
-            for i in range(i0, i1 + 1):
-                for j in range(j0, j1 + 1):
-                    v = n[i, j]
-                    if m == 2:
-                        acc += 2 * v + 1
-                    else:
-                        up, down = 1, 1
-                        for _ in range(m):
-                            up *= v + 1
-                            down *= v
-                        acc += up - down
-                    n[i, j] = v + 1
-            k += 1
+        k1 = k
+        while k1 < N and ts[k1] <= t:
+            k1 += 1
+        nb = k1 - k
+        if nb:
+            # cells that share their x with another of the cycle: runs along y; the rest, runs along x
+            _sorted_keys(xs[k:k1], ys[k:k1], kx, big)
+            nl = 0
+            g = 0
+            while g < nb:
+                fixed = kx[g] // big
+                h = g
+                while h < nb and kx[h] // big == fixed:
+                    vals[h - g] = kx[h] % big
+                    h += 1
+                if h - g >= 2:
+                    acc = _add_run(n, acc, fixed, vals, h - g, side_x, side_y, cx0, cy0, nx, ny, stride, m, False)
+                else:
+                    lx[nl], ly[nl] = fixed, vals[0]
+                    nl += 1
+                g = h
+            if nl:
+                _sorted_keys(ly[:nl], lx[:nl], ky, big)
+                g = 0
+                while g < nl:
+                    fixed = ky[g] // big
+                    h = g
+                    while h < nl and ky[h] // big == fixed:
+                        vals[h - g] = ky[h] % big
+                        h += 1
+                    acc = _add_run(n, acc, fixed, vals, h - g, side_y, side_x, cy0, cx0, ny, nx, stride, m, True)
+                    g = h
+            k = k1
         out[t] = acc
     return out
 
