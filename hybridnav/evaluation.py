@@ -25,6 +25,7 @@ seeded, so the figures do not depend on the number of workers.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import multiprocessing as mp
@@ -273,6 +274,21 @@ class Evaluation:
                 "metrics": self.metrics, "oracle": self.oracle_metrics, "paths_vs_oracle": self.paths,
                 "episodes": self.records, **self.extra}
 
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Evaluation:
+        """The evaluation :meth:`to_dict` wrote; KeyError, TypeError or ValueError when ``d`` is not one."""
+        ev = cls(scenario=str(d["scenario"]), controller=str(d["controller"]), seed=int(d["seed"]),
+                 policy=str(d["policy"]), records=list(d["episodes"]), metrics=dict(d["metrics"]),
+                 oracle_metrics=d.get("oracle"), paths=d.get("paths_vs_oracle"), command=str(d["command"]),
+                 extra={k: v for k, v in d.items() if k not in _WRITTEN_KEYS})
+        ev.metrics["wall_seconds"] = float(ev.metrics["wall_seconds"])
+        return ev
+
+
+#: the keys :meth:`Evaluation.to_dict` writes from its own fields (the rest come from ``extra``)
+_WRITTEN_KEYS = frozenset({"scenario", "controller", "seed", "world_seeds", "policy", "command", "metrics",
+                           "oracle", "paths_vs_oracle", "episodes"})
+
 
 def eval_command(scenario: str, controller: str, episodes: int, seed: int, checkpoint: str | None = None) -> str:
     cmd = f"hybridnav eval {scenario} --episodes {episodes} --seed {seed} --controller {controller}"
@@ -390,12 +406,17 @@ def _atomic_write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def report_stem(scenario: str, controller: str, seed: int, episodes: int) -> str:
+    """The file name (without suffix) of one evaluation's reports."""
+    return f"{scenario}-{controller}-s{seed}-n{episodes}"
+
+
 def write_reports(evals: Sequence[Evaluation], out_dir: Path = REPORTS_DIR,
                   oracle_records: dict[str, list[dict[str, Any]]] | None = None) -> list[Path]:
     """``<scenario>-<controller>-s<seed>-n<episodes>.{json,md,png}`` per evaluation under ``out_dir``."""
     paths = []
     for e in evals:
-        stem = f"{e.scenario}-{e.controller}-s{e.seed}-n{e.metrics['episodes']}"
+        stem = report_stem(e.scenario, e.controller, e.seed, int(e.metrics["episodes"]))
         pj = out_dir / f"{stem}.json"
         _atomic_write_text(pj, json.dumps(e.to_dict(), indent=1) + "\n")
         pm = out_dir / f"{stem}.md"
@@ -518,6 +539,10 @@ def git_revision() -> str:
         return "unknown"
 
 
+#: the packages whose versions are part of :func:`behaviour_key`
+KEY_PACKAGES = ("numpy", "numba", "scipy", "torch", "stable-baselines3", "gymnasium", "pettingzoo")
+
+
 def behaviour_key() -> str | None:
     """What an evaluation's figures depend on, as a short hash: the git trees of ``hybridnav/`` and
     ``checkpoints/`` at HEAD, the Python version and the versions of the packages that compute them.
@@ -525,7 +550,6 @@ def behaviour_key() -> str | None:
     None when either folder has uncommitted changes (or this is not a git checkout): such code has
     no name, so no earlier run can be known to match it.
     """
-    import hashlib
     from importlib import metadata
 
     try:
@@ -549,13 +573,7 @@ def behaviour_key() -> str | None:
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
 
 
-#: the packages whose versions are part of :func:`behaviour_key`
-KEY_PACKAGES = ("numpy", "numba", "scipy", "torch", "stable-baselines3", "gymnasium", "pettingzoo")
-
-
 def _file_digest(path: str) -> str:
-    import hashlib
-
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
@@ -568,17 +586,10 @@ def load_run(path: Path, key: str, command: str) -> Evaluation | None:
         return None
     if not isinstance(d, dict) or d.get("behaviour") != key or d.get("command") != command:
         return None
-    known = {"scenario", "controller", "seed", "world_seeds", "policy", "command", "metrics", "oracle",
-             "paths_vs_oracle", "episodes"}
     try:
-        ev = Evaluation(scenario=str(d["scenario"]), controller=str(d["controller"]), seed=int(d["seed"]),
-                        policy=str(d["policy"]), records=list(d["episodes"]), metrics=dict(d["metrics"]),
-                        oracle_metrics=d.get("oracle"), paths=d.get("paths_vs_oracle"), command=command,
-                        extra={k: v for k, v in d.items() if k not in known})
-        ev.metrics["wall_seconds"] = float(ev.metrics["wall_seconds"])
+        return Evaluation.from_dict(d)
     except (KeyError, TypeError, ValueError):
         return None
-    return ev
 
 
 def paper_report(episodes: int = 200, seed: int = 0, workers: int = 2, out: Path = RESULTS_PATH,
@@ -606,7 +617,7 @@ def paper_report(episodes: int = 200, seed: int = 0, workers: int = 2, out: Path
         nonlocal reused
         run_key = None if key is None else key + (f"+{_file_digest(ckpt)}" if ckpt else "")
         command = eval_command(scen, controller, episodes, seed, ckpt)
-        path = store / f"{scen}-{controller}-s{seed}-n{episodes}.json"
+        path = store / f"{report_stem(scen, controller, seed, episodes)}.json"
         if resume and run_key is not None:
             done = load_run(path, run_key, command)
             if done is not None:
