@@ -13,6 +13,18 @@ from collections.abc import Sequence
 
 from hybridnav.errors import HybridnavError
 
+GREEDY_HELP = ("fly the hand-written greedy policy in the learned slot (the baseline a checkpoint must beat) "
+               "instead of the default policy")
+
+
+def _check_policy_flags(args: argparse.Namespace) -> None:
+    """--greedy and --checkpoint both fill the learned slot, which only hybrid and learned have."""
+    if args.greedy and args.checkpoint:
+        raise HybridnavError("give --greedy or --checkpoint, not both (each fills the learned slot)")
+    if args.greedy and args.controller not in ("hybrid", "learned"):
+        raise HybridnavError(f"--greedy fills the learned slot, which --controller {args.controller} does not "
+                             "have: use it with --controller hybrid or learned")
+
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     from hybridnav.config import load_scenario, scenario_names
@@ -33,10 +45,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     cfg = load_scenario(args.scenario)
     policy = None
-    if getattr(args, "checkpoint", None):
+    _check_policy_flags(args)
+    if args.checkpoint:
         from hybridnav.agents.learned import load_policy
 
         policy = load_policy(args.checkpoint, cfg)
+    elif args.greedy:
+        from hybridnav.agents import GreedyPolicy
+
+        policy = GreedyPolicy(cfg.n_actions, cfg.move_length, cfg.obs_size)
     controllers = make_controllers(cfg, args.controller, policy=policy)
     world = new_world(cfg, args.seed)
     result = run_episode(world, controllers, seed=args.seed)
@@ -127,23 +144,36 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     from hybridnav import evaluation as ev
 
-    if args.resume and not args.paper:
-        raise HybridnavError("--resume goes with --paper (it reads back the runs of an interrupted --paper)")
-    if args.paper:
-        if args.scenarios or args.json or args.checkpoint:
-            raise HybridnavError("--paper runs every paper row itself: give no scenarios, --json or --checkpoint "
-                                 "(use --checkpoint-dir for trained weights)")
-        path = ev.paper_report(episodes=args.episodes, seed=args.seed, workers=args.workers,
-                               reports_dir=Path(args.reports), checkpoint_dir=args.checkpoint_dir,
-                               progress=not args.quiet, resume=args.resume)
+    if args.resume and not (args.paper or args.learning):
+        raise HybridnavError("--resume goes with --paper or --learning (it reads back the runs an interrupted "
+                             "one left)")
+    if args.paper and args.learning:
+        raise HybridnavError("give --paper or --learning, not both (each writes its own document)")
+    if args.paper or args.learning:
+        flag = "--paper" if args.paper else "--learning"
+        if args.scenarios or args.json or args.checkpoint or args.greedy:
+            raise HybridnavError(f"{flag} runs every row itself: give no scenarios, --json, --checkpoint or "
+                                 "--greedy" + (" (use --checkpoint-dir for trained weights)" if args.paper else ""))
+        if args.paper:
+            path = ev.paper_report(episodes=args.episodes, seed=args.seed, workers=args.workers,
+                                   reports_dir=Path(args.reports), checkpoint_dir=args.checkpoint_dir,
+                                   progress=not args.quiet, resume=args.resume)
+        else:
+            if args.checkpoint_dir:
+                raise HybridnavError("--learning compares the shipped checkpoints: --checkpoint-dir goes with --paper")
+            from hybridnav.learning_report import learning_report
+
+            path = learning_report(episodes=args.episodes, seed=args.seed, workers=args.workers,
+                                   reports_dir=Path(args.reports), progress=not args.quiet, resume=args.resume)
         print(path)
         return 0
+    _check_policy_flags(args)
     if not args.scenarios:
         raise HybridnavError("give one or more scenarios to evaluate (see `hybridnav scenarios`), or --paper")
     results = []
     for name in args.scenarios:
         results.append(ev.evaluate(name, args.controller, args.episodes, args.seed, args.workers,
-                                   checkpoint=args.checkpoint, compare_oracle=not args.no_oracle,
+                                   checkpoint=args.checkpoint, greedy=args.greedy, compare_oracle=not args.no_oracle,
                                    progress=not args.quiet))
     paths = ev.write_reports(results, Path(args.reports))
     if args.json:
@@ -256,6 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--controller", choices=CONTROLLER_KINDS, default=CONTROLLER_KINDS[0])
     s.add_argument("--checkpoint", default=None, help="policy weights to use instead of the default")
+    s.add_argument("--greedy", action="store_true", help=GREEDY_HELP)
     s.set_defaults(func=_cmd_run)
 
     s = sub.add_parser("train", help="train the paper's PPO policy on a scenario (long: see make train)")
@@ -321,15 +352,19 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, help="offset of the evaluation seeds (default 0)")
     s.add_argument("--controller", choices=CONTROLLER_KINDS, default=CONTROLLER_KINDS[0])
     s.add_argument("--checkpoint", default=None, help="policy weights for the learned slot (default policy if none)")
+    s.add_argument("--greedy", action="store_true", help=GREEDY_HELP)
     s.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     s.add_argument("--json", action="store_true", help="print one JSON object (scenario -> metrics) on stdout")
     s.add_argument("--no-oracle", action="store_true", help="skip the oracle run used for the path comparison")
     s.add_argument("--reports", default="reports", help="directory for the JSON / Markdown / PNG reports")
     s.add_argument("--paper", action="store_true", help="run every row of the paper's tables; rewrite docs/results.md")
+    s.add_argument("--learning", action="store_true",
+                   help="every reach row with its shipped checkpoint and with --greedy, alone and in the hybrid, "
+                        "beside what training cost; rewrite docs/learning.md")
     s.add_argument("--resume", action="store_true",
-                   help="with --paper: read back the runs an earlier --paper left in reports/paper when they were "
-                        "made by the same code (git trees of hybridnav/ and checkpoints/, package versions) and "
-                        "command, and play only the others")
+                   help="with --paper or --learning: read back the runs an earlier one left in reports/paper "
+                        "(reports/learning) when they were made by the same code (git trees of hybridnav/ and "
+                        "checkpoints/, package versions) and command, and play only the others")
     s.add_argument("--checkpoint-dir", default=None,
                    help="with --paper: use DIR/<scenario>.pt for a scenario's learned slot when it exists")
     s.add_argument("--quiet", action="store_true", help="no progress bar")

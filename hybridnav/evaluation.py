@@ -66,6 +66,10 @@ def episode_seeds(seed: int, episodes: int) -> list[int]:
 
 
 # ----- the policy in the learned slot ------------------------------------------------------------
+#: what fills the learned slot with ``--greedy``
+GREEDY_LABEL = "hand-written greedy policy (--greedy)"
+
+
 @dataclass(frozen=True)
 class PolicySource:
     """Where the learned slot's policy comes from: the default, a checkpoint file, or an object.
@@ -75,9 +79,12 @@ class PolicySource:
 
     checkpoint: str | None = None
     policy: Any = None
+    greedy: bool = False
 
     @property
     def label(self) -> str:
+        if self.greedy:
+            return GREEDY_LABEL
         if self.checkpoint:
             return f"checkpoint {self.checkpoint}"
         if self.policy is not None:
@@ -89,6 +96,10 @@ class PolicySource:
     def build(self, config: ScenarioConfig) -> Policy:
         if self.policy is not None:
             return self.policy
+        if self.greedy:
+            from hybridnav.agents import GreedyPolicy
+
+            return GreedyPolicy(config.n_actions, config.move_length, config.obs_size)
         if self.checkpoint:
             from hybridnav.agents import load_policy
 
@@ -219,6 +230,30 @@ BOOTSTRAP_RESAMPLES = 4000
 BOOTSTRAP_LEVEL = 0.95
 
 
+def _paired_resamples(records: Sequence[dict[str, Any]], baseline: Sequence[dict[str, Any]], key: str,
+                      level: float, resamples: int) -> tuple[Any, Any, Any]:
+    """(a, b, idx): ``key`` of both runs on their common seeds (bools as 0/1), and seeded bootstrap
+    indices resampling those episodes together."""
+    import numpy as np
+
+    by_seed = {r["seed"]: r[key] for r in baseline}
+    pairs = [(float(r[key]), float(by_seed[r["seed"]])) for r in records if r["seed"] in by_seed]
+    if not pairs:
+        raise HybridnavError("no episodes in common with the baseline (compare runs on the same seeds)")
+    if not 0.0 < level < 1.0:
+        raise HybridnavError(f"level must be between 0 and 1, got {level!r}")
+    a, b = np.array(pairs).T
+    return a, b, np.random.default_rng(0).integers(0, len(a), size=(resamples, len(a)))
+
+
+def _interval(samples: Any, level: float) -> tuple[float, float]:
+    import numpy as np
+
+    tail = (1.0 - level) / 2.0
+    low, high = np.quantile(samples, [tail, 1.0 - tail])
+    return float(low), float(high)
+
+
 def paired_ratio_interval(records: Sequence[dict[str, Any]], baseline: Sequence[dict[str, Any]],
                           key: str = "cycles", level: float = BOOTSTRAP_LEVEL,
                           resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float, float]:
@@ -232,20 +267,23 @@ def paired_ratio_interval(records: Sequence[dict[str, Any]], baseline: Sequence[
     """
     import numpy as np
 
-    by_seed = {r["seed"]: r[key] for r in baseline}
-    pairs = [(float(r[key]), float(by_seed[r["seed"]])) for r in records if r["seed"] in by_seed]
-    if not pairs:
-        raise HybridnavError("no episodes in common with the baseline (compare runs on the same seeds)")
-    if not 0.0 < level < 1.0:
-        raise HybridnavError(f"level must be between 0 and 1, got {level!r}")
-    a, b = np.array(pairs).T
+    a, b, idx = _paired_resamples(records, baseline, key, level, resamples)
     if b.sum() <= 0:
         raise HybridnavError(f"the baseline's total {key} is 0: no ratio")
-    idx = np.random.default_rng(0).integers(0, len(a), size=(resamples, len(a)))
     ratios = a[idx].sum(axis=1) / np.maximum(b[idx].sum(axis=1), 1e-300)
-    tail = (1.0 - level) / 2.0
-    low, high = np.quantile(ratios, [tail, 1.0 - tail])
-    return float(a.sum() / b.sum()), float(low), float(high)
+    return (float(a.sum() / b.sum()), *_interval(ratios, level))
+
+
+def paired_difference_interval(records: Sequence[dict[str, Any]], baseline: Sequence[dict[str, Any]],
+                               key: str = "success", level: float = BOOTSTRAP_LEVEL,
+                               resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float, float]:
+    """(difference, low, high): mean ``key`` of ``records`` minus the baseline's on the same seeds
+    (a rate for a bool ``key`` such as ``success``), with the paired bootstrap interval of
+    :func:`paired_ratio_interval`.  An interval that holds 0 means no difference these episodes
+    can tell."""
+    a, b, idx = _paired_resamples(records, baseline, key, level, resamples)
+    d = a - b
+    return (float(d.mean()), *_interval(d[idx].mean(axis=1), level))
 
 
 @dataclass
@@ -262,6 +300,8 @@ class Evaluation:
     paths: dict[str, Any] | None = None
     command: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    #: the learned slot held the hand-written greedy policy (``--greedy``), not the default policy
+    greedy: bool = False
 
     def public(self) -> dict[str, Any]:
         """Exactly the keys of ``hybridnav eval --json``."""
@@ -271,8 +311,8 @@ class Evaluation:
         seeds = [r["seed"] for r in self.records]
         return {"scenario": self.scenario, "controller": self.controller, "seed": self.seed,
                 "world_seeds": [min(seeds), max(seeds)], "policy": self.policy, "command": self.command,
-                "metrics": self.metrics, "oracle": self.oracle_metrics, "paths_vs_oracle": self.paths,
-                "episodes": self.records, **self.extra}
+                "greedy": self.greedy, "metrics": self.metrics, "oracle": self.oracle_metrics,
+                "paths_vs_oracle": self.paths, "episodes": self.records, **self.extra}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Evaluation:
@@ -280,44 +320,49 @@ class Evaluation:
         ev = cls(scenario=str(d["scenario"]), controller=str(d["controller"]), seed=int(d["seed"]),
                  policy=str(d["policy"]), records=list(d["episodes"]), metrics=dict(d["metrics"]),
                  oracle_metrics=d.get("oracle"), paths=d.get("paths_vs_oracle"), command=str(d["command"]),
-                 extra={k: v for k, v in d.items() if k not in _WRITTEN_KEYS})
+                 extra={k: v for k, v in d.items() if k not in _WRITTEN_KEYS}, greedy=bool(d.get("greedy", False)))
         ev.metrics["wall_seconds"] = float(ev.metrics["wall_seconds"])
         return ev
 
 
 #: the keys :meth:`Evaluation.to_dict` writes from its own fields (the rest come from ``extra``)
-_WRITTEN_KEYS = frozenset({"scenario", "controller", "seed", "world_seeds", "policy", "command", "metrics",
-                           "oracle", "paths_vs_oracle", "episodes"})
+_WRITTEN_KEYS = frozenset({"scenario", "controller", "seed", "world_seeds", "policy", "command", "greedy",
+                           "metrics", "oracle", "paths_vs_oracle", "episodes"})
 
 
-def eval_command(scenario: str, controller: str, episodes: int, seed: int, checkpoint: str | None = None) -> str:
+def eval_command(scenario: str, controller: str, episodes: int, seed: int, checkpoint: str | None = None,
+                 greedy: bool = False, oracle: bool = True) -> str:
+    """The ``hybridnav eval`` line that plays this run again."""
     cmd = f"hybridnav eval {scenario} --episodes {episodes} --seed {seed} --controller {controller}"
-    return cmd + (f" --checkpoint {checkpoint}" if checkpoint else "")
+    return (cmd + (f" --checkpoint {checkpoint}" if checkpoint else "") + (" --greedy" if greedy else "")
+            + ("" if oracle else " --no-oracle"))
 
 
 def evaluate(scenario: str | Path | ScenarioConfig, controller: str = "hybrid", episodes: int = 200, seed: int = 0,
              workers: int = 2, policy: Policy | None = None, checkpoint: str | None = None,
              compare_oracle: bool = True, progress: bool = True,
-             oracle_records: list[dict[str, Any]] | None = None) -> Evaluation:
+             oracle_records: list[dict[str, Any]] | None = None, greedy: bool = False) -> Evaluation:
     """Evaluate one controller on one scenario over ``episodes`` evaluation seeds.
 
-    ``policy`` (an object) or ``checkpoint`` (a file for ``hybridnav.agents.learned.load_policy``)
-    fill the learned slot, else the default policy.  With ``compare_oracle`` the oracle plays the
+    ``policy`` (an object), ``checkpoint`` (a file for ``hybridnav.agents.learned.load_policy``) or
+    ``greedy`` (the hand-written :class:`~hybridnav.agents.GreedyPolicy`) fill the learned slot,
+    else the default policy.  With ``compare_oracle`` the oracle plays the
     same seeds too (or ``oracle_records`` of it are given) for the path-length comparison; its
     time is not in ``wall_seconds``.
     """
     cfg = load_scenario(scenario)
-    if policy is not None and checkpoint:
-        raise HybridnavError("give a policy object or a checkpoint, not both")
-    source = PolicySource(checkpoint=checkpoint, policy=policy)
+    if sum((policy is not None, bool(checkpoint), greedy)) > 1:
+        raise HybridnavError("give one of a policy object, a checkpoint or the greedy policy, not several")
+    source = PolicySource(checkpoint=checkpoint, policy=policy, greedy=greedy)
     seeds = episode_seeds(seed, episodes)
     t0 = time.perf_counter()
     records = run_episodes(cfg, controller, seeds, source, workers=workers, progress=progress)
     wall = time.perf_counter() - t0
     ev = Evaluation(scenario=cfg.name, controller=controller, seed=seed,
                     policy=source.label if controller in ("hybrid", "learned") else "none (rules / full map)",
-                    records=records, metrics=summarize(records, wall),
-                    command=eval_command(cfg.name, controller, episodes, seed, checkpoint))
+                    records=records, metrics=summarize(records, wall), greedy=greedy,
+                    command=eval_command(cfg.name, controller, episodes, seed, checkpoint, greedy,
+                                         oracle=compare_oracle or controller == "oracle"))
     if controller == "oracle":
         ev.oracle_metrics = ev.metrics
         ev.paths = compare_paths(records, records)
@@ -332,11 +377,13 @@ def evaluate(scenario: str | Path | ScenarioConfig, controller: str = "hybrid", 
 
 
 # ----- reports ------------------------------------------------------------------------------------
-def _pct(x: float | None, digits: int = 1) -> str:
+def percent(x: float | None, digits: int = 1) -> str:
+    """A rate in [0, 1] as a percentage for a table cell ("—" when there is none)."""
     return "—" if x is None else f"{100 * x:.{digits}f}"
 
 
-def _num(x: float | None, digits: int = 1) -> str:
+def decimal(x: float | None, digits: int = 1) -> str:
+    """A number for a table cell ("—" when there is none)."""
     return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
 
 
@@ -352,11 +399,11 @@ def markdown_table(evals: Sequence[Evaluation]) -> str:
         om = e.oracle_metrics
         ratio = e.paths.get("path_ratio") if e.paths else None
         lines.append(
-            f"| {e.scenario} | {e.controller} | {m['episodes']} | {_pct(m['success_rate'])} | "
-            f"{_pct(m['any_hit_rate'])} | {_pct(m['all_hit_rate'])} | {_num(m['mean_cycles'])} | "
-            f"{_num(ph['initial_sweep'])} | {_num(ph['local'])} | {_num(ph['posterior_sweep'])} | "
-            f"{_pct(m['learned_fraction'])} | {_pct(m['rule_fraction'])} | "
-            f"{_pct(om['success_rate']) if om else '—'} | {_num(ratio, 3)} | {_num(m['wall_seconds'])} |")
+            f"| {e.scenario} | {e.controller} | {m['episodes']} | {percent(m['success_rate'])} | "
+            f"{percent(m['any_hit_rate'])} | {percent(m['all_hit_rate'])} | {decimal(m['mean_cycles'])} | "
+            f"{decimal(ph['initial_sweep'])} | {decimal(ph['local'])} | {decimal(ph['posterior_sweep'])} | "
+            f"{percent(m['learned_fraction'])} | {percent(m['rule_fraction'])} | "
+            f"{percent(om['success_rate']) if om else '—'} | {decimal(ratio, 3)} | {decimal(m['wall_seconds'])} |")
     return "\n".join(lines) + "\n"
 
 
@@ -388,8 +435,8 @@ def plot_evaluation(ev: Evaluation, path: Path, oracle_records: Sequence[dict[st
     ax.set_title("phases")
     ax.tick_params(axis="x", labelrotation=20)
     m = ev.metrics
-    fig.suptitle(f"{ev.scenario} [{ev.controller}]: success {_pct(m['success_rate'])}%, "
-                 f"any hit {_pct(m['any_hit_rate'])}%, {m['episodes']} episodes")
+    fig.suptitle(f"{ev.scenario} [{ev.controller}]: success {percent(m['success_rate'])}%, "
+                 f"any hit {percent(m['any_hit_rate'])}%, {m['episodes']} episodes")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.png")
@@ -399,16 +446,17 @@ def plot_evaluation(ev: Evaluation, path: Path, oracle_records: Sequence[dict[st
     return path
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file: a reader never sees half of it."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, path)
 
 
-def report_stem(scenario: str, controller: str, seed: int, episodes: int) -> str:
+def report_stem(scenario: str, controller: str, seed: int, episodes: int, greedy: bool = False) -> str:
     """The file name (without suffix) of one evaluation's reports."""
-    return f"{scenario}-{controller}-s{seed}-n{episodes}"
+    return f"{scenario}-{controller}{'-greedy' if greedy else ''}-s{seed}-n{episodes}"
 
 
 def write_reports(evals: Sequence[Evaluation], out_dir: Path = REPORTS_DIR,
@@ -416,11 +464,11 @@ def write_reports(evals: Sequence[Evaluation], out_dir: Path = REPORTS_DIR,
     """``<scenario>-<controller>-s<seed>-n<episodes>.{json,md,png}`` per evaluation under ``out_dir``."""
     paths = []
     for e in evals:
-        stem = report_stem(e.scenario, e.controller, e.seed, int(e.metrics["episodes"]))
+        stem = report_stem(e.scenario, e.controller, e.seed, int(e.metrics["episodes"]), e.greedy)
         pj = out_dir / f"{stem}.json"
-        _atomic_write_text(pj, json.dumps(e.to_dict(), indent=1) + "\n")
+        atomic_write_text(pj, json.dumps(e.to_dict(), indent=1) + "\n")
         pm = out_dir / f"{stem}.md"
-        _atomic_write_text(pm, f"# {e.scenario} — {e.controller}\n\n`{e.command}`\n\nPolicy: {e.policy}\n\n"
+        atomic_write_text(pm, f"# {e.scenario} — {e.controller}\n\n`{e.command}`\n\nPolicy: {e.policy}\n\n"
                                + markdown_table([e]))
         pp = plot_evaluation(e, out_dir / f"{stem}.png", (oracle_records or {}).get(e.scenario))
         paths += [pj, pm, pp]
@@ -429,7 +477,8 @@ def write_reports(evals: Sequence[Evaluation], out_dir: Path = REPORTS_DIR,
 
 # ----- the paper's tables ---------------------------------------------------------------------------
 #: The paper's figures (Tables 1-5, Figure 17), transcribed from its Section 4.  Rates in percent,
-#: cycles per episode.  Figure 17 is a chart: only the value its text states is given.
+#: cycles per episode.  Figure 17 is a chart: only the value its text states is given.  Training
+#: cycles are Table 1's column, else the one figure the paper gives for a table's policies.
 PAPER_TABLES: dict[str, dict[str, Any]] = {
     "table1_reach2d_no_obstacles": {
         "title": "Table 1 — reach known targets, no obstacles (2D)",
@@ -439,6 +488,7 @@ PAPER_TABLES: dict[str, dict[str, Any]] = {
     },
     "table2_reach2d_4_obstacles": {
         "title": "Table 2 — reach known targets among 4 obstacles (2D)",
+        "training_cycles": 8e6,
         "columns": ["max_cycles_test", "dl_pct_cycles", "rb_pct_cycles", "success_pct", "any_hit_pct",
                     "all_hit_pct"],
         "rows": {"baseline reward=T-dD": [200, 100, 0, 15, 100, 80], "reward=T-O-dD": [200, 100, 0, 35, 10, 0],
@@ -447,11 +497,13 @@ PAPER_TABLES: dict[str, dict[str, Any]] = {
     },
     "figure17_reach3d": {
         "title": "Figure 17 — reach known targets among obstacles (3D)",
+        "training_cycles": 8e6,
         "columns": ["success_pct"],
         "rows": {"4": [92]},
     },
     "table3_search2d_static_no_obstacles": {
         "title": "Table 3 — search static targets, no obstacles",
+        "training_cycles": 6e6,
         "columns": ["initial_sweep", "rl_search", "posterior_sweep", "total", "success_pct"],
         "rows": {"sweep only (baseline)": [1232.4, 0, 0, 1232.4, 100], "1 group": [660.9, 39.5, 128.7, 829.1, 100],
                  "2 groups": [638.1, 62.4, 245.3, 945.8, 100], "3 groups": [623.0, 88.1, 351.2, 1062.3, 100],
@@ -459,6 +511,7 @@ PAPER_TABLES: dict[str, dict[str, Any]] = {
     },
     "table4_search2d_moving_no_obstacles": {
         "title": "Table 4 — search targets that flee after the first detection, no obstacles",
+        "training_cycles": 6e6,
         "columns": ["initial_sweep", "rl_search", "posterior_sweep", "total", "success_pct"],
         "rows": {"sweep only (baseline)": [1222.4, 0, 0, 1222.4, 87], "1 group": [648.6, 43.4, 241.1, 933.1, 89],
                  "2 groups": [569.6, 73.1, 370.8, 1013.5, 91], "3 groups": [608.9, 89.1, 346.3, 1044.3, 90],
@@ -466,6 +519,7 @@ PAPER_TABLES: dict[str, dict[str, Any]] = {
     },
     "table5_search2d_static_5_obstacles": {
         "title": "Table 5 — search static targets among 5 obstacles",
+        "training_cycles": 6e6,
         "columns": ["initial_sweep", "rl_search", "posterior_sweep", "total", "success_pct"],
         "rows": {"sweep only (baseline)": [1243.3, 0, 0, 1243.3, 95], "1 group": [692.6, 66.5, 430.1, 1189.2, 94],
                  "2 groups": [565.4, 92.4, 510.3, 1168.1, 93], "3 groups": [600.3, 102.1, 480.2, 1182.6, 94],
@@ -485,6 +539,15 @@ class PaperRow:
     row: str
     scenario: str
     controller: str
+
+
+def paper_training_cycles(table: str, row: str | None = None) -> float | None:
+    """The paper's training cycles for a policy of ``table`` (``row``'s own where the table has a column)."""
+    spec = PAPER_TABLES.get(table)
+    if spec is None:
+        return None
+    own = _paper_value(spec, row, "training_cycles") if row is not None else None
+    return own if own is not None else spec.get("training_cycles")
 
 
 def paper_rows(names: Iterable[str] | None = None) -> list[PaperRow]:
@@ -592,6 +655,58 @@ def load_run(path: Path, key: str, command: str) -> Evaluation | None:
         return None
 
 
+class RunStore:
+    """The runs of one generated document (``--paper``, ``--learning``), kept under ``folder``.
+
+    Each run's report is written there as soon as it ends, tagged with :func:`behaviour_key`;
+    with ``resume``, a run whose report has the same key and command is read back instead of
+    played again, so an interrupted document goes on where it stopped.
+    """
+
+    def __init__(self, folder: Path, episodes: int, seed: int, workers: int = 2, progress: bool = True,
+                 resume: bool = False, flag: str = "--paper"):
+        self.folder, self.episodes, self.seed = folder, episodes, seed
+        self.workers, self.progress, self.resume = workers, progress, resume
+        self.key = behaviour_key()
+        self.reused = 0
+        #: the oracle's records per scenario, once it has run (the others' path comparison)
+        self.oracles: dict[str, list[dict[str, Any]]] = {}
+        if resume and self.key is None:
+            print(f"{flag} --resume: hybridnav/ or checkpoints/ has uncommitted changes (or this is no git "
+                  "checkout), so no earlier run can be matched: every run is played", file=sys.stderr)
+
+    def run(self, scenario: str, controller: str, checkpoint: str | None = None, greedy: bool = False,
+            compare_oracle: bool = True) -> Evaluation:
+        """One run, read back or played (and then written)."""
+        run_key = None if self.key is None else self.key + (f"+{_file_digest(checkpoint)}" if checkpoint else "")
+        command = eval_command(scenario, controller, self.episodes, self.seed, checkpoint, greedy,
+                               oracle=compare_oracle or controller == "oracle")
+        path = self.folder / f"{report_stem(scenario, controller, self.seed, self.episodes, greedy)}.json"
+        if self.resume and run_key is not None:
+            done = load_run(path, run_key, command)
+            if done is not None:
+                self.reused += 1
+                if controller == "oracle":
+                    self.oracles[scenario] = done.records
+                return done
+        e = evaluate(scenario, controller, self.episodes, self.seed, self.workers, checkpoint=checkpoint,
+                     greedy=greedy, compare_oracle=compare_oracle, progress=self.progress,
+                     oracle_records=self.oracles.get(scenario))
+        if run_key is not None:
+            e.extra["behaviour"] = run_key
+        if controller == "oracle":
+            self.oracles[scenario] = e.records
+        write_reports([e], self.folder, self.oracles)
+        return e
+
+    def provenance(self, runs: int) -> str:
+        """What docs say of where their runs came from, e.g. "(3 of 9 runs read back ...)"."""
+        if not self.reused:
+            return ""
+        return (f" ({self.reused} of {runs} runs read back by `--resume`, made by the same code: behaviour key "
+                f"{self.key})")
+
+
 def paper_report(episodes: int = 200, seed: int = 0, workers: int = 2, out: Path = RESULTS_PATH,
                  reports_dir: Path = REPORTS_DIR, checkpoint_dir: str | None = None, progress: bool = True,
                  names: Iterable[str] | None = None, resume: bool = False) -> Path:
@@ -604,36 +719,11 @@ def paper_report(episodes: int = 200, seed: int = 0, workers: int = 2, out: Path
     on where it stopped.
     """
     rows = paper_rows(names)
-    key = behaviour_key()
-    if resume and key is None:
-        print("--resume: hybridnav/ or checkpoints/ has uncommitted changes (or this is no git checkout), "
-              "so no earlier run can be matched: every run is played", file=sys.stderr)
-    store = reports_dir / "paper"
+    store = RunStore(reports_dir / "paper", episodes, seed, workers, progress, resume)
     runs: dict[tuple[str, str], Evaluation] = {}
-    oracles: dict[str, list[dict[str, Any]]] = {}
-    reused = 0
-
-    def run(scen: str, controller: str, ckpt: str | None) -> Evaluation:
-        nonlocal reused
-        run_key = None if key is None else key + (f"+{_file_digest(ckpt)}" if ckpt else "")
-        command = eval_command(scen, controller, episodes, seed, ckpt)
-        path = store / f"{report_stem(scen, controller, seed, episodes)}.json"
-        if resume and run_key is not None:
-            done = load_run(path, run_key, command)
-            if done is not None:
-                reused += 1
-                return done
-        e = evaluate(scen, controller, episodes, seed, workers, checkpoint=ckpt, progress=progress,
-                     oracle_records=oracles.get(scen))
-        if run_key is not None:
-            e.extra["behaviour"] = run_key
-        write_reports([e], store, oracles)
-        return e
-
     for r in rows:
-        if r.scenario not in oracles:
-            runs[(r.scenario, "oracle")] = ev = run(r.scenario, "oracle", None)
-            oracles[r.scenario] = ev.records
+        if (r.scenario, "oracle") not in runs:
+            runs[(r.scenario, "oracle")] = store.run(r.scenario, "oracle")
     for r in rows:
         key_rc = (r.scenario, r.controller)
         if key_rc in runs:
@@ -642,10 +732,10 @@ def paper_report(episodes: int = 200, seed: int = 0, workers: int = 2, out: Path
         if checkpoint_dir and r.controller in ("hybrid", "learned"):
             cand = Path(checkpoint_dir) / f"{r.scenario}.pt"
             ckpt = str(cand) if cand.is_file() else None
-        runs[key_rc] = run(r.scenario, r.controller, ckpt)
+        runs[key_rc] = store.run(r.scenario, r.controller, ckpt)
     wall = sum(float(e.metrics["wall_seconds"]) for e in runs.values())
-    text = render_results(rows, runs, episodes, seed, wall, reused=reused, key=key)
-    _atomic_write_text(out, text)
+    text = render_results(rows, runs, episodes, seed, wall, provenance=store.provenance(len(runs)))
+    atomic_write_text(out, text)
     return out
 
 
@@ -678,11 +768,11 @@ def learned_slot_note(rows: Sequence[PaperRow], policies: Sequence[str]) -> str:
 
 
 def render_results(rows: Sequence[PaperRow], runs: dict[tuple[str, str], Evaluation], episodes: int, seed: int,
-                   wall: float, reused: int = 0, key: str | None = None) -> str:
+                   wall: float, provenance: str = "") -> str:
     """docs/results.md: per table, the paper's figure beside ours, the oracle row, the command.
 
-    ``wall`` is the runs' time summed; ``reused`` of them were read back by ``--resume`` (made by
-    the code of behaviour key ``key``)."""
+    ``wall`` is the runs' time summed; ``provenance`` says which were read back
+    (:meth:`RunStore.provenance`)."""
     seeds = episode_seeds(seed, episodes)
     policies = sorted({e.policy for e in runs.values() if e.controller in ("hybrid", "learned")})
     out = [
@@ -692,8 +782,7 @@ def render_results(rows: Sequence[PaperRow], runs: dict[tuple[str, str], Evaluat
         f"Code revision {git_revision()}; {episodes} episodes per row on world seeds "
         f"{seeds[0]}–{seeds[-1]} (evaluation seeds start at {EVAL_SEED_BASE}; training uses seeds below it), "
         f"the same episodes for every controller of a scenario; {wall / 60:.1f} min of runs in all"
-        + (f" ({reused} of {len(runs)} runs read back by `--resume`, made by the same code: behaviour key {key})"
-           if reused else "") + ".",
+        + provenance + ".",
         "",
         learned_slot_note(rows, policies),
         "",
@@ -735,7 +824,7 @@ def _settings(cfg: ScenarioConfig) -> str:
     return f"`{cfg.name}` " + ", ".join(parts)
 
 
-def _paper_value(spec: dict[str, Any], row: str, column: str) -> Any:
+def _paper_value(spec: dict[str, Any], row: str | None, column: str) -> Any:
     vals = spec["rows"].get(row)
     if vals is None or column not in spec["columns"]:
         return None
@@ -767,20 +856,20 @@ def _reach_table(table: str, spec: dict[str, Any], trows: Sequence[PaperRow],
         ratio = ev.paths.get("path_ratio") if ev.paths else None
         lines.append(
             f"| {label} | {r.scenario} [{r.controller}] | {cfg.max_cycles} | "
-            f"{_fmt_paper(_paper_value(spec, r.row, 'success_pct'))} | {_pct(m['success_rate'])} | "
-            f"{paper_dlrb} | {_pct(m['learned_fraction'], 0)} / {_pct(m['rule_fraction'], 0)} | "
-            f"{_fmt_paper(_paper_value(spec, r.row, 'any_hit_pct'))} | {_pct(m['any_hit_rate'])} | "
-            f"{_fmt_paper(_paper_value(spec, r.row, 'all_hit_pct'))} | {_pct(m['all_hit_rate'])} | "
-            f"{_num(m['mean_cycles'])} | {_num(ratio, 3)} | {_cmd(ev)} |")
+            f"{_fmt_paper(_paper_value(spec, r.row, 'success_pct'))} | {percent(m['success_rate'])} | "
+            f"{paper_dlrb} | {percent(m['learned_fraction'], 0)} / {percent(m['rule_fraction'], 0)} | "
+            f"{_fmt_paper(_paper_value(spec, r.row, 'any_hit_pct'))} | {percent(m['any_hit_rate'])} | "
+            f"{_fmt_paper(_paper_value(spec, r.row, 'all_hit_pct'))} | {percent(m['all_hit_rate'])} | "
+            f"{decimal(m['mean_cycles'])} | {decimal(ratio, 3)} | {_cmd(ev)} |")
         if r.scenario not in scen_seen:
             scen_seen.append(r.scenario)
     for scen in scen_seen:
         ev = runs[(scen, "oracle")]
         m = ev.metrics
         lines.append(
-            f"| oracle (ours) | {scen} [oracle] | {load_scenario(scen).max_cycles} | — | {_pct(m['success_rate'])} | "
-            f"— | — | — | {_pct(m['any_hit_rate'])} | — | {_pct(m['all_hit_rate'])} | {_num(m['mean_cycles'])} | "
-            f"1.000 | {_cmd(ev)} |")
+            f"| oracle (ours) | {scen} [oracle] | {load_scenario(scen).max_cycles} | — | "
+            f"{percent(m['success_rate'])} | — | — | — | {percent(m['any_hit_rate'])} | — | "
+            f"{percent(m['all_hit_rate'])} | {decimal(m['mean_cycles'])} | 1.000 | {_cmd(ev)} |")
     return lines
 
 
@@ -824,19 +913,19 @@ def _search_table(table: str, spec: dict[str, Any], trows: Sequence[PaperRow],
         if r.controller == "sweep":
             # A sweep alone has no local phase: every cycle is the paper's "initial" column.
             ours = (ph["total"], 0.0, 0.0, ph["total"])
-        cells = [f"{_fmt_paper(_paper_value(spec, prow, c), 1) if prow else '—'} / {_num(o)}"
+        cells = [f"{_fmt_paper(_paper_value(spec, prow, c), 1) if prow else '—'} / {decimal(o)}"
                  for c, o in zip(cols, ours)]
         ratio = ev.paths.get("path_ratio") if ev.paths else None
         succ_p = _fmt_paper(_paper_value(spec, prow, "success_pct")) if prow else "—"
         lines.append(f"| {r.row} | {r.scenario} [{r.controller}] | " + " | ".join(cells) +
-                     f" | {_ratio_cell(vs)} | {succ_p} / {_pct(m['success_rate'])} | {_pct(m['any_hit_rate'])} | "
-                     f"{_num(ratio, 3)} | {_cmd(ev)} |")
+                     f" | {_ratio_cell(vs)} | {succ_p} / {percent(m['success_rate'])} | {percent(m['any_hit_rate'])} | "
+                     f"{decimal(ratio, 3)} | {_cmd(ev)} |")
         if r.scenario not in scen_seen:
             scen_seen.append(r.scenario)
     for scen in scen_seen:
         ev = runs[(scen, "oracle")]
         m = ev.metrics
         lines.append(f"| oracle (ours, knows the targets) | {scen} [oracle] | — | — | — | "
-                     f"— / {_num(m['mean_cycles'])} | — | — / {_pct(m['success_rate'])} | "
-                     f"{_pct(m['any_hit_rate'])} | 1.000 | {_cmd(ev)} |")
+                     f"— / {decimal(m['mean_cycles'])} | — | — / {percent(m['success_rate'])} | "
+                     f"{percent(m['any_hit_rate'])} | 1.000 | {_cmd(ev)} |")
     return lines

@@ -1,0 +1,243 @@
+"""What the shipped PPO policies cost to train, and what they buy over the hand-written greedy
+policy: ``docs/learning.md`` (``hybridnav eval --learning``).
+
+Every reach scenario of the paper's Tables 1, 2 and Figure 17 is played four times on the same
+evaluation episodes: the learned slot holding the scenario's shipped checkpoint, then the
+hand-written :class:`~hybridnav.agents.GreedyPolicy` (``--greedy``), each alone (``learned``) and
+inside the hybrid.  Beside them stands what each checkpoint's training cost, from its model card.
+The runs are kept under ``reports/learning/`` and resumed like ``--paper``'s
+(:class:`~hybridnav.evaluation.RunStore`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from hybridnav.config import load_scenario
+from hybridnav.evaluation import (
+    EVAL_SEED_BASE,
+    REPO_ROOT,
+    REPORTS_DIR,
+    Evaluation,
+    RunStore,
+    atomic_write_text,
+    decimal,
+    episode_seeds,
+    git_revision,
+    paired_difference_interval,
+    paper_rows,
+    paper_training_cycles,
+    percent,
+)
+
+LEARNING_PATH = REPO_ROOT / "docs" / "learning.md"
+#: the paper's tables whose rows a learned policy flies to known targets
+REACH_TABLES = ("table1_reach2d_no_obstacles", "table2_reach2d_4_obstacles", "figure17_reach3d")
+#: "learned" is the policy alone, "hybrid" the policy inside the rule engine's state machine
+CONTROLLERS = ("learned", "hybrid")
+
+Interval = tuple[float, float, float]
+
+
+def reach_scenarios(names: Iterable[str] | None = None) -> list[str]:
+    """The scenarios of the paper's reach rows, in the order of its tables."""
+    return list(dict.fromkeys(r.scenario for r in paper_rows(names) if r.table in REACH_TABLES))
+
+
+def _hits(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [{"seed": r["seed"], "hit": r["dead"] > 0} for r in records]
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """One reach row flown by PPO and by the greedy policy on the same episodes."""
+
+    scenario: str
+    controller: str
+    checkpoint: str
+    ppo: Evaluation
+    greedy: Evaluation
+
+    @property
+    def success(self) -> Interval:
+        """PPO's success rate minus the greedy policy's, with its paired interval."""
+        return paired_difference_interval(self.ppo.records, self.greedy.records, "success")
+
+    @property
+    def hits(self) -> Interval:
+        return paired_difference_interval(_hits(self.ppo.records), _hits(self.greedy.records), "hit")
+
+    @property
+    def cycles(self) -> Interval:
+        return paired_difference_interval(self.ppo.records, self.greedy.records, "cycles")
+
+    @property
+    def ppo_better(self) -> bool:
+        return self.verdict.startswith("PPO")
+
+    @property
+    def verdict(self) -> str:
+        """Which is better, by success, then episodes with a hit, then cycles: the first whose
+        paired interval leaves out 0 decides; none of them may."""
+        s, h, c = self.success, self.hits, self.cycles
+        if s[1] > 0:
+            return "PPO: more successes"
+        if s[2] < 0:
+            return "greedy: more successes"
+        if h[2] < 0:
+            return "PPO: as many successes, fewer hits"
+        if h[1] > 0:
+            return "greedy: as many successes, fewer hits"
+        if c[2] < 0:
+            return "PPO: as many successes, fewer cycles"
+        if c[1] > 0:
+            return "greedy: as many successes, fewer cycles"
+        return "no difference these episodes can tell"
+
+
+def learning_report(episodes: int = 200, seed: int = 0, workers: int = 2, out: Path = LEARNING_PATH,
+                    reports_dir: Path = REPORTS_DIR, progress: bool = True, names: Iterable[str] | None = None,
+                    resume: bool = False) -> Path:
+    """Play the comparison (see the module docstring) and write ``out`` (``docs/learning.md``)."""
+    from hybridnav.agents import default_checkpoint
+
+    store = RunStore(reports_dir / "learning", episodes, seed, workers, progress, resume, flag="--learning")
+    comparisons: list[Comparison] = []
+    bare: list[str] = []
+    for scen in reach_scenarios(names):
+        ckpt = default_checkpoint(load_scenario(scen))
+        if ckpt is None:
+            # Its default policy is the greedy one already: nothing to compare.
+            bare.append(scen)
+            continue
+        for controller in CONTROLLERS:
+            ppo = store.run(scen, controller, compare_oracle=False)
+            greedy = store.run(scen, controller, greedy=True, compare_oracle=False)
+            comparisons.append(Comparison(scen, controller, ckpt.name, ppo, greedy))
+    runs = 2 * len(comparisons)
+    wall = sum(float(e.metrics["wall_seconds"]) for c in comparisons for e in (c.ppo, c.greedy))
+    text = render_learning(comparisons, training_rows(), episodes, seed, wall, store.provenance(runs), bare)
+    atomic_write_text(out, text)
+    return out
+
+
+# ----- training cost, from the model cards ------------------------------------------------------------
+def _reward_label(card: dict[str, Any]) -> str:
+    terms, cfg = card.get("reward_terms", {}), card.get("config", {})
+    parts = ["T"] if terms.get("target") else []
+    if terms.get("obstacle") and cfg.get("n_obstacles", 0):
+        parts.append("O")
+    if terms.get("distance"):
+        parts.append(f"dD ({terms.get('distance_kind', '?')})")
+    return "−".join(parts) or "—"
+
+
+def training_rows(checkpoint_dir: Path | None = None) -> list[dict[str, Any]]:
+    """One row per shipped checkpoint: what it was trained on and what that cost."""
+    from hybridnav.agents import CHECKPOINT_DIR
+    from hybridnav.agents.learned import read_card
+
+    rows = []
+    for weights in sorted((checkpoint_dir or CHECKPOINT_DIR).glob("*.pt")):
+        card = read_card(weights)
+        cfg = card.get("config", {})
+        paper = cfg.get("paper") or {}
+        table = paper.get("table") or ("table3_search2d_static_no_obstacles" if cfg.get("task") == "search" else "")
+        training = card.get("training", {})
+        quick = card.get("evaluation", {})
+        rows.append({
+            "checkpoint": weights.name, "scenario": card.get("scenario", "?"), "reward": _reward_label(card),
+            "paper_cycles": paper_training_cycles(table, paper.get("row")), "steps": card.get("steps"),
+            "budget": training.get("steps"), "drones": cfg.get("n_drones", 1),
+            "wall_s": card.get("wall_time_s"), "warm_start": training.get("warm_start"),
+            "success": (quick.get("quick_eval") or {}).get("success_rate"), "episodes": quick.get("episodes"),
+            "revision": str(card.get("code_revision", "?"))[:12]})
+    return rows
+
+
+def _millions(x: float | None) -> str:
+    return "—" if x is None else f"{x / 1e6:g}·10⁶"
+
+
+# ----- docs/learning.md --------------------------------------------------------------------------------
+def _pair(a: float | None, b: float | None, fmt: Any = percent) -> str:
+    return f"{fmt(a)} / {fmt(b)}"
+
+
+def _diff(d: Interval, scale: float = 100.0, digits: int = 1) -> str:
+    return f"{scale * d[0]:+.{digits}f} ({scale * d[1]:+.{digits}f} to {scale * d[2]:+.{digits}f})"
+
+
+def render_learning(comparisons: Sequence[Comparison], training: Sequence[dict[str, Any]], episodes: int,
+                    seed: int, wall: float, provenance: str = "", bare: Sequence[str] = ()) -> str:
+    seeds = episode_seeds(seed, episodes)
+    out = [
+        "# Learned policies: what training cost, and what it buys over the greedy policy",
+        "",
+        "Generated by `hybridnav eval --learning` — do not edit by hand; rerun it. "
+        f"Code revision {git_revision()}; {episodes} episodes per run on world seeds {seeds[0]}–{seeds[-1]} "
+        f"(evaluation seeds start at {EVAL_SEED_BASE}; training uses seeds below it), the same episodes for "
+        f"both policies; {wall / 60:.1f} min of runs in all{provenance}.",
+        "",
+        "## Training",
+        "",
+        "Each checkpoint is the best of its run's held-out evaluations (success, then fewest episodes with a "
+        "hit): *agent-steps* are those trained when it was kept, out of the run's budget, and *wall time* the "
+        "time to reach them on the 2-core development machine, its held-out evaluations included.  An "
+        "agent-step is one drone's move; the paper counts training cycles, and a cycle of our scenarios moves "
+        "every drone (2 here), so our cycles are half our agent-steps.  The paper gives one figure per table "
+        "except in Table 1.  Curves of held-out success against agent-steps: `docs/learning_curves.png` "
+        "(`hybridnav curves`), below.",
+        "",
+        "| checkpoint | trained on | reward | paper: training cycles | ours: agent-steps (budget) | ours: cycles | "
+        "wall time, min | warm start | held-out success % when kept (episodes) | code revision |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for t in training:
+        cycles = None if t["steps"] is None else t["steps"] / max(int(t["drones"] or 1), 1)
+        wall_min = None if t["wall_s"] is None else float(t["wall_s"]) / 60
+        out.append(
+            f"| `{t['checkpoint']}` | {t['scenario']} | {t['reward']} | {_millions(t['paper_cycles'])} | "
+            f"{_millions(t['steps'])} ({_millions(t['budget'])}) | {_millions(cycles)} | {decimal(wall_min)} | "
+            f"{t['warm_start'] or 'none'} | {percent(t['success'])} ({t['episodes'] or '—'}) | {t['revision']} |")
+    out += ["", "![Learning curves: held-out success against agent-steps](learning_curves.png)", ""]
+    out += [
+        "## PPO against the hand-written greedy policy, on the same episodes",
+        "",
+        "The greedy policy (`hybridnav.agents.GreedyPolicy`, `--greedy`) reads the same 20×20 observation "
+        "and takes the move whose landing cell reads highest, never one across a forbidden cell: the "
+        "baseline a trained network has to beat.  *learned* flies the policy alone, *hybrid* inside the "
+        "rule engine's state machine (obstacle avoidance by fictitious targets).  Each difference is PPO's "
+        "minus the greedy policy's over the same episodes, with a 95% paired bootstrap interval "
+        "(`hybridnav.evaluation.paired_difference_interval`); the verdict goes to the first of success, "
+        "episodes with a hit, and cycles whose interval leaves out 0.",
+        "",
+    ]
+    better = [c for c in comparisons if c.ppo_better]
+    others = [c for c in comparisons if not c.ppo_better]
+    summary = f"PPO beats the greedy policy in {len(better)} of {len(comparisons)} runs."
+    if others:
+        summary += "  **Learning does not beat the hand-written baseline in:** " + "; ".join(
+            f"{c.scenario} [{c.controller}] ({c.verdict}; success "
+            f"{_pair(c.ppo.metrics['success_rate'], c.greedy.metrics['success_rate'])} %)" for c in others) + "."
+    out += [summary, ""]
+    if bare:
+        out += ["No shipped checkpoint fits " + ", ".join(bare) + ": they fly the greedy policy already.", ""]
+    out += [
+        "| scenario [controller] | PPO weights | success % PPO / greedy | success, points (95% interval) | "
+        "any hit % PPO / greedy | any hit, points | mean cycles PPO / greedy | cycles (95% interval) | verdict | "
+        "commands (PPO; greedy) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for c in comparisons:
+        p, g = c.ppo.metrics, c.greedy.metrics
+        out.append(
+            f"| {c.scenario} [{c.controller}] | `{c.checkpoint}` | {_pair(p['success_rate'], g['success_rate'])} | "
+            f"{_diff(c.success)} | {_pair(p['any_hit_rate'], g['any_hit_rate'])} | {_diff(c.hits)} | "
+            f"{_pair(p['mean_cycles'], g['mean_cycles'], decimal)} | {_diff(c.cycles, 1.0)} | {c.verdict} | "
+            f"`{c.ppo.command}`; `{c.greedy.command}` |")
+    out.append("")
+    return "\n".join(out)

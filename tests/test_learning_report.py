@@ -1,0 +1,126 @@
+"""docs/learning.md: the shipped checkpoints against the hand-written greedy policy, and their training cost."""
+
+import json
+
+import pytest
+
+from hybridnav import cli
+from hybridnav import evaluation as ev
+from hybridnav import learning_report as lr
+from hybridnav.agents import GreedyPolicy
+from hybridnav.config import load_scenario
+
+
+def _record(seed, success=True, cycles=100, dead=0):
+    return {"seed": seed, "success": success, "cycles": cycles, "reached": 4 if success else 2, "targets": 4,
+            "dead": dead, "drones": 2, "modes": {"learned": 10}, "phases": {"total": cycles}, "path_length": 50}
+
+
+def _evaluation(records, greedy=False):
+    return ev.Evaluation(scenario="reach2d", controller="learned", seed=0, policy="x", records=records,
+                         metrics=ev.summarize(records), greedy=greedy)
+
+
+def _comparison(ppo, greedy):
+    return lr.Comparison("reach2d", "learned", "reach2d.pt", _evaluation(ppo), _evaluation(greedy, True))
+
+
+def test_the_paired_difference_counts_episode_by_episode():
+    same = [_record(s, success=s % 3 > 0) for s in range(30)]
+    assert ev.paired_difference_interval(same, same) == (0.0, 0.0, 0.0)
+    # Every episode one success more: the difference is 1 in every resample.
+    worse = [_record(s, success=False) for s in range(30)]
+    assert ev.paired_difference_interval([_record(s) for s in range(30)], worse) == (1.0, 1.0, 1.0)
+    d, lo, hi = ev.paired_difference_interval(same, worse)
+    assert d == pytest.approx(20 / 30) and lo < d < hi
+    cycles = ev.paired_difference_interval([_record(s, cycles=90) for s in range(5)],
+                                           [_record(s, cycles=100) for s in range(5)], "cycles")
+    assert cycles == pytest.approx((-10.0, -10.0, -10.0))
+
+
+def test_the_verdict_goes_to_success_then_hits_then_cycles():
+    n = 40
+    base = [_record(s) for s in range(n)]
+    assert _comparison(base, [_record(s, success=s % 2 == 0) for s in range(n)]).verdict == "PPO: more successes"
+    assert _comparison([_record(s, success=s % 2 == 0) for s in range(n)], base).verdict == "greedy: more successes"
+    hits = [_record(s, dead=1 if s % 2 else 0) for s in range(n)]
+    assert _comparison(base, hits).verdict == "PPO: as many successes, fewer hits"
+    assert _comparison(hits, base).verdict == "greedy: as many successes, fewer hits"
+    slow = [_record(s, cycles=120) for s in range(n)]
+    assert _comparison(base, slow).verdict == "PPO: as many successes, fewer cycles"
+    assert _comparison(slow, base).ppo_better is False
+    assert _comparison(base, base).verdict == "no difference these episodes can tell"
+    # One lucky episode out of 40 is within the noise.
+    one = [_record(s, success=s > 0) for s in range(n)]
+    assert _comparison(base, one).verdict == "no difference these episodes can tell"
+
+
+def test_greedy_fills_the_learned_slot_and_names_its_reports(tmp_path):
+    cfg = load_scenario("reach2d-obstacles")
+    flag = ev.evaluate(cfg, "learned", episodes=3, workers=1, progress=False, compare_oracle=False, greedy=True)
+    obj = ev.evaluate(cfg, "learned", episodes=3, workers=1, progress=False, compare_oracle=False,
+                      policy=GreedyPolicy(cfg.n_actions, cfg.move_length, cfg.obs_size))
+    assert flag.records == obj.records and flag.greedy and flag.policy == ev.GREEDY_LABEL
+    assert flag.command.endswith("--controller learned --greedy --no-oracle")
+    paths = ev.write_reports([flag], tmp_path)
+    assert paths[0].name == "reach2d-obstacles-learned-greedy-s0-n3.json"
+    back = ev.Evaluation.from_dict(json.loads(paths[0].read_text()))
+    assert back.greedy and back.records == flag.records
+    # A report written before --greedy existed reads back as the default policy's.
+    d = json.loads(paths[0].read_text())
+    del d["greedy"]
+    assert ev.Evaluation.from_dict(d).greedy is False
+
+
+def test_cli_run_flies_the_greedy_policy(capsys):
+    assert cli.main(["run", "reach2d", "--seed", "3", "--controller", "learned", "--greedy"]) == 0
+    assert "reach2d seed 3 [learned]" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["eval", "reach2d", "--greedy", "--checkpoint", "checkpoints/reach2d.pt"], "not both"),
+    (["eval", "search2d-groups-1", "--controller", "sweep", "--greedy"], "--greedy fills the learned slot"),
+    (["eval", "--paper", "--learning"], "not both"),
+    (["eval", "--learning", "reach2d"], "--learning runs every row itself"),
+    (["eval", "--learning", "--checkpoint-dir", "checkpoints"], "--checkpoint-dir goes with --paper"),
+    (["run", "reach2d", "--controller", "oracle", "--greedy"], "--greedy fills the learned slot"),
+])
+def test_cli_policy_flag_errors_are_one_line(argv, message, capsys, tmp_path):
+    extra = ["--quiet", "--episodes", "1", "--reports", str(tmp_path)] if argv[0] == "eval" else []
+    rc = cli.main([*argv, *extra])
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err and "Traceback" not in err
+
+
+def test_learning_report_puts_each_reach_row_beside_the_greedy_policy(tmp_path, monkeypatch):
+    out, reports = tmp_path / "learning.md", tmp_path / "reports"
+    monkeypatch.setattr(ev, "behaviour_key", lambda: "code-a")
+    played = []
+    real = ev.evaluate
+
+    def counting(scen, controller, *a, **k):
+        played.append((scen, controller, k.get("greedy", False)))
+        return real(scen, controller, *a, **k)
+
+    monkeypatch.setattr(ev, "evaluate", counting)
+    lr.learning_report(episodes=2, seed=0, workers=1, out=out, reports_dir=reports, progress=False,
+                       names=["reach2d-obstacles"])
+    text = out.read_text()
+    assert sorted(played) == [("reach2d-obstacles", c, g) for c in ("hybrid", "learned") for g in (False, True)]
+    assert "Generated by `hybridnav eval --learning`" in text
+    for controller in ("learned", "hybrid"):
+        assert f"| reach2d-obstacles [{controller}] | `reach2d-obstacles.pt` |" in text
+        assert (f"`hybridnav eval reach2d-obstacles --episodes 2 --seed 0 --controller {controller} --greedy "
+                "--no-oracle`") in text
+    assert "PPO beats the greedy policy in" in text
+    # Every shipped checkpoint's training cost, with the paper's training cycles beside it.
+    assert "| `reach2d.pt` | reach2d | T−dD (manhattan) | 6·10⁶ |" in text
+    assert "| `reach2d-obstacles.pt` | reach2d-obstacles | T−O−dD (manhattan) | 8·10⁶ |" in text
+    assert "`search-local.pt`" in text and "learning_curves.png" in text
+    # Played again with --resume, every run is read back and the tables are the same.
+    played.clear()
+    table = lambda s: [ln for ln in s.splitlines() if ln.startswith("| ")]  # noqa: E731
+    lr.learning_report(episodes=2, seed=0, workers=1, out=out, reports_dir=reports, progress=False,
+                       names=["reach2d-obstacles"], resume=True)
+    assert played == [] and "4 of 4 runs read back" in out.read_text()
+    assert table(out.read_text()) == table(text)
