@@ -83,9 +83,12 @@ plans: setup
 eval: setup
 	$(BIN)/hybridnav eval reach2d-obstacles --episodes 200 --seed 100000
 
-# Two to three hours on 2 cores; an interrupted run goes on where it stopped (runs made by other code are played again).
+# docs/results.md (the paper's tables: two to three hours on 2 cores) and docs/learning.md (the checkpoints
+# against the greedy policy: about 45 minutes). An interrupted run goes on where it stopped; runs made by
+# other code are played again.
 results: setup
 	$(BIN)/hybridnav eval --paper --resume
+	$(BIN)/hybridnav eval --learning --resume
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache reports

@@ -38,21 +38,17 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from hybridnav.agents import make_controllers
+    from hybridnav.agents import GreedyPolicy, Policy, load_policy, make_controllers
     from hybridnav.config import load_scenario
     from hybridnav.mission import run_episode
     from hybridnav.world import new_world
 
     cfg = load_scenario(args.scenario)
-    policy = None
+    policy: Policy | None = None
     _check_policy_flags(args)
     if args.checkpoint:
-        from hybridnav.agents.learned import load_policy
-
         policy = load_policy(args.checkpoint, cfg)
     elif args.greedy:
-        from hybridnav.agents import GreedyPolicy
-
         policy = GreedyPolicy(cfg.n_actions, cfg.move_length, cfg.obs_size)
     controllers = make_controllers(cfg, args.controller, policy=policy)
     world = new_world(cfg, args.seed)
