@@ -160,6 +160,18 @@ def _sorted_keys(a: np.ndarray, b: np.ndarray, buf: np.ndarray, big: int) -> Non
 
 
 @_nb.njit(cache=True)
+def _gather_run(keys: np.ndarray, g: int, n: int, big: int, vals: np.ndarray) -> int:
+    """The sorted ``keys[g:n]`` that share ``keys[g]``'s line (``key // big``): their places along it
+    (``key % big``) into ``vals``; returns the index after them."""
+    fixed = keys[g] // big
+    h = g
+    while h < n and keys[h] // big == fixed:
+        vals[h - g] = keys[h] % big
+        h += 1
+    return h
+
+
+@_nb.njit(cache=True)
 def _add_run(n: np.ndarray, acc: int, fixed: int, vals: np.ndarray, cnt: int, side_f: int, side_v: int,
              c0f: int, c0v: int, nf: int, nv: int, stride: int, m: int, swap: bool) -> int:
     """Add to every zone count the cells (fixed, vals[:cnt]) (vals sorted; ``swap``: the fixed
@@ -233,10 +245,7 @@ def _power_curve(xs: np.ndarray, ys: np.ndarray, ts: np.ndarray, side_x: int, si
             g = 0
             while g < nb:
                 fixed = kx[g] // big
-                h = g
-                while h < nb and kx[h] // big == fixed:
-                    vals[h - g] = kx[h] % big
-                    h += 1
+                h = _gather_run(kx, g, nb, big, vals)
                 if h - g >= 2:
                     acc = _add_run(n, acc, fixed, vals, h - g, side_x, side_y, cx0, cy0, nx, ny, stride, m, False)
                 else:
@@ -248,10 +257,7 @@ def _power_curve(xs: np.ndarray, ys: np.ndarray, ts: np.ndarray, side_x: int, si
                 g = 0
                 while g < nl:
                     fixed = ky[g] // big
-                    h = g
-                    while h < nl and ky[h] // big == fixed:
-                        vals[h - g] = ky[h] % big
-                        h += 1
+                    h = _gather_run(ky, g, nl, big, vals)
                     acc = _add_run(n, acc, fixed, vals, h - g, side_y, side_x, cy0, cx0, ny, nx, stride, m, True)
                     g = h
             k = k1
