@@ -145,7 +145,10 @@ def training_rows(checkpoint_dir: Path | None = None) -> list[dict[str, Any]]:
         card = read_card(weights)
         cfg = card.get("config", {})
         paper = cfg.get("paper") or {}
-        table = paper.get("table") or ("table3_search2d_static_no_obstacles" if cfg.get("task") == "search" else "")
+        # The search's local policy trains on a reach ground of its own (search2d-local), not a paper
+        # row: the paper's search policy (Tables 3-5) is what it stands for.
+        search_local = str(card.get("scenario", "")).startswith("search")
+        table = paper.get("table") or ("table3_search2d_static_no_obstacles" if search_local else "")
         training = card.get("training", {})
         quick = card.get("evaluation", {})
         rows.append({

@@ -116,7 +116,8 @@ def test_learning_report_puts_each_reach_row_beside_the_greedy_policy(tmp_path, 
     # Every shipped checkpoint's training cost, with the paper's training cycles beside it.
     assert "| `reach2d.pt` | reach2d | T−dD (manhattan) | 6·10⁶ |" in text
     assert "| `reach2d-obstacles.pt` | reach2d-obstacles | T−O−dD (manhattan) | 8·10⁶ |" in text
-    assert "`search-local.pt`" in text and "learning_curves.png" in text
+    assert "| `search-local.pt` | search2d-local | T−O−dD (manhattan) | 6·10⁶ |" in text
+    assert "learning_curves.png" in text
     # Played again with --resume, every run is read back and the tables are the same.
     played.clear()
     table = lambda s: [ln for ln in s.splitlines() if ln.startswith("| ")]  # noqa: E731
