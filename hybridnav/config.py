@@ -173,7 +173,8 @@ def _check_float(cfg: ScenarioConfig, name: str, lo: float, hi: float, *, open_l
 
 def _check_choice(cfg: ScenarioConfig, name: str, allowed: tuple[str, ...]) -> None:
     v = getattr(cfg, name)
-    if v not in allowed:
+    # isinstance first: `in` compares an array element-wise and has no single truth value.
+    if not isinstance(v, str) or v not in allowed:
         raise ConfigError(f"{name} must be one of {', '.join(repr(a) for a in allowed)}, got {v!r}")
 
 

@@ -3,6 +3,7 @@
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from hybridnav.config import ScenarioConfig, load_scenario, load_toml, scenario_names
@@ -109,6 +110,13 @@ def test_3d_field_in_a_2d_scenario_is_refused(tmp_path):
     p.write_text("dims = 2\nobs_levels = 3\n")
     with pytest.raises(ConfigError, match="obs_levels applies to 3D worlds only"):
         load_toml(p)
+
+
+@pytest.mark.parametrize("value", [np.array([0.0, 0.0]), ["manhattan"], 3, None, b"manhattan"])
+def test_a_choice_that_is_not_a_string_is_refused(value):
+    # Found by the session command fuzz: reset(distance=array([0., 0.])) raised numpy's ValueError.
+    with pytest.raises(ConfigError, match="distance must be one of 'manhattan', 'euclidean'"):
+        load_scenario("reach2d-obstacles").replace(distance=value)
 
 
 def test_2d_config_round_trips_through_dict():
