@@ -38,7 +38,7 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from hybridnav.agents import GreedyPolicy, Policy, load_policy, make_controllers
+    from hybridnav.agents import Policy, greedy_policy, load_policy, make_controllers
     from hybridnav.config import load_scenario
     from hybridnav.mission import run_episode
     from hybridnav.world import new_world
@@ -49,7 +49,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.checkpoint:
         policy = load_policy(args.checkpoint, cfg)
     elif args.greedy:
-        policy = GreedyPolicy(cfg.n_actions, cfg.move_length, cfg.obs_size)
+        policy = greedy_policy(cfg)
     controllers = make_controllers(cfg, args.controller, policy=policy)
     world = new_world(cfg, args.seed)
     result = run_episode(world, controllers, seed=args.seed)

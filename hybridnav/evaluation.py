@@ -97,9 +97,9 @@ class PolicySource:
         if self.policy is not None:
             return self.policy
         if self.greedy:
-            from hybridnav.agents import GreedyPolicy
+            from hybridnav.agents import greedy_policy
 
-            return GreedyPolicy(config.n_actions, config.move_length, config.obs_size)
+            return greedy_policy(config)
         if self.checkpoint:
             from hybridnav.agents import load_policy
 

@@ -47,6 +47,11 @@ def default_checkpoint(config: ScenarioConfig) -> Path | None:
     return next((c for c in candidates if c.is_file()), None)
 
 
+def greedy_policy(config: ScenarioConfig) -> GreedyPolicy:
+    """The hand-written greedy policy sized for ``config`` (``--greedy``; the fallback of :func:`default_policy`)."""
+    return GreedyPolicy(config.n_actions, config.move_length, config.obs_size)
+
+
 def default_policy(config: ScenarioConfig) -> Policy:
     """The best policy available for a scenario: its shipped checkpoint (see
     :func:`default_checkpoint`), else the hand-written greedy policy."""
@@ -59,7 +64,7 @@ def default_policy(config: ScenarioConfig) -> Policy:
         except HybridnavError:
             # A shipped file that does not fit (e.g. a custom obs_size) falls back to the rules' policy.
             pass
-    return GreedyPolicy(config.n_actions, config.move_length, config.obs_size)
+    return greedy_policy(config)
 
 
 def load_policy(path: str | Path, config: ScenarioConfig) -> Policy:
@@ -98,4 +103,5 @@ def make_controllers(config: ScenarioConfig, kind: str = "hybrid", policy: Polic
 
 
 __all__ = ["CHECKPOINT_DIR", "CONTROLLER_KINDS", "MODES", "Controller", "Decision", "GreedyPolicy", "Policy",
-           "PolicyController", "default_checkpoint", "default_policy", "load_policy", "make_controllers"]
+           "PolicyController", "default_checkpoint", "default_policy", "greedy_policy", "load_policy",
+           "make_controllers"]

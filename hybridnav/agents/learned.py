@@ -246,9 +246,9 @@ def behaviour_clone(config: ScenarioConfig, teacher: Any = None, *, steps: int =
     Seconds of CPU for a network that reads walls and targets the way the teacher does: a warm
     start for PPO, and a non-random network for testing explanations.  Deterministic for a seed.
     """
-    from hybridnav.agents.policy import GreedyPolicy
+    from hybridnav.agents import greedy_policy
 
-    teacher = teacher if teacher is not None else GreedyPolicy(config.n_actions, config.move_length, config.obs_size)
+    teacher = teacher if teacher is not None else greedy_policy(config)
     x = imitation_observations(config, seed=seed)
     y = np.asarray(teacher.probs(x)).argmax(axis=1)
     if len(x) <= n_val:
