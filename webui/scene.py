@@ -4,7 +4,7 @@ Scale: one scene unit is :data:`CELLS_PER_UNIT` cells, and the world's centre is
 the paper's 200 x 200 area is a 20 x 20 square that viser's default camera frames.  The x and y
 axes keep the world's orientation (forward = +y, right = +x) and z is up.
 
-Node names form a tree (DESIGN.md):
+Node names form a tree (docs/design.md):
 
 =====================  ====================================================================
 /world/lines/{k}       every static line, as thin quads in one mesh per colour (see
