@@ -189,12 +189,21 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         raise HybridnavError(f"the web UI cannot be imported ({e}); install the project with "
                              "`pip install -e .` (make setup) so that the webui package is found") from None
 
-    if not is_loopback(args.host):
-        print(f"hybridnav: warning: --host {args.host} accepts connections from other machines: anyone on the "
-              f"network who can reach port {args.port} can control the mission and write state files under "
-              f"{args.state_dir}/ (there is no login)", file=sys.stderr)
+    # A non-loopback host (or --auth, or any of the flags below) puts the token-checking proxy in
+    # front of viser; on loopback without them the server is exactly as before.
+    auth = None
+    wanted = args.auth or args.token is not None or args.watch_token is not None or args.certfile is not None
+    if wanted or args.keyfile is not None or not is_loopback(args.host):
+        from webui.proxy import auth_settings
+
+        auth = auth_settings(args.token, args.watch_token, args.certfile, args.keyfile)
+        if auth.tls is None and not is_loopback(args.host):
+            print(f"hybridnav: warning: --host {args.host} serves plain HTTP: the token and the mission travel in "
+                  "clear text, readable by anyone on the network path; give --certfile/--keyfile for HTTPS, or "
+                  f"keep the default host and tunnel from your machine: ssh -N -L {args.port}:127.0.0.1:{args.port} "
+                  f"USER@SERVER, then open http://127.0.0.1:{args.port}/ on your machine", file=sys.stderr)
     serve(args.scenario, args.seed, host=args.host, port=args.port, checkpoint=args.checkpoint,
-          play=not args.paused, state_dir=args.state_dir)
+          play=not args.paused, state_dir=args.state_dir, auth=auth)
     return 0
 
 
@@ -378,6 +387,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--checkpoint", default=None, help="policy weights for the learned slot (default policy if none)")
     s.add_argument("--state-dir", default="states", help="directory of the UI's Save file / Load file")
     s.add_argument("--paused", action="store_true", help="start paused instead of playing")
+    s.add_argument("--auth", action="store_true",
+                   help="require the token on a loopback --host too (e.g. a machine other users log in to); "
+                        "a non-loopback host always requires it, and so do the four options below")
+    s.add_argument("--token", default=None,
+                   help="the control token, 16+ URL-safe characters (default: $HYBRIDNAV_TOKEN, else a random "
+                        "one); the printed address carries it")
+    s.add_argument("--watch-token", default=None,
+                   help="a second token: its browsers see the mission, with every control disabled, and the "
+                        "server ignores their commands")
+    s.add_argument("--certfile", default=None, help="PEM certificate (chain): serve HTTPS and WSS")
+    s.add_argument("--keyfile", default=None, help="its PEM private key (if not inside --certfile)")
     s.set_defaults(func=_cmd_serve)
 
     return p

@@ -443,9 +443,13 @@ def test_serve_warns_when_the_mission_is_exposed(monkeypatch: pytest.MonkeyPatch
     err = capsys.readouterr().err
     assert got["host"] == host
     if warned:
-        assert f"warning: --host {host} accepts connections from other machines" in err
-        assert "anyone on the network" in err and "can control the mission" in err and "8765" in err
+        # Off the loopback a token is required (the proxy, tests/test_proxy.py); over plain HTTP
+        # the command says it travels in clear text and how to tunnel instead.
+        assert got["auth"] is not None
+        assert f"warning: --host {host} serves plain HTTP: the token and the mission travel in clear text" in err
+        assert "--certfile" in err and "ssh -N -L 8765:127.0.0.1:8765" in err
     else:
+        assert got["auth"] is None
         assert "warning" not in err
 
 

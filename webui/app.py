@@ -15,7 +15,7 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import viser
@@ -25,6 +25,9 @@ from hybridnav.session import Session, SessionEvent
 from hybridnav.world import ACTIVE
 from webui.panels import Panels, explanation_panels
 from webui.scene import CELLS_PER_UNIT, SceneView, from_scene, ground_hit, to_scene
+
+if TYPE_CHECKING:
+    from webui.proxy import AuthSettings
 
 log = logging.getLogger(__name__)
 
@@ -276,13 +279,40 @@ def is_loopback(host: str) -> bool:
 
 
 def serve(scenario: str = "reach2d-obstacles", seed: int = 0, *, host: str = "127.0.0.1", port: int = 8080,
-          checkpoint: str | None = None, play: bool = True, state_dir: str | Path = "states") -> None:
-    """Run the supervisor until Ctrl-C (``hybridnav serve``)."""
+          checkpoint: str | None = None, play: bool = True, state_dir: str | Path = "states",
+          auth: AuthSettings | None = None) -> None:
+    """Run the supervisor until Ctrl-C (``hybridnav serve``).
+
+    With ``auth`` (``hybridnav serve`` gives it for a non-loopback host, or with ``--auth``) viser
+    listens on a free loopback port and :class:`webui.proxy.AuthProxy` on ``host:port`` lets in
+    only the holders of a token; without it the server is viser alone on ``host:port``, as before.
+    """
     session = Session(scenario, seed, checkpoint=checkpoint)
-    app = App(session, host=host, port=port, state_dir=state_dir)
-    print(f"hybridnav: supervising {session.config.name} (seed {seed}, {session.controller_kind}) at {app.url}\n"
-          f"  (a browser without GPU acceleration renders faster at {app.url}/?fixedDpr=0.5: the 3D view "
+    proxy = None
+    try:
+        if auth is None:
+            app = App(session, host=host, port=port, state_dir=state_dir)
+            url = app.url
+        else:
+            from webui.proxy import AuthProxy  # aiohttp: only when a token is asked for
+
+            app = App(session, host="127.0.0.1", port=0, state_dir=state_dir)
+            try:
+                proxy = AuthProxy(app.port, auth, host=host, port=port)
+            except BaseException:
+                app.close()
+                raise
+            url = proxy.url()
+    except BaseException:
+        session.close()
+        raise
+    # The token is printed here only (the proxy logs no request addresses).
+    fast = "with &fixedDpr=0.5 added to the address" if proxy else f"at {url}/?fixedDpr=0.5"
+    print(f"hybridnav: supervising {session.config.name} (seed {seed}, {session.controller_kind}) at {url}\n"
+          f"  (a browser without GPU acceleration renders faster {fast}: the 3D view "
           f"at half resolution)", flush=True)
+    if proxy is not None and auth is not None and auth.watch_token is not None:
+        print(f"  watch only (sees everything, changes nothing): {proxy.url('watch')}", flush=True)
     if play:
         session.play()
     try:
@@ -291,5 +321,7 @@ def serve(scenario: str = "reach2d-obstacles", seed: int = 0, *, host: str = "12
     except KeyboardInterrupt:
         pass
     finally:
+        if proxy is not None:
+            proxy.close()
         app.close()
         session.close()
