@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/ui_rates.py [--seconds 6] [--speed 30] [--jumps 12] [--viewport 1280x800]
     .venv/bin/python benchmarks/ui_rates.py --checkpoint checkpoints/reach2d-obstacles.pt --screenshot docs/ui.png
     .venv/bin/python benchmarks/ui_rates.py --dpr 0.5      # the 3D view at half resolution (no GPU)
+    .venv/bin/python benchmarks/ui_rates.py --proxy http   # (a) direct and through the token proxy, alternating
 
 Set-up: ``reach2d-obstacles`` with 2 drones, 20 obstacles and 16 targets (scenario overrides), the
 real server (``webui.app.App``) in this process, Debian's chromium driven by Playwright (software
@@ -116,6 +117,171 @@ def measure_jump(page, session: Session, action, target_index: int):  # type: ig
     return float(r[1] - r[0]), float(r[2] - r[0])
 
 
+def open_ready(browser, url: str, viewport: dict[str, int], **options):  # type: ignore[no-untyped-def]
+    """A new page (its own context) at ``url``, connected, past its first frames: (page, seconds to ready, idle fps)."""
+    page = browser.new_page(viewport=viewport, **options)
+    t0 = time.perf_counter()
+    page.goto(url)
+    page.wait_for_function("!document.body.innerText.includes('Connecting...')", timeout=60_000)
+    page.wait_for_function("window.__viserMutable && window.__viserMutable.nodeRefFromName['/drones/d1']",
+                           timeout=60_000)
+    # Let the first frames (shader compilation in software WebGL) pass before timing.
+    idle = page.evaluate(SAMPLE_JS, [DRONES, 1.0])
+    while idle["frames"] < 20:
+        idle = page.evaluate(SAMPLE_JS, [DRONES, 1.0])
+    return page, time.perf_counter() - t0, float(idle["frames"])
+
+
+def measure_rate(page, session: Session, app: App, seconds: float) -> dict:  # type: ignore[no-untyped-def]
+    """(a): play for ``seconds`` and count the rendered frames in which a drone moved."""
+    session.play()
+    time.sleep(0.3)
+    c1, r1, w0, cpu0 = session.cycle, app.redraws, time.perf_counter(), time.process_time()
+    res = page.evaluate(SAMPLE_JS, [DRONES, seconds])
+    c2, r2, w1, cpu1 = session.cycle, app.redraws, time.perf_counter(), time.process_time()
+    session.pause()
+    wait_for(lambda: not session.playing, 5, "pause")
+    size = page.evaluate("(() => { const c = window.__viserMutable.canvas; "
+                         "return [c.width, c.height, c.clientWidth, c.clientHeight]; })()")
+    return {"seconds": res["seconds"], "updates_hz": res["changes"] / res["seconds"],
+            "fps": res["frames"] / res["seconds"], "cycles_s": (c2 - c1) / (w1 - w0),
+            "redraws_s": (r2 - r1) / (w1 - w0), "cpu_pct": 100 * (cpu1 - cpu0) / (w1 - w0), "size": size,
+            "gaps": np.diff(res["stamps"]) if len(res["stamps"]) > 1 else np.array([np.nan])}
+
+
+def measure_windows(proxy, app: App, session: Session, mode: str, seconds: float,  # type: ignore[no-untyped-def]
+                    tls: bool) -> dict:
+    """Windows a websocket client receives while playing, directly or through ``proxy`` (signed in
+    with its cookie): per second, those with a drone's position in them, and their latency."""
+    import http.client
+    import ssl
+
+    import msgspec
+    import viser
+    import zstandard
+    from websockets.sync.client import connect
+    from websockets.typing import Origin, Subprotocol
+
+    headers: dict[str, str] = {}
+    if mode == "direct":
+        url, origin, ctx = f"ws://127.0.0.1:{app.port}/", None, None
+    else:
+        ctx = ssl._create_unverified_context() if tls else None
+        conn = (http.client.HTTPSConnection("127.0.0.1", proxy.port, context=ctx) if tls
+                else http.client.HTTPConnection("127.0.0.1", proxy.port))
+        conn.request("GET", "/" + proxy.url().split("/", 3)[3])
+        headers["Cookie"] = conn.getresponse().getheader("Set-Cookie").split(";")[0]
+        conn.close()
+        scheme = "https" if tls else "http"
+        url, origin = f"{'wss' if tls else 'ws'}://127.0.0.1:{proxy.port}/", Origin(f"{scheme}://127.0.0.1:{proxy.port}")
+    ws = connect(url, subprotocols=[Subprotocol(f"viser-v{viser.__version__}")], additional_headers=headers,
+                 origin=origin, ssl=ctx, max_size=None)
+    unz = zstandard.ZstdDecompressor()
+    try:
+        t_end = time.perf_counter() + 1.0
+        while time.perf_counter() < t_end:      # the connect-time replay, before timing
+            try:
+                ws.recv(timeout=0.2)
+            except TimeoutError:
+                pass
+        session.play()
+        time.sleep(0.3)
+        windows = moves = 0
+        lat: list[float] = []
+        t0 = time.perf_counter()
+        while (now := time.perf_counter()) < t0 + seconds:
+            try:
+                raw = ws.recv(timeout=0.2)
+            except TimeoutError:
+                continue
+            got = time.perf_counter()
+            assert isinstance(raw, bytes)
+            n_inner, n_comp = int.from_bytes(raw[0:8], "little"), int.from_bytes(raw[8:16], "little")
+            doc = msgspec.msgpack.decode(unz.decompress(raw[16:16 + n_comp], max_output_size=n_inner))
+            windows += 1
+            lat.append(1000 * (got - float(doc["timestampSec"])))
+            if any(m.get("type") == "SetPositionMessage" and str(m.get("name", "")).startswith("/drones/d")
+                   for m in doc["messages"]):
+                moves += 1
+        span = now - t0
+        session.pause()
+        wait_for(lambda: not session.playing, 5, "pause")
+    finally:
+        ws.close()
+    return {"windows_hz": windows / span, "moves_hz": moves / span,
+            "lat_ms": (float(np.median(lat)), float(np.percentile(lat, 95))) if lat else (np.nan, np.nan)}
+
+
+def compare_proxy(browser, session: Session, app: App, args, viewport: dict[str, int]) -> None:  # type: ignore[no-untyped-def]
+    """(a) directly (viser's own port) and through webui.proxy.AuthProxy (control token, cookie),
+    alternating a fresh page of each for ``--rounds`` rounds: the same server, mission and browser."""
+    import secrets
+    import subprocess
+    import tempfile
+
+    from webui.proxy import AuthProxy, AuthSettings, tls_context
+
+    tls = None
+    if args.proxy == "https":
+        # A self-signed certificate made here (the browser is told to accept it).
+        tmp = Path(tempfile.mkdtemp(prefix="ui-rates-"))
+        subprocess.run(["openssl", "req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1",
+                        "-nodes", "-keyout", str(tmp / "key.pem"), "-out", str(tmp / "cert.pem"), "-days", "1",
+                        "-subj", "/CN=127.0.0.1", "-addext", "subjectAltName=IP:127.0.0.1"], check=True,
+                       capture_output=True)
+        tls = tls_context(str(tmp / "cert.pem"), str(tmp / "key.pem"))
+    proxy = AuthProxy(app.port, AuthSettings(token=secrets.token_urlsafe(32), tls=tls), port=0)
+    dpr = f"fixedDpr={args.dpr:g}" if args.dpr else ""
+    urls = {"direct": app.url + (f"/?{dpr}" if dpr else ""),
+            "proxied": proxy.url() + (f"&{dpr}" if dpr else "")}
+    print(f"proxy {proxy.url().split('?')[0]} ({args.proxy}) in front of viser at {app.url}; "
+          f"{args.rounds} rounds of {args.seconds:g} s each, alternating")
+    got: dict[str, list[dict]] = {"direct": [], "proxied": []}
+    try:
+        for k in range(args.rounds):
+            order = ("direct", "proxied") if k % 2 == 0 else ("proxied", "direct")
+            for mode in order:
+                session.reset(None, args.seed)     # each measure from the mission's start (same overrides)
+                page, ready_s, _ = open_ready(browser, urls[mode], viewport, ignore_https_errors=True)
+                r = measure_rate(page, session, app, args.seconds)
+                page.close()
+                got[mode].append(r)
+                print(f"  round {k + 1} {mode:8s} scene updates rendered {r['updates_hz']:5.1f} Hz, render "
+                      f"{r['fps']:5.1f} fps, server {r['cycles_s']:5.1f} cycles/s, {r['redraws_s']:4.1f} redraws/s, "
+                      f"CPU {r['cpu_pct']:3.0f}% (page ready in {ready_s:.1f} s)")
+    finally:
+        proxy.close()
+    # The same comparison without a browser: a websocket client in this process reads every window
+    # (viser's encode time is in each one, on this process's clock) while the mission plays.
+    ws_got: dict[str, list[dict]] = {"direct": [], "proxied": []}
+    proxy = AuthProxy(app.port, AuthSettings(token=secrets.token_urlsafe(32), tls=tls), port=0)
+    try:
+        for k in range(args.rounds):
+            for mode in (("direct", "proxied") if k % 2 == 0 else ("proxied", "direct")):
+                session.reset(None, args.seed)
+                r = measure_windows(proxy, app, session, mode, args.seconds, tls is not None)
+                ws_got[mode].append(r)
+                print(f"  round {k + 1} {mode:8s} websocket client: {r['windows_hz']:5.1f} windows/s, "
+                      f"{r['moves_hz']:5.1f} with a drone moved /s, latency median {r['lat_ms'][0]:.1f} ms, "
+                      f"p95 {r['lat_ms'][1]:.1f} ms")
+    finally:
+        proxy.close()
+    for key, what in (("windows_hz", "windows/s"), ("moves_hz", "windows with a drone moved /s")):
+        d = statistics.median(r[key] for r in ws_got["direct"])
+        pr = statistics.median(r[key] for r in ws_got["proxied"])
+        print(f"(a') websocket client, {what}, median of {args.rounds}: direct {d:.1f}, proxied {pr:.1f}: "
+              f"ratio {pr / d:.3f}")
+    lat = {m: statistics.median(r["lat_ms"][0] for r in rs) for m, rs in ws_got.items()}
+    print(f"(a') window latency from viser's encoding to the client, median: direct {lat['direct']:.1f} ms, "
+          f"proxied {lat['proxied']:.1f} ms (+{lat['proxied'] - lat['direct']:.1f} ms)")
+    med = {m: statistics.median(r["updates_hz"] for r in rs) for m, rs in got.items()}
+    fps = {m: statistics.median(r["fps"] for r in rs) for m, rs in got.items()}
+    ratio = med["proxied"] / med["direct"]
+    print(f"(a) scene updates rendered, median of {args.rounds}: direct {med['direct']:.1f} Hz, proxied "
+          f"{med['proxied']:.1f} Hz: ratio {ratio:.3f} ({100 * (ratio - 1):+.1f}%; goal within 10%); render "
+          f"{fps['direct']:.1f} / {fps['proxied']:.1f} fps")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=6.0, help="length of the update-rate window")
@@ -128,6 +294,10 @@ def main() -> None:
     ap.add_argument("--dpr", type=float, default=None,
                     help="open the page with viser's ?fixedDpr=DPR (the 3D view's resolution; default: viser's own, "
                          "which lowers it to 0.75 while frames are slow)")
+    ap.add_argument("--proxy", choices=("http", "https"), default=None,
+                    help="instead: (a) directly and through the authenticating proxy of `serve --host` "
+                         "(webui/proxy.py; https: with a self-signed certificate), side by side")
+    ap.add_argument("--rounds", type=int, default=3, help="with --proxy: rounds of (direct, proxied)")
     args = ap.parse_args()
 
     from playwright.sync_api import sync_playwright
@@ -145,40 +315,27 @@ def main() -> None:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             vw, vh = (int(v) for v in args.viewport.lower().split("x"))
-            page = browser.new_page(viewport={"width": vw, "height": vh})
-            t0 = time.perf_counter()
-            page.goto(app.url + (f"/?fixedDpr={args.dpr:g}" if args.dpr else ""))
-            page.wait_for_function("!document.body.innerText.includes('Connecting...')", timeout=60_000)
-            page.wait_for_function("window.__viserMutable && window.__viserMutable.nodeRefFromName['/drones/d1']",
-                                   timeout=60_000)
-            # Let the first frames (shader compilation in software WebGL) pass before timing.
-            idle = page.evaluate(SAMPLE_JS, [DRONES, 1.0])
-            while idle["frames"] < 20:
-                idle = page.evaluate(SAMPLE_JS, [DRONES, 1.0])
-            print(f"page ready in {time.perf_counter() - t0:.1f} s; idle render rate {idle['frames']:.0f} fps")
+            if args.proxy:
+                compare_proxy(browser, session, app, args, {"width": vw, "height": vh})
+                browser.close()
+                return
+            page, ready_s, idle_fps = open_ready(browser, app.url + (f"/?fixedDpr={args.dpr:g}" if args.dpr else ""),
+                                                 {"width": vw, "height": vh})
+            print(f"page ready in {ready_s:.1f} s; idle render rate {idle_fps:.0f} fps")
 
             # (a) update rate while playing.
-            c0, r0 = session.cycle, app.redraws
-            session.play()
-            time.sleep(0.3)
-            c1, r1, w0, cpu0 = session.cycle, app.redraws, time.perf_counter(), time.process_time()
-            res = page.evaluate(SAMPLE_JS, [DRONES, args.seconds])
-            c2, r2, w1, cpu1 = session.cycle, app.redraws, time.perf_counter(), time.process_time()
-            session.pause()
-            size = page.evaluate("(() => { const c = window.__viserMutable.canvas; "
-                                 "return [c.width, c.height, c.clientWidth, c.clientHeight]; })()")
-            gaps = np.diff(res["stamps"]) if len(res["stamps"]) > 1 else np.array([np.nan])
-            print(f"(a) playing at {args.speed:g} cycles/s for {res['seconds']:.1f} s:")
-            print(f"    scene updates rendered  {res['changes'] / res['seconds']:6.1f} Hz   (goal >= 20 Hz)")
+            r = measure_rate(page, session, app, args.seconds)
+            print(f"(a) playing at {args.speed:g} cycles/s for {r['seconds']:.1f} s:")
+            print(f"    scene updates rendered  {r['updates_hz']:6.1f} Hz   (goal >= 20 Hz)")
             dpr = f", ?fixedDpr={args.dpr:g}" if args.dpr else ""
-            print(f"    render frame rate       {res['frames'] / res['seconds']:6.1f} fps   "
+            size = r["size"]
+            print(f"    render frame rate       {r['fps']:6.1f} fps   "
                   f"(3D view {size[0]}x{size[1]} pixels drawn for {size[2]}x{size[3]} on screen{dpr})")
-            print(f"    server cycles           {(c2 - c1) / (w1 - w0):6.1f} /s,  "
-                  f"redraws {(r2 - r1) / (w1 - w0):.1f} /s, "
-                  f"server CPU {100 * (cpu1 - cpu0) / (w1 - w0):.0f}% of a core")
+            print(f"    server cycles           {r['cycles_s']:6.1f} /s,  redraws {r['redraws_s']:.1f} /s, "
+                  f"server CPU {r['cpu_pct']:.0f}% of a core")
+            gaps = r["gaps"]
             print(f"    gap between updates     median {np.median(gaps):.0f} ms, p95 {np.percentile(gaps, 95):.0f} ms,"
                   f" max {np.max(gaps):.0f} ms")
-            del c0, r0
 
             # (b) history jumps: Back, then the timeline's number box.
             wait_for(lambda: not session.playing, 5, "pause")

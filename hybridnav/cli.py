@@ -388,8 +388,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--state-dir", default="states", help="directory of the UI's Save file / Load file")
     s.add_argument("--paused", action="store_true", help="start paused instead of playing")
     s.add_argument("--auth", action="store_true",
-                   help="require the token on a loopback --host too (e.g. a machine other users log in to); "
-                        "a non-loopback host always requires it, and so do the four options below")
+                   help="put the token proxy in front on a loopback --host too (a non-loopback host always has "
+                        "it, and so do the four options below); viser's own loopback port stays reachable from "
+                        "this machine")
     s.add_argument("--token", default=None,
                    help="the control token, 16+ URL-safe characters (default: $HYBRIDNAV_TOKEN, else a random "
                         "one); the printed address carries it")

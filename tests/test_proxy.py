@@ -352,8 +352,18 @@ def test_the_page_connects_through_the_proxy_and_its_controls_work(served: tuple
     s = paused
     ctx = browser.new_context(viewport={"width": 1280, "height": 800})
     try:
-        page = open_page(ctx, proxy.url())
-        assert "token" not in page.url and page.url.rstrip("/") == f"http://127.0.0.1:{proxy.port}"
+        # The printed address clicked on a page of another site (a chat, a mail), where a browser
+        # withholds SameSite=Strict cookies along the redirect chain; typed in, it is a plain 302
+        # (the HTTPS test below).
+        link = ctx.new_page()
+        link.goto(f"data:text/html,<a id=go href='{proxy.url()}&fixedDpr=0.5'>supervise</a>")
+        link.click("#go")
+        page = link
+        page.wait_for_function("!document.body.innerText.includes('Connecting...')", timeout=60_000)
+        page.wait_for_function("window.__viserMutable && window.__viserMutable.nodeRefFromName['/drones/d1']",
+                               timeout=60_000)
+        time.sleep(0.5)
+        assert page.url == f"http://127.0.0.1:{proxy.port}/?fixedDpr=0.5"           # the token dropped
         (c,) = [c for c in ctx.cookies() if c["name"] == proxy.cookie_name]
         assert c["httpOnly"] and c["sameSite"] == "Strict"
         assert page.evaluate("document.cookie") == ""              # HttpOnly: no script can read it

@@ -38,6 +38,8 @@ import collections
 import errno
 import hashlib
 import hmac
+import html
+import json
 import logging
 import os
 import re
@@ -404,8 +406,19 @@ class AuthProxy:
         if token is not None:
             # The token leaves the address bar (and the history): the cookie carries it from now on.
             query = [(k, v) for k, v in request.query.items() if k != "token"]
-            resp = web.Response(status=302, headers={"Location": str(request.rel_url.with_query(query)),
-                                                     "Cache-Control": "no-store", **_SECURITY_HEADERS})
+            clean = str(request.rel_url.with_query(query))
+            headers = {"Cache-Control": "no-store", **_SECURITY_HEADERS}
+            if request.headers.get("Sec-Fetch-Site") == "cross-site":
+                # The link was clicked on another site (a chat, a mail): a browser withholds a
+                # SameSite=Strict cookie for the whole redirect chain of such a navigation, so a 302
+                # would land on a 403.  A page of ours that moves on by itself starts a navigation
+                # from this site instead, which carries the cookie.
+                body = (f'<!doctype html><meta http-equiv="refresh" content="0; url={html.escape(clean)}">'
+                        f'<script>location.replace({json.dumps(clean)})</script>'
+                        f'<a href="{html.escape(clean)}">Continue to the supervisor</a>')
+                resp = web.Response(status=200, text=body, content_type="text/html", headers=headers)
+            else:
+                resp = web.Response(status=302, headers={"Location": clean, **headers})
             resp.set_cookie(self.cookie_name, self._cookies[role], httponly=True, samesite="Strict",
                             secure=self.tls, path="/")
             return resp
