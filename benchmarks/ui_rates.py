@@ -18,6 +18,14 @@ WebGL, as in CI).  Measured in the page, on the frames the browser actually rend
     restored state's position; the goal is < 100 ms.
 
 With ``--screenshot PATH`` it then writes a screenshot of the UI (the figure in docs/ui.png).
+
+With ``--proxy http`` (or ``https``, a self-signed certificate made here) it measures only (a),
+directly on viser's port and through the token proxy of ``hybridnav serve --host``
+(``webui.proxy.AuthProxy``, signed in with its cookie), a fresh page each, alternating for
+``--rounds`` rounds, from the same mission start each time; then the same without a browser: a
+websocket client in this process counting windows and their latency from viser's encoding
+(``timestampSec``, this process's clock).  It prints the proxied/direct ratios and the CPU used
+by the proxy's thread.
 """
 
 from __future__ import annotations
@@ -149,6 +157,12 @@ def measure_rate(page, session: Session, app: App, seconds: float) -> dict:  # t
             "gaps": np.diff(res["stamps"]) if len(res["stamps"]) > 1 else np.array([np.nan])}
 
 
+def thread_cpu_s(native_id: int) -> float:
+    """CPU seconds (user + system) a thread of this process has used (Linux: /proc/self/task/ID/stat)."""
+    fields = Path(f"/proc/self/task/{native_id}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def measure_windows(proxy, app: App, session: Session, mode: str, seconds: float,  # type: ignore[no-untyped-def]
                     tls: bool) -> dict:
     """Windows a websocket client receives while playing, directly or through ``proxy`` (signed in
@@ -243,12 +257,19 @@ def compare_proxy(browser, session: Session, app: App, args, viewport: dict[str,
             for mode in order:
                 session.reset(None, args.seed)     # each measure from the mission's start (same overrides)
                 page, ready_s, _ = open_ready(browser, urls[mode], viewport, ignore_https_errors=True)
+                # The proxy's own thread (its event loop: every byte relayed): CPU while measuring.
+                tid = proxy._thread.native_id
+                assert tid is not None
+                cpu0, w0 = thread_cpu_s(tid), time.perf_counter()
                 r = measure_rate(page, session, app, args.seconds)
+                r["proxy_cpu_pct"] = 100 * (thread_cpu_s(tid) - cpu0) / (time.perf_counter() - w0)
                 page.close()
                 got[mode].append(r)
                 print(f"  round {k + 1} {mode:8s} scene updates rendered {r['updates_hz']:5.1f} Hz, render "
                       f"{r['fps']:5.1f} fps, server {r['cycles_s']:5.1f} cycles/s, {r['redraws_s']:4.1f} redraws/s, "
-                      f"CPU {r['cpu_pct']:3.0f}% (page ready in {ready_s:.1f} s)")
+                      f"CPU {r['cpu_pct']:3.0f}% (of it the proxy's thread {r['proxy_cpu_pct']:.1f}%) "
+                      f"(page ready in {ready_s:.1f} s; load average "
+                      f"{os.getloadavg()[0]:.1f})")
     finally:
         proxy.close()
     # The same comparison without a browser: a websocket client in this process reads every window
@@ -277,9 +298,17 @@ def compare_proxy(browser, session: Session, app: App, args, viewport: dict[str,
     med = {m: statistics.median(r["updates_hz"] for r in rs) for m, rs in got.items()}
     fps = {m: statistics.median(r["fps"] for r in rs) for m, rs in got.items()}
     ratio = med["proxied"] / med["direct"]
+    pcpu = statistics.median(r["proxy_cpu_pct"] for r in got["proxied"])
+    print(f"(a) the proxy's thread while relaying to the page: median {pcpu:.1f}% of a core "
+          f"(idle while the page was direct: {statistics.median(r['proxy_cpu_pct'] for r in got['direct']):.1f}%)")
+    # Each round's pair ran back to back, under the same load: their ratios, less noisy than the medians.
+    pairs = [p["updates_hz"] / d["updates_hz"] for d, p in zip(got["direct"], got["proxied"])]
+    paired = float(np.exp(np.mean(np.log(pairs))))
     print(f"(a) scene updates rendered, median of {args.rounds}: direct {med['direct']:.1f} Hz, proxied "
           f"{med['proxied']:.1f} Hz: ratio {ratio:.3f} ({100 * (ratio - 1):+.1f}%; goal within 10%); render "
           f"{fps['direct']:.1f} / {fps['proxied']:.1f} fps")
+    print(f"(a) per-round ratios proxied/direct {', '.join(f'{x:.2f}' for x in pairs)}: geometric mean "
+          f"{paired:.3f} ({100 * (paired - 1):+.1f}%)")
 
 
 def main() -> None:
