@@ -512,3 +512,38 @@ def test_hybridnav_serve_auth_prints_the_token_once_and_refuses_without_it(tmp_p
             proc.kill()
             _, err = proc.communicate()
     assert "warning" not in err and "Traceback" not in err
+
+
+def test_the_failure_window_slides_and_the_address_table_stays_bounded() -> None:
+    from webui.proxy import FailureLimiter
+
+    now = [0.0]
+    lim = FailureLimiter(3, 10.0, clock=lambda: now[0])
+    for t in (0.0, 1.0, 2.0):
+        now[0] = t
+        assert lim.retry_after("a") == 0.0
+        lim.fail("a")
+    assert lim.retry_after("a") == pytest.approx(8.0)       # until the first failure is 10 s old
+    assert lim.retry_after("b") == 0.0                      # per address
+    now[0] = 10.5
+    assert lim.retry_after("a") == 0.0                      # two left in the window: below the limit
+    # A spray of addresses: expired ones are forgotten once the table is full.
+    now[0] = 100.0
+    for k in range(FailureLimiter.MAX_ADDRESSES + 10):
+        lim.fail(f"10.0.{k // 256}.{k % 256}")
+        now[0] += 0.01
+    assert len(lim._fails) <= FailureLimiter.MAX_ADDRESSES
+    now[0] = 200.0                                          # ... and live ones too, past the cap
+    for k in range(FailureLimiter.MAX_ADDRESSES + 10):
+        lim.fail(f"10.1.{k // 256}.{k % 256}")
+    assert len(lim._fails) == FailureLimiter.MAX_ADDRESSES
+
+
+def test_the_printed_address() -> None:
+    import socket
+
+    from webui.proxy import display_url
+
+    assert display_url("127.0.0.1", 8080, False, "t" * 16) == f"http://127.0.0.1:8080/?token={'t' * 16}"
+    assert display_url("::1", 8443, True) == "https://[::1]:8443/"
+    assert display_url("0.0.0.0", 8080, False) == f"http://{socket.gethostname()}:8080/"

@@ -173,6 +173,8 @@ class FailureLimiter:
             cutoff = self.clock() - self.window_s
             for a in [a for a, q in self._fails.items() if not q or q[-1] <= cutoff]:
                 del self._fails[a]
+            while len(self._fails) >= self.MAX_ADDRESSES:   # still full: the longest-known address goes
+                del self._fails[next(iter(self._fails))]
         self._fails.setdefault(addr, collections.deque(maxlen=self.max_failures)).append(self.clock())
 
 
