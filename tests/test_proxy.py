@@ -12,7 +12,6 @@ import http.client
 import shutil
 import ssl
 import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -30,7 +29,6 @@ from hybridnav.session import Session
 from webui.app import App
 from webui.proxy import AuthProxy, AuthSettings, read_only_window, tls_context
 
-ROOT = Path(__file__).resolve().parents[1]
 CONTROL_TOKEN = "control-token-0123456789"
 WATCH_TOKEN = "watch-token-0123456789ab"
 SUBPROTOCOL = f"viser-v{viser.__version__}"
@@ -479,38 +477,41 @@ def test_serve_turns_the_proxy_on_off_the_loopback_and_refuses_bad_options(
     assert "$HYBRIDNAV_TOKEN must be" in capsys.readouterr().err
 
 
-def test_hybridnav_serve_auth_prints_the_token_once_and_refuses_without_it(tmp_path: Path) -> None:
-    import os
+def test_hybridnav_serve_auth_prints_the_token_once_and_refuses_without_it(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """The whole command in this process: ``hybridnav serve --auth`` until its Ctrl-C, which comes
+    from its wait (``time.sleep(3600)``) once the checks against the running server are done."""
     import re
-    import signal
+    import time as real_time
 
-    env = {**os.environ, "HYBRIDNAV_TOKEN": CONTROL_TOKEN}
-    proc = subprocess.Popen([sys.executable, "-m", "hybridnav.cli", "serve", "--auth", "--port", "0", "--paused",
-                             "--state-dir", str(tmp_path)], cwd=ROOT, text=True, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, env=env)
-    try:
-        assert proc.stdout is not None
-        lines = []
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and len(lines) < 2:
-            line = proc.stdout.readline()
-            if not line:
-                break
-            if line.startswith(("hybridnav:", "  (")):
-                lines.append(line)
-        url = re.search(r"at (http://127\.0\.0\.1:(\d+)/\?token=(\S+))", lines[0])
-        assert url and url.group(3) == CONTROL_TOKEN, lines
-        assert sum(line.count(CONTROL_TOKEN) for line in lines) == 1
-        port = int(url.group(2))
-        assert get(port, "/")[0] == 403
-        assert get(port, f"/?token={CONTROL_TOKEN}")[0] == 302
-    finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            _, err = proc.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            _, err = proc.communicate()
+    import webui.app
+
+    monkeypatch.setenv("HYBRIDNAV_TOKEN", CONTROL_TOKEN)
+    seen: dict[str, Any] = {}
+
+    class Clock:
+        perf_counter = staticmethod(real_time.perf_counter)
+
+        @staticmethod
+        def sleep(seconds: float) -> None:
+            if seconds < 60:                       # the redraw loop's pacing
+                real_time.sleep(seconds)
+                return
+            out = capsys.readouterr().out
+            url = re.search(r"at (http://127\.0\.0\.1:(\d+)/\?token=(\S+))", out)
+            seen.update(out=out, url=url)
+            if url:
+                port = int(url.group(2))
+                seen["codes"] = (get(port, "/")[0], get(port, f"/?token={CONTROL_TOKEN}")[0])
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(webui.app, "time", Clock)
+    assert cli.main(["serve", "--auth", "--port", "0", "--paused", "--state-dir", str(tmp_path)]) == 0
+    url = seen["url"]
+    assert url and url.group(3) == CONTROL_TOKEN, seen["out"]
+    assert seen["out"].count(CONTROL_TOKEN) == 1
+    assert seen["codes"] == (403, 302)
+    err = capsys.readouterr().err
     assert "warning" not in err and "Traceback" not in err
 
 
