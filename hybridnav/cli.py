@@ -52,8 +52,69 @@ def _cmd_run(args: argparse.Namespace) -> int:
         policy = greedy_policy(cfg)
     controllers = make_controllers(cfg, args.controller, policy=policy)
     world = new_world(cfg, args.seed)
-    result = run_episode(world, controllers, seed=args.seed)
+    if args.video:
+        result = _run_with_video(args, world, controllers)
+    else:
+        result = run_episode(world, controllers, seed=args.seed)
     print(f"{cfg.name} seed {args.seed} [{args.controller}] {result.summary()}")
+    return 0
+
+
+# ----- videos (hybridnav/video.py) -------------------------------------------------------------------
+
+def _add_video_options(s: argparse.ArgumentParser, prefix: str) -> None:
+    s.add_argument(f"--{prefix}size", type=int, default=400, help="frame size in pixels (default 400)")
+    s.add_argument(f"--{prefix}fps", type=int, default=10, help="frames per second of the video (default 10)")
+    s.add_argument(f"--{prefix}every", type=int, default=1, help="a frame every N cycles (default 1)")
+
+
+def _run_with_video(args: argparse.Namespace, world, controllers):  # type: ignore[no-untyped-def]
+    """``run --video``: the mission played as usual, a frame drawn after every cycle."""
+    from tqdm import tqdm
+
+    from hybridnav.mission import run_episode
+    from hybridnav.render import FrameRenderer
+    from hybridnav.video import MissionRecorder, VideoWriter
+
+    renderer = FrameRenderer(world.config, args.video_size)
+    bar = tqdm(total=world.config.max_cycles, desc=f"video {args.video}", unit="cycle", file=sys.stderr,
+               disable=args.quiet)
+    try:
+        with VideoWriter(args.video, args.video_fps) as writer:
+            rec = MissionRecorder(writer, renderer, every=args.video_every)
+            rec.add(world)
+
+            def on_cycle(cycle) -> None:  # type: ignore[no-untyped-def]
+                rec.add(world, cycle.decisions)
+                bar.update(1)
+
+            result = run_episode(world, controllers, seed=args.seed, on_cycle=on_cycle)
+            rec.finish()
+    finally:
+        bar.close()
+    print(f"wrote {args.video}: {writer.frames} frames", file=sys.stderr)
+    return result
+
+
+def _cmd_video(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from hybridnav.render import FrameRenderer, check_size
+    from hybridnav.video import VideoWriter, check_fps, history_pictures
+
+    check_size(args.size, "--size")
+    check_fps(args.fps)
+    if isinstance(args.every, bool) or args.every < 1:
+        raise HybridnavError(f"--every must be an integer >= 1, got {args.every!r}")
+    with VideoWriter(args.out, args.fps) as writer:   # refuses an unwritable --out before reading
+        pictures = history_pictures(args.state)          # refuses the whole file before drawing
+        shown = pictures[::args.every]
+        if shown[-1] is not pictures[-1]:
+            shown.append(pictures[-1])
+        renderer = FrameRenderer(pictures[0].config, args.size)
+        for pic in tqdm(shown, desc=f"video {args.out}", unit="frame", file=sys.stderr, disable=args.quiet):
+            writer.add(renderer.render(pic))
+    print(f"{args.out}: {writer.frames} frames, cycles {pictures[0].cycle} to {pictures[-1].cycle}")
     return 0
 
 
@@ -283,7 +344,19 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--controller", choices=CONTROLLER_KINDS, default=CONTROLLER_KINDS[0])
     s.add_argument("--checkpoint", default=None, help="policy weights to use instead of the default")
     s.add_argument("--greedy", action="store_true", help=GREEDY_HELP)
+    s.add_argument("--video", default=None, metavar="FILE", help="also write the mission as a video (.mp4 or .gif)")
+    _add_video_options(s, "video-")
+    s.add_argument("--quiet", action="store_true", help="no progress bar (--video)")
     s.set_defaults(func=_cmd_run)
+
+    s = sub.add_parser("video", help="play back a supervisor state file's history as a video (.mp4 or .gif)",
+                       description="Draw every frame of the history a state file holds (Save file in the web "
+                                   "supervisor) and write them as an MP4 (ffmpeg from imageio-ffmpeg) or a GIF.")
+    s.add_argument("state", help="a state file written by the supervisor's Save file")
+    s.add_argument("--out", required=True, help="the video to write, .mp4 or .gif")
+    _add_video_options(s, "")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=_cmd_video)
 
     s = sub.add_parser("train", help="train the paper's PPO policy on a scenario (long: see make train)")
     s.add_argument("scenario", help="shipped scenario name or path to a .toml file")

@@ -24,6 +24,8 @@ escaped).  All are truncated after ``max_cycles`` cycles.
 
 from __future__ import annotations
 
+import sys
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -32,23 +34,52 @@ from pettingzoo import ParallelEnv
 
 from hybridnav.config import ScenarioConfig, load_scenario
 from hybridnav.errors import HybridnavError
+from hybridnav.render import DEFAULT_SIZE, TRAIL_CYCLES, FrameRenderer, check_size, picture_of, trails_of
 from hybridnav.world import ACTION_NAMES, World, new_world, observe, reset_world
 from hybridnav.world.dynamics import step_observe
 from hybridnav.world.state import REACHED
 
 ENV_SNAPSHOT_FORMAT = "hybridnav.env/1"
+#: ``human`` needs no display server: the frame is drawn in the terminal with 24-bit colour
+RENDER_MODES = ("ansi", "rgb_array", "human")
+#: frames per second a video of the environment plays at (Gymnasium's and SB3's recorders read it)
+RENDER_FPS = 10
+#: columns of the terminal picture (``human``)
+TERMINAL_COLUMNS = 80
+
+
+def terminal_picture(frame: np.ndarray, columns: int = TERMINAL_COLUMNS, clear: bool = False) -> str:
+    """An RGB frame as text for a 24-bit colour terminal: each character is two pixels, the upper
+    half block in the foreground colour over the lower one in the background colour."""
+    h, w = frame.shape[:2]
+    cols = min(columns, w)
+    rows = max(2, round(h * cols / w / 2) * 2)
+    small = frame[(np.arange(rows) * h // rows)[:, None], (np.arange(cols) * w // cols)[None, :]]
+    lines = []
+    for r in range(0, rows, 2):
+        top, bottom = small[r], small[r + 1]
+        lines.append("".join(f"\x1b[38;2;{a[0]};{a[1]};{a[2]}m\x1b[48;2;{b[0]};{b[1]};{b[2]}m\u2580"
+                             for a, b in zip(top, bottom)) + "\x1b[0m")
+    return ("\x1b[H" if clear else "") + "\n".join(lines) + "\n"
 
 
 class HybridNavParallelEnv(ParallelEnv):
     """The hybridnav world as a PettingZoo ``ParallelEnv`` (see the module docstring)."""
 
-    metadata = {"name": "hybridnav_v0", "render_modes": ["ansi"], "is_parallelizable": True}
+    metadata = {"name": "hybridnav_v0", "render_modes": list(RENDER_MODES), "is_parallelizable": True,
+                "render_fps": RENDER_FPS}
 
-    def __init__(self, config: ScenarioConfig, render_mode: str | None = None) -> None:
-        if render_mode not in (None, "ansi"):
-            raise HybridnavError(f"render_mode must be None or 'ansi', got {render_mode!r}")
+    def __init__(self, config: ScenarioConfig, render_mode: str | None = None,
+                 render_size: int = DEFAULT_SIZE) -> None:
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise HybridnavError(f"render_mode must be None or one of {', '.join(map(repr, RENDER_MODES))}, "
+                                 f"got {render_mode!r}")
         self.config = config
         self.render_mode = render_mode
+        self.render_size = check_size(render_size)
+        self._renderer: FrameRenderer | None = None
+        # Each cycle's positions, for the drones' trails (kept only when frames are drawn).
+        self._trail: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=TRAIL_CYCLES)
         self.possible_agents = [f"drone_{i}" for i in range(config.n_drones)]
         self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
         obs_space = spaces.Box(-1.0, 1.0, config.obs_shape, dtype=np.float32)
@@ -87,6 +118,8 @@ class HybridNavParallelEnv(ParallelEnv):
         else:
             reset_world(self.world, 0)
         self.agents = list(self.possible_agents)
+        self._trail.clear()
+        self._note_trail()
         return self._observations_for(self.agents), {a: {} for a in self.agents}
 
     def step(self, actions: dict[str, Any]):  # type: ignore[override]
@@ -107,6 +140,7 @@ class HybridNavParallelEnv(ParallelEnv):
         # The agents that were live before the step get an observation (PettingZoo's rule).
         agents = self.agents
         obs_arr, ev = step_observe(self.world, acts, self._live_index(agents))
+        self._note_trail()
         any_active, cycle, _, _ = ev[-1]
         all_done = not any_active
         cycle = int(cycle)
@@ -161,11 +195,35 @@ class HybridNavParallelEnv(ParallelEnv):
         self.world = world
         self.config = world.config
         self.agents = [a for a in self.possible_agents if a in agents]
+        self._trail.clear()
+        self._note_trail()
 
     # ----- rendering ----------------------------------------------------------------------
-    def render(self) -> str | None:
-        if self.render_mode != "ansi":
-            return None
+    def _note_trail(self) -> None:
+        if self.render_mode in ("rgb_array", "human"):
+            self._trail.append((self.world.pos[0].copy(), self.world.alive[0].copy()))
+
+    def render(self) -> Any:
+        """``ansi``: a one-line summary; ``rgb_array``: the frame (H, W, 3) uint8 (see
+        :mod:`hybridnav.render`); ``human``: that frame drawn in the terminal (None returned)."""
+        if self.render_mode == "ansi":
+            return self._render_ansi()
+        if self.render_mode in ("rgb_array", "human"):
+            frame = self.render_frame()
+            if self.render_mode == "rgb_array":
+                return frame
+            sys.stdout.write(terminal_picture(frame, clear=sys.stdout.isatty()))
+            sys.stdout.flush()
+        return None
+
+    def render_frame(self) -> np.ndarray:
+        """The current state as an RGB frame, whatever the render mode."""
+        if self._renderer is None or self._renderer.config != self.config:
+            self._renderer = FrameRenderer(self.config, self.render_size)
+        trail = trails_of([p for p, _ in self._trail], [a for _, a in self._trail]) if self._trail else None
+        return self._renderer.render(picture_of(self.world, trails=trail))
+
+    def _render_ansi(self) -> str:
         w = self.world
         parts = [f"cycle {int(w.cycle[0])}"]
         for n in range(w.n_drones):
@@ -181,7 +239,9 @@ class HybridNavParallelEnv(ParallelEnv):
 def parallel_env(scenario: str | ScenarioConfig = "reach2d", **overrides: Any) -> HybridNavParallelEnv:
     """PettingZoo-style module function (``max_cycles_test`` uses it)."""
     render_mode = overrides.pop("render_mode", None)
-    return HybridNavParallelEnv(load_scenario(scenario, **overrides), render_mode=render_mode)
+    render_size = overrides.pop("render_size", DEFAULT_SIZE)
+    return HybridNavParallelEnv(load_scenario(scenario, **overrides), render_mode=render_mode,
+                                render_size=render_size)
 
 
 def env(scenario: str | ScenarioConfig = "reach2d", **overrides: Any):  # type: ignore[no-untyped-def]

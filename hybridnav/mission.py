@@ -7,7 +7,7 @@ The evaluation harness, the ``run`` command and the supervised session all play 
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -81,8 +81,10 @@ class EpisodeResult:
                 f"in {self.cycles} cycles, {self.dead}/{self.drones} drones lost; decisions: {mix}")
 
 
-def run_episode(world: World, controllers: Sequence[Controller], seed: int | None = None) -> EpisodeResult:
-    """Play world 0 until it is done or reaches ``max_cycles``."""
+def run_episode(world: World, controllers: Sequence[Controller], seed: int | None = None,
+                on_cycle: Callable[[CycleRecord], None] | None = None) -> EpisodeResult:
+    """Play world 0 until it is done or reaches ``max_cycles``; ``on_cycle`` sees every cycle's
+    record after the world moved (a video recorder draws it)."""
     modes: Counter = Counter()
     phases = dict.fromkeys(PHASES, 0)
     path = 0
@@ -92,6 +94,8 @@ def run_episode(world: World, controllers: Sequence[Controller], seed: int | Non
         found_before = bool((world.t_state[0] == REACHED).any())
         before = world.pos[0].copy()
         rec = play_cycle(world, controllers)
+        if on_cycle is not None:
+            on_cycle(rec)
         modes.update(d.mode for d in rec.decisions.values())
         path += int(np.abs(world.pos[0] - before).sum())
         phases["total"] += 1

@@ -61,6 +61,10 @@ MAX_FILE_BYTES = 64 * 1024 * 1024
 TRIAL_CYCLES = 3
 #: frames of each drone's trail in a :class:`SessionView`
 TRAIL_FRAMES = 80
+#: a state file keeps at most this many history frames (the newest up to the current one), and
+#: at most HISTORY_FILE_BYTES of them, so that it stays far below MAX_FILE_BYTES
+HISTORY_FILE_FRAMES = 5000
+HISTORY_FILE_BYTES = 16 * 1024 * 1024
 #: modes counted as decided by the learned policy ("DL" in the paper's Table 2)
 LEARNED_MODES = ("learned", "local")
 EXPLAIN_METHODS = ("lime", "shap")
@@ -653,7 +657,9 @@ class Session:
 
         The file is ``{"format": "hybridnav.session/1", "scenario": ..., "world": ...,
         "controllers": [...], "controller": kind, "counters": {...}, "seed": N, "saves": {name:
-        state}}``.  It is written to a temporary file in the same directory and renamed over
+        state}, "history": [frame, ...]}``; ``history`` is what a video of the mission plays back
+        (``hybridnav video``, see :func:`history_entries`), and :meth:`load_file` does not read it.
+        It is written to a temporary file in the same directory and renamed over
         ``path``, so an interrupted save leaves any previous file intact.
         """
         p = Path(path)
@@ -664,6 +670,8 @@ class Session:
                 st = json.loads(text)
                 st["world"]["config"] = config
                 doc["saves"][name] = st
+            frames = list(itertools.islice(self._history, 0, self._cursor + 1))
+        doc["history"] = history_entries(frames)
         if not p.parent.is_dir():
             raise HybridnavError(f"cannot save to {str(p)!r}: directory {str(p.parent)!r} does not exist")
         text = json.dumps(doc, separators=(",", ":"))
@@ -695,38 +703,7 @@ class Session:
         another format, or whose world or controller memory does not validate.
         """
         p = Path(path)
-        try:
-            st = p.stat()
-        except OSError as e:
-            raise HybridnavError(f"cannot read state file {str(p)!r}: {e.strerror or e}") from None
-        # A pipe or a device (/dev/zero) has no size and never ends: reading it would hang.
-        if not stat.S_ISREG(st.st_mode):
-            raise HybridnavError(f"{str(p)!r} is not a regular file (a directory, pipe or device); give a state "
-                                 "file written by Save file")
-        if st.st_size > MAX_FILE_BYTES:
-            raise HybridnavError(f"state file {str(p)!r} is {st.st_size} bytes; at most {MAX_FILE_BYTES} are "
-                                 "accepted")
-        try:
-            with p.open("rb") as f:
-                raw = f.read(MAX_FILE_BYTES + 1)   # bounded even if the file grows meanwhile
-            if len(raw) > MAX_FILE_BYTES:
-                raise HybridnavError(f"state file {str(p)!r} is over {MAX_FILE_BYTES} bytes")
-            text = raw.decode("utf-8")
-        except UnicodeDecodeError:
-            raise HybridnavError(f"{p.name} is not a JSON state file (not UTF-8 text)") from None
-        except OSError as e:
-            raise HybridnavError(f"cannot read state file {str(p)!r}: {e.strerror or e}") from None
-        try:
-            doc = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise HybridnavError(f"{p.name} is not a complete JSON document (truncated or not a state file?): "
-                                 f"{e.msg} at line {e.lineno}") from None
-        except RecursionError:
-            raise HybridnavError(f"{p.name}: JSON nested too deeply") from None
-        if not isinstance(doc, dict) or doc.get("format") != SESSION_FORMAT:
-            found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
-            raise HybridnavError(f"{p.name} is not a hybridnav session file: expected format "
-                                 f"{SESSION_FORMAT!r}, found {found!r}")
+        doc = read_state_document(p)
         saves = doc.get("saves", {})
         if not isinstance(saves, dict):
             raise HybridnavError(f"{p.name}: 'saves' must be a table of named states")
@@ -1059,6 +1036,66 @@ class Session:
         self._version += 1
 
 
+def history_entries(frames: Sequence[Frame]) -> list[dict[str, Any]]:
+    """The newest frames (at most HISTORY_FILE_FRAMES and HISTORY_FILE_BYTES of them), oldest first,
+    as a state file stores them: ``{"cycle": N, "kind": ..., "arrays": the world's arrays,
+    "latest": [[mode, target or null] or null, one per drone]}`` (what a picture of it needs: the
+    configuration and RNG states are the file's own)."""
+    out: list[dict[str, Any]] = []
+    size = 0
+    for frame in reversed(frames[-HISTORY_FILE_FRAMES:]):
+        arrays = json.loads(frame.state)["world"]["arrays"]
+        n = len(frame.alive)
+        latest = [None if (d := frame.latest.get(i)) is None else
+                  [d.mode, None if d.target is None else [float(v) for v in d.target]] for i in range(n)]
+        entry = {"cycle": frame.cycle, "kind": frame.kind, "arrays": arrays, "latest": latest}
+        size += len(json.dumps(entry, separators=(",", ":")))
+        if size > HISTORY_FILE_BYTES:
+            break
+        out.append(entry)
+    out.reverse()
+    return out
+
+
+def read_state_document(path: str | Path) -> dict[str, Any]:
+    """The JSON object of a session state file, refused (HybridnavError) unless it is a regular file of
+    at most MAX_FILE_BYTES of UTF-8 JSON with this format; its content is not validated here."""
+    p = Path(path)
+    try:
+        st = p.stat()
+    except OSError as e:
+        raise HybridnavError(f"cannot read state file {str(p)!r}: {e.strerror or e}") from None
+    # A pipe or a device (/dev/zero) has no size and never ends: reading it would hang.
+    if not stat.S_ISREG(st.st_mode):
+        raise HybridnavError(f"{str(p)!r} is not a regular file (a directory, pipe or device); give a state "
+                             "file written by Save file")
+    if st.st_size > MAX_FILE_BYTES:
+        raise HybridnavError(f"state file {str(p)!r} is {st.st_size} bytes; at most {MAX_FILE_BYTES} are "
+                             "accepted")
+    try:
+        with p.open("rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)   # bounded even if the file grows meanwhile
+        if len(raw) > MAX_FILE_BYTES:
+            raise HybridnavError(f"state file {str(p)!r} is over {MAX_FILE_BYTES} bytes")
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise HybridnavError(f"{p.name} is not a JSON state file (not UTF-8 text)") from None
+    except OSError as e:
+        raise HybridnavError(f"cannot read state file {str(p)!r}: {e.strerror or e}") from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise HybridnavError(f"{p.name} is not a complete JSON document (truncated or not a state file?): "
+                             f"{e.msg} at line {e.lineno}") from None
+    except RecursionError:
+        raise HybridnavError(f"{p.name}: JSON nested too deeply") from None
+    if not isinstance(doc, dict) or doc.get("format") != SESSION_FORMAT:
+        found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+        raise HybridnavError(f"{p.name} is not a hybridnav session file: expected format "
+                             f"{SESSION_FORMAT!r}, found {found!r}")
+    return doc
+
+
 def load_explain_module() -> Any:
     """``hybridnav.explain``, imported on first use (it pulls in LIME, SHAP and torch)."""
     try:
@@ -1112,4 +1149,4 @@ def _fmt(cell: Iterable[Any]) -> str:
 
 
 __all__ = ["EXPLAIN_METHODS", "SESSION_FORMAT", "ExplainResult", "Frame", "Session", "SessionEvent",
-           "SessionView", "default_controller_kind", "load_explain_module"]
+           "SessionView", "default_controller_kind", "history_entries", "load_explain_module", "read_state_document"]
