@@ -196,10 +196,16 @@ class _Panel:
     extent_v: int                # cells along the up axis
 
     def to_px(self, cells: np.ndarray) -> np.ndarray:
-        """Cell coordinates (..., D) -> pixel coordinates (..., 2) as (column, row), floats."""
+        """Cell coordinates (..., D) -> pixel coordinates (..., 2) as (column, row), floats.
+
+        Clamped to a few panel sizes around the panel: a point far outside the world (a state file's
+        odd value) then costs a bounded line, not one pixel sample per pixel to it.
+        """
         c = np.asarray(cells, dtype=np.float64)
         u = (c[..., self.axes[0]] + 0.5) * self.scale_u
         v = self.row0 + (self.extent_v - (c[..., self.axes[1]] + 0.5)) * self.scale_v
+        u = np.clip(u, -2.0 * self.width, 3.0 * self.width)
+        v = np.clip(v, self.row0 - 2.0 * self.height, self.row0 + 3.0 * self.height)
         return np.stack([u, v], axis=-1)
 
 

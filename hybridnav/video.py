@@ -220,7 +220,7 @@ def history_pictures(path: str | Path) -> list[Picture]:
         raise HybridnavError(f"{p.name} holds no history to play back (a state file saved before hybridnav "
                              "kept one); load it in the supervisor and save it again")
     cfg = current.config
-    n, D = cfg.n_drones, cfg.dims
+    n = cfg.n_drones
     pictures: list[Picture] = []
     trail: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=TRAIL_CYCLES)
     last = None
@@ -235,7 +235,7 @@ def history_pictures(path: str | Path) -> list[Picture]:
             raise HybridnavError(f"{where}: {e}") from None
         if world.batch != 1:
             raise HybridnavError(f"{where}: a session world holds one mission, found a batch of {world.batch}")
-        decisions = _latest_decisions(entry.get("latest"), n, D, where)
+        decisions = _latest_decisions(entry.get("latest"), cfg.shape, n, where)
         if last is not None and not np.array_equal(world.obstacles, last.obstacles):
             trail.clear()   # another mission of the same scenario was loaded: its trails start anew
         trail.append((world.pos[0].copy(), world.alive[0].copy()))
@@ -256,7 +256,8 @@ class _Shown:
         self.target = target
 
 
-def _latest_decisions(latest: Any, n: int, D: int, where: str) -> dict[int, _Shown]:
+def _latest_decisions(latest: Any, shape: tuple[int, ...], n: int, where: str) -> dict[int, _Shown]:
+    D = len(shape)
     if not isinstance(latest, list) or len(latest) != n:
         raise HybridnavError(f"{where}: 'latest' must be a list of {n} entries, one per drone")
     out: dict[int, _Shown] = {}
@@ -267,9 +268,11 @@ def _latest_decisions(latest: Any, n: int, D: int, where: str) -> dict[int, _Sho
         target = d[1] if ok else None
         if ok and target is not None:
             ok = (isinstance(target, list) and len(target) == D
-                  and all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in target))
+                  and all(isinstance(v, (int, float)) and not isinstance(v, bool) and -1 <= v <= size
+                          for v, size in zip(target, shape)))
         if not ok:
-            raise HybridnavError(f"{where}: drone {i}'s decision must be null or [mode, null or {D} finite numbers]")
+            raise HybridnavError(f"{where}: drone {i}'s decision must be null or [mode, null or {D} numbers inside "
+                                 f"the world {shape}]")
         out[i] = _Shown(d[0], None if target is None else [float(v) for v in target])
     return out
 

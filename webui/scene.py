@@ -37,31 +37,19 @@ import numpy as np
 import viser
 
 from hybridnav.config import ScenarioConfig
+from hybridnav.palette import (  # the colours' one home, shared with the headless frames (hybridnav.render)
+    DRONE_COLORS,
+    FORBIDDEN_COLOR,
+    GRID_COLOR,
+    MODE_COLORS,
+    OBSTACLE_COLOR,
+    SECTION_COLOR,
+    TARGET_COLORS,
+)
 from hybridnav.session import TRAIL_FRAMES, SessionView
 from hybridnav.world import ACTIVE, ESCAPED, REACHED
 
 CELLS_PER_UNIT = 10.0
-#: drone colours, one per drone index (cycled)
-DRONE_COLORS = np.array([(31, 119, 180), (255, 127, 14), (44, 160, 44), (148, 103, 189), (140, 86, 75),
-                         (227, 119, 194), (23, 190, 207), (188, 189, 34)], dtype=np.uint8)
-#: target colours by displayed state (see :func:`target_states`)
-TARGET_COLORS = {
-    "unseen": (110, 125, 200),
-    "detected": (30, 200, 200),
-    "assigned": (245, 170, 20),
-    "reached": (60, 180, 75),
-    "escaped": (190, 60, 190),
-}
-#: line from a drone to where it heads, by the mode that decided (kept apart from drone colours)
-MODE_COLORS = {
-    "learned": (0, 150, 255),
-    "local": (0, 190, 170),
-    "avoid": (255, 0, 150),
-    "sweep": (120, 120, 120),
-    "oracle": (140, 90, 30),
-    "manual": (150, 0, 230),
-}
-FORBIDDEN_COLOR = (220, 60, 60)
 DRONE_Z = 0.35      # height of 2D drones above the ground, scene units
 TARGET_Z = 0.25
 LINK_Z = 0.3
@@ -185,9 +173,6 @@ def octahedron_mesh() -> tuple[np.ndarray, np.ndarray]:
     faces = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]],
                      dtype=np.uint32)
     return verts, faces
-
-
-GRID_COLOR, SECTION_COLOR = (215, 215, 215), (150, 150, 150)
 
 
 #: ground grid spacing and the darker section lines, in cells.  Every long line costs ~0.3 ms a
@@ -503,7 +488,7 @@ class SceneView:
             centres = to_scene(cfg, view.obstacles)
         self.scene.add_batched_meshes_simple(
             "/world/obstacles", v, f, batched_wxyzs=_wxyzs(O), batched_positions=centres.astype(np.float32),
-            batched_scales=scales, batched_colors=(70, 70, 80), **_INSTANCED)
+            batched_scales=scales, batched_colors=OBSTACLE_COLOR, **_INSTANCED)
 
     def _hook_drone(self, i: int, gizmo: Any, body: Any) -> None:
         cfg = self._cfg
