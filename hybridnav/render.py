@@ -229,6 +229,8 @@ class FrameRenderer:
         last = self.panels[-1]
         self.shape = (last.row0 + last.height, W, 3)
         self._backgrounds: dict[bytes, np.ndarray] = {}
+        self._bases: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] | None = None
+        self._blank = np.zeros(0, dtype=np.uint8)
         r_drone = max(2.5, 2.8 * s)
         self._drone = _disc(r_drone)
         self._drone_edge = _disc(r_drone + 1.0)
@@ -257,54 +259,63 @@ class FrameRenderer:
 
     def _draw_background(self, obstacles: np.ndarray) -> np.ndarray:
         cfg = self.config
-        img = np.empty(self.shape, dtype=np.uint8)
-        img[:] = GAP_COLOR
+        if self._bases is None:
+            self._bases = [self._panel_base(p) for p in self.panels]
+            self._blank = np.tile(np.asarray(GAP_COLOR, dtype=np.uint8), (self.shape[0], self.shape[1], 1))
+        img = self._blank.copy()
         # The exact forbidden cells (margins and zones), unpadded: what kills a drone is what is shaded.
         pad = pad_widths(cfg)
         fb = forbidden_map(cfg, obstacles, pad)[tuple(slice(p, p + n) for p, n in zip(pad, cfg.shape))]
         if cfg.dims == 2:
-            shares = [fb.astype(np.float64)]
+            shares = [fb.astype(np.float32)]
         else:
             # Share of each column's free height (y-depth for the side view) that is forbidden.
             z_free = slice(cfg.margin_z, cfg.depth - cfg.margin_z)
             y_free = slice(cfg.margin, cfg.height - cfg.margin)
             top = fb[:, :, z_free].mean(axis=2) if z_free.stop > z_free.start else np.ones(fb.shape[:2])
             side = fb[:, y_free, :].mean(axis=1) if y_free.stop > y_free.start else np.ones((fb.shape[0], fb.shape[2]))
-            shares = [top, side]
-        for panel, share in zip(self.panels, shares):
-            self._draw_panel_background(img, panel, share)
-        for panel in self.panels:
+            shares = [top.astype(np.float32), side.astype(np.float32)]
+        forb = np.asarray(FORBIDDEN_COLOR, dtype=np.float32)
+        for p, share, (base, hatch, cu, cv) in zip(self.panels, shares, self._bases):
+            # Flat pixel indices: numpy's boolean-mask writes to (H, W, 3) cost ~10x more per pixel.
+            flat = base.reshape(-1, 3).copy()
+            a = share.take(cu, axis=0).take(cv, axis=1).T.ravel()     # forbidden share under each pixel
+            f = a > 0
+            idx = np.flatnonzero(f)
+            alpha = hatch.ravel()[idx] + np.float32(0.14) * a[idx]
+            px = flat[idx].astype(np.float32)
+            flat[idx] = np.round(px + alpha[:, None] * (forb - px)).astype(np.uint8)
+            # The region's edge: a pixel whose cell differs from its right or lower neighbour's.
+            f2 = f.reshape(p.height, p.width)
+            edge = np.zeros_like(f2)
+            edge[:, :-1] |= f2[:, :-1] != f2[:, 1:]
+            edge[:-1, :] |= f2[:-1, :] != f2[1:, :]
+            flat[np.flatnonzero(edge)] = FORBIDDEN_COLOR
+            img[p.row0:p.row0 + p.height, :p.width] = flat.reshape(p.height, p.width, 3)
+        for p in self.panels:
             if len(obstacles):
-                self._stamp(img, panel, panel.to_px(obstacles), self._core, OBSTACLE_COLOR)
+                self._stamp(img, p, p.to_px(obstacles), self._core, OBSTACLE_COLOR)
         return img
 
-    def _draw_panel_background(self, img: np.ndarray, p: _Panel, share: np.ndarray) -> None:
-        """share: (cells across, cells up) in [0, 1], the forbidden part of each cell of this view."""
+    def _panel_base(self, p: _Panel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """What every layout shares in a view: the grid on white, the hatch pattern, and the cell
+        (across, up) under each pixel column and row."""
+        extent_u = self.config.shape[p.axes[0]]
         rows = np.arange(p.height)
         cols = np.arange(p.width)
-        # Cell under each pixel centre.
-        cu = np.clip(((cols + 0.5) / p.scale_u).astype(np.int64), 0, share.shape[0] - 1)
-        cv = np.clip((p.extent_v - (rows + 0.5) / p.scale_v).astype(np.int64), 0, share.shape[1] - 1)
-        a = share[cu[None, :], cv[:, None]]                       # (height, width)
-        view = np.empty((p.height, p.width, 3), dtype=np.float64)
-        view[:] = BACKGROUND
-        for c in range(0, share.shape[0] + 1, GRID_CELLS):
-            x = min(int(c * p.scale_u), p.width - 1)
-            view[:, x] = SECTION_COLOR if c % SECTION_CELLS == 0 else GRID_COLOR
-        for c in range(0, share.shape[1] + 1, GRID_CELLS if p.axes[1] == 1 else 10):
+        cu = np.clip(((cols + 0.5) / p.scale_u).astype(np.int64), 0, extent_u - 1)
+        cv = np.clip((p.extent_v - (rows + 0.5) / p.scale_v).astype(np.int64), 0, p.extent_v - 1)
+        base = np.empty((p.height, p.width, 3), dtype=np.uint8)
+        base[:] = BACKGROUND
+        for c in range(0, extent_u + 1, GRID_CELLS):
+            base[:, min(int(c * p.scale_u), p.width - 1)] = SECTION_COLOR if c % SECTION_CELLS == 0 else GRID_COLOR
+        step_v = GRID_CELLS if p.axes[1] == 1 else 10      # z: a line every 10 cells of the 30
+        for c in range(0, p.extent_v + 1, step_v):
             y = min(int((p.extent_v - c) * p.scale_v), p.height - 1)
-            view[y, :] = SECTION_COLOR if c % SECTION_CELLS == 0 else GRID_COLOR
-        hatch = ((cols[None, :] - rows[:, None]) % 8) < 2
-        alpha = np.where(hatch, 0.45, 0.16) * (a > 0) + 0.14 * a
-        forb = np.asarray(FORBIDDEN_COLOR, dtype=np.float64)
-        view += alpha[..., None] * (forb - view)
-        # The edge of the forbidden region: a pixel whose cell differs from its right or lower neighbour.
-        f = a > 0
-        edge = np.zeros_like(f)
-        edge[:, :-1] |= f[:, :-1] != f[:, 1:]
-        edge[:-1, :] |= f[:-1, :] != f[1:, :]
-        view[edge] = forb
-        img[p.row0:p.row0 + p.height, :p.width] = np.round(view).astype(np.uint8)
+            base[y, :] = SECTION_COLOR if c % SECTION_CELLS == 0 else GRID_COLOR
+        # Opacity of the forbidden tint: diagonal hatch lines over a light wash.
+        hatch = np.where(((cols[None, :] - rows[:, None]) % 8) < 2, np.float32(0.45), np.float32(0.16))
+        return base, hatch, cu, cv
 
     # ----- one frame ------------------------------------------------------------------------------
     def render(self, pic: Picture) -> np.ndarray:
