@@ -243,6 +243,9 @@ class FrameRenderer:
         self._trail_w = max(1, round(1.0 * s))
         self._link_w = max(1, round(0.8 * s))
         self._font = max(1, round(s))
+        self._glyphs = {ch: _glyph(bits, self._font) for ch, bits in _DIGITS.items()}
+        k = np.arange(max(self._trail_w, self._link_w) + 1)
+        self._squares = {w: (np.repeat(k[:w], w), np.tile(k[:w], w)) for w in range(1, len(k))}
 
     # ----- the static part ----------------------------------------------------------------------
     def background(self, obstacles: np.ndarray) -> np.ndarray:
@@ -326,28 +329,36 @@ class FrameRenderer:
         img = self.background(pic.obstacles).copy()
         jump = cfg.move_length + 1
         n = len(pic.pos)
+        # Everything of a kind in one call (a numpy call costs microseconds whatever its size).
+        seg_a, seg_b, seg_c = [], [], []
+        for i, tr in enumerate(pic.trails):
+            if len(tr) >= 2:
+                ok = np.abs(tr[1:] - tr[:-1]).max(axis=1) <= jump     # a manual move or a respawn is a jump
+                seg_a.append(tr[:-1][ok])
+                seg_b.append(tr[1:][ok])
+                seg_c.append(np.tile(np.array(trail_color(i), np.uint8), (int(ok.sum()), 1)))
+        links = [i for i in range(n) if pic.alive[i] and np.all(np.isfinite(pic.heading[i]))]
+        link_c = np.array([MODE_COLORS.get(pic.modes[i], OTHER_MODE_COLOR) for i in links], np.uint8).reshape(-1, 3)
+        alive = np.flatnonzero(pic.alive)
+        lost = np.flatnonzero(~pic.alive)
+        colors = np.array([drone_color(i) for i in range(n)], np.uint8).reshape(-1, 3)
+        tcol = np.array([TARGET_COLORS[s] for s in pic.target_states], np.uint8).reshape(-1, 3)
         for p in self.panels:
-            for i, tr in enumerate(pic.trails):
-                if len(tr) >= 2:
-                    a, b = tr[:-1], tr[1:]
-                    ok = np.abs(b - a).max(axis=1) <= jump        # a manual move or a respawn is a jump
-                    self._segments(img, p, p.to_px(a[ok]), p.to_px(b[ok]), self._trail_w, trail_color(i))
-            for i in range(n):
-                h = pic.heading[i]
-                if pic.alive[i] and np.all(np.isfinite(h)):
-                    color = MODE_COLORS.get(pic.modes[i], OTHER_MODE_COLOR)
-                    self._segments(img, p, p.to_px(pic.pos[i:i + 1]), p.to_px(h[None]), self._link_w, color)
+            if seg_a:
+                self._segments(img, p, p.to_px(np.concatenate(seg_a)), p.to_px(np.concatenate(seg_b)), self._trail_w,
+                               np.concatenate(seg_c))
+            if links:
+                self._segments(img, p, p.to_px(pic.pos[links]), p.to_px(pic.heading[links]), self._link_w, link_c)
             if len(pic.targets):
                 tpx = p.to_px(pic.targets)
                 self._stamp(img, p, tpx, self._target_edge, OUTLINE)
-                self._stamp(img, p, tpx, self._target, np.array([TARGET_COLORS[s] for s in pic.target_states]))
+                self._stamp(img, p, tpx, self._target, tcol)
             dpx = p.to_px(pic.pos)
-            for i in range(n):
-                if pic.alive[i]:
-                    self._stamp(img, p, dpx[i:i + 1], self._drone_edge, OUTLINE)
-                    self._stamp(img, p, dpx[i:i + 1], self._drone, drone_color(i))
-                else:
-                    self._stamp(img, p, dpx[i:i + 1], self._lost, drone_color(i))
+            if len(alive):
+                self._stamp(img, p, dpx[alive], self._drone_edge, OUTLINE)
+                self._stamp(img, p, dpx[alive], self._drone, colors[alive])
+            if len(lost):
+                self._stamp(img, p, dpx[lost], self._lost, colors[lost])
             if pic.highlight is not None and 0 <= pic.highlight < n:
                 self._stamp(img, p, dpx[pic.highlight:pic.highlight + 1], self._highlight, OUTLINE)
         self._text(img, str(int(pic.cycle)), 4, 4)
@@ -367,10 +378,12 @@ class FrameRenderer:
         col = np.asarray(color, dtype=np.uint8)
         if col.ndim == 2:
             col = np.repeat(col, len(dr), axis=0)[ok]
-        img[r[ok], c[ok]] = col
+        # Flat pixel indices: a row-and-column fancy write into (H, W, 3) costs several times more.
+        img.reshape(-1, 3)[r[ok] * img.shape[1] + c[ok]] = col
 
     def _segments(self, img: np.ndarray, p: _Panel, a: np.ndarray, b: np.ndarray, width: int, color: Any) -> None:
-        """Straight lines ``width`` pixels thick from each a[k] to b[k] (pixel positions)."""
+        """Straight lines ``width`` pixels thick from each a[k] to b[k] (pixel positions); ``color`` is
+        one colour or one per line (K, 3)."""
         if not len(a):
             return
         d = b - a
@@ -379,21 +392,23 @@ class FrameRenderer:
         first = np.repeat(np.cumsum(steps) - steps, steps)
         t = (np.arange(int(steps.sum())) - first) / np.maximum(np.repeat(steps - 1, steps), 1)
         pts = a[seg] + d[seg] * t[:, None] - (width - 1) / 2.0
-        k = np.arange(width)
-        dr, dc = np.repeat(k, width), np.tile(k, width)
-        self._stamp(img, p, pts, (dr, dc), color)
+        col = np.asarray(color, dtype=np.uint8)
+        self._stamp(img, p, pts, self._squares[width], col[seg] if col.ndim == 2 else col)
 
     def _text(self, img: np.ndarray, text: str, row: int, col: int) -> None:
-        k = self._font
-        for ch in text:
-            glyph = _DIGITS.get(ch)
-            if glyph is None:
-                continue
-            for gr, bits in enumerate(glyph):
-                for gc in range(3):
-                    if bits >> (2 - gc) & 1:
-                        img[row + gr * k:row + (gr + 1) * k, col + gc * k:col + (gc + 1) * k] = TEXT_COLOR
-            col += 4 * k
+        offsets = [(self._glyphs[ch][0], self._glyphs[ch][1] + 4 * self._font * k)
+                   for k, ch in enumerate(text) if ch in self._glyphs]
+        if offsets:
+            dr = np.concatenate([o[0] for o in offsets])
+            dc = np.concatenate([o[1] for o in offsets])
+            self._stamp(img, self.panels[0], np.array([[col, row]], np.float64), (dr, dc), TEXT_COLOR)
+
+
+def _glyph(bits: tuple[int, ...], k: int) -> tuple[np.ndarray, np.ndarray]:
+    """A 3 x 5 digit as pixel offsets from its top-left corner, each font pixel k x k."""
+    on = np.array([[b >> (2 - c) & 1 for c in range(3)] for b in bits], dtype=bool)
+    rr, cc = np.nonzero(np.kron(on, np.ones((k, k), dtype=bool)))
+    return rr.astype(np.int64), cc.astype(np.int64)
 
 
 __all__ = ["DEFAULT_SIZE", "MAX_SIZE", "MIN_SIZE", "TRAIL_CYCLES", "FrameRenderer", "Picture", "check_size",
