@@ -106,6 +106,7 @@ class Frame:
     decisions: dict[int, Decision] = field(default_factory=dict)   # taken in this frame
     latest: dict[int, Decision] = field(default_factory=dict)      # each drone's last decision so far
     note: str = ""
+    arrays: str = field(default="", repr=False)   # JSON of the world's arrays alone (a state file's history)
 
 
 @dataclass(frozen=True)
@@ -550,7 +551,8 @@ class Session:
         state = self._state_dict(include_config=False)
         frame = Frame(seq=next(self._seq), cycle=int(w.cycle[0]), kind=kind, state=json.dumps(state),
                       config=self._config_dict, pos=w.pos[0].copy(), alive=w.alive[0].copy(),
-                      decisions=dict(decisions), latest=latest, note=note)
+                      decisions=dict(decisions), latest=latest, note=note,
+                      arrays=json.dumps(state["world"]["arrays"], separators=(",", ":")))
         self._history.append(frame)
         self._cursor = len(self._history) - 1
         self._changed()
@@ -1044,12 +1046,13 @@ def history_entries(frames: Sequence[Frame]) -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
     size = 0
     for frame in reversed(frames[-HISTORY_FILE_FRAMES:]):
-        arrays = json.loads(frame.state)["world"]["arrays"]
+        # The arrays' own text: parsing the whole state (controller memories, plans) cost ~1 ms a frame.
+        arrays = json.loads(frame.arrays) if frame.arrays else json.loads(frame.state)["world"]["arrays"]
         n = len(frame.alive)
         latest = [None if (d := frame.latest.get(i)) is None else
                   [d.mode, None if d.target is None else [float(v) for v in d.target]] for i in range(n)]
         entry = {"cycle": frame.cycle, "kind": frame.kind, "arrays": arrays, "latest": latest}
-        size += len(json.dumps(entry, separators=(",", ":")))
+        size += len(frame.arrays) + 80 * n + 40    # about its JSON size (the decisions are short)
         if size > HISTORY_FILE_BYTES:
             break
         out.append(entry)
