@@ -73,14 +73,17 @@ def _run_with_video(args: argparse.Namespace, world, controllers):  # type: igno
     from tqdm import tqdm
 
     from hybridnav.mission import run_episode
-    from hybridnav.render import FrameRenderer
+    from hybridnav.render import FrameRenderer, check_size
     from hybridnav.video import MissionRecorder, VideoWriter
 
-    renderer = FrameRenderer(world.config, args.video_size)
+    _check_every(args.video_every, "--video-every")
+    renderer = FrameRenderer(world.config, check_size(args.video_size, "--video-size"))
+    most = world.config.max_cycles // args.video_every + 2
+    writer = VideoWriter(args.video, args.video_fps, expected=(most, renderer.shape))   # refused before playing
     bar = tqdm(total=world.config.max_cycles, desc=f"video {args.video}", unit="cycle", file=sys.stderr,
                disable=args.quiet)
     try:
-        with VideoWriter(args.video, args.video_fps) as writer:
+        with writer:
             rec = MissionRecorder(writer, renderer, every=args.video_every)
             rec.add(world)
 
@@ -96,6 +99,11 @@ def _run_with_video(args: argparse.Namespace, world, controllers):  # type: igno
     return result
 
 
+def _check_every(value: int, flag: str) -> None:
+    if value < 1:
+        raise HybridnavError(f"{flag} must be an integer >= 1 (a frame every N cycles), got {value}")
+
+
 def _cmd_video(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -104,14 +112,14 @@ def _cmd_video(args: argparse.Namespace) -> int:
 
     check_size(args.size, "--size")
     check_fps(args.fps)
-    if isinstance(args.every, bool) or args.every < 1:
-        raise HybridnavError(f"--every must be an integer >= 1, got {args.every!r}")
+    _check_every(args.every, "--every")
     with VideoWriter(args.out, args.fps) as writer:   # refuses an unwritable --out before reading
         pictures = history_pictures(args.state)          # refuses the whole file before drawing
         shown = pictures[::args.every]
         if shown[-1] is not pictures[-1]:
             shown.append(pictures[-1])
         renderer = FrameRenderer(pictures[0].config, args.size)
+        writer.check_budget(len(shown), renderer.shape)
         for pic in tqdm(shown, desc=f"video {args.out}", unit="frame", file=sys.stderr, disable=args.quiet):
             writer.add(renderer.render(pic))
     print(f"{args.out}: {writer.frames} frames, cycles {pictures[0].cycle} to {pictures[-1].cycle}")

@@ -29,6 +29,8 @@ from hybridnav.world.state import SNAPSHOT_FORMAT, World
 VIDEO_SUFFIXES = (".mp4", ".gif")
 #: frames per second, accepted range
 MIN_FPS, MAX_FPS = 1, 60
+#: Pillow writes a GIF from every frame held in memory (one byte a pixel): at most this many pixels
+MAX_GIF_PIXELS = 200_000_000
 
 
 def check_video_path(path: str | Path) -> Path:
@@ -57,11 +59,14 @@ class VideoWriter:
     work is done.  Leaving the ``with`` block by an exception (an interrupt included) deletes it.
     """
 
-    def __init__(self, path: str | Path, fps: int = 10) -> None:
+    def __init__(self, path: str | Path, fps: int = 10, expected: tuple[int, tuple[int, ...]] | None = None) -> None:
         self.path = check_video_path(path)
         self.fps = check_fps(fps)
         self.kind = self.path.suffix.lower()[1:]
         self.frames = 0
+        if expected is not None:
+            # (at most this many frames, of this shape): refused now, not after the mission was played
+            self.check_budget(*expected)
         try:
             fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=f".{self.kind}")
         except OSError as e:
@@ -71,6 +76,15 @@ class VideoWriter:
         self._gif: list[Any] = []
         self._mp4: Any = None
         self._shape: tuple[int, ...] | None = None
+
+    def check_budget(self, n_frames: int, shape: tuple[int, ...]) -> None:
+        """Refuse a GIF whose frames would not fit the memory Pillow needs to write it."""
+        pixels = n_frames * shape[0] * shape[1]
+        if self.kind == "gif" and pixels > MAX_GIF_PIXELS:
+            raise HybridnavError(
+                f"a GIF of up to {n_frames} frames of {shape[1]}x{shape[0]} would need {pixels / 1e6:.0f} MB of "
+                f"memory (at most {MAX_GIF_PIXELS / 1e6:.0f}): take a frame every more cycles, a smaller frame size, "
+                "or write an .mp4")
 
     def add(self, frame: np.ndarray) -> None:
         if self._shape is None:
@@ -92,7 +106,11 @@ class VideoWriter:
             h, w = frame.shape[:2]
             if h % 2 or w % 2:   # yuv420p needs even sides: pad with the last row / column
                 frame = np.pad(frame, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")
-            self._mp4.append_data(frame)
+            try:
+                self._mp4.append_data(frame)
+            except OSError as e:   # ffmpeg gone (a full disk, a killed encoder)
+                self.abort()
+                raise HybridnavError(f"cannot write video {str(self.path)!r}: {e}") from None
         self.frames += 1
 
     def close(self) -> Path:

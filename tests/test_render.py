@@ -203,6 +203,11 @@ def test_unwritable_outputs_are_refused_with_nothing_written(state_file: Path, t
              "--size must be an integer number of pixels")
     _refused(capsys, ["video", str(state_file), "--out", str(tmp_path / "v.gif"), "--fps", "0"],
              "frames per second must be an integer in [1, 60]")
+    _refused(capsys, ["run", "reach2d", "--video", str(tmp_path / "v.gif"), "--video-every", "0"],
+             "--video-every must be an integer >= 1")
+    # A GIF is written from frames held in memory: one that could not fit is refused before the mission.
+    _refused(capsys, ["run", "search2d-groups-1", "--video", str(tmp_path / "v.gif"), "--video-size", "1024"],
+             "a GIF of up to 3002 frames of 1024x1024 would need 3148 MB of memory")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dir.gif", "plain.txt"]
 
 
