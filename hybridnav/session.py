@@ -41,11 +41,12 @@ import numpy as np
 
 from hybridnav.agents import CONTROLLER_KINDS, Controller, Decision, Policy, default_policy, make_controllers
 from hybridnav.agents.base import RULE_MODES, drone_observation
-from hybridnav.config import ScenarioConfig, load_scenario
+from hybridnav.config import ScenarioConfig, from_mapping, load_scenario
 from hybridnav.errors import HybridnavError
 from hybridnav.mission import play_cycle
 from hybridnav.world import ACTIVE, ESCAPED, REACHED, World, new_world, refresh_focus
 from hybridnav.world.generate import warm_kernels
+from hybridnav.world.state import check_state_arrays
 
 log = logging.getLogger(__name__)
 
@@ -706,6 +707,14 @@ class Session:
         """
         p = Path(path)
         doc = read_state_document(p)
+        if "history" in doc and isinstance(doc.get("world"), dict):
+            # Not restored (the frames hold no controller memories), but checked like the rest: a
+            # file whose history `hybridnav video` would refuse is refused here too.
+            try:
+                cfg = from_mapping(doc["world"].get("config") or {}, source="snapshot config")
+            except HybridnavError as e:
+                raise HybridnavError(f"{p.name}: {e}") from None
+            read_history(doc["history"], cfg, p.name)
         saves = doc.get("saves", {})
         if not isinstance(saves, dict):
             raise HybridnavError(f"{p.name}: 'saves' must be a table of named states")
@@ -1060,6 +1069,49 @@ def history_entries(frames: Sequence[Frame]) -> list[dict[str, Any]]:
     return out
 
 
+#: a history frame's decision as stored: (mode, target cell or None)
+ShownDecision = tuple[str, tuple[float, ...] | None]
+
+
+def read_history(history: Any, cfg: ScenarioConfig, source: str) -> list[tuple[dict[str, np.ndarray],
+                                                                               list[ShownDecision | None]]]:
+    """A state file's ``history`` (see :func:`history_entries`) as (world arrays of one world, each
+    drone's latest decision) per frame, refused (HybridnavError naming the frame) unless every frame
+    holds arrays of ``cfg`` and a decision per drone that is null or a mode with a target inside the world."""
+    if not isinstance(history, list):
+        raise HybridnavError(f"{source}: 'history' must be a list of frames")
+    out = []
+    n, shape = cfg.n_drones, cfg.shape
+    for k, entry in enumerate(history):
+        where = f"{source}: history frame {k}"
+        if not isinstance(entry, dict) or not isinstance(entry.get("arrays"), dict):
+            raise HybridnavError(f"{where} must be an object with the world's 'arrays'")
+        try:
+            arrays = check_state_arrays(entry["arrays"], cfg)
+        except HybridnavError as e:
+            raise HybridnavError(f"{where}: {e}") from None
+        if arrays["cycle"].shape[0] != 1:
+            raise HybridnavError(f"{where}: a session world holds one mission, found a batch of "
+                                 f"{arrays['cycle'].shape[0]}")
+        latest = entry.get("latest")
+        if not isinstance(latest, list) or len(latest) != n:
+            raise HybridnavError(f"{where}: 'latest' must be a list of {n} entries, one per drone")
+        shown: list[ShownDecision | None] = []
+        for i, d in enumerate(latest):
+            ok = d is None or (isinstance(d, list) and len(d) == 2 and isinstance(d[0], str) and len(d[0]) <= 32)
+            target = d[1] if ok and d is not None else None
+            if ok and target is not None:
+                ok = (isinstance(target, list) and len(target) == len(shape)
+                      and all(isinstance(v, (int, float)) and not isinstance(v, bool) and -1 <= v <= size
+                              for v, size in zip(target, shape)))
+            if not ok:
+                raise HybridnavError(f"{where}: drone {i}'s decision must be null or [mode, null or "
+                                     f"{len(shape)} numbers inside the world {shape}]")
+            shown.append(None if d is None else (d[0], None if target is None else tuple(float(v) for v in target)))
+        out.append((arrays, shown))
+    return out
+
+
 def read_state_document(path: str | Path) -> dict[str, Any]:
     """The JSON object of a session state file, refused (HybridnavError) unless it is a regular file of
     at most MAX_FILE_BYTES of UTF-8 JSON with this format; its content is not validated here."""
@@ -1152,4 +1204,5 @@ def _fmt(cell: Iterable[Any]) -> str:
 
 
 __all__ = ["EXPLAIN_METHODS", "SESSION_FORMAT", "ExplainResult", "Frame", "Session", "SessionEvent",
-           "SessionView", "default_controller_kind", "history_entries", "load_explain_module", "read_state_document"]
+           "SessionView", "default_controller_kind", "history_entries", "load_explain_module", "read_history",
+           "read_state_document"]

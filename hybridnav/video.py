@@ -221,9 +221,9 @@ def history_pictures(path: str | Path) -> list[Picture]:
 
     Refuses (HybridnavError, naming the file and the frame) a file that is not a session state, and
     one whose history is missing or has any frame that does not validate as a world of the file's
-    scenario.
+    scenario (:func:`hybridnav.session.read_history`, then every check of ``World.from_dict``).
     """
-    from hybridnav.session import read_state_document
+    from hybridnav.session import read_history, read_state_document
 
     p = Path(path)
     doc = read_state_document(p)
@@ -237,23 +237,17 @@ def history_pictures(path: str | Path) -> list[Picture]:
     if not isinstance(history, list) or not history:
         raise HybridnavError(f"{p.name} holds no history to play back (a state file saved before hybridnav "
                              "kept one); load it in the supervisor and save it again")
-    cfg = current.config
-    n = cfg.n_drones
+    frames = read_history(history, current.config, p.name)
     pictures: list[Picture] = []
     trail: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=TRAIL_CYCLES)
     last = None
-    for k, entry in enumerate(history):
-        where = f"{p.name}: history frame {k}"
-        if not isinstance(entry, dict) or not isinstance(entry.get("arrays"), dict):
-            raise HybridnavError(f"{where} must be an object with the world's 'arrays'")
+    for k, (_arrays, latest) in enumerate(frames):
         try:
             world = World.from_dict({"format": SNAPSHOT_FORMAT, "config": world_doc["config"],
-                                     "arrays": entry["arrays"], "rngs": world_doc["rngs"]})
+                                     "arrays": history[k]["arrays"], "rngs": world_doc["rngs"]})
         except HybridnavError as e:
-            raise HybridnavError(f"{where}: {e}") from None
-        if world.batch != 1:
-            raise HybridnavError(f"{where}: a session world holds one mission, found a batch of {world.batch}")
-        decisions = _latest_decisions(entry.get("latest"), cfg.shape, n, where)
+            raise HybridnavError(f"{p.name}: history frame {k}: {e}") from None
+        decisions = {i: _Shown(*d) for i, d in enumerate(latest) if d is not None}
         if last is not None and not np.array_equal(world.obstacles, last.obstacles):
             trail.clear()   # another mission of the same scenario was loaded: its trails start anew
         trail.append((world.pos[0].copy(), world.alive[0].copy()))
@@ -272,27 +266,6 @@ class _Shown:
     def __init__(self, mode: str, target: Sequence[float] | None) -> None:
         self.mode = mode
         self.target = target
-
-
-def _latest_decisions(latest: Any, shape: tuple[int, ...], n: int, where: str) -> dict[int, _Shown]:
-    D = len(shape)
-    if not isinstance(latest, list) or len(latest) != n:
-        raise HybridnavError(f"{where}: 'latest' must be a list of {n} entries, one per drone")
-    out: dict[int, _Shown] = {}
-    for i, d in enumerate(latest):
-        if d is None:
-            continue
-        ok = isinstance(d, list) and len(d) == 2 and isinstance(d[0], str) and len(d[0]) <= 32
-        target = d[1] if ok else None
-        if ok and target is not None:
-            ok = (isinstance(target, list) and len(target) == D
-                  and all(isinstance(v, (int, float)) and not isinstance(v, bool) and -1 <= v <= size
-                          for v, size in zip(target, shape)))
-        if not ok:
-            raise HybridnavError(f"{where}: drone {i}'s decision must be null or [mode, null or {D} numbers inside "
-                                 f"the world {shape}]")
-        out[i] = _Shown(d[0], None if target is None else [float(v) for v in target])
-    return out
 
 
 __all__ = ["VIDEO_SUFFIXES", "MissionRecorder", "VideoWriter", "check_fps", "check_video_path", "heading_of",

@@ -268,3 +268,22 @@ def test_history_reader_refuses_or_draws_every_damaged_frame(state_file: Path, t
             assert r.render(pic).shape == (64, 64, 3)
         outcomes["drawn"] += 1
     assert outcomes["refused"] > 30 and outcomes["drawn"] > 5, outcomes
+
+
+def test_load_file_checks_the_history_it_does_not_restore(state_file: Path, tmp_path: Path) -> None:
+    doc = json.loads(state_file.read_text())
+    s = Session("reach2d-obstacles", 0, start_thread=False)
+    before = s.full_state()
+    doc["history"][2]["latest"] = [["avoid", [1e9, 0]], None]
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(HybridnavError, match=r"bad.json: history frame 2: drone 0's decision must be"):
+        s.load_file(bad)
+    assert s.full_state() == before
+    # A file from before histories were kept loads as it did.
+    del doc["history"]
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps(doc))
+    s.load_file(old)
+    assert s.cycle == 11
+    s.close()

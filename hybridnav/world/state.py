@@ -165,32 +165,9 @@ class World:
         arrays = data.get("arrays")
         if not isinstance(arrays, dict):
             raise HybridnavError("world snapshot has no 'arrays' table")
-        values: dict[str, np.ndarray] = {}
-        for name, (dtype, _tail) in _STATE_ARRAYS.items():
-            if name not in arrays:
-                raise HybridnavError(f"world snapshot lacks array {name!r}")
-            try:
-                a = np.asarray(arrays[name], dtype=dtype)
-            except (TypeError, ValueError, OverflowError):
-                raise HybridnavError(f"world snapshot array {name!r} is not numeric") from None
-            values[name] = a
-        B = values["cycle"].shape[0] if values["cycle"].ndim == 1 else -1
-        N, T, O, D = cfg.n_drones, cfg.n_targets, cfg.n_obstacles, cfg.dims
-        sizes = {"B": B, "N": N, "T": T, "O": O, "D": D}
-        for name, (_dtype, tail) in _STATE_ARRAYS.items():
-            want = tuple(sizes[t] for t in tail)
-            if values[name].size == 0 and B >= 1 and 0 in want:
-                # JSON keeps no shape for empty arrays ([[], []] for B worlds without obstacles).
-                values[name] = values[name].reshape(want)
-            if B < 1 or values[name].shape != want:
-                raise HybridnavError(f"world snapshot array {name!r} has shape {values[name].shape}, "
-                                     f"expected {want} for this scenario")
-        if not np.all(np.isfinite(values["waypoint"])) or not np.all(np.isfinite(values["zone_sum"])):
-            raise HybridnavError("world snapshot holds non-finite coordinates")
-        if np.any((values["t_state"] < 0) | (values["t_state"] > 2)):
-            raise HybridnavError("world snapshot target state must be 0, 1 or 2")
-        if np.any(values["assigned"] >= T) or np.any(values["assigned"] < -1):
-            raise HybridnavError(f"world snapshot assigned target must be -1..{T - 1}")
+        values = check_state_arrays(arrays, cfg)
+        B = values["cycle"].shape[0]
+        N = cfg.n_drones
         rng_states = data.get("rngs")
         if not isinstance(rng_states, list) or len(rng_states) != B:
             raise HybridnavError("world snapshot needs one RNG state per world")
@@ -218,6 +195,39 @@ class World:
 
     def copy(self) -> "World":
         return World.from_dict(self.to_dict())
+
+
+def check_state_arrays(arrays: dict[str, Any], cfg: ScenarioConfig) -> dict[str, np.ndarray]:
+    """A snapshot's arrays table as numpy arrays of B >= 1 worlds of ``cfg``, refused (HybridnavError)
+    unless every array is there with its dtype and shape and values in range (a world's other checks,
+    such as live drones on free cells, need its forbidden map: :meth:`World.from_dict`)."""
+    values: dict[str, np.ndarray] = {}
+    for name, (dtype, _tail) in _STATE_ARRAYS.items():
+        if name not in arrays:
+            raise HybridnavError(f"world snapshot lacks array {name!r}")
+        try:
+            a = np.asarray(arrays[name], dtype=dtype)
+        except (TypeError, ValueError, OverflowError):
+            raise HybridnavError(f"world snapshot array {name!r} is not numeric") from None
+        values[name] = a
+    B = values["cycle"].shape[0] if values["cycle"].ndim == 1 else -1
+    N, T, O, D = cfg.n_drones, cfg.n_targets, cfg.n_obstacles, cfg.dims
+    sizes = {"B": B, "N": N, "T": T, "O": O, "D": D}
+    for name, (_dtype, tail) in _STATE_ARRAYS.items():
+        want = tuple(sizes[t] for t in tail)
+        if values[name].size == 0 and B >= 1 and 0 in want:
+            # JSON keeps no shape for empty arrays ([[], []] for B worlds without obstacles).
+            values[name] = values[name].reshape(want)
+        if B < 1 or values[name].shape != want:
+            raise HybridnavError(f"world snapshot array {name!r} has shape {values[name].shape}, "
+                                 f"expected {want} for this scenario")
+    if not np.all(np.isfinite(values["waypoint"])) or not np.all(np.isfinite(values["zone_sum"])):
+        raise HybridnavError("world snapshot holds non-finite coordinates")
+    if np.any((values["t_state"] < 0) | (values["t_state"] > 2)):
+        raise HybridnavError("world snapshot target state must be 0, 1 or 2")
+    if np.any(values["assigned"] >= T) or np.any(values["assigned"] < -1):
+        raise HybridnavError(f"world snapshot assigned target must be -1..{T - 1}")
+    return values
 
 
 @dataclass(frozen=True)
