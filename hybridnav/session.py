@@ -1049,9 +1049,9 @@ class Session:
 
 def history_entries(frames: Sequence[Frame]) -> list[dict[str, Any]]:
     """The newest frames (at most HISTORY_FILE_FRAMES and HISTORY_FILE_BYTES of them), oldest first,
-    as a state file stores them: ``{"cycle": N, "kind": ..., "arrays": the world's arrays,
-    "latest": [[mode, target or null] or null, one per drone]}`` (what a picture of it needs: the
-    configuration and RNG states are the file's own)."""
+    as a state file stores them: ``{"arrays": the world's arrays, "latest": [[mode, target or null]
+    or null, one per drone]}`` (what a picture of it needs: the configuration and RNG states are
+    the file's own)."""
     out: list[dict[str, Any]] = []
     size = 0
     for frame in reversed(frames[-HISTORY_FILE_FRAMES:]):
@@ -1060,7 +1060,7 @@ def history_entries(frames: Sequence[Frame]) -> list[dict[str, Any]]:
         n = len(frame.alive)
         latest = [None if (d := frame.latest.get(i)) is None else
                   [d.mode, None if d.target is None else [float(v) for v in d.target]] for i in range(n)]
-        entry = {"cycle": frame.cycle, "kind": frame.kind, "arrays": arrays, "latest": latest}
+        entry = {"arrays": arrays, "latest": latest}
         size += len(frame.arrays) + 80 * n + 40    # about its JSON size (the decisions are short)
         if size > HISTORY_FILE_BYTES:
             break
@@ -1084,8 +1084,9 @@ def read_history(history: Any, cfg: ScenarioConfig, source: str) -> list[tuple[d
     n, shape = cfg.n_drones, cfg.shape
     for k, entry in enumerate(history):
         where = f"{source}: history frame {k}"
-        if not isinstance(entry, dict) or not isinstance(entry.get("arrays"), dict):
-            raise HybridnavError(f"{where} must be an object with the world's 'arrays'")
+        if not isinstance(entry, dict) or set(entry) != {"arrays", "latest"} or not isinstance(entry["arrays"], dict):
+            raise HybridnavError(f"{where} must be an object of the world's 'arrays' and each drone's "
+                                 "'latest' decision, nothing else")
         try:
             arrays = check_state_arrays(entry["arrays"], cfg)
         except HybridnavError as e:
