@@ -143,6 +143,10 @@ def test_video_plays_back_a_state_files_history(state_file: Path, tmp_path: Path
     assert capsys.readouterr().out.strip() == f"{out}: 12 frames, cycles 0 to 11"
     frames = iio.imread(out)
     assert frames.shape[:3] == (12, 64, 64)
+    # Every 5th frame (0, 5, 10) and the last one.
+    assert main(["video", str(state_file), "--out", str(out), "--size", "64", "--every", "5", "--quiet"]) == 0
+    assert capsys.readouterr().out.strip() == f"{out}: 4 frames, cycles 0 to 11"
+    assert iio.imread(out).shape[0] == 4
     if suffix == ".gif":   # lossless: the same pixels as drawing the history here
         from hybridnav.video import history_pictures
 
