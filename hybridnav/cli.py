@@ -62,10 +62,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 # ----- videos (hybridnav/video.py) -------------------------------------------------------------------
 
-def _add_video_options(s: argparse.ArgumentParser, prefix: str) -> None:
+def _add_video_options(s: argparse.ArgumentParser, prefix: str, unit: str) -> None:
     s.add_argument(f"--{prefix}size", type=int, default=400, help="frame size in pixels (default 400)")
     s.add_argument(f"--{prefix}fps", type=int, default=10, help="frames per second of the video (default 10)")
-    s.add_argument(f"--{prefix}every", type=int, default=1, help="a frame every N cycles (default 1)")
+    s.add_argument(f"--{prefix}every", type=int, default=1, help=f"a frame every N {unit}, and the last (default 1)")
 
 
 def _run_with_video(args: argparse.Namespace, world, controllers):  # type: ignore[no-untyped-def]
@@ -353,7 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--checkpoint", default=None, help="policy weights to use instead of the default")
     s.add_argument("--greedy", action="store_true", help=GREEDY_HELP)
     s.add_argument("--video", default=None, metavar="FILE", help="also write the mission as a video (.mp4 or .gif)")
-    _add_video_options(s, "video-")
+    _add_video_options(s, "video-", "cycles")
     s.add_argument("--quiet", action="store_true", help="no progress bar (--video)")
     s.set_defaults(func=_cmd_run)
 
@@ -362,7 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "supervisor) and write them as an MP4 (ffmpeg from imageio-ffmpeg) or a GIF.")
     s.add_argument("state", help="a state file written by the supervisor's Save file")
     s.add_argument("--out", required=True, help="the video to write, .mp4 or .gif")
-    _add_video_options(s, "")
+    _add_video_options(s, "", "frames of the history")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_cmd_video)
 
