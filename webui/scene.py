@@ -46,8 +46,8 @@ from hybridnav.palette import (  # the colours' one home, shared with the headle
     SECTION_COLOR,
     TARGET_COLORS,
 )
+from hybridnav.render import target_states as render_target_states
 from hybridnav.session import TRAIL_FRAMES, SessionView
-from hybridnav.world import ACTIVE, ESCAPED, REACHED
 
 CELLS_PER_UNIT = 10.0
 DRONE_Z = 0.35      # height of 2D drones above the ground, scene units
@@ -87,24 +87,9 @@ def ground_hit(ray_origin: Any, ray_direction: Any, z: float = 0.0) -> np.ndarra
 
 
 def target_states(view: SessionView) -> list[str]:
-    """Displayed state of each target: unseen, detected, assigned, reached or escaped.
-
-    In reach missions an active target is ``assigned`` while a live drone heads to it; in search
-    missions targets are unknown until found, and a found target is ``detected``.
-    """
-    search = view.config.task == "search"
-    heading = {int(t) for t, alive in zip(view.assigned, view.alive) if alive and t >= 0}
-    out = []
-    for t, st in enumerate(view.t_state):
-        if st == REACHED:
-            out.append("detected" if search else "reached")
-        elif st == ESCAPED:
-            out.append("escaped")
-        elif st == ACTIVE and not search and t in heading:
-            out.append("assigned")
-        else:
-            out.append("unseen")
-    return out
+    """Displayed state of each target: unseen, detected, assigned, reached or escaped (the rule
+    lives in :func:`hybridnav.render.target_states`, so frames and the scene agree)."""
+    return list(render_target_states(view.config.task, view.t_state, view.assigned, view.alive))
 
 
 def drone_target(view: SessionView, i: int) -> tuple[np.ndarray | None, str]:
