@@ -62,6 +62,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     from hybridnav.training import TrainConfig, train
 
+    if args.sweep:
+        return _train_sweep(args)
+    if args.ray:
+        raise HybridnavError("--ray goes with --sweep (a single training runs here)")
+    if not args.scenario or not args.out:
+        raise HybridnavError("give a scenario and --out, or --sweep FILE.toml")
+
     tc = TrainConfig(scenario=args.scenario, out=args.out, steps=args.steps, n_worlds=args.worlds,
                      seed=args.seed, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
                      resume=args.resume, near_border_frac=args.near_border_frac, warm_start=args.warm_start)
@@ -69,6 +76,27 @@ def _cmd_train(args: argparse.Namespace) -> int:
     ev = card.get("evaluation", {}).get("quick_eval", {})
     print(json.dumps({"checkpoint": args.out, "steps": card.get("steps"), "success_rate": ev.get("success_rate"),
                       "any_hit_rate": ev.get("any_hit_rate"), "wall_time_s": card.get("wall_time_total_s")}))
+    return 0
+
+
+def _train_sweep(args: argparse.Namespace) -> int:
+    import json
+
+    from hybridnav import sweep
+
+    if args.scenario or args.out or args.resume or args.warm_start:
+        raise HybridnavError("--sweep names its trials' scenarios, files and settings itself: give no scenario, "
+                             "--out, --resume or --warm-start (set warm_start in the file's [train])")
+    sw = sweep.load_sweep(args.sweep)
+    results = sweep.run_sweep(sw, ray=args.ray, progress=not args.quiet)
+    command = f"hybridnav train --sweep {args.sweep}" + (" --ray ADDRESS" if args.ray else "")
+    path = sweep.write_summary(sw, results, command)
+    for r in results:
+        ev = r["card"].get("evaluation", {}).get("quick_eval", {})
+        print(json.dumps({"checkpoint": r["trial"].out, "steps": r["card"].get("steps"),
+                          "success_rate": ev.get("success_rate"), "any_hit_rate": ev.get("any_hit_rate"),
+                          "wall_time_s": round(r["seconds"], 1), "host": r["host"], "retries": r["retries"]}))
+    print(f"wrote {path}", file=sys.stderr)
     return 0
 
 
@@ -145,6 +173,10 @@ def _cmd_eval(args: argparse.Namespace) -> int:
                              "one left)")
     if args.paper and args.learning:
         raise HybridnavError("give --paper or --learning, not both (each writes its own document)")
+    if args.chunk is not None and args.ray is None:
+        raise HybridnavError("--chunk goes with --ray (episodes per Ray task)")
+    if args.chunk is not None and args.chunk < 1:
+        raise HybridnavError(f"--chunk must be an integer >= 1, got {args.chunk}")
     if args.paper or args.learning:
         flag = "--paper" if args.paper else "--learning"
         if args.scenarios or args.json or args.checkpoint or args.greedy:
@@ -153,14 +185,15 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         if args.paper:
             path = ev.paper_report(episodes=args.episodes, seed=args.seed, workers=args.workers,
                                    reports_dir=Path(args.reports), checkpoint_dir=args.checkpoint_dir,
-                                   progress=not args.quiet, resume=args.resume)
+                                   progress=not args.quiet, resume=args.resume, ray=args.ray, chunk=args.chunk)
         else:
             if args.checkpoint_dir:
                 raise HybridnavError("--learning compares the shipped checkpoints: --checkpoint-dir goes with --paper")
             from hybridnav.learning_report import learning_report
 
             path = learning_report(episodes=args.episodes, seed=args.seed, workers=args.workers,
-                                   reports_dir=Path(args.reports), progress=not args.quiet, resume=args.resume)
+                                   reports_dir=Path(args.reports), progress=not args.quiet, resume=args.resume,
+                                   ray=args.ray, chunk=args.chunk)
         print(path)
         return 0
     _check_policy_flags(args)
@@ -170,7 +203,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     for name in args.scenarios:
         results.append(ev.evaluate(name, args.controller, args.episodes, args.seed, args.workers,
                                    checkpoint=args.checkpoint, greedy=args.greedy, compare_oracle=not args.no_oracle,
-                                   progress=not args.quiet))
+                                   progress=not args.quiet, ray=args.ray, chunk=args.chunk))
     paths = ev.write_reports(results, Path(args.reports))
     if args.json:
         print(json.dumps({r.scenario: r.public() for r in results}))
@@ -286,9 +319,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_run)
 
     s = sub.add_parser("train", help="train the paper's PPO policy on a scenario (long: see make train)")
-    s.add_argument("scenario", help="shipped scenario name or path to a .toml file")
+    s.add_argument("scenario", nargs="?", help="shipped scenario name or path to a .toml file")
     s.add_argument("--steps", type=int, default=1_000_000, help="agent-steps of training")
-    s.add_argument("--out", required=True, help="weights file to write, e.g. checkpoints/reach2d.pt")
+    s.add_argument("--out", help="weights file to write, e.g. checkpoints/reach2d.pt")
     s.add_argument("--worlds", type=int, default=16, help="worlds run in one batch")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--eval-every", type=int, default=100_000, help="agent-steps between checkpoint evaluations")
@@ -298,6 +331,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--resume", action="store_true", help="continue from the training state beside --out")
     s.add_argument("--warm-start", default=None,
                    help="'greedy' (behaviour clone of the rule expert) or a checkpoint to start from")
+    s.add_argument("--sweep", default=None, metavar="FILE.toml",
+                   help="train every trial of a sweep file (scenarios x variants x seeds, see hybridnav.sweep) "
+                        "and write its summary table")
+    s.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="with --sweep: train the trials as Ray tasks on the cluster at HOST:PORT (or 'auto')")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_cmd_train)
 
@@ -350,6 +388,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--checkpoint", default=None, help="policy weights for the learned slot (default policy if none)")
     s.add_argument("--greedy", action="store_true", help=GREEDY_HELP)
     s.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    s.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="play the episodes as Ray tasks on the running cluster at HOST:PORT ('auto': the one "
+                        "`ray start` made on this machine) instead of --workers; the same records")
+    s.add_argument("--chunk", type=int, default=None,
+                   help="with --ray: episodes per Ray task (default 10)")
     s.add_argument("--json", action="store_true", help="print one JSON object (scenario -> metrics) on stdout")
     s.add_argument("--no-oracle", action="store_true", help="skip the oracle run used for the path comparison")
     s.add_argument("--reports", default="reports", help="directory for the JSON / Markdown / PNG reports")

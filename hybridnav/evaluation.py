@@ -341,39 +341,84 @@ def eval_command(scenario: str, controller: str, episodes: int, seed: int, check
 def evaluate(scenario: str | Path | ScenarioConfig, controller: str = "hybrid", episodes: int = 200, seed: int = 0,
              workers: int = 2, policy: Policy | None = None, checkpoint: str | None = None,
              compare_oracle: bool = True, progress: bool = True,
-             oracle_records: list[dict[str, Any]] | None = None, greedy: bool = False) -> Evaluation:
+             oracle_records: list[dict[str, Any]] | None = None, greedy: bool = False,
+             ray: str | None = None, chunk: int | None = None) -> Evaluation:
     """Evaluate one controller on one scenario over ``episodes`` evaluation seeds.
 
     ``policy`` (an object), ``checkpoint`` (a file for ``hybridnav.agents.learned.load_policy``) or
     ``greedy`` (the hand-written :class:`~hybridnav.agents.GreedyPolicy`) fill the learned slot,
     else the default policy.  With ``compare_oracle`` the oracle plays the
     same seeds too (or ``oracle_records`` of it are given) for the path-length comparison; its
-    time is not in ``wall_seconds``.
+    time is not in ``wall_seconds``.  With ``ray`` (an address or 'auto') the episodes are Ray
+    tasks of ``chunk`` seeds on that cluster (:mod:`hybridnav.cluster`), with the same records.
     """
     cfg = load_scenario(scenario)
     if sum((policy is not None, bool(checkpoint), greedy)) > 1:
         raise HybridnavError("give one of a policy object, a checkpoint or the greedy policy, not several")
     source = PolicySource(checkpoint=checkpoint, policy=policy, greedy=greedy)
     seeds = episode_seeds(seed, episodes)
+    if ray is not None:
+        return _evaluate_on_ray(cfg, controller, seed, seeds, source, ray, chunk, compare_oracle, progress,
+                                oracle_records)
     t0 = time.perf_counter()
     records = run_episodes(cfg, controller, seeds, source, workers=workers, progress=progress)
     wall = time.perf_counter() - t0
+    extra: dict[str, Any] = {}
+    if controller != "oracle" and compare_oracle and oracle_records is None:
+        t1 = time.perf_counter()
+        oracle_records = run_episodes(cfg, "oracle", seeds, workers=workers, progress=progress)
+        extra["oracle_wall_seconds"] = round(time.perf_counter() - t1, 3)
+    return assemble(cfg, controller, seed, source, records, wall, compare_oracle, oracle_records, extra)
+
+
+def assemble(cfg: ScenarioConfig, controller: str, seed: int, source: PolicySource, records: list[dict[str, Any]],
+             wall: float, compare_oracle: bool, oracle_records: list[dict[str, Any]] | None,
+             extra: dict[str, Any] | None = None) -> Evaluation:
+    """The :class:`Evaluation` of played ``records`` (in seed order), beside the oracle's when given."""
     ev = Evaluation(scenario=cfg.name, controller=controller, seed=seed,
                     policy=source.label if controller in ("hybrid", "learned") else "none (rules / full map)",
-                    records=records, metrics=summarize(records, wall), greedy=greedy,
-                    command=eval_command(cfg.name, controller, episodes, seed, checkpoint, greedy,
-                                         oracle=compare_oracle or controller == "oracle"))
+                    records=records, metrics=summarize(records, wall), greedy=source.greedy,
+                    command=eval_command(cfg.name, controller, len(records), seed, source.checkpoint, source.greedy,
+                                         oracle=compare_oracle or controller == "oracle"),
+                    extra=dict(extra or {}))
     if controller == "oracle":
         ev.oracle_metrics = ev.metrics
         ev.paths = compare_paths(records, records)
-    elif compare_oracle:
-        if oracle_records is None:
-            t1 = time.perf_counter()
-            oracle_records = run_episodes(cfg, "oracle", seeds, workers=workers, progress=progress)
-            ev.extra["oracle_wall_seconds"] = round(time.perf_counter() - t1, 3)
+    elif compare_oracle and oracle_records is not None:
         ev.oracle_metrics = summarize(oracle_records)
         ev.paths = compare_paths(records, oracle_records)
     return ev
+
+
+def _check_playable(cfg: ScenarioConfig, controller: str, source: PolicySource) -> None:
+    """Refuse a bad combination (sweep on reach, a checkpoint that does not fit) here, not in a task."""
+    from hybridnav.agents import CONTROLLER_KINDS, make_controllers
+
+    if controller not in CONTROLLER_KINDS:
+        raise HybridnavError(f"--controller must be one of {', '.join(CONTROLLER_KINDS)}, got {controller!r}")
+    make_controllers(cfg, controller, policy=source.build(cfg) if controller in ("hybrid", "learned") else None)
+
+
+def _evaluate_on_ray(cfg: ScenarioConfig, controller: str, seed: int, seeds: list[int], source: PolicySource,
+                     address: str, chunk: int | None, compare_oracle: bool, progress: bool,
+                     oracle_records: list[dict[str, Any]] | None) -> Evaluation:
+    from hybridnav import cluster
+
+    size = cluster.DEFAULT_CHUNK if chunk is None else chunk
+    _check_playable(cfg, controller, source)
+    cluster.connect(address)
+    specs = [cluster.RunSpec("run", cfg, controller, source, seeds)]
+    with_oracle = controller != "oracle" and compare_oracle and oracle_records is None
+    if with_oracle:
+        specs.append(cluster.RunSpec("oracle", cfg, "oracle", PolicySource(), seeds))
+    t0 = time.perf_counter()
+    done = cluster.play_runs(specs, size, progress, desc=f"{cfg.name} [{controller}] on ray")
+    wall = time.perf_counter() - t0
+    extra: dict[str, Any] = {"ray": done["run"].report(size)}
+    if with_oracle:
+        oracle_records = done["oracle"].records
+        extra["ray"]["oracle_retries"] = done["oracle"].retries
+    return assemble(cfg, controller, seed, source, done["run"].records, wall, compare_oracle, oracle_records, extra)
 
 
 # ----- reports ------------------------------------------------------------------------------------
@@ -655,61 +700,214 @@ def load_run(path: Path, key: str, command: str) -> Evaluation | None:
         return None
 
 
+@dataclass(frozen=True)
+class RunRequest:
+    """One run of a generated document: what :meth:`RunStore.run` takes."""
+
+    scenario: str
+    controller: str
+    checkpoint: str | None = None
+    greedy: bool = False
+    compare_oracle: bool = True
+
+
 class RunStore:
     """The runs of one generated document (``--paper``, ``--learning``), kept under ``folder``.
 
     Each run's report is written there as soon as it ends, tagged with :func:`behaviour_key`;
     with ``resume``, a run whose report has the same key and command is read back instead of
     played again, so an interrupted document goes on where it stopped.
+
+    With ``ray`` (an address), :meth:`run_all` plays the runs' episodes together on that cluster
+    (:func:`hybridnav.cluster.play_runs`), and every chunk of a run is written under
+    ``folder/.chunks/<run>/`` as it ends: an interrupted job resumed loses at most the chunks that
+    were being played.
     """
 
     def __init__(self, folder: Path, episodes: int, seed: int, workers: int = 2, progress: bool = True,
-                 resume: bool = False, flag: str = "--paper"):
+                 resume: bool = False, flag: str = "--paper", ray: str | None = None, chunk: int | None = None):
         self.folder, self.episodes, self.seed = folder, episodes, seed
         self.workers, self.progress, self.resume = workers, progress, resume
+        self.ray, self.chunk = ray, chunk
         self.key = behaviour_key()
         self.reused = 0
+        #: chunks of a retried task, over all runs played on Ray
+        self.retried = 0
         #: the oracle's records per scenario, once it has run (the others' path comparison)
         self.oracles: dict[str, list[dict[str, Any]]] = {}
         if resume and self.key is None:
             print(f"{flag} --resume: hybridnav/ or checkpoints/ has uncommitted changes (or this is no git "
                   "checkout), so no earlier run can be matched: every run is played", file=sys.stderr)
 
-    def run(self, scenario: str, controller: str, checkpoint: str | None = None, greedy: bool = False,
-            compare_oracle: bool = True) -> Evaluation:
-        """One run, read back or played (and then written)."""
-        run_key = None if self.key is None else self.key + (f"+{_file_digest(checkpoint)}" if checkpoint else "")
-        command = eval_command(scenario, controller, self.episodes, self.seed, checkpoint, greedy,
-                               oracle=compare_oracle or controller == "oracle")
-        path = self.folder / f"{report_stem(scenario, controller, self.seed, self.episodes, greedy)}.json"
-        if self.resume and run_key is not None:
-            done = load_run(path, run_key, command)
-            if done is not None:
-                self.reused += 1
-                if controller == "oracle":
-                    self.oracles[scenario] = done.records
-                return done
-        e = evaluate(scenario, controller, self.episodes, self.seed, self.workers, checkpoint=checkpoint,
-                     greedy=greedy, compare_oracle=compare_oracle, progress=self.progress,
-                     oracle_records=self.oracles.get(scenario))
+    def _identity(self, r: RunRequest) -> tuple[str | None, str, str]:
+        """(behaviour key of the run, its command, its report's stem)."""
+        run_key = None if self.key is None else self.key + (f"+{_file_digest(r.checkpoint)}" if r.checkpoint else "")
+        command = eval_command(r.scenario, r.controller, self.episodes, self.seed, r.checkpoint, r.greedy,
+                               oracle=r.compare_oracle or r.controller == "oracle")
+        return run_key, command, report_stem(r.scenario, r.controller, self.seed, self.episodes, r.greedy)
+
+    def _read_back(self, r: RunRequest) -> Evaluation | None:
+        run_key, command, stem = self._identity(r)
+        if not self.resume or run_key is None:
+            return None
+        done = load_run(self.folder / f"{stem}.json", run_key, command)
+        if done is not None:
+            self.reused += 1
+            if r.controller == "oracle":
+                self.oracles[r.scenario] = done.records
+        return done
+
+    def _keep(self, e: Evaluation, run_key: str | None) -> Evaluation:
         if run_key is not None:
             e.extra["behaviour"] = run_key
-        if controller == "oracle":
-            self.oracles[scenario] = e.records
+        if e.controller == "oracle":
+            self.oracles[e.scenario] = e.records
         write_reports([e], self.folder, self.oracles)
         return e
 
+    def run(self, scenario: str, controller: str, checkpoint: str | None = None, greedy: bool = False,
+            compare_oracle: bool = True) -> Evaluation:
+        """One run, read back or played (and then written)."""
+        r = RunRequest(scenario, controller, checkpoint, greedy, compare_oracle)
+        done = self._read_back(r)
+        if done is not None:
+            return done
+        e = evaluate(scenario, controller, self.episodes, self.seed, self.workers, checkpoint=checkpoint,
+                     greedy=greedy, compare_oracle=compare_oracle, progress=self.progress,
+                     oracle_records=self.oracles.get(scenario), ray=self.ray, chunk=self.chunk)
+        return self._keep(e, self._identity(r)[0])
+
+    def run_all(self, requests: Sequence[RunRequest]) -> list[Evaluation]:
+        """Every run of ``requests`` (read back or played), in their order.
+
+        Locally they play one after another (an oracle before the runs compared with it); on Ray
+        all together."""
+        if self.ray is None:
+            return [self.run(r.scenario, r.controller, r.checkpoint, r.greedy, r.compare_oracle) for r in requests]
+        return self._run_all_on_ray(requests)
+
+    # -- on a Ray cluster ---------------------------------------------------------------------------
+    def _chunk_dir(self, stem: str) -> Path:
+        return self.folder / ".chunks" / stem
+
+    def _read_chunks(self, stem: str, run_key: str | None, command: str, seeds: Sequence[int]
+                     ) -> dict[int, dict[str, Any]]:
+        """The episodes an interrupted job left of this run (same code and command), by seed."""
+        folder = self._chunk_dir(stem)
+        if not self.resume or run_key is None or not folder.is_dir():
+            return {}
+        wanted, done = set(seeds), {}
+        for f in sorted(folder.glob("*.json")):
+            try:
+                d = json.loads(f.read_text(encoding="utf-8"))
+                if d.get("behaviour") != run_key or d.get("command") != command:
+                    continue
+                for rec in d["records"]:
+                    if isinstance(rec, dict) and rec.get("seed") in wanted:
+                        done[int(rec["seed"])] = rec
+            except (OSError, ValueError, KeyError, TypeError, AttributeError):
+                continue  # a damaged chunk is played again
+        return done
+
+    def _run_all_on_ray(self, requests: Sequence[RunRequest]) -> list[Evaluation]:
+        import shutil
+
+        from hybridnav import cluster
+
+        assert self.ray is not None
+        size = cluster.DEFAULT_CHUNK if self.chunk is None else self.chunk
+        out: dict[int, Evaluation] = {}
+        todo: list[tuple[int, RunRequest]] = []
+        for i, r in enumerate(requests):
+            done = self._read_back(r)
+            if done is None:
+                todo.append((i, r))
+            else:
+                out[i] = done
+        if not todo:
+            return [out[i] for i in range(len(requests))]
+        seeds = episode_seeds(self.seed, self.episodes)
+        planned_oracles = {r.scenario for _, r in todo if r.controller == "oracle"}
+        # A compared run whose oracle is neither read back nor asked for gets one played beside it.
+        for scen in dict.fromkeys(r.scenario for _, r in todo if r.compare_oracle and r.controller != "oracle"):
+            if scen not in self.oracles and scen not in planned_oracles:
+                todo.append((-1 - len(todo), RunRequest(scen, "oracle")))
+                planned_oracles.add(scen)
+        cluster.connect(self.ray)
+        finished: dict[str, tuple[int, RunRequest, cluster.RunResult]] = {}
+        specs = []
+        waiting: list[str] = []
+
+        def flush() -> None:
+            # Write every finished run whose oracle (for the path comparison) is in.
+            for stem in list(waiting):
+                i, r, res = finished[stem]
+                if r.controller != "oracle" and r.compare_oracle and r.scenario not in self.oracles:
+                    continue
+                waiting.remove(stem)
+                cfg = load_scenario(r.scenario)
+                src = PolicySource(checkpoint=r.checkpoint, greedy=r.greedy)
+                e = assemble(cfg, r.controller, self.seed, src, res.records, res.task_seconds, r.compare_oracle,
+                             self.oracles.get(r.scenario), {"ray": res.report(size)})
+                self.retried += len(res.retries)
+                e = self._keep(e, self._identity(r)[0])
+                if i >= 0:
+                    out[i] = e
+                shutil.rmtree(self._chunk_dir(stem), ignore_errors=True)
+
+        for i, r in todo:
+            run_key, command, stem = self._identity(r)
+            cfg = load_scenario(r.scenario)
+            src = PolicySource(checkpoint=r.checkpoint, greedy=r.greedy)
+            _check_playable(cfg, r.controller, src)
+
+            def on_chunk(chunk_seeds: list[int], recs: list[dict[str, Any]], secs: float, stem: str = stem,
+                         run_key: str | None = run_key, command: str = command) -> None:
+                if run_key is None:
+                    return  # code without a name: nothing could read it back
+                atomic_write_text(self._chunk_dir(stem) / f"{chunk_seeds[0]}-{chunk_seeds[-1]}.json",
+                                  json.dumps({"behaviour": run_key, "command": command, "seconds": round(secs, 3),
+                                              "records": recs}) + "\n")
+
+            def on_done(res: cluster.RunResult, i: int = i, r: RunRequest = r, stem: str = stem) -> None:
+                finished[stem] = (i, r, res)
+                waiting.append(stem)
+                flush()
+
+            specs.append(cluster.RunSpec(stem, cfg, r.controller, src, seeds, cost=self._cost(stem, cfg, r.controller),
+                                         done=self._read_chunks(stem, run_key, command, seeds),
+                                         priority=1 if r.controller == "oracle" else 0,
+                                         on_chunk=on_chunk, on_done=on_done))
+        cluster.play_runs(specs, size, self.progress, desc=f"{len(specs)} runs on ray")
+        flush()
+        return [out[i] for i in range(len(requests))]
+
+    def _cost(self, stem: str, cfg: ScenarioConfig, controller: str) -> float:
+        """Estimated seconds per episode: an earlier report's, else cycles x drones (scaled by controller)."""
+        try:
+            d = json.loads((self.folder / f"{stem}.json").read_text(encoding="utf-8"))
+            m = d["metrics"]
+            return float(m["wall_seconds"]) / max(int(m["episodes"]), 1)
+        except (OSError, ValueError, KeyError, TypeError):
+            weight = {"oracle": 0.05, "sweep": 0.3}.get(controller, 1.0)
+            return weight * cfg.max_cycles * cfg.n_drones / 1000.0
+
     def provenance(self, runs: int) -> str:
         """What docs say of where their runs came from, e.g. "(3 of 9 runs read back ...)"."""
-        if not self.reused:
-            return ""
-        return (f" ({self.reused} of {runs} runs read back by `--resume`, made by the same code: behaviour key "
-                f"{self.key})")
+        parts = []
+        if self.reused:
+            parts.append(f"{self.reused} of {runs} runs read back by `--resume`, made by the same code: behaviour "
+                         f"key {self.key}")
+        if self.ray is not None:
+            parts.append(f"played as Ray tasks (`--ray`), {self.retried} task(s) played again after their worker "
+                         "died (see each run's report, \"ray\")" if self.retried else "played as Ray tasks (`--ray`)")
+        return f" ({'; '.join(parts)})" if parts else ""
 
 
 def paper_report(episodes: int = 200, seed: int = 0, workers: int = 2, out: Path = RESULTS_PATH,
                  reports_dir: Path = REPORTS_DIR, checkpoint_dir: str | None = None, progress: bool = True,
-                 names: Iterable[str] | None = None, resume: bool = False) -> Path:
+                 names: Iterable[str] | None = None, resume: bool = False, ray: str | None = None,
+                 chunk: int | None = None) -> Path:
     """Run every paper row (and each scenario's oracle) and write ``docs/results.md``.
 
     With ``checkpoint_dir``, ``<dir>/<scenario>.pt`` fills a scenario's learned slot when present.
@@ -719,20 +917,21 @@ def paper_report(episodes: int = 200, seed: int = 0, workers: int = 2, out: Path
     on where it stopped.
     """
     rows = paper_rows(names)
-    store = RunStore(reports_dir / "paper", episodes, seed, workers, progress, resume)
-    runs: dict[tuple[str, str], Evaluation] = {}
+    store = RunStore(reports_dir / "paper", episodes, seed, workers, progress, resume, ray=ray, chunk=chunk)
+    requests: dict[tuple[str, str], RunRequest] = {}
     for r in rows:
-        if (r.scenario, "oracle") not in runs:
-            runs[(r.scenario, "oracle")] = store.run(r.scenario, "oracle")
+        if (r.scenario, "oracle") not in requests:
+            requests[(r.scenario, "oracle")] = RunRequest(r.scenario, "oracle")
     for r in rows:
         key_rc = (r.scenario, r.controller)
-        if key_rc in runs:
+        if key_rc in requests:
             continue
         ckpt = None
         if checkpoint_dir and r.controller in ("hybrid", "learned"):
             cand = Path(checkpoint_dir) / f"{r.scenario}.pt"
             ckpt = str(cand) if cand.is_file() else None
-        runs[key_rc] = store.run(r.scenario, r.controller, ckpt)
+        requests[key_rc] = RunRequest(r.scenario, r.controller, ckpt)
+    runs = dict(zip(requests, store.run_all(list(requests.values()))))
     wall = sum(float(e.metrics["wall_seconds"]) for e in runs.values())
     text = render_results(rows, runs, episodes, seed, wall, provenance=store.provenance(len(runs)))
     atomic_write_text(out, text)

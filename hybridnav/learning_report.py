@@ -22,6 +22,7 @@ from hybridnav.evaluation import (
     REPO_ROOT,
     REPORTS_DIR,
     Evaluation,
+    RunRequest,
     RunStore,
     atomic_write_text,
     decimal,
@@ -100,12 +101,16 @@ class Comparison:
 
 def learning_report(episodes: int = 200, seed: int = 0, workers: int = 2, out: Path = LEARNING_PATH,
                     reports_dir: Path = REPORTS_DIR, progress: bool = True, names: Iterable[str] | None = None,
-                    resume: bool = False) -> Path:
-    """Play the comparison (see the module docstring) and write ``out`` (``docs/learning.md``)."""
+                    resume: bool = False, ray: str | None = None, chunk: int | None = None) -> Path:
+    """Play the comparison (see the module docstring) and write ``out`` (``docs/learning.md``).
+
+    With ``ray`` (an address or 'auto') every run's episodes play together on that cluster."""
     from hybridnav.agents import default_checkpoint
 
-    store = RunStore(reports_dir / "learning", episodes, seed, workers, progress, resume, flag="--learning")
-    comparisons: list[Comparison] = []
+    store = RunStore(reports_dir / "learning", episodes, seed, workers, progress, resume, flag="--learning",
+                     ray=ray, chunk=chunk)
+    pairs: list[tuple[str, str, str]] = []
+    requests: list[RunRequest] = []
     bare: list[str] = []
     for scen in reach_scenarios(names):
         ckpt = default_checkpoint(load_scenario(scen))
@@ -114,9 +119,12 @@ def learning_report(episodes: int = 200, seed: int = 0, workers: int = 2, out: P
             bare.append(scen)
             continue
         for controller in CONTROLLERS:
-            ppo = store.run(scen, controller, compare_oracle=False)
-            greedy = store.run(scen, controller, greedy=True, compare_oracle=False)
-            comparisons.append(Comparison(scen, controller, ckpt.name, ppo, greedy))
+            pairs.append((scen, controller, ckpt.name))
+            requests += [RunRequest(scen, controller, compare_oracle=False),
+                         RunRequest(scen, controller, greedy=True, compare_oracle=False)]
+    played = store.run_all(requests)
+    comparisons = [Comparison(scen, controller, name, played[2 * k], played[2 * k + 1])
+                   for k, (scen, controller, name) in enumerate(pairs)]
     runs = 2 * len(comparisons)
     wall = sum(float(e.metrics["wall_seconds"]) for c in comparisons for e in (c.ppo, c.greedy))
     text = render_learning(comparisons, training_rows(), episodes, seed, wall, store.provenance(runs), bare)

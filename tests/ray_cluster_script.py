@@ -1,0 +1,207 @@
+"""A real two-node Ray cluster on 127.0.0.1 and the evaluations tests/test_cluster.py checks.
+
+Run inside a network namespace with only loopback (Ray registers nodes under the machine's network
+address otherwise; see tests/test_cluster.py):
+
+    unshare -n bash -c 'ip link set lo up; python tests/ray_cluster_script.py OUT.json'
+
+It starts a head node and a second node (one CPU each, usage stats off), then plays, through the
+real ``hybridnav eval`` command: one small evaluation with 1 local worker, with 2, by the
+cluster's address, and by address again while one Ray worker is SIGKILLed in the middle of a
+task; then a ``--paper`` of one scenario on the cluster (against the same locally), and its
+``--resume`` from chunks an interrupted job left.  Everything it measured goes to OUT.json; the
+nodes it started (and only those) are stopped at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+BIN = Path(sys.executable).parent
+SCENARIO, EPISODES, SEED = "reach2d-obstacles", 6, 5
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def descendants(roots: list[int]) -> list[int]:
+    """Processes below ``roots`` (by parent links in /proc)."""
+    parent: dict[int, int] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                fields = Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()
+                parent[int(d)] = int(fields[1])
+            except (OSError, IndexError, ValueError):
+                continue
+    out, frontier = [], set(roots)
+    while frontier:
+        kids = {p for p, pp in parent.items() if pp in frontier}
+        out += sorted(kids)
+        frontier = kids
+    return out
+
+
+def cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def hybridnav(*args: str, reports: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([str(BIN / "hybridnav"), "eval", SCENARIO, "--episodes", str(EPISODES), "--seed",
+                           str(SEED), "--quiet", "--json", "--reports", str(reports), *args],
+                          capture_output=True, text=True, timeout=300)
+
+
+def report(reports: Path) -> dict:
+    return json.loads((reports / f"{SCENARIO}-hybrid-s{SEED}-n{EPISODES}.json").read_text())
+
+
+def main(out_path: str) -> int:
+    work = Path(out_path).parent
+    env = dict(os.environ, RAY_USAGE_STATS_ENABLED="0", PYTHONPATH=str(REPO))
+    os.environ.update(env)
+    port = free_port()
+    address = f"127.0.0.1:{port}"
+    # Ray's unix sockets live under its temp dir, whose path must stay short (107 bytes).
+    temp = Path(tempfile.mkdtemp(prefix="hnray-", dir="/tmp"))
+    common = ["--num-cpus", "1", "--object-store-memory", str(80 * 2**20), "--disable-usage-stats", "--block"]
+    nodes: list[subprocess.Popen] = []
+    result: dict = {"address": address, "timings": {}}
+    t0 = time.perf_counter()
+    try:
+        nodes.append(subprocess.Popen([str(BIN / "ray"), "start", "--head", "--port", str(port),
+                                       "--node-ip-address", "127.0.0.1", "--include-dashboard=false",
+                                       "--temp-dir", str(temp), *common], env=env, start_new_session=True,
+                                      stdout=subprocess.DEVNULL, stderr=open(work / "head.log", "w")))
+        import ray
+
+        deadline = time.time() + 60
+        while True:
+            try:
+                with socket.create_connection(("127.0.0.1", port), timeout=1):
+                    break
+            except OSError:
+                if time.time() > deadline or nodes[0].poll() is not None:
+                    raise RuntimeError("the head node did not start: see head.log") from None
+                time.sleep(0.2)
+        nodes.append(subprocess.Popen([str(BIN / "ray"), "start", "--address", address,
+                                       "--node-ip-address", "127.0.0.1", *common], env=env,
+                                      start_new_session=True, stdout=subprocess.DEVNULL,
+                                      stderr=open(work / "node2.log", "w")))
+        ray.init(address=address, logging_level="ERROR", log_to_driver=False)
+        while len([n for n in ray.nodes() if n["Alive"]]) < 2:
+            if time.time() > deadline:
+                raise RuntimeError("the second node did not join: see node2.log")
+            time.sleep(0.2)
+        result["nodes"] = [n["NodeManagerAddress"] for n in ray.nodes() if n["Alive"]]
+        result["cpus"] = ray.cluster_resources().get("CPU")
+        ray.shutdown()
+        result["timings"]["cluster_start_s"] = round(time.perf_counter() - t0, 2)
+
+        # The same evaluation four ways.
+        for name, args in (("workers1", ["--workers", "1"]), ("workers2", ["--workers", "2"]),
+                           ("cluster", ["--ray", address, "--chunk", "3"])):
+            t = time.perf_counter()
+            p = hybridnav(*args, reports=work / name)
+            result["timings"][name] = round(time.perf_counter() - t, 2)
+            result[name] = {"rc": p.returncode, "stderr": p.stderr[-2000:],
+                            "report": report(work / name) if p.returncode == 0 else None}
+
+        # By address again, SIGKILLing the first Ray worker seen playing a chunk.
+        killed: dict = {}
+
+        def killer(stop: threading.Event) -> None:
+            roots = [n.pid for n in nodes]
+            while not stop.is_set():
+                for pid in descendants(roots):
+                    if cmdline(pid).startswith("ray::play_chunk"):
+                        time.sleep(0.3)  # well inside the task (3 episodes)
+                        if cmdline(pid).startswith("ray::play_chunk"):
+                            os.kill(pid, signal.SIGKILL)
+                            killed.update(pid=pid, at_s=round(time.perf_counter() - t, 2))
+                            return
+                time.sleep(0.05)
+
+        stop = threading.Event()
+        th = threading.Thread(target=killer, args=(stop,), daemon=True)
+        t = time.perf_counter()
+        th.start()
+        p = hybridnav("--ray", address, "--chunk", "3", "--no-oracle", reports=work / "killed")
+        stop.set()
+        th.join()
+        result["timings"]["killed"] = round(time.perf_counter() - t, 2)
+        result["killed"] = {"rc": p.returncode, "stderr": p.stderr[-2000:], "kill": killed,
+                            "report": report(work / "killed") if p.returncode == 0 else None}
+
+        # --paper of one scenario on the cluster and locally; then --resume from left chunks.
+        from hybridnav import evaluation as ev
+
+        ev.behaviour_key = lambda: "cluster-test"  # the checkout may hold uncommitted work
+        names = ["reach2d"]
+        t = time.perf_counter()
+        ev.paper_report(episodes=6, seed=0, workers=1, out=work / "paper-local.md",
+                        reports_dir=work / "paper-local", progress=False, names=names)
+        ev.paper_report(episodes=6, seed=0, out=work / "paper-ray.md", reports_dir=work / "paper-ray",
+                        progress=False, names=names, ray=address, chunk=2)
+        first = json.loads((work / "paper-ray" / "paper" / "reach2d-learned-s0-n6.json").read_text())
+        # As if the job had been killed with 2 of the run's 3 chunks written: report gone, chunks kept.
+        (work / "paper-ray" / "paper" / "reach2d-learned-s0-n6.json").unlink()
+        chunk_dir = work / "paper-ray" / "paper" / ".chunks" / "reach2d-learned-s0-n6"
+        recs = first["episodes"]
+        for part in (recs[0:2], recs[2:4]):
+            ev.atomic_write_text(chunk_dir / f"{part[0]['seed']}-{part[-1]['seed']}.json",
+                                 json.dumps({"behaviour": first["behaviour"], "command": first["command"],
+                                             "records": part}))
+        ev.paper_report(episodes=6, seed=0, out=work / "paper-resumed.md", reports_dir=work / "paper-ray",
+                        progress=False, names=names, ray=address, chunk=2, resume=True)
+        resumed = json.loads((work / "paper-ray" / "paper" / "reach2d-learned-s0-n6.json").read_text())
+        result["timings"]["paper"] = round(time.perf_counter() - t, 2)
+        result["paper"] = {"local": (work / "paper-local.md").read_text(),
+                           "ray": (work / "paper-ray.md").read_text(),
+                           "resumed": (work / "paper-resumed.md").read_text(),
+                           "first": first, "after_resume": resumed, "chunks_left": chunk_dir.exists()}
+        from hybridnav import cluster
+
+        cluster.disconnect()
+    finally:
+        # Stop what this script started, and only that: the nodes' process groups, then any
+        # worker of theirs that left the group.
+        below = descendants([n.pid for n in nodes])
+        for n in nodes:
+            try:
+                os.killpg(n.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+        time.sleep(3)
+        for pid in [n.pid for n in nodes] + below:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        for n in nodes:
+            n.wait(timeout=30)
+        shutil.rmtree(temp, ignore_errors=True)
+        result["timings"]["total_s"] = round(time.perf_counter() - t0, 2)
+        Path(out_path).write_text(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1]))
