@@ -6,7 +6,7 @@ address otherwise; see tests/test_cluster.py):
     unshare -n bash -c 'ip link set lo up; python tests/ray_cluster_script.py OUT.json'
 
 It starts a head node and a second node (one CPU each, usage stats off), then plays, through the
-real ``hybridnav eval`` command: one small evaluation with 1 local worker, with 2, by the
+``hybridnav eval`` command (its ``main``, in this process): one small evaluation with 1 local worker, with 2, by the
 cluster's address, and by address again while one Ray worker is SIGKILLed in the middle of a
 task; then a ``--paper`` of one scenario on the cluster (against the same locally), and its
 ``--resume`` from chunks an interrupted job left.  Everything it measured goes to OUT.json; the
@@ -15,6 +15,8 @@ nodes it started (and only those) are stopped at the end.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
 import shutil
@@ -30,6 +32,21 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
 SCENARIO, EPISODES, SEED = "reach2d-obstacles", 6, 5
+
+
+SWEEP_TOML = """
+out_dir = "{out}"
+scenarios = ["reach2d"]
+seeds = [0, 1]
+[train]
+steps = 128
+n_worlds = 2
+n_steps = 32
+batch_size = 64
+n_epochs = 1
+eval_every = 128
+eval_episodes = 2
+"""
 
 
 def free_port() -> int:
@@ -63,10 +80,16 @@ def cmdline(pid: int) -> str:
         return ""
 
 
-def hybridnav(*args: str, reports: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([str(BIN / "hybridnav"), "eval", SCENARIO, "--episodes", str(EPISODES), "--seed",
-                           str(SEED), "--quiet", "--json", "--reports", str(reports), *args],
-                          capture_output=True, text=True, timeout=300)
+def hybridnav(*args: str, reports: Path) -> tuple[int, str]:
+    """``hybridnav eval`` of the small run, in this process (one Ray job for all: its workers are
+    reused); the exit status and what it wrote on stderr."""
+    from hybridnav import cli
+
+    err, out = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+        rc = cli.main(["eval", SCENARIO, "--episodes", str(EPISODES), "--seed", str(SEED), "--quiet", "--json",
+                       "--reports", str(reports), *args])
+    return rc, err.getvalue()
 
 
 def report(reports: Path) -> dict:
@@ -75,6 +98,7 @@ def report(reports: Path) -> dict:
 
 def main(out_path: str) -> int:
     work = Path(out_path).parent
+    sys.path.insert(0, str(REPO))
     env = dict(os.environ, RAY_USAGE_STATS_ENABLED="0", PYTHONPATH=str(REPO))
     os.environ.update(env)
     port = free_port()
@@ -119,10 +143,9 @@ def main(out_path: str) -> int:
         for name, args in (("workers1", ["--workers", "1"]), ("workers2", ["--workers", "2"]),
                            ("cluster", ["--ray", address, "--chunk", "3"])):
             t = time.perf_counter()
-            p = hybridnav(*args, reports=work / name)
+            rc, err = hybridnav(*args, reports=work / name)
             result["timings"][name] = round(time.perf_counter() - t, 2)
-            result[name] = {"rc": p.returncode, "stderr": p.stderr[-2000:],
-                            "report": report(work / name) if p.returncode == 0 else None}
+            result[name] = {"rc": rc, "stderr": err[-2000:], "report": report(work / name) if rc == 0 else None}
 
         # By address again, SIGKILLing the first Ray worker seen playing a chunk.
         killed: dict = {}
@@ -143,12 +166,12 @@ def main(out_path: str) -> int:
         th = threading.Thread(target=killer, args=(stop,), daemon=True)
         t = time.perf_counter()
         th.start()
-        p = hybridnav("--ray", address, "--chunk", "3", "--no-oracle", reports=work / "killed")
+        rc, err = hybridnav("--ray", address, "--chunk", "3", "--no-oracle", reports=work / "killed")
         stop.set()
         th.join()
         result["timings"]["killed"] = round(time.perf_counter() - t, 2)
-        result["killed"] = {"rc": p.returncode, "stderr": p.stderr[-2000:], "kill": killed,
-                            "report": report(work / "killed") if p.returncode == 0 else None}
+        result["killed"] = {"rc": rc, "stderr": err[-2000:], "kill": killed,
+                            "report": report(work / "killed") if rc == 0 else None}
 
         # --paper of one scenario on the cluster and locally; then --resume from left chunks.
         from hybridnav import evaluation as ev
@@ -177,6 +200,20 @@ def main(out_path: str) -> int:
                            "ray": (work / "paper-ray.md").read_text(),
                            "resumed": (work / "paper-resumed.md").read_text(),
                            "first": first, "after_resume": resumed, "chunks_left": chunk_dir.exists()}
+
+        # A training sweep of two tiny trials, one task each.
+        from hybridnav import sweep
+
+        (work / "sweep.toml").write_text(SWEEP_TOML.format(out=work / "sweep"))
+        t = time.perf_counter()
+        sw = sweep.load_sweep(work / "sweep.toml")
+        trained = sweep.run_sweep(sw, ray=address, progress=False)
+        summary = sweep.write_summary(sw, trained, "hybridnav train --sweep sweep.toml --ray ADDRESS")
+        result["timings"]["sweep"] = round(time.perf_counter() - t, 2)
+        result["sweep"] = {"summary": summary.read_text(), "files": sorted(f.name for f in (work / "sweep").iterdir()),
+                           "outs": [r["trial"].out for r in trained], "retries": [r["retries"] for r in trained],
+                           "cards": [json.loads(Path(r["trial"].out).with_suffix(".json").read_text())
+                                     for r in trained]}
         from hybridnav import cluster
 
         cluster.disconnect()

@@ -122,3 +122,17 @@ def test_an_unreachable_cluster_is_one_line_and_exit_2(address, message, capsys,
 def test_chunk_needs_ray(capsys, tmp_path):
     rc = cli.main(["eval", SCENARIO, "--episodes", "1", "--quiet", "--chunk", "2", "--reports", str(tmp_path)])
     assert rc == 2 and "--chunk goes with --ray" in capsys.readouterr().err
+
+
+def test_a_sweep_trains_its_trials_as_ray_tasks_and_writes_their_files_here(cluster_run):
+    sw = cluster_run["sweep"]
+    assert sw["retries"] == [0, 0]
+    for out, card in zip(sw["outs"], sw["cards"]):
+        name = out.rsplit("/", 1)[-1]
+        assert name in sw["files"] and name.replace(".pt", ".json") in sw["files"]
+        assert name.replace(".pt", ".curve.csv") in sw["files"]
+        # The card says where the weights are kept, not the node's temporary folder.
+        assert card["training"]["out"] == out and card["steps"] == 128 and card["seed"] in (0, 1)
+    assert [c["seed"] for c in sw["cards"]] == [0, 1]
+    row = [ln for ln in sw["summary"].splitlines() if ln.startswith("| reach2d |")]
+    assert len(row) == 1 and "| 0, 1 |" in row[0] and " ± " in row[0]
