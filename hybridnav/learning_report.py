@@ -35,6 +35,9 @@ from hybridnav.evaluation import (
 )
 
 LEARNING_PATH = REPO_ROOT / "docs" / "learning.md"
+#: a training sweep's summary (``hybridnav train --sweep``, ``summary = "docs/learning_sweep.md"``), included
+#: in docs/learning.md when present
+SWEEP_SUMMARY_PATH = REPO_ROOT / "docs" / "learning_sweep.md"
 #: the paper's tables whose rows a learned policy flies to known targets
 REACH_TABLES = ("table1_reach2d_no_obstacles", "table2_reach2d_4_obstacles", "figure17_reach3d")
 #: "learned" is the policy alone, "hybrid" the policy inside the rule engine's state machine
@@ -128,6 +131,8 @@ def learning_report(episodes: int = 200, seed: int = 0, workers: int = 2, out: P
     runs = 2 * len(comparisons)
     wall = sum(float(e.metrics["wall_seconds"]) for c in comparisons for e in (c.ppo, c.greedy))
     text = render_learning(comparisons, training_rows(), episodes, seed, wall, store.provenance(runs), bare)
+    if SWEEP_SUMMARY_PATH.is_file():
+        text += "\n## Training sweeps: success over seeds\n\n" + SWEEP_SUMMARY_PATH.read_text(encoding="utf-8")
     atomic_write_text(out, text)
     return out
 
