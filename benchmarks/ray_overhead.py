@@ -11,6 +11,7 @@ to 127.0.0.1 (see tests/test_cluster.py).  Measures, in one run:
    ratio, and Ray's start-up apart;
 2. one small single evaluation (20 episodes) both ways, Ray's start-up included: whether Ray could
    replace the local pool for ``--workers``;
+   (``--ray-first`` swaps the order of the two batches, to see what a busy machine's drift does)
 3. Ray's per-task overhead: empty tasks, sequential round trips and a burst of 400.
 
 The figures of both paths are checked equal (the tables of the two documents).
@@ -42,11 +43,13 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=6)
     ap.add_argument("--cpus", type=int, default=2)
     ap.add_argument("--names", nargs="+", default=DEFAULT_NAMES)
+    ap.add_argument("--ray-first", action="store_true", help="play the batch on Ray first, then locally")
     ap.add_argument("--inside", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if not args.inside:
         inner = " ".join([sys.executable, str(Path(__file__).resolve()), "--inside", "--episodes",
-                          str(args.episodes), "--cpus", str(args.cpus), "--names", *args.names])
+                          str(args.episodes), "--cpus", str(args.cpus), *(["--ray-first"] if args.ray_first else []),
+                          "--names", *args.names])
         env = dict(os.environ, RAY_USAGE_STATS_ENABLED="0", PYTHONPATH=str(REPO))
         return subprocess.call(["unshare", "-n", "bash", "-c", f"ip link set lo up && exec {inner}"], env=env)
 
@@ -58,21 +61,30 @@ def main() -> int:
     try:
         n_runs = len({(r.scenario, r.controller) for r in ev.paper_rows(args.names)}) + len(set(args.names))
         print(f"batch: {n_runs} runs ({', '.join(args.names)}), {args.episodes} episodes each, {args.cpus} CPUs")
-        t = time.perf_counter()
-        ev.paper_report(episodes=args.episodes, workers=args.cpus, out=work / "local.md", reports_dir=work / "local",
-                        progress=False, names=args.names)
-        local = time.perf_counter() - t
-
         import ray
 
-        t = time.perf_counter()
-        ray.init(num_cpus=args.cpus, include_dashboard=False, logging_level="ERROR", log_to_driver=False,
-                 _temp_dir=str(work / "ray"), object_store_memory=100 * 2**20)
-        start = time.perf_counter() - t
-        t = time.perf_counter()
-        ev.paper_report(episodes=args.episodes, out=work / "ray.md", reports_dir=work / "ray", progress=False,
-                        names=args.names, ray="auto")
-        on_ray = time.perf_counter() - t
+        def run_local() -> float:
+            t = time.perf_counter()
+            ev.paper_report(episodes=args.episodes, workers=args.cpus, out=work / "local.md",
+                            reports_dir=work / "local", progress=False, names=args.names)
+            return time.perf_counter() - t
+
+        def run_ray() -> tuple[float, float]:
+            t = time.perf_counter()
+            ray.init(num_cpus=args.cpus, include_dashboard=False, logging_level="ERROR", log_to_driver=False,
+                     _temp_dir=str(work / "ray"), object_store_memory=100 * 2**20)
+            start = time.perf_counter() - t
+            t = time.perf_counter()
+            ev.paper_report(episodes=args.episodes, out=work / "ray.md", reports_dir=work / "ray", progress=False,
+                            names=args.names, ray="auto")
+            return start, time.perf_counter() - t
+
+        if args.ray_first:
+            start, on_ray = run_ray()
+            local = run_local()
+        else:
+            local = run_local()
+            start, on_ray = run_ray()
         table = lambda p: [ln for ln in p.read_text().splitlines() if ln.startswith("| ")]  # noqa: E731
         same = table(work / "local.md") == table(work / "ray.md")
 

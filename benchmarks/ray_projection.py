@@ -13,6 +13,12 @@ benchmarks/ray_overhead.py), and prints the makespan beside the bound ``max(tota
 longest chunk)``.  The two documents are scheduled as one job (``make results`` runs them one
 after another; together is what a cluster would do with both).
 
+The machine a projection is measured on may be busy (a shared 2-core machine runs several times
+slower than a quiet one): ``--scale-to-min M`` also prints the times scaled so that the 2-core
+schedule takes M minutes, the wall time ``make results`` was measured at (165.7 + 19.7 min for
+docs/results.md and docs/learning.md).  ``--save FILE`` keeps the measured costs, ``--costs FILE``
+schedules saved ones without playing.
+
 A few episodes per run give its cost to within the spread of its episodes' lengths (a search
 episode varies threefold): the projection is an estimate, the schedule itself is exact.
 """
@@ -21,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import heapq
+import json
 import sys
 import time
 from pathlib import Path
@@ -93,28 +100,54 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=200, help="episodes per run in the projection")
     ap.add_argument("--chunk", type=int, default=10)
     ap.add_argument("--task-ms", type=float, default=5.0, help="Ray's overhead per task")
+    ap.add_argument("--scale-to-min", type=float, default=None,
+                    help="also scale the costs so that 2 cores take this many minutes (make results' measured wall)")
+    ap.add_argument("--save", default=None, help="write the measured costs (JSON) here")
+    ap.add_argument("--costs", default=None, help="schedule the costs an earlier --save wrote, without playing")
     args = ap.parse_args()
-    import torch
+    costs: list[tuple[str, float]] = []
+    if args.costs:
+        saved = json.loads(Path(args.costs).read_text())
+        costs = [(c["controller"], float(c["seconds_per_episode"])) for c in saved]
+        print(f"{len(costs)} runs of make results, costs from {args.costs}")
+    else:
+        import torch
 
-    torch.set_num_threads(1)
-    runs = make_results_runs()
-    print(f"{len(runs)} runs of make results; {args.measure} timed episodes each (after one warm-up), one core")
-    costs = []
-    for run in runs:
-        sec = measure(run, args.measure)
-        costs.append((run[1], sec))
-        label = f"{run[0]} [{run[1]}{' --greedy' if run[2] else ''}]"
-        print(f"  {label:58} {sec:7.3f} s/episode  -> {sec * args.episodes / 60:6.1f} min per {args.episodes}")
+        torch.set_num_threads(1)
+        runs = make_results_runs()
+        print(f"{len(runs)} runs of make results; {args.measure} timed episodes each (after one warm-up), one core")
+        saved = []
+        for run in runs:
+            sec = measure(run, args.measure)
+            costs.append((run[1], sec))
+            saved.append({"scenario": run[0], "controller": run[1], "greedy": run[2], "seconds_per_episode": sec})
+            label = f"{run[0]} [{run[1]}{' --greedy' if run[2] else ''}]"
+            print(f"  {label:58} {sec:7.3f} s/episode  -> {sec * args.episodes / 60:6.1f} min per {args.episodes}",
+                  flush=True)
+        if args.save:
+            Path(args.save).write_text(json.dumps(saved, indent=1) + "\n")
     total = sum(c for _, c in costs) * args.episodes
     longest = max(c for _, c in costs) * min(args.chunk, args.episodes)
     print(f"\none core, all runs: {total / 60:.1f} min of episodes ({args.episodes} per run, chunks of {args.chunk}, "
           f"{args.task_ms:g} ms per task)")
-    print(f"{'cores':>6} {'simulated min':>14} {'bound min':>10} {'speed-up':>9}")
-    one = schedule(costs, args.episodes, args.chunk, 1, args.task_ms / 1000)
+    task_s = args.task_ms / 1000
+    scale = 1.0
+    if args.scale_to_min:
+        # Costs (not the per-task overhead) scaled so that the 2-core schedule takes the given wall time.
+        two = schedule(costs, args.episodes, args.chunk, 2, 0.0)
+        scale = args.scale_to_min * 60 / two
+        print(f"scaled: costs x {scale:.3f}, so that 2 cores take {args.scale_to_min:g} min")
+    scaled = [(c, s * scale) for c, s in costs]
+    print(f"{'cores':>6} {'simulated min':>14} {'bound min':>10} {'speed-up':>9}"
+          + (f" {'scaled min':>11}" if args.scale_to_min else ""))
+    one = schedule(costs, args.episodes, args.chunk, 1, task_s)
     for cores in (1, 2, 8, 64, 256):
-        t = schedule(costs, args.episodes, args.chunk, cores, args.task_ms / 1000)
+        t = schedule(costs, args.episodes, args.chunk, cores, task_s)
         bound = max(total / cores, longest)
-        print(f"{cores:>6} {t / 60:14.2f} {bound / 60:10.2f} {one / t:9.1f}")
+        line = f"{cores:>6} {t / 60:14.2f} {bound / 60:10.2f} {one / t:9.1f}"
+        if args.scale_to_min:
+            line += f" {schedule(scaled, args.episodes, args.chunk, cores, task_s) / 60:11.2f}"
+        print(line)
     return 0
 
 
