@@ -50,7 +50,9 @@ def main() -> int:
         inner = " ".join([sys.executable, str(Path(__file__).resolve()), "--inside", "--episodes",
                           str(args.episodes), "--cpus", str(args.cpus), *(["--ray-first"] if args.ray_first else []),
                           "--names", *args.names])
-        env = dict(os.environ, RAY_USAGE_STATS_ENABLED="0", PYTHONPATH=str(REPO))
+        # Token authentication off (loopback only): a local ray.init would otherwise write ~/.ray/auth_token,
+        # which turns it on for every later `ray start` on the machine.
+        env = dict(os.environ, RAY_USAGE_STATS_ENABLED="0", RAY_AUTH_MODE="disabled", PYTHONPATH=str(REPO))
         return subprocess.call(["unshare", "-n", "bash", "-c", f"ip link set lo up && exec {inner}"], env=env)
 
     from hybridnav import cluster

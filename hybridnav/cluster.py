@@ -76,6 +76,14 @@ def connect(address: str) -> int:
         ray.init(address=address, logging_level="ERROR", log_to_driver=False, configure_logging=False)
     except (ConnectionError, RuntimeError, ValueError) as e:
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        cause: BaseException | None = e
+        while cause is not None and not isinstance(cause, ray.exceptions.AuthenticationError):
+            cause = cause.__cause__ or cause.__context__
+        if cause is not None:
+            # Ray 2.60's head turns token authentication on when it finds ~/.ray/auth_token, and a
+            # driver given an address does not follow by itself.
+            first += ("; the cluster asks for Ray's authentication token: set RAY_AUTH_MODE=token here, with the "
+                      "head's ~/.ray/auth_token in this machine's ~/.ray/ (or RAY_AUTH_TOKEN)")
         raise HybridnavError(f"--ray {address}: cannot join the Ray cluster ({first})") from None
     cpus = int(ray.cluster_resources().get("CPU", 0))
     if cpus < 1:

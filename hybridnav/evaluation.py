@@ -899,8 +899,9 @@ class RunStore:
             parts.append(f"{self.reused} of {runs} runs read back by `--resume`, made by the same code: behaviour "
                          f"key {self.key}")
         if self.ray is not None:
-            parts.append(f"played as Ray tasks (`--ray`), {self.retried} task(s) played again after their worker "
-                         "died (see each run's report, \"ray\")" if self.retried else "played as Ray tasks (`--ray`)")
+            played = "played as Ray tasks (`--ray`; a run's minutes are its tasks' summed)"
+            parts.append(f"{played}, {self.retried} task(s) played again after their worker died (see each run's "
+                         "report, \"ray\")" if self.retried else played)
         return f" ({'; '.join(parts)})" if parts else ""
 
 

@@ -99,7 +99,9 @@ def report(reports: Path) -> dict:
 def main(out_path: str) -> int:
     work = Path(out_path).parent
     sys.path.insert(0, str(REPO))
-    env = dict(os.environ, RAY_USAGE_STATS_ENABLED="0", PYTHONPATH=str(REPO))
+    # Token authentication off: the cluster is on loopback in its own namespace, and Ray 2.60 would
+    # otherwise switch it on or off by whether ~/.ray/auth_token exists (a local ray.init makes one).
+    env = dict(os.environ, RAY_USAGE_STATS_ENABLED="0", RAY_AUTH_MODE="disabled", PYTHONPATH=str(REPO))
     os.environ.update(env)
     port = free_port()
     address = f"127.0.0.1:{port}"
