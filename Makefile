@@ -86,9 +86,11 @@ eval: setup
 # docs/results.md (the paper's tables: two to three hours on 2 cores) and docs/learning.md (the checkpoints
 # against the greedy policy: about 45 minutes). An interrupted run goes on where it stopped; runs made by
 # other code are played again.
+# On a Ray cluster: make results RAY=HEAD_IP:6379 (or RAY=auto); see README, Running on a cluster.
+RAY ?=
 results: setup
-	$(BIN)/hybridnav eval --paper --resume
-	$(BIN)/hybridnav eval --learning --resume
+	$(BIN)/hybridnav eval --paper --resume $(if $(RAY),--ray $(RAY))
+	$(BIN)/hybridnav eval --learning --resume $(if $(RAY),--ray $(RAY))
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache reports
