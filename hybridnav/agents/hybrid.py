@@ -30,6 +30,7 @@ import numpy as np
 
 from hybridnav.agents.base import Decision, Policy, drone_observation
 from hybridnav.agents.coverage import start_cells
+from hybridnav.agents.flee import ALPHA, URGENCY, FleeTeam, Task, choose_passes
 from hybridnav.agents.posterior import MAX_HYPOTHESES, SearchPosterior, TeamSearch, shared_choice
 from hybridnav.agents.rules import (
     SWEEP_PATTERNS,
@@ -52,7 +53,7 @@ from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
 from hybridnav.world import World
 from hybridnav.world.generate import group_counts, group_side
-from hybridnav.world.state import ACTIVE, REACHED
+from hybridnav.world.state import ACTIVE, ESCAPED, REACHED
 
 #: Default rule parameters.  On reach2d-obstacles training seeds 0-299 (greedy policy) success is
 #: 94.3% for stuck windows of 2, 4 and 8 moves and 94.3-94.7% for angles of 30-60 degrees: the rules
@@ -153,6 +154,18 @@ def _check_state(state: Any, kind: str) -> dict[str, Any]:
         got = state.get("kind") if isinstance(state, dict) else type(state).__name__
         raise HybridnavError(f"controller state is for {got!r}, expected a {kind!r} controller's state")
     return state
+
+
+def _pass_move(task: Task, pos: tuple[int, int]) -> tuple[int, tuple[int, int]]:
+    """(action, goal cell) one cell along a pass: to its start (across the strips first for a
+    vertical pass, along y first for a horizontal one), then along it."""
+    x0, y0, x1, y1 = task.seg
+    gx, gy = (x1, y1) if task.on_pass else (x0, y0)
+    x, y = pos
+    x_first = (x0 == x1) != task.on_pass
+    if (x_first and x != gx) or y == gy:
+        return (3 if gx > x else 2), (gx, gy)
+    return (0 if gy > y else 1), (gx, gy)
 
 
 class HybridReachController:
@@ -328,7 +341,23 @@ class HybridSearchController:
     def __init__(self, policy: Policy, local_timeout: int = LOCAL_TIMEOUT, local_steer: str = "spiral",
                  rings: int | None = None, stuck_window: int = STUCK_WINDOW,
                  angle_deg: float = AVOID_ANGLE_DEG, min_group_size: float = 3.0,
-                 sweep_pattern: str = "auto", detours: bool = True, redecide_every: int = REDECIDE_EVERY) -> None:
+                 sweep_pattern: str = "auto", detours: bool = True, redecide_every: int = REDECIDE_EVERY,
+                 flee_planner: bool = True, flee_period: int | None = None, urgency: float = URGENCY,
+                 flee_alpha: float = ALPHA) -> None:
+        if flee_period is not None and (isinstance(flee_period, bool) or not isinstance(flee_period, int)
+                                        or not 1 <= flee_period <= 1000):
+            raise HybridnavError(f"flee_period must be an integer in [1, 1000] or None (the scenario's), "
+                                 f"got {flee_period!r}")
+        if not (isinstance(urgency, (int, float)) and not isinstance(urgency, bool) and 0 < urgency < math.inf):
+            raise HybridnavError(f"urgency must be a positive finite number of cycles, got {urgency!r}")
+        if not (isinstance(flee_alpha, (int, float)) and not isinstance(flee_alpha, bool) and 0 <= flee_alpha <= 4):
+            raise HybridnavError(f"flee_alpha must be a number in [0, 4], got {flee_alpha!r}")
+        #: the flee planner (hybridnav.agents.flee): on or off, the flee period it assumes (None: the
+        #: scenario's), its urgency scale and cycle exponent
+        self.flee_planner = bool(flee_planner)
+        self.flee_period = flee_period
+        self.urgency = float(urgency)
+        self.flee_alpha = float(flee_alpha)
         if local_steer not in ("spiral", "reference"):
             raise HybridnavError(f"local_steer must be 'spiral' or 'reference', got {local_steer!r}")
         if sweep_pattern not in SWEEP_PATTERNS:
@@ -377,6 +406,67 @@ class HybridSearchController:
         #: [cycle until which this drone flies a change of flight, cycles it saves in expectation,
         #: its kind (DETOUR_KINDS), the drone it takes over from (-1: none)]
         self.detour: list[Any] = [0, 0.0, "detour", -1]
+        #: the moving belief and every drone's pass (fleeing targets; None until the first decision)
+        self.flee: FleeTeam | None = None
+        self._flee_saved: dict[str, Any] | None = None
+
+    # -- fleeing targets (hybridnav.agents.flee) -----------------------------------------------
+    def flee_applies(self, cfg: ScenarioConfig) -> bool:
+        """Fleeing targets in groups too small for a local search (one group keeps the local search),
+        a 2D world without obstacles, moves of one cell."""
+        return (self.flee_planner and cfg.task == "search" and cfg.target_motion == "flee" and cfg.dims == 2
+                and cfg.move_length == 1 and cfg.n_obstacles == 0
+                and cfg.n_targets / max(cfg.n_groups, 1) < self.min_group_size)
+
+    def flee_team(self, cfg: ScenarioConfig) -> FleeTeam:
+        """The moving belief (loaded from saved memory at the first decision after a load)."""
+        if self.flee is None and self._flee_saved is not None:
+            self.flee = FleeTeam.from_dict(cfg, self._flee_saved, f"{self.kind}.flee")
+            self._flee_saved = None
+        if self.flee is None:
+            self.flee = FleeTeam(cfg, self.flee_period if self.flee_period is not None else cfg.flee_period)
+        return self.flee
+
+    def _flee_decide(self, world: World, drone: int, b: int) -> Decision:
+        cfg = world.config
+        team = self.flee_team(cfg)
+        cycle = int(world.cycle[b])
+        live = [int(n) for n in np.flatnonzero(world.alive[b])]
+        positions = {n: (int(world.pos[b, n, 0]), int(world.pos[b, n, 1])) for n in live}
+        st = world.t_state[b]
+        reached = {int(t): (int(world.targets[b, t, 0]), int(world.targets[b, t, 1]), int(world.reached_by[b, t]))
+                   for t in np.flatnonzero(st == REACHED)}
+        escaped = {int(t): (int(world.targets[b, t, 0]), int(world.targets[b, t, 1]))
+                   for t in np.flatnonzero(st == ESCAPED)}
+        if cycle != team.cycle:
+            new = team.observe(positions, cycle, reached, escaped)
+            for n, t in team.tasks.items():
+                if n in positions and positions[n] == (t.seg[0], t.seg[1]):
+                    t.on_pass = True
+            due = new or any(n not in team.tasks or team.tasks[n].done(positions[n]) for n in live)
+            if due and (st == ACTIVE).any():
+                team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha)
+                if not team.tasks:
+                    # Nothing left where the picture says targets can be, yet some are out: the
+                    # period assumed is not the world's.  Search again from the finds alone.
+                    team.forget()
+                    team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha)
+        task = team.tasks.get(drone)
+        pos = positions.get(drone, (int(world.pos[b, drone, 0]), int(world.pos[b, drone, 1])))
+        if task is None or task.done(pos):
+            a, why = self.sweep.decide(world, drone, b)
+            return Decision(a, "sweep", _tuple(self.sweep.goal(cfg, world.pos[b, drone])),
+                            why + "; the flee planner has no pass for this drone")
+        a, goal = _pass_move(task, pos)
+        x0, y0, x1, y1 = task.seg
+        if task.kind == "strip":
+            what = f"strip x={x0} {'up' if y1 >= y0 else 'down'} y {y0}->{y1}"
+        else:
+            what = f"band y={y0} {'right' if x1 >= x0 else 'left'} x {x0}->{x1}"
+        state = (f"fleeing for {team.k(cycle)} moves" if team.t0 is not None else "targets still static")
+        why = (f"flee planner: {what}, {'on the pass' if task.on_pass else 'flying to it'}; catches "
+               f"{task.saves:.2f} targets in expectation before they escape ({state})")
+        return Decision(a, "sweep", (float(goal[0]), float(goal[1])), why)
 
     # -- posterior detours (hybridnav.agents.posterior) --------------------------------------
     def _detours_apply(self, cfg: ScenarioConfig) -> bool:
@@ -601,6 +691,8 @@ class HybridSearchController:
 
     def decide(self, world: World, drone: int, b: int = 0) -> Decision:
         cfg = world.config
+        if self.flee_applies(cfg):
+            return self._flee_decide(world, drone, b)
         pos = world.pos[b, drone]
         finds = self._new_finds(world, b, drone)
         end = self._endgame(world, drone, b) if cfg.task == "search" else None
@@ -699,6 +791,7 @@ class HybridSearchController:
                 "eg_assign": self.eg_assign,
                 "team": self._team_saved if self.team is None else self.team.to_dict(),
                 "detour": self.detour,
+                "flee": self._flee_saved if self.flee is None else self.flee.to_dict(),
                 "stuck": self.stuck.to_dict(), "avoider": self.avoider.to_dict()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -706,8 +799,10 @@ class HybridSearchController:
         # Saved before posterior detours existed: none chosen yet, the shared picture starts afresh.
         state.setdefault("team", None)
         state.setdefault("detour", [0, 0.0])
+        # Saved before the flee planner: its picture starts afresh.
+        state.setdefault("flee", None)
         f = load_fields(self.kind, state, {
-            "team": lambda v, w: v, "detour": as_detour,
+            "team": lambda v, w: v, "detour": as_detour, "flee": lambda v, w: v,
             "kind": as_choice(self.kind), "sweep": lambda v, w: SweepRule.from_dict(v),
             "mode": as_choice("sweep", "local"), "found": as_int(0), "found_sum": as_point(),
             "zone": as_list(as_point(optional=False), max_len=10_000), "timer": as_int(0), "wp": as_int(0),
@@ -732,3 +827,7 @@ class HybridSearchController:
         # The shared picture's seen map needs the world's size: built (and checked) at the next decision.
         self.team, self._team_saved = None, f["team"]
         self.detour = f["detour"]
+        if f["flee"] is not None and not isinstance(f["flee"], dict):
+            raise HybridnavError(f"controller memory {self.kind}.flee must be a JSON object or null")
+        # Checked in full (it needs the world's size) at the next decision, as the team picture.
+        self.flee, self._flee_saved = None, f["flee"]

@@ -1,0 +1,82 @@
+"""The flee planner against the lane sweep on the same episodes (Table 4's rows, and robustness).
+
+    .venv/bin/python benchmarks/search_flee.py [--episodes 50] [--seed 1000000] [--groups 2 3 4]
+        [--urgency 400 ...] [--alpha 1.0] [--true-period 16] [--assumed-period 16] [--workers 1]
+
+World seeds are ``1,000,000 + seed + i`` for episode i, as ``hybridnav eval --seed`` plays them.
+For each group count and each planner setting (``--urgency`` values: the planner's knob): the
+share of episodes with every target found, the mean cycles, and the cycle ratio against the lane
+sweep on the same worlds (``--true-period``: the flee period the world runs; ``--assumed-period``
+the one the planner is told, default the world's).
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def episode(args: tuple) -> tuple[int, bool, int, float]:
+    """(cycles, every target found, targets found, wall seconds) of one episode."""
+    groups, kind, seed, true_period, assumed, urgency, alpha = args
+    from hybridnav.agents import default_policy, make_controllers
+    from hybridnav.agents.hybrid import HybridSearchController
+    from hybridnav.config import load_scenario
+    from hybridnav.mission import run_episode
+    from hybridnav.world import new_world
+
+    cfg = load_scenario(f"search2d-moving-groups-{groups}")
+    if true_period is not None:
+        cfg = cfg.replace(flee_period=true_period)
+    if kind == "sweep":
+        ctrls = make_controllers(cfg, "sweep")
+    else:
+        pol = default_policy(cfg)
+        ctrls = [HybridSearchController(pol, flee_period=assumed, urgency=urgency, flee_alpha=alpha)
+                 for _ in range(cfg.n_drones)]
+    t0 = time.perf_counter()
+    r = run_episode(new_world(cfg, seed), ctrls, seed=seed)
+    return r.cycles, r.success, r.reached, time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--groups", type=int, nargs="+", default=[2, 3, 4])
+    ap.add_argument("--episodes", type=int, default=50)
+    ap.add_argument("--seed", type=int, default=1_000_000)
+    ap.add_argument("--urgency", type=float, nargs="+", default=[400.0])
+    ap.add_argument("--alpha", type=float, default=1.0)
+    ap.add_argument("--true-period", type=int, default=None)
+    ap.add_argument("--assumed-period", type=int, default=None)
+    ap.add_argument("--workers", type=int, default=1)
+    args = ap.parse_args()
+    seeds = [1_000_000 + args.seed + i for i in range(args.episodes)]
+    print(f"{args.episodes} episodes, world seeds {seeds[0]}+, true period {args.true_period or 'scenario'}, "
+          f"assumed {args.assumed_period or 'true'}, alpha {args.alpha}")
+    print(f"{'groups':>6} {'planner':>14} {'found %':>8} {'cycles':>8} {'ratio':>6} {'s/ep':>6}")
+    pool = mp.Pool(args.workers) if args.workers > 1 else None
+    run = pool.map if pool else (lambda f, xs: list(map(f, xs)))
+    for g in args.groups:
+        sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0) for s in seeds])
+        sc = np.array([r[0] for r in sweep], float)
+        print(f"{g:>6} {'lane sweep':>14} {100 * np.mean([r[1] for r in sweep]):8.1f} {sc.mean():8.1f} "
+              f"{1.0:6.3f} {np.mean([r[3] for r in sweep]):6.2f}", flush=True)
+        for u in args.urgency:
+            rows = run(episode, [(g, "hybrid", s, args.true_period, args.assumed_period, u, args.alpha)
+                                 for s in seeds])
+            hc = np.array([r[0] for r in rows], float)
+            print(f"{g:>6} {'S=' + format(u, 'g'):>14} {100 * np.mean([r[1] for r in rows]):8.1f} {hc.mean():8.1f} "
+                  f"{hc.sum() / sc.sum():6.3f} {np.mean([r[3] for r in rows]):6.2f}", flush=True)
+    if pool:
+        pool.close()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,348 @@
+"""Search for targets that flee: a belief that moves with them, and a pass planner on it.
+
+The world's rules (:func:`hybridnav.world.dynamics._flee`): from the first detection on, every
+active target moves one cell toward y = 0 in each step ``c`` with ``(c + 1) % flee_period == 0``;
+its column never changes; one that enters the bottom margin escapes (the episode can no longer
+succeed).  Before the first detection the targets are static.
+
+**The moving belief** (:class:`FleeTeam`).  The motion is the same for every target and known once
+the flee has started, so a target's *start cell* (where the generator put it) is a fixed unknown,
+and everything seen maps back to start cells: a drone at cycle ``t`` sees current row ``y``, which
+is start row ``y + k(t)``, with ``k(t) = t // P - t0 // P`` flee steps since the first detection at
+step ``t0``.  The static posterior on start cells (:class:`hybridnav.agents.posterior.Belief`:
+groups and zones, exact) then holds with
+
+* the *seen* start cells: every drone's detection window at each cycle, shifted by ``k`` (a cell
+  seen empty before the flee does not stay empty: what is above it drifts in, and only its start
+  cell is known empty);
+* the finds and the escapes (the world reports an escape and its column) as known targets, at
+  their start cells;
+* the start rows below ``margin + k(t)`` counted as seen: a target there would have escaped, and
+  an escape is observed.
+
+The density of unseen targets at cycle ``t`` is the start-cell density shifted down by ``k(t)``.
+It is exact wherever the static posterior is (tested against enumerating every placement of the
+targets on a small world, played by the real world's dynamics), with one approximation: a target
+caught on the very step it moves, in the top row of a drone's window, may have been caught before
+or after its move; it is placed as caught before (the drone's own capture comes first).
+
+**The planner** (:func:`choose_passes`).  A vertical pass over an ``2r + 1`` wide strip sees every
+target in the strip that has not escaped when the pass reaches it (a drone flies 1 cell a cycle,
+a target ``1 / P``), so once the flee has started the search is the order of the strips, and what
+a strip loses is the mass that escapes before its pass comes.  Before the flee the targets are
+static, and a pass that sees low-lying mass first leaves less to escape later.  Each time a drone
+needs a pass (at the first find, any find or escape, the end of its pass), every drone's next pass
+is chosen greedily: among vertical passes over each strip, flown up or down over the rows of the
+strip that can still hold a target, and (before the flee only: afterwards targets drift through
+them) horizontal passes along each band, the one with the most *urgent mass caught per cycle*::
+
+    value = sum over caught mass m at height h (above the margin, on arrival) of m * S / (S + P h)
+            / (travel + pass + 1) ** alpha
+
+``S`` (``urgency``, cycles) is the planner's knob between found % and cycles: ``S`` large is the
+plain mass rate (fewest cycles), ``S`` small sends the drones to the low-lying mass first, that
+escapes first.  Drones choose in index order; a strip another drone takes is not offered again.
+Every controller keeps the same picture and makes the same choice, so the drones agree without
+talking.  The period the planner assumes is its own parameter (``flee_period`` of
+:class:`hybridnav.agents.hybrid.HybridSearchController`), not read from the world.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hybridnav.agents.coverage import pass_lines
+from hybridnav.agents.posterior import SearchPosterior, _pack, _unpack
+from hybridnav.config import ScenarioConfig
+from hybridnav.errors import HybridnavError
+
+#: the planner's default urgency scale S in cycles (see the module doc)
+URGENCY = 400.0
+#: the default exponent of a pass's cycles in its value
+ALPHA = 1.0
+#: mass below this (expected targets per row of a strip) is treated as none
+EPS = 1e-6
+
+
+def flee_steps(cycle: int, t0: int | None, period: int) -> int:
+    """Flee moves made before ``cycle`` when the first detection came in step ``t0`` (None: not yet)."""
+    if t0 is None or cycle <= t0:
+        return 0
+    return cycle // period - t0 // period
+
+
+@dataclass
+class Task:
+    """One drone's pass: fly to (x0, y0), then along to (x1, y1); the value it was chosen for."""
+
+    seg: list[int]
+    on_pass: bool = False
+    saves: float = 0.0
+    kind: str = "strip"
+
+    def to_list(self) -> list:
+        return [*self.seg, int(self.on_pass), float(self.saves), self.kind]
+
+    def done(self, pos: tuple[int, int]) -> bool:
+        return self.on_pass and (pos[0], pos[1]) == (self.seg[2], self.seg[3])
+
+
+class FleeTeam:
+    """The search as every drone knows it: seen start cells, the finds, the flee's start, the passes."""
+
+    def __init__(self, cfg: ScenarioConfig, period: int) -> None:
+        self.cfg = cfg
+        self.period = int(period)
+        #: start cells (x, y) known to hold no unfound target
+        self.seen = np.zeros((cfg.width, cfg.height), dtype=bool)
+        #: the step of the first detection (None: the targets are still static)
+        self.t0: int | None = None
+        #: target index -> start cell of the targets found or escaped
+        self.known: dict[int, tuple[int, int]] = {}
+        #: the last cycle observed
+        self.cycle = -1
+        self.tasks: dict[int, Task] = {}
+        self._post = SearchPosterior(cfg)
+        self._density: tuple[tuple, np.ndarray | None] | None = None
+
+    # -- what the drones see -----------------------------------------------------------------
+    def k(self, cycle: int) -> int:
+        return flee_steps(cycle, self.t0, self.period)
+
+    def observe(self, positions: dict[int, tuple[int, int]], cycle: int, reached: dict[int, tuple[int, int, int]],
+                escaped: dict[int, tuple[int, int]]) -> bool:
+        """Take in cycle ``cycle``'s picture (drone positions after the last step; targets found, by
+        whom, and escaped, at their current cells).  Returns True when something new was learnt
+        about the targets (a find, an escape, the flee starting)."""
+        if cycle == self.cycle:
+            return False
+        self.cycle = cycle
+        new = False
+        if self.t0 is None and reached:
+            self.t0 = cycle - 1          # the step that made the first find
+            new = True
+        r = self.cfg.detect_radius
+        ks = {self.k(cycle - 1), self.k(cycle)} if cycle > 0 else set()
+        for x, y in positions.values():
+            for k in ks:
+                lo, hi = max(y - r + k, 0), min(y + r + k + 1, self.cfg.height)
+                if lo < hi:
+                    self.seen[max(x - r, 0): x + r + 1, lo:hi] = True
+        for t, (x, y, _) in reached.items():
+            if t not in self.known:
+                # caught by the drone's own move (before this step's flee move), see the module doc
+                self.known[t] = (x, y + self.k(cycle - 1))
+                new = True
+        for t, (x, y) in escaped.items():
+            if t not in self.known:
+                self.known[t] = (x, y + self.k(cycle))
+                new = True
+        return new
+
+    def unseen(self, cycle: int) -> np.ndarray:
+        """(W, H) start cells that can still hold an unfound, unescaped target at ``cycle``."""
+        cfg, m = self.cfg, self.cfg.margin
+        u = np.zeros_like(self.seen)
+        lo = m + self.k(cycle)
+        u[m: cfg.width - m, lo: cfg.height - m] = ~self.seen[m: cfg.width - m, lo: cfg.height - m]
+        return u
+
+    def start_density(self, cycle: int) -> np.ndarray | None:
+        """(W, H) expected unfound targets per *start* cell at ``cycle`` (None: none can be left)."""
+        key = (cycle if self.t0 is not None else -1, self.seen.sum(), tuple(sorted(self.known.items())), self.t0)
+        if self._density is not None and self._density[0] == key:
+            return self._density[1]
+        finds = list(self.known.values())
+        d = None
+        if len(finds) < self.cfg.n_targets:
+            d = self._post.given(finds, self.unseen(cycle)).unfound_density()
+        self._density = (key, d)
+        return d
+
+    def density(self, cycle: int) -> np.ndarray | None:
+        """(W, H) expected unfound targets per cell, where they are at ``cycle``."""
+        d0 = self.start_density(cycle)
+        if d0 is None:
+            return None
+        k = self.k(cycle)
+        if k == 0:
+            return d0
+        out = np.zeros_like(d0)
+        out[:, : d0.shape[1] - k] = d0[:, k:]
+        return out
+
+    def forget(self) -> None:
+        """The picture contradicts the world (every cell seen, a target still out: the flee period
+        assumed is wrong): keep the finds, forget what was seen."""
+        self.seen[:] = False
+
+    # -- memory ------------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        return {"period": self.period, "seen": _pack(self.seen), "t0": self.t0, "cycle": self.cycle,
+                "known": [[t, x, y] for t, (x, y) in sorted(self.known.items())],
+                "tasks": [[d, *task.to_list()] for d, task in sorted(self.tasks.items())]}
+
+    @classmethod
+    def from_dict(cls, cfg: ScenarioConfig, d: object, where: str) -> "FleeTeam":
+        from hybridnav.agents.rules import as_int, as_list, load_fields
+
+        def as_opt_int(v: object, w: str) -> int | None:
+            return None if v is None else as_int(0)(v, w)
+
+        def as_task(v: object, w: str) -> list:
+            if (not isinstance(v, list) or len(v) != 8 or v[7] not in ("strip", "band")
+                    or isinstance(v[6], bool) or not isinstance(v[6], (int, float)) or not math.isfinite(v[6])):
+                raise HybridnavError(f"controller memory {w} must be [drone, x0, y0, x1, y1, on pass, saves, kind]")
+            ints = [as_int(0, 1_000_000)(c, f"{w}[{i}]") for i, c in enumerate(v[:6])]
+            return [*ints, float(v[6]), v[7]]
+
+        f = load_fields(where, d, {
+            "period": as_int(1, 1000), "seen": lambda v, w: v, "t0": as_opt_int, "cycle": as_int(-1),
+            "known": as_list(as_list(as_int(-1_000_000, 1_000_000), max_len=3), max_len=1024),
+            "tasks": as_list(as_task, max_len=1024)})
+        team = cls(cfg, f["period"])
+        team.seen = _unpack(f["seen"], (cfg.width, cfg.height), f"{where}.seen")
+        team.t0, team.cycle = f["t0"], f["cycle"]
+        for row in f["known"]:
+            if len(row) != 3 or not 0 <= row[0] < cfg.n_targets:
+                raise HybridnavError(f"controller memory {where}.known rows must be [target, x, y] with a target "
+                                     f"index below {cfg.n_targets}")
+            team.known[row[0]] = (row[1], row[2])
+        for row in f["tasks"]:
+            team.tasks[row[0]] = Task(seg=row[1:5], on_pass=bool(row[5]), saves=row[6], kind=row[7])
+        return team
+
+
+# -- the planner ------------------------------------------------------------------------------
+def strip_columns(cfg: ScenarioConfig) -> tuple[list[int], list[tuple[int, int]]]:
+    """The pass lines along x (strip centres) and each strip's own columns [lo, hi) (a column
+    seen by two strips belongs to the first)."""
+    m, r = cfg.margin, cfg.detect_radius
+    xs = pass_lines(m, cfg.width - m - 1, r)
+    cols, start = [], m
+    for x in xs:
+        hi = min(x + r + 1, cfg.width - m)
+        cols.append((start, hi))
+        start = hi
+    return xs, cols
+
+
+def _urgency(h: np.ndarray, period: int, scale: float) -> np.ndarray:
+    return scale / (scale + period * np.maximum(h, 0))
+
+
+def _strip_pass(cfg: ScenarioConfig, rows: np.ndarray, pos: tuple[int, int], x: int, k_now: int, fleeing: bool,
+                period: int, scale: float, up: bool) -> tuple[float, float, list[int], int, float] | None:
+    """(urgent mass caught, cycles, [x0, y0, x1, y1], travel, mass caught) of a vertical pass over one strip.
+
+    ``rows`` (H,) is the strip's unfound mass per *start* row; the pass covers the rows that can
+    hold a target on arrival, flown up from the lowest or down from the highest.
+    """
+    m, r, H = cfg.margin, cfg.detect_radius, cfg.height
+    idx = np.flatnonzero(rows > EPS)
+    if not len(idx):
+        return None
+    px, py = pos
+    lo_now, hi_now = int(idx[0]) - k_now, int(idx[-1]) - k_now
+    # travel first (the flee goes on meanwhile)
+    ys_guess = (lo_now + r) if up else (hi_now - r)
+    ys_guess = min(max(ys_guess, m), H - m - 1)
+    travel = abs(px - x) + abs(py - ys_guess)
+    drift = travel / period if fleeing else 0.0
+    y_start = idx.astype(np.float64) - k_now - drift          # where each row's targets are on arrival
+    h = y_start - m
+    alive = h >= 0
+    if not alive.any():
+        return None
+    lo, hi = float(y_start[alive].min()), float(y_start[alive].max())
+    if up:
+        ys = int(min(max(math.floor(lo) + r, m), H - m - 1))
+        # the top row drifts down while the pass climbs: meet it at ys + (hi - r - ys) / (1 + 1/P)
+        rise = max(hi - r - ys, 0.0)
+        length = rise / (1.0 + 1.0 / period) if fleeing else rise
+        ye = int(min(ys + math.ceil(length), H - m - 1))
+        caught = alive
+    else:
+        ys = int(min(max(math.ceil(hi) - r, m), H - m - 1))
+        if fleeing:
+            # a row at y is met after j cycles, ys - j - r = y - j / P; it must still be above the margin
+            j = np.maximum((ys - r - y_start) / (1.0 - 1.0 / period), 0.0)
+            caught = alive & (y_start - j / period >= m)
+            if not caught.any():
+                return None
+            length = float(j[caught].max())
+        else:
+            caught = alive
+            length = max(ys - (lo + r), 0.0)
+        ye = int(max(ys - math.ceil(length), m))
+    travel = abs(px - x) + abs(py - ys)
+    got = rows[idx][caught]
+    mass = float((got * _urgency(h[caught], period, scale)).sum())
+    return mass, float(travel + abs(ye - ys) + 1), [x, ys, x, ye], travel, float(got.sum())
+
+
+def _band_pass(cfg: ScenarioConfig, cols: np.ndarray, pos: tuple[int, int], y: int, period: int, scale: float,
+               rightward: bool) -> tuple[float, float, list[int], int, float] | None:
+    """A horizontal pass along band line ``y`` over the columns with mass (static targets only);
+    ``cols`` (W,) is the band's mass per column."""
+    m, r = cfg.margin, cfg.detect_radius
+    idx = np.flatnonzero(cols > EPS)
+    if not len(idx):
+        return None
+    x0, x1 = int(idx[0]), int(idx[-1])
+    xs = max(min(x0 + r, cfg.width - m - 1), m) if rightward else min(max(x1 - r, m), cfg.width - m - 1)
+    xe = max(min(x1 - r, cfg.width - m - 1), xs) if rightward else min(max(x0 + r, m), xs)
+    travel = abs(pos[0] - xs) + abs(pos[1] - y)
+    got = float(cols.sum())
+    mass = got * float(_urgency(np.array(max(y - m, 0)), period, scale))
+    return mass, float(travel + abs(xe - xs) + 1), [xs, y, xe, y], travel, got
+
+
+def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
+                  urgency: float = URGENCY, alpha: float = ALPHA) -> dict[int, Task]:
+    """Every live drone's next pass (see the module doc); a drone with nothing worth flying gets none."""
+    d0 = team.start_density(cycle)
+    if d0 is None:
+        return {}
+    fleeing = team.t0 is not None
+    k_now = team.k(cycle)
+    period = team.period
+    xs, cols = strip_columns(cfg)
+    strips = np.stack([d0[a:b].sum(axis=0) for a, b in cols])          # (strips, H) mass per start row
+    m, r = cfg.margin, cfg.detect_radius
+    bands_y = pass_lines(m, cfg.height - m - 1, r)
+    bands = None if fleeing else np.stack([d0[:, max(y - r, 0): y + r + 1].sum(axis=1) for y in bands_y])
+    taken_s: set[int] = set()
+    taken_b: set[int] = set()
+    out: dict[int, Task] = {}
+    for d in sorted(positions):
+        best: tuple[float, Task, tuple[str, int]] | None = None
+        for i, x in enumerate(xs):
+            if i in taken_s:
+                continue
+            for up in (True, False):
+                p = _strip_pass(cfg, strips[i], positions[d], x, k_now, fleeing, period, urgency, up)
+                if p is None or p[0] <= 0:
+                    continue
+                v = p[0] / p[1] ** alpha
+                if best is None or v > best[0]:
+                    best = (v, Task(seg=p[2], on_pass=p[3] == 0, saves=p[4], kind="strip"), ("s", i))
+        if bands is not None:
+            for j, y in enumerate(bands_y):
+                if j in taken_b:
+                    continue
+                for right in (True, False):
+                    p = _band_pass(cfg, bands[j], positions[d], y, period, urgency, right)
+                    if p is None or p[0] <= 0:
+                        continue
+                    v = p[0] / p[1] ** alpha
+                    if v > (best[0] if best is not None else 0.0):
+                        best = (v, Task(seg=p[2], on_pass=p[3] == 0, saves=p[4], kind="band"), ("b", j))
+        if best is None:
+            continue
+        out[d] = best[1]
+        (taken_s if best[2][0] == "s" else taken_b).add(best[2][1])
+    return out
