@@ -1,0 +1,153 @@
+"""The flee planner (hybridnav.agents.flee): the moving belief against enumeration, the controller."""
+
+from __future__ import annotations
+
+import itertools
+import json
+
+import numpy as np
+import pytest
+
+from hybridnav.agents import greedy_policy
+from hybridnav.agents.flee import FleeTeam, flee_steps
+from hybridnav.agents.hybrid import HybridSearchController
+from hybridnav.config import ScenarioConfig, load_scenario
+from hybridnav.errors import HybridnavError
+from hybridnav.mission import play_cycle
+from hybridnav.world import World, new_world
+from hybridnav.world.dynamics import step
+from hybridnav.world.generate import group_counts, group_side
+from hybridnav.world.state import ESCAPED, REACHED
+
+#: small enough to enumerate every placement: 3 targets in groups of 2 and 1, zones 2 x 2 in a 6 x 6 area
+SMALL = ScenarioConfig(task="search", width=8, height=8, margin=1, detect_radius=1, move_length=1, n_targets=3,
+                       n_groups=2, group_frac=0.25, drone_start="corner", target_motion="flee", flee_period=3,
+                       obs_size=4, max_cycles=500)
+
+
+def _all_placements(cfg: ScenarioConfig) -> np.ndarray:
+    """(P, T, 2) every labelled placement of the targets, each as likely as the next under the generator."""
+    side = group_side(cfg)
+    m = cfg.margin
+    corners = list(itertools.product(range(m, cfg.width - m - side[0] + 1), range(m, cfg.height - m - side[1] + 1)))
+    per_group = []
+    for n in group_counts(cfg):
+        opts = []
+        for cx, cy in corners:
+            cells = list(itertools.product(range(cx, cx + side[0]), range(cy, cy + side[1])))
+            opts += list(itertools.product(cells, repeat=n))
+        per_group.append(opts)
+    return np.array([[c for g in p for c in g] for p in itertools.product(*per_group)], dtype=np.int64)
+
+
+def _batch(cfg: ScenarioConfig, targets: np.ndarray) -> World:
+    """One real world per placement (the generator's drones, no obstacles)."""
+    one = new_world(cfg, 0)
+    B = len(targets)
+    arrays = {k: np.repeat(getattr(one, k), B, axis=0) for k in
+              ("pos", "alive", "targets", "t_state", "reached_by", "fleeing", "assigned", "pinned", "waypoint",
+               "waypoint_on", "zone_sum", "zone_count", "obstacles", "cycle")}
+    arrays["targets"] = targets.copy()
+    return World(config=cfg, rngs=[one.rngs[0]] * B, **arrays)
+
+
+def _events(world: World, known: list[set]) -> list[tuple]:
+    """Per world, what a controller learns this cycle: the cells of the targets newly found or escaped."""
+    out = []
+    for b in range(world.batch):
+        new = []
+        for t in range(world.targets.shape[1]):
+            s = int(world.t_state[b, t])
+            if s in (REACHED, ESCAPED) and t not in known[b]:
+                known[b].add(t)
+                new.append((s, int(world.targets[b, t, 0]), int(world.targets[b, t, 1])))
+        out.append(tuple(sorted(new)))
+    return out
+
+
+def test_moving_belief_matches_enumeration() -> None:
+    """Every placement played by the real dynamics; those that tell the controller the same story
+    (the same finds and escapes, at the same cells and cycles) give the density of the active
+    targets, cell by cell, before and after the flee starts."""
+    cfg = SMALL
+    placements = _all_placements(cfg)
+    world = _batch(cfg, placements)
+    truth = 5327          # a placement whose first find comes at cycle 3 and whose last target goes at 9
+    # two boustrophedons (U, D, L, R: actions 0-3) inside the geofence; the flee starts mid-way
+    moves = {"U": 0, "D": 1, "L": 2, "R": 3}
+    acts = list(zip([moves[c] for c in "UUUURRRDDDDRUUUUDDDD"], [moves[c] for c in "RRRRUUUUULLDDDDDUUUU"]))
+    team = FleeTeam(cfg, cfg.flee_period)
+    known: list[set] = [set() for _ in range(world.batch)]
+    story: list[tuple] = []
+    consistent = np.ones(world.batch, dtype=bool)
+    checked_fleeing = checked_static = 0
+    for t, a in enumerate(acts):
+        step(world, np.tile(np.array(a, dtype=np.int64), (world.batch, 1)))
+        ev = _events(world, known)
+        story.append(ev[truth])
+        consistent &= np.array([e == ev[truth] for e in ev])
+        cycle = t + 1
+        pos = {n: (int(world.pos[truth, n, 0]), int(world.pos[truth, n, 1])) for n in range(cfg.n_drones)}
+        st = world.t_state[truth]
+        team.observe(pos, cycle,
+                     {int(i): (int(world.targets[truth, i, 0]), int(world.targets[truth, i, 1]), 0)
+                      for i in np.flatnonzero(st == REACHED)},
+                     {int(i): (int(world.targets[truth, i, 0]), int(world.targets[truth, i, 1]))
+                      for i in np.flatnonzero(st == ESCAPED)})
+        assert team.k(cycle) == flee_steps(cycle, team.t0, cfg.flee_period)
+        if (world.t_state[truth] != 0).all():
+            break
+        # the enumeration: expected active targets per cell over the consistent placements
+        expect = np.zeros((cfg.width, cfg.height))
+        sel = np.flatnonzero(consistent)
+        for b in sel:
+            for i in np.flatnonzero(world.t_state[b] == 0):
+                expect[world.targets[b, i, 0], world.targets[b, i, 1]] += 1.0
+        expect /= len(sel)
+        got = team.density(cycle)
+        assert got is not None
+        np.testing.assert_allclose(got, expect, atol=1e-9, err_msg=f"cycle {cycle}")
+        if team.t0 is None:
+            checked_static += 1
+        else:
+            checked_fleeing += 1
+    # the story really had both phases, with finds, and the flee moved the targets several times
+    assert checked_static >= 2 and checked_fleeing >= 5
+    assert team.k(9) >= 2 and sum(1 for e in story if e) >= 2
+
+
+def test_controller_memory_round_trips_mid_flee() -> None:
+    """A controller saved mid-flee and loaded into a fresh one flies on exactly as the original."""
+    cfg = load_scenario("search2d-moving-groups-3")
+    pol = greedy_policy(cfg)
+    a = [HybridSearchController(pol) for _ in range(cfg.n_drones)]
+    w = new_world(cfg, 2_000_007)
+    while not (w.t_state[0] == REACHED).any() and int(w.cycle[0]) < 1500:
+        play_cycle(w, a)
+    for _ in range(40):
+        play_cycle(w, a)
+    assert a[0].flee is not None and a[0].flee.t0 is not None
+    b = [HybridSearchController(pol) for _ in range(cfg.n_drones)]
+    for src, dst in zip(a, b):
+        dst.load_state_dict(json.loads(json.dumps(src.state_dict())))
+    w2 = World.from_dict(json.loads(json.dumps(w.to_dict())))
+    for _ in range(60):
+        ra = play_cycle(w, a)
+        rb = play_cycle(w2, b)
+        assert {n: d.action for n, d in ra.decisions.items()} == {n: d.action for n, d in rb.decisions.items()}
+    reason = ra.decisions[0].reason
+    assert "flee planner" in reason and "in expectation" in reason
+
+
+def test_flee_parameters_are_checked() -> None:
+    with pytest.raises(HybridnavError, match="flee_period"):
+        HybridSearchController(greedy_policy(load_scenario("search2d-moving-groups-2")), flee_period=0)
+    with pytest.raises(HybridnavError, match="urgency"):
+        HybridSearchController(greedy_policy(load_scenario("search2d-moving-groups-2")), urgency=-1.0)
+    c = HybridSearchController(greedy_policy(load_scenario("search2d-moving-groups-2")))
+    state = c.state_dict()
+    state["flee"] = {"period": 16, "seen": "", "t0": None, "cycle": 0, "known": [], "tasks": [[0, 1, 2]]}
+    c.load_state_dict(state)
+    cfg = load_scenario("search2d-moving-groups-2")
+    with pytest.raises(HybridnavError, match="flee"):
+        c.decide(new_world(cfg, 0), 0)
