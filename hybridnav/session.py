@@ -76,7 +76,8 @@ def default_controller_kind() -> str:
 @dataclass(frozen=True)
 class SessionEvent:
     """What changed: ``cycle``, ``edit``, ``history``, ``reset``, ``load``, ``save``, ``play``,
-    ``pause``, ``speed`` or ``finished`` (the mission paused itself; ``message`` says why)."""
+    ``pause``, ``speed``, ``belief`` (shown or hidden) or ``finished`` (the mission paused itself;
+    ``message`` says why)."""
 
     kind: str
     message: str = ""
@@ -141,6 +142,11 @@ class SessionView:
     finished: str | None
     mode_counts: dict[str, int]
     lanes: list[list[tuple[tuple[float, ...], tuple[float, ...]]]]   # search: per drone, (start, end) of each lane
+    #: search, when asked for (:meth:`Session.set_show_belief`): (W, H) expected unfound targets per
+    #: cell in the controllers' picture; None when not asked for or none is kept
+    belief: np.ndarray | None = None
+    #: why there is no belief while one is asked for ("" otherwise)
+    belief_note: str = ""
 
     @property
     def reached(self) -> int:
@@ -218,6 +224,7 @@ class Session:
         self._playing = False
         self._closed = False
         self._speed = _check_speed(speed)
+        self._show_belief = False
         cfg = load_scenario(scenario, **dict(overrides or {}))
         kind = _check_kind(controller if controller is not None else default_controller_kind())
         seed = _check_seed(seed)
@@ -355,6 +362,33 @@ class Session:
             self._changed()
             self._wake.notify_all()
         self._notify([SessionEvent("speed")])
+
+    def set_show_belief(self, on: bool) -> None:
+        """Put the controllers' belief (where unfound targets can be) in every view, or stop."""
+        if not isinstance(on, bool):
+            raise HybridnavError(f"show_belief must be true or false, got {on!r}")
+        with self._lock:
+            self._show_belief = on
+            self._changed()
+        self._notify([SessionEvent("belief", "shown" if on else "hidden")])
+
+    def _belief(self) -> tuple[np.ndarray | None, str]:
+        """The first controller's belief density and, where it has none, why."""
+        w = self._world
+        if not self._show_belief:
+            return None, ""
+        if w.config.task != "search":
+            return None, "no belief: targets are known in a reach mission"
+        get = getattr(self._controllers[0], "belief_density", None) if self._controllers else None
+        if not callable(get):
+            return None, f"no belief: the {self._kind} controller plans without one"
+        try:
+            d = get(w, 0)
+        except HybridnavError as e:
+            return None, f"no belief: {e}"
+        if d is None:
+            return None, "no belief: this controller searches this scenario on the prior alone"
+        return np.asarray(d, dtype=np.float64).copy(), ""
 
     def step(self, n: int = 1) -> int:
         """Pause, then play ``n`` cycles (1..1000) now; returns how many were played.
@@ -990,6 +1024,7 @@ class Session:
             recent = list(itertools.islice(self._history, start, self._cursor + 1))
             trails = [np.array([f.pos[i] for f in recent if f.alive[i]]).reshape(-1, w.dims)
                       for i in range(w.n_drones)]
+            belief, note = self._belief()
             return SessionView(
                 version=self._version, config=w.config, seed=self._seed, controller=self._kind,
                 playing=self._playing, speed=self._speed, cycle=int(w.cycle[0]),
@@ -1000,7 +1035,7 @@ class Session:
                 latest=dict(frame.latest), trails=trails, history_len=len(self._history), cursor=self._cursor,
                 frame_kind=frame.kind, frame_note=frame.note, saves=tuple(self._saves),
                 finished=self._over_reason(), mode_counts=dict(self._counters["modes"]),
-                lanes=self._lanes())
+                lanes=self._lanes(), belief=belief, belief_note=note)
 
     def _lanes(self) -> list[list[tuple[tuple[float, ...], tuple[float, ...]]]]:
         """Search: each drone's first-pass sweep as (start, end) cell pairs (the rule engine's plan;

@@ -151,6 +151,21 @@ def test_page_connects_and_draws_the_scene(page: Any, session: Session) -> None:
 
 
 @pytest.mark.browser
+def test_belief_heatmap_toggles_on_the_ground(page: Any, session: Session) -> None:
+    """The Mission tab's toggle draws the controllers' belief (a fleeing search) as one ground node."""
+    session.reset("search2d-moving-groups-2", 1, controller="hybrid")
+    session.step(150)
+    wait_until(lambda: page_cycle(page) == 150, what="cycle 150 on the page")
+    has = "(n) => !!(window.__viserMutable && window.__viserMutable.nodeRefFromName[n])"
+    assert not page.evaluate(has, "/belief")
+    page.get_by_text("Belief heatmap", exact=True).first.click()
+    wait_until(lambda: page.evaluate(has, "/belief"), timeout=15, what="the /belief node drawn")
+    wait_until(lambda: "unfound targets expected" in page.inner_text("body"), what="the belief's line in the panel")
+    page.get_by_text("Belief heatmap", exact=True).first.click()
+    wait_until(lambda: not page.evaluate(has, "/belief"), timeout=15, what="the /belief node removed")
+
+
+@pytest.mark.browser
 def test_pause_stops_the_cycle_counter(page: Any, session: Session) -> None:
     click(page, "Play")
     wait_until(lambda: page_cycle(page) >= 3, timeout=15, what="the cycle counter to run")

@@ -151,3 +151,39 @@ def test_flee_parameters_are_checked() -> None:
     cfg = load_scenario("search2d-moving-groups-2")
     with pytest.raises(HybridnavError, match="flee"):
         c.decide(new_world(cfg, 0), 0)
+
+
+@pytest.mark.parametrize("name", ["search2d-moving-groups-3", "search2d-groups-2"])
+def test_history_jump_shows_the_belief_of_that_cycle(name: str) -> None:
+    """The supervisor's belief comes from the frame's own controller memory: after a jump back it is
+    the belief that was shown at that cycle, not the newest one."""
+    from hybridnav.session import Session
+
+    s = Session(name, 3, controller="hybrid", start_thread=False)
+    try:
+        assert s.view().belief is None
+        s.set_show_belief(True)
+        s.step(1)
+        v0 = s.view()
+        assert v0.belief is not None and v0.belief.sum() == pytest.approx(s.config.n_targets, abs=0.01)
+        while s.view().reached == 0:
+            s.step(20)
+        s.step(10)
+        then = s.view()
+        assert then.belief is not None
+        frame = s.cursor
+        s.step(40)
+        later = s.view().belief
+        assert later is not None and not np.allclose(later, then.belief)
+        s.goto(frame)
+        back = s.view()
+        assert back.cycle == then.cycle
+        np.testing.assert_array_equal(back.belief, then.belief)
+        # fewer unfound targets expected than at the start, and none where the drones have just looked
+        assert back.belief.sum() < s.config.n_targets - 0.5
+        x, y = (int(v) for v in back.pos[0][:2])
+        assert back.belief[x, y] == 0.0
+        s.set_show_belief(False)
+        assert s.view().belief is None
+    finally:
+        s.close()

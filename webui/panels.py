@@ -23,6 +23,7 @@ from hybridnav.config import scenario_names
 from hybridnav.errors import HybridnavError
 from hybridnav.session import MAX_SPEED, Session, SessionView
 from hybridnav.world import ACTIVE
+from webui.belief import belief_text
 from webui.scene import MODE_COLORS, TARGET_COLORS, drone_target
 
 log = logging.getLogger(__name__)
@@ -169,6 +170,9 @@ class Panels:
             self.seed = gui.add_number("Seed", initial_value=v.seed, min=0, step=1)
             self.reset = gui.add_button("Reset", icon=viser.Icon.REFRESH)
             self.metrics = gui.add_markdown("")
+            self.belief = gui.add_checkbox("Belief heatmap", initial_value=False,
+                                           hint="Where the drones think unfound targets can be (search)")
+            self.belief_info = gui.add_markdown("")
             gui.add_html(_legend_html())
         with tabs.add_tab("Drone", viser.Icon.DRONE):
             self.drone = gui.add_dropdown("Drone", tuple(f"d{i}" for i in range(len(v.pos))), initial_value="d0")
@@ -286,6 +290,7 @@ class Panels:
         self.travel.on_click(g(travel))
         self.timeline.on_update(g(timeline))
         self.speed.on_update(g(lambda e: s.set_speed(float(e.target.value))))
+        self.belief.on_update(g(lambda e: s.set_show_belief(bool(e.target.value))))
         self.reset.on_click(g(reset))
         self.drone.on_update(g(select))
         self.position.on_update(g(move))
@@ -337,6 +342,7 @@ class Panels:
         self._set("controller", self.controller, "value", v.controller)
         self._set("seed", self.seed, "value", v.seed)
         self._set("metrics", self.metrics, "content", self._metrics_text(v))
+        self._set("belief_info", self.belief_info, "content", belief_text(v))
         drones = tuple(f"d{i}" for i in range(len(v.pos)))
         if tuple(self.drone.options) != drones:
             self.drone.options = drones

@@ -39,6 +39,7 @@ import viser
 from hybridnav.config import ScenarioConfig
 from hybridnav.session import TRAIL_FRAMES, SessionView
 from hybridnav.world import ACTIVE, ESCAPED, REACHED
+from webui.belief import BeliefLayer
 
 CELLS_PER_UNIT = 10.0
 #: drone colours, one per drone index (cycled)
@@ -396,6 +397,7 @@ class SceneView:
         self.dragging: set[int] = set()
         self.selected = 0
         self._cfg: ScenarioConfig | None = None
+        self._belief = BeliefLayer(scene)
 
     # ----- building --------------------------------------------------------------------------------
     def _static_key(self, view: SessionView) -> Any:
@@ -410,6 +412,7 @@ class SceneView:
             self.scene.remove_by_name(name)
         self._nodes.clear()
         self._gizmos, self._bodies, self._labels = [], [], []
+        self._belief.clear()
         self.dragging.clear()
         cfg = view.config
         self._cfg = cfg
@@ -572,6 +575,7 @@ class SceneView:
         self._draw_links(view)
         self._draw_markers(view)
         self._draw_lanes(view)
+        self._belief.update(view)
 
     def _draw_trails(self, view: SessionView) -> None:
         # One ribbon mesh per drone (see ribbons()), with room for a whole trail: a trail that grows

@@ -427,6 +427,31 @@ class HybridSearchController:
             self.flee = FleeTeam(cfg, self.flee_period if self.flee_period is not None else cfg.flee_period)
         return self.flee
 
+    def belief_density(self, world: World, b: int = 0) -> np.ndarray | None:
+        """(W, H) the expected number of unfound targets in each cell as this controller's picture
+        has it (where they are now), or None where it keeps none (the lane sweep, local search).
+
+        Fleeing targets: the moving belief (:class:`hybridnav.agents.flee.FleeTeam`); static ones:
+        the posterior detours' shared picture (:class:`hybridnav.agents.posterior.TeamSearch`).  Both
+        are rebuilt from the controller's memory, so a restored history frame shows its own.
+        """
+        cfg = world.config
+        if self.flee_applies(cfg):
+            team = self.flee_team(cfg)       # before the first decision: the prior
+            return team.density(max(team.cycle, 0))
+        if cfg.task != "search" or cfg.dims != 2:
+            return None
+        if self.team is None and self._team_saved is not None:
+            self.team = TeamSearch.from_dict(cfg, self._team_saved, f"{self.kind}.team")
+            self._team_saved = None
+        if self.team is None:
+            return None
+        if self._posterior is None or self._posterior.cfg != cfg:
+            self._posterior = SearchPosterior(cfg)
+        found = np.flatnonzero(world.t_state[b] == REACHED)
+        finds = [(int(x), int(y)) for x, y in world.targets[b, found, :2]]
+        return self._posterior.given(finds, self.team.unseen()).unfound_density()
+
     def _flee_decide(self, world: World, drone: int, b: int) -> Decision:
         cfg = world.config
         team = self.flee_team(cfg)
