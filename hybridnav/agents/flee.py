@@ -33,15 +33,18 @@ a strip loses is the mass that escapes before its pass comes.  Before the flee t
 static, and a pass that sees low-lying mass first leaves less to escape later.  Each time a drone
 needs a pass (at the first find, any find or escape, the end of its pass), every drone's next pass
 is chosen greedily: among vertical passes over each strip, flown up or down over the rows of the
-strip that can still hold a target, and (before the flee only: afterwards targets drift through
-them) horizontal passes along each band, the one with the most *urgent mass caught per cycle*::
+strip that can still hold a target (all of them, or one run of them between rows already seen),
+and (before the flee only: afterwards targets drift through them) horizontal passes along each
+band, the one with the most *urgent mass caught per cycle*::
 
-    value = sum over caught mass m at height h (above the margin, on arrival) of m * S / (S + P h)
-            / (travel + pass + 1) ** alpha
+    value = sum over caught mass m at height h (above the margin, on arrival) of m * u(h)
+            / (travel + pass + 1) ** alpha,      u(h) = max(0, 1 - P h / S) + BASE
 
-``S`` (``urgency``, cycles) is the planner's knob between found % and cycles: ``S`` large is the
-plain mass rate (fewest cycles), ``S`` small sends the drones to the low-lying mass first, that
-escapes first.  Drones choose in index order; a strip another drone takes is not offered again.
+``u`` is the share of ``S`` cycles (``urgency``) the mass has no longer left before it escapes:
+mass with more than ``S`` cycles left weighs only :data:`BASE`, so the drones first go where
+targets would escape soon and sweep the rest by plain mass rate.  ``S`` is the planner's knob
+between found % and cycles (small: fewer cycles, large: more of the low-lying mass first).
+Drones choose in index order; a strip another drone takes is not offered again.
 Every controller keeps the same picture and makes the same choice, so the drones agree without
 talking.  The period the planner assumes is its own parameter (``flee_period`` of
 :class:`hybridnav.agents.hybrid.HybridSearchController`), not read from the world.
@@ -61,6 +64,8 @@ from hybridnav.errors import HybridnavError
 
 #: the planner's default urgency scale S in cycles (see the module doc)
 URGENCY = 400.0
+#: the weight of mass in no danger of escaping (relative to mass escaping now: 1 + BASE)
+BASE = 0.05
 #: the default exponent of a pass's cycles in its value
 ALPHA = 1.0
 #: mass below this (expected targets per row of a strip) is treated as none
@@ -230,8 +235,27 @@ def strip_columns(cfg: ScenarioConfig) -> tuple[list[int], list[tuple[int, int]]
     return xs, cols
 
 
+def _row_runs(rows: np.ndarray, gap: int) -> list[np.ndarray]:
+    """The strip's mass per row whole, and each run of rows with mass between gaps wider than
+    ``gap`` rows alone (a pass over the low run only reaches the urgent mass sooner)."""
+    idx = np.flatnonzero(rows > EPS)
+    if not len(idx):
+        return []
+    cuts = np.flatnonzero(np.diff(idx) > gap)
+    if not len(cuts):
+        return [rows]
+    out = [rows]
+    for a, b in zip(np.r_[0, cuts + 1], np.r_[cuts + 1, len(idx)]):
+        part = np.zeros_like(rows)
+        part[idx[a]: idx[b - 1] + 1] = rows[idx[a]: idx[b - 1] + 1]
+        out.append(part)
+    return out
+
+
 def _urgency(h: np.ndarray, period: int, scale: float) -> np.ndarray:
-    return scale / (scale + period * np.maximum(h, 0))
+    """Weight of mass ``h`` cells above the margin: the share of ``scale`` cycles it has left
+    before it escapes taken away (mass with more time left than that weighs :data:`BASE`)."""
+    return np.maximum(1.0 - period * np.maximum(h, 0) / scale, 0.0) + BASE
 
 
 def _strip_pass(cfg: ScenarioConfig, rows: np.ndarray, pos: tuple[int, int], x: int, k_now: int, fleeing: bool,
@@ -323,13 +347,14 @@ def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
         for i, x in enumerate(xs):
             if i in taken_s:
                 continue
-            for up in (True, False):
-                p = _strip_pass(cfg, strips[i], positions[d], x, k_now, fleeing, period, urgency, up)
-                if p is None or p[0] <= 0:
-                    continue
-                v = p[0] / p[1] ** alpha
-                if best is None or v > best[0]:
-                    best = (v, Task(seg=p[2], on_pass=p[3] == 0, saves=p[4], kind="strip"), ("s", i))
+            for rows in _row_runs(strips[i], 2 * r + 1):
+                for up in (True, False):
+                    p = _strip_pass(cfg, rows, positions[d], x, k_now, fleeing, period, urgency, up)
+                    if p is None or p[0] <= 0:
+                        continue
+                    v = p[0] / p[1] ** alpha
+                    if best is None or v > best[0]:
+                        best = (v, Task(seg=p[2], on_pass=p[3] == 0, saves=p[4], kind="strip"), ("s", i))
         if bands is not None:
             for j, y in enumerate(bands_y):
                 if j in taken_b:
