@@ -62,8 +62,11 @@ from hybridnav.agents.posterior import SearchPosterior, _pack, _unpack
 from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
 
-#: the planner's default urgency scale S in cycles (see the module doc)
-URGENCY = 400.0
+#: the planner's default urgency scale S in cycles (see the module doc).  On seeds 2,000,000+ (40 episodes,
+#: benchmarks/search_flee.py) S = 600 / 1000 / 1600 / 2400 found every target in 82.5 / 95.0 / 95.0 / 82.5% of
+#: 3-group episodes at 0.997 / 0.990 / 0.941 / 0.947 of the sweep's cycles; 4 groups, 85.0 / 85.0 / 80.0% for
+#: S = 600 / 1000 / 1600 at 1.031 / 1.067 / 1.023
+URGENCY = 1600.0
 #: the weight of mass in no danger of escaping (relative to mass escaping now: 1 + BASE)
 BASE = 0.05
 #: the default exponent of a pass's cycles in its value
