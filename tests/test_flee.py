@@ -187,3 +187,21 @@ def test_history_jump_shows_the_belief_of_that_cycle(name: str) -> None:
         assert s.view().belief is None
     finally:
         s.close()
+
+
+def test_a_find_where_the_picture_saw_nothing_resets_it() -> None:
+    """A target found in a start cell the picture had seen empty (the world's flee period is not the
+    one assumed) makes the picture forget what it saw, so the passes cover the strips again."""
+    cfg = load_scenario("search2d-moving-groups-2")
+    team = FleeTeam(cfg, 16)
+    team.observe({0: (40, 60)}, 1, {}, {})
+    assert team.seen[40, 60]
+    team.observe({0: (40, 61)}, 2, {0: (41, 60, 0)}, {})        # the flee starts: no clash yet
+    assert team.t0 == 1 and team.seen[40, 60]
+    for c in range(3, 200):
+        team.observe({0: (40, 61)}, c, {0: (41, 60, 0)}, {})
+    assert team.seen[40, 61 + 5 + team.k(199)]
+    # a second target turns up at (40, 50) now: start cell 50 + k, seen empty at cycle 1 already
+    y = 60 - team.k(200)
+    team.observe({0: (100, 100)}, 200, {0: (41, 60, 0), 1: (40, y, 0)}, {})
+    assert not team.seen[40, 60] and team.seen[100, 100 + team.k(199)]

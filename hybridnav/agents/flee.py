@@ -133,6 +133,17 @@ class FleeTeam:
             self.t0 = cycle - 1          # the step that made the first find
             new = True
         r = self.cfg.detect_radius
+        H = self.cfg.height
+        # A find or an escape where the picture had seen no target (both start cells a capture on
+        # a move step allows): the period assumed is not the world's.  Forget what was seen (the
+        # passes then reach the margin again) rather than trust a picture that hides targets.
+        clash = any(t not in self.known and self.seen[x, min(y + self.k(cycle - 1), H - 1)]
+                    and self.seen[x, min(y + self.k(cycle - 1) + 1, H - 1)] for t, (x, y, _) in reached.items())
+        clash |= any(t not in self.known and self.seen[x, min(y + self.k(cycle), H - 1)]
+                     for t, (x, y) in escaped.items())
+        if clash:
+            self.forget()
+            new = True
         ks = {self.k(cycle - 1), self.k(cycle)} if cycle > 0 else set()
         for x, y in positions.values():
             for k in ks:
@@ -183,8 +194,9 @@ class FleeTeam:
         return out
 
     def forget(self) -> None:
-        """The picture contradicts the world (every cell seen, a target still out: the flee period
-        assumed is wrong): keep the finds, forget what was seen."""
+        """The picture contradicts the world (a target found or escaped from a cell it had seen
+        empty, or every cell seen with a target still out: the flee period assumed is wrong): keep
+        the finds, forget what was seen."""
         self.seen[:] = False
 
     # -- memory ------------------------------------------------------------------------------
