@@ -186,6 +186,7 @@ def _leaves(d, path=()):
 @pytest.mark.parametrize("scenario,kind,cycles", [("reach2d-obstacles", "hybrid", 40),
                                                    ("search2d-obstacles-groups-1", "hybrid", 300),
                                                    ("search2d-groups-3", "hybrid", 400),
+                                                   ("search2d-moving-groups-3", "hybrid", 200),
                                                    ("search2d-groups-1", "sweep", 60)])
 def test_a_corrupted_memory_is_refused_or_flies_on(scenario, kind, cycles):
     """Every field set to a wrong value: load_state_dict refuses it with our error, or the mission
