@@ -146,7 +146,7 @@ def test_flee_parameters_are_checked() -> None:
         HybridSearchController(greedy_policy(load_scenario("search2d-moving-groups-2")), urgency=-1.0)
     c = HybridSearchController(greedy_policy(load_scenario("search2d-moving-groups-2")))
     state = c.state_dict()
-    state["flee"] = {"period": 16, "seen": "", "t0": None, "cycle": 0, "known": [], "tasks": [[0, 1, 2]]}
+    state["flee"] = {"period": 16, "seen": "", "t0": None, "cycle": 0, "stall": 0, "known": [], "tasks": [[0, 1, 2]]}
     c.load_state_dict(state)
     cfg = load_scenario("search2d-moving-groups-2")
     with pytest.raises(HybridnavError, match="flee"):

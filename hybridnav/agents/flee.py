@@ -71,6 +71,8 @@ URGENCY = 1600.0
 BASE = 0.05
 #: the default exponent of a pass's cycles in its value
 ALPHA = 1.0
+#: single-cell passes chosen in a row that make the planner forget what it saw
+STALL = 6
 #: mass below this (expected targets per row of a strip) is treated as none
 EPS = 1e-6
 
@@ -113,6 +115,8 @@ class FleeTeam:
         #: the last cycle observed
         self.cycle = -1
         self.tasks: dict[int, Task] = {}
+        #: passes chosen in a row that fly no cell along their strip (see :meth:`stalled`)
+        self.stall = 0
         self._post = SearchPosterior(cfg)
         self._density: tuple[tuple, np.ndarray | None] | None = None
 
@@ -193,6 +197,15 @@ class FleeTeam:
         out[:, : d0.shape[1] - k] = d0[:, k:]
         return out
 
+    def stalled(self, tasks: dict[int, "Task"]) -> bool:
+        """Count choices where every pass is a single cell; :data:`STALL` in a row mean the picture
+        keeps mass where the drones look and see nothing (the period assumed is wrong)."""
+        if tasks and all(t.seg[:2] == t.seg[2:] for t in tasks.values()):
+            self.stall += 1
+        else:
+            self.stall = 0
+        return self.stall >= STALL
+
     def forget(self) -> None:
         """The picture contradicts the world (a target found or escaped from a cell it had seen
         empty, or every cell seen with a target still out: the flee period assumed is wrong): keep
@@ -202,6 +215,7 @@ class FleeTeam:
     # -- memory ------------------------------------------------------------------------------
     def to_dict(self) -> dict:
         return {"period": self.period, "seen": _pack(self.seen), "t0": self.t0, "cycle": self.cycle,
+                "stall": self.stall,
                 "known": [[t, x, y] for t, (x, y) in sorted(self.known.items())],
                 "tasks": [[d, *task.to_list()] for d, task in sorted(self.tasks.items())]}
 
@@ -221,11 +235,12 @@ class FleeTeam:
 
         f = load_fields(where, d, {
             "period": as_int(1, 1000), "seen": lambda v, w: v, "t0": as_opt_int, "cycle": as_int(-1),
+            "stall": as_int(0, 1_000_000),
             "known": as_list(as_list(as_int(-1_000_000, 1_000_000), max_len=3), max_len=1024),
             "tasks": as_list(as_task, max_len=1024)})
         team = cls(cfg, f["period"])
         team.seen = _unpack(f["seen"], (cfg.width, cfg.height), f"{where}.seen")
-        team.t0, team.cycle = f["t0"], f["cycle"]
+        team.t0, team.cycle, team.stall = f["t0"], f["cycle"], f["stall"]
         for row in f["known"]:
             if len(row) != 3 or not 0 <= row[0] < cfg.n_targets:
                 raise HybridnavError(f"controller memory {where}.known rows must be [target, x, y] with a target "

@@ -471,10 +471,12 @@ class HybridSearchController:
             due = new or any(n not in team.tasks or team.tasks[n].done(positions[n]) for n in live)
             if due and (st == ACTIVE).any():
                 team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha)
-                if not team.tasks:
-                    # Nothing left where the picture says targets can be, yet some are out: the
-                    # period assumed is not the world's.  Search again from the finds alone.
+                if not team.tasks or team.stalled(team.tasks):
+                    # Nothing left where the picture says targets can be (or passes of one cell
+                    # there, again and again), yet some are out: the period assumed is not the
+                    # world's.  Search again from the finds alone.
                     team.forget()
+                    team.stall = 0
                     team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha)
         task = team.tasks.get(drone)
         pos = positions.get(drone, (int(world.pos[b, drone, 0]), int(world.pos[b, drone, 1])))
