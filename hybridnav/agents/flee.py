@@ -146,7 +146,7 @@ class FleeTeam:
         clash |= any(t not in self.known and self.seen[x, min(y + self.k(cycle), H - 1)]
                      for t, (x, y) in escaped.items())
         if clash:
-            self.forget()
+            self.forget(cycle)
             new = True
         ks = {self.k(cycle - 1), self.k(cycle)} if cycle > 0 else set()
         for x, y in positions.values():
@@ -206,11 +206,18 @@ class FleeTeam:
             self.stall = 0
         return self.stall >= STALL
 
-    def forget(self) -> None:
+    def forget(self, cycle: int | None = None) -> None:
         """The picture contradicts the world (a target found or escaped from a cell it had seen
         empty, or every cell seen with a target still out: the flee period assumed is wrong): keep
-        the finds, forget what was seen."""
+        the finds, forget what was seen, and (once fleeing, given ``cycle``) restart the flee's
+        clock from now, the finds where they were found: targets may be higher or lower than the
+        assumed period put them."""
         self.seen[:] = False
+        if cycle is not None and self.t0 is not None:
+            k = self.k(cycle)
+            m = self.cfg.margin
+            self.known = {t: (x, max(y - k, m)) for t, (x, y) in self.known.items()}
+            self.t0 = cycle - 1
 
     # -- memory ------------------------------------------------------------------------------
     def to_dict(self) -> dict:

@@ -475,7 +475,7 @@ class HybridSearchController:
                     # Nothing left where the picture says targets can be (or passes of one cell
                     # there, again and again), yet some are out: the period assumed is not the
                     # world's.  Search again from the finds alone.
-                    team.forget()
+                    team.forget(cycle)
                     team.stall = 0
                     team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha)
         task = team.tasks.get(drone)
