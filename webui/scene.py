@@ -48,6 +48,7 @@ from hybridnav.palette import (  # the colours' one home, shared with the headle
 )
 from hybridnav.render import target_states as render_target_states
 from hybridnav.session import TRAIL_FRAMES, SessionView
+from webui.belief import BeliefLayer
 
 CELLS_PER_UNIT = 10.0
 DRONE_Z = 0.35      # height of 2D drones above the ground, scene units
@@ -366,6 +367,7 @@ class SceneView:
         self.dragging: set[int] = set()
         self.selected = 0
         self._cfg: ScenarioConfig | None = None
+        self._belief = BeliefLayer(scene)
 
     # ----- building --------------------------------------------------------------------------------
     def _static_key(self, view: SessionView) -> Any:
@@ -380,6 +382,7 @@ class SceneView:
             self.scene.remove_by_name(name)
         self._nodes.clear()
         self._gizmos, self._bodies, self._labels = [], [], []
+        self._belief.clear()
         self.dragging.clear()
         cfg = view.config
         self._cfg = cfg
@@ -542,6 +545,7 @@ class SceneView:
         self._draw_links(view)
         self._draw_markers(view)
         self._draw_lanes(view)
+        self._belief.update(view)
 
     def _draw_trails(self, view: SessionView) -> None:
         # One ribbon mesh per drone (see ribbons()), with room for a whole trail: a trail that grows
