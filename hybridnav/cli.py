@@ -64,7 +64,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     tc = TrainConfig(scenario=args.scenario, out=args.out, steps=args.steps, n_worlds=args.worlds,
                      seed=args.seed, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
-                     resume=args.resume, near_border_frac=args.near_border_frac, warm_start=args.warm_start)
+                     resume=args.resume, near_border_frac=args.near_border_frac, warm_start=args.warm_start,
+                     action_mask=args.action_mask, imitation_rounds=args.imitation_rounds,
+                     imitation_worlds=args.imitation_worlds, teacher_kl=args.teacher_kl,
+                     teacher_kl_steps=args.teacher_kl_steps)
     card = train(tc, progress=not args.quiet)
     ev = card.get("evaluation", {}).get("quick_eval", {})
     print(json.dumps({"checkpoint": args.out, "steps": card.get("steps"), "success_rate": ev.get("success_rate"),
@@ -297,7 +300,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="share of training targets next to the border (default 0.25 for reach)")
     s.add_argument("--resume", action="store_true", help="continue from the training state beside --out")
     s.add_argument("--warm-start", default=None,
-                   help="'greedy' (behaviour clone of the rule expert) or a checkpoint to start from")
+                   help="'oracle' (DAgger imitation of the full-map oracle), 'greedy' (behaviour clone of the rule "
+                        "expert) or a checkpoint to start from")
+    s.add_argument("--action-mask", action="store_true",
+                   help="build the fixed mask of moves across forbidden cells into the network")
+    s.add_argument("--imitation-rounds", type=int, default=8, help="--warm-start oracle: DAgger rounds")
+    s.add_argument("--imitation-worlds", type=int, default=32, help="--warm-start oracle: episodes per round")
+    s.add_argument("--teacher-kl", type=float, default=0.0,
+                   help="kickstarting: initial weight of KL(oracle || policy) in PPO's loss (0: plain PPO)")
+    s.add_argument("--teacher-kl-steps", type=int, default=0,
+                   help="agent-steps over which --teacher-kl decays linearly to 0 (default: the whole run)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_cmd_train)
 
@@ -386,6 +398,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    # Every command, as the Makefile's exports once did: training and evaluation allocate and free the same
+    # tensors batch after batch (hybridnav/allocator.py says what it sets and why).
+    from hybridnav.allocator import keep_freed_memory
+
+    keep_freed_memory()
     try:
         return int(args.func(args) or 0)
     except HybridnavError as e:

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from hybridnav.allocator import keep_freed_memory
 from hybridnav.config import ScenarioConfig, load_scenario
 from hybridnav.errors import HybridnavError
 from hybridnav.world import new_world, observe, step
@@ -67,10 +68,23 @@ class TrainConfig:
     eval_episodes: int = 100
     resume: bool = False
     warm_start: str | None = None
-    """'greedy': start from a behaviour clone of the hand-written greedy policy (the rule expert);
+    """'oracle': start from DAgger imitation of the full-map oracle (:mod:`hybridnav.imitation`);
+    'greedy': from a behaviour clone of the hand-written greedy policy (the rule expert);
     or a checkpoint path whose policy weights start the training; None: random initialisation"""
     bc_steps: int = 3000
     """gradient steps of the behaviour clone for warm_start='greedy'"""
+    action_mask: bool = False
+    """build the fixed forbidden-move mask into the network (:class:`~hybridnav.agents.learned.ActionMask`)"""
+    imitation_rounds: int = 8
+    """warm_start='oracle': DAgger rounds (round 0 flown by the oracle, the rest by the student)"""
+    imitation_worlds: int = 32
+    """warm_start='oracle': whole episodes flown per round"""
+    imitation_epochs: int = 2
+    """warm_start='oracle': passes over the aggregate data set after each round"""
+    teacher_kl: float = 0.0
+    """kickstarting: weight of KL(oracle's soft labels || policy) in PPO's loss at the start"""
+    teacher_kl_steps: int = 0
+    """agent-steps over which that weight decays linearly to 0 (0: the whole run)"""
     overrides: dict[str, Any] = field(default_factory=dict)
     """scenario field overrides for training (e.g. max_cycles)"""
 
@@ -117,9 +131,19 @@ def load_policy_into_sb3(model: Any, net: Any) -> None:
         policy.action_net.load_state_dict(net.action.state_dict())
 
 
-def _warm_start_net(tc: TrainConfig, cfg: ScenarioConfig) -> tuple[Any, dict[str, Any]]:
-    from hybridnav.agents.learned import behaviour_clone, load_policy
+def _warm_start_net(tc: TrainConfig, cfg: ScenarioConfig, log: Any = None) -> tuple[Any, dict[str, Any]]:
+    from hybridnav.agents.learned import behaviour_clone, load_policy, random_policy_net
 
+    if tc.warm_start == "oracle":
+        from hybridnav.imitation import dagger
+
+        t = time.perf_counter()
+        net = random_policy_net(cfg, seed=tc.seed, action_mask=tc.action_mask)
+        history = dagger(cfg, net, rounds=tc.imitation_rounds, worlds_per_round=tc.imitation_worlds,
+                         epochs=tc.imitation_epochs, seed=tc.seed, log=log)
+        return net, {"warm_start": "oracle imitation (DAgger, soft labels)",
+                     "imitation_rounds": [dataclasses.asdict(r) for r in history],
+                     "imitation_seconds": time.perf_counter() - t}
     if tc.warm_start == "greedy":
         t = time.perf_counter()
         net, acc = behaviour_clone(cfg, steps=tc.bc_steps, batch_size=256, seed=tc.seed)
@@ -127,6 +151,89 @@ def _warm_start_net(tc: TrainConfig, cfg: ScenarioConfig) -> tuple[Any, dict[str
                      "bc_held_out_accuracy": acc, "bc_seconds": time.perf_counter() - t}
     pol = load_policy(str(tc.warm_start), cfg)
     return pol.net, {"warm_start": str(tc.warm_start)}
+
+
+def teacher_kl_weight(tc: TrainConfig, agent_steps: int) -> float:
+    """Kickstarting's weight on the teacher term after ``agent_steps`` of PPO: linear from
+    ``teacher_kl`` to 0 over ``teacher_kl_steps`` (the whole run when 0)."""
+    span = tc.teacher_kl_steps or tc.steps
+    return max(0.0, tc.teacher_kl * (1.0 - agent_steps / max(span, 1)))
+
+
+def _kickstart_ppo_class() -> Any:
+    """SB3's PPO with kickstarting's teacher term (Schmitt et al. 2018): the loss of every minibatch
+    gains ``w * KL(teacher || policy)``, the teacher's soft labels being stored beside the rollout
+    (``teacher_probs``, filled by the training's callback).  With ``w`` = 0 it is SB3's own update."""
+    import torch.nn.functional as F
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.utils import explained_variance
+
+    class KickstartPPO(PPO):
+        teacher_weight: float = 0.0
+        teacher_probs: np.ndarray | None = None
+
+        def train(self) -> None:
+            if self.teacher_weight <= 0.0 or self.teacher_probs is None:
+                super().train()
+                return
+            self.policy.set_training_mode(True)
+            self._update_learning_rate(self.policy.optimizer)
+            clip = float(self.clip_range(self._current_progress_remaining))  # type: ignore[operator]
+            buf = self.rollout_buffer
+
+            def flat(a: np.ndarray) -> torch.Tensor:
+                # (n_steps, n_envs, ...) -> (n_envs * n_steps, ...), the order SB3's buffer uses.
+                return torch.as_tensor(a.swapaxes(0, 1).reshape(-1, *a.shape[2:]))
+
+            obs, actions = flat(buf.observations), flat(buf.actions).long().flatten()
+            old_logp, adv, returns = flat(buf.log_probs).flatten(), flat(buf.advantages).flatten(), \
+                flat(buf.returns).flatten()
+            teacher = flat(self.teacher_probs)
+            stats: dict[str, list[float]] = {k: [] for k in ("pg", "vf", "ent", "kl_teacher", "clip", "approx_kl")}
+            for _ in range(self.n_epochs):
+                for idx in torch.randperm(len(obs)).split(self.batch_size):
+                    values, logp, entropy = self.policy.evaluate_actions(obs[idx], actions[idx])
+                    a = adv[idx]
+                    if self.normalize_advantage and len(a) > 1:
+                        a = (a - a.mean()) / (a.std() + 1e-8)
+                    ratio = torch.exp(logp - old_logp[idx])
+                    pg = -torch.min(a * ratio, a * ratio.clamp(1 - clip, 1 + clip)).mean()
+                    vf = F.mse_loss(returns[idx], values.flatten())
+                    assert entropy is not None  # a categorical distribution has one
+                    ent = -entropy.mean()
+                    # KL(teacher || policy) = sum_a t_a (log t_a - log p_a); t_a log t_a is a constant.
+                    dist: Any = self.policy.get_distribution(obs[idx]).distribution
+                    t = teacher[idx]
+                    kl = (t * (torch.log(t.clamp_min(1e-12)) - dist.logits)).where(t > 0, torch.zeros(())).sum(1).mean()
+                    loss = pg + self.ent_coef * ent + self.vf_coef * vf + self.teacher_weight * kl
+                    self.policy.optimizer.zero_grad()
+                    loss.backward()
+                    torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+                    self.policy.optimizer.step()
+                    with torch.no_grad():
+                        lr = logp - old_logp[idx]
+                        stats["approx_kl"].append(float(((lr.exp() - 1) - lr).mean()))
+                    stats["clip"].append(float(((ratio - 1).abs() > clip).float().mean()))
+                    for k, v in (("pg", pg), ("vf", vf), ("ent", ent), ("kl_teacher", kl)):
+                        stats[k].append(float(v.detach()))
+                self._n_updates += 1
+            for k, name in (("pg", "policy_gradient_loss"), ("vf", "value_loss"), ("ent", "entropy_loss"),
+                            ("kl_teacher", "teacher_kl"), ("clip", "clip_fraction"), ("approx_kl", "approx_kl")):
+                self.logger.record(f"train/{name}", float(np.mean(stats[k])))
+            self.logger.record("train/teacher_weight", self.teacher_weight)
+            self.logger.record("train/loss", float(loss))
+            self.logger.record("train/explained_variance",
+                               explained_variance(buf.values.flatten(), buf.returns.flatten()))
+            self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+            self.logger.record("train/clip_range", clip)
+
+    return KickstartPPO
+
+
+def _print_round(r: Any) -> None:
+    print(f"imitation round {r.round} ({r.flown_by}): {r.agent_steps} moves, {r.student_optimal_share:.1%} "
+          f"oracle-optimal, success {r.success_rate:.0%}; data set {r.dataset}, loss {r.loss_first:.3f} -> "
+          f"{r.loss_last:.3f} ({r.seconds:.0f} s)", flush=True)
 
 
 def _train_state_path(out: Path) -> Path:
@@ -141,22 +248,39 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
     from stable_baselines3.common.vec_env import VecMonitor
     from tqdm import tqdm
 
-    from hybridnav.agents.learned import TorchPolicy, make_card, policy_from_sb3, save_checkpoint, sb3_policy_kwargs
+    from hybridnav.agents.learned import (
+        MaskedActorCriticPolicy,
+        TorchPolicy,
+        make_card,
+        policy_from_sb3,
+        save_checkpoint,
+        sb3_policy_kwargs,
+    )
     from hybridnav.vecenv import HybridNavVecEnv
 
-    if tc.steps < 1:
-        raise HybridnavError(f"--steps must be >= 1, got {tc.steps}")
+    if tc.steps < 0 or (tc.steps == 0 and not tc.warm_start):
+        raise HybridnavError(f"--steps must be >= 1 (0 only with a warm start: it alone is the checkpoint), "
+                             f"got {tc.steps}")
+    if tc.teacher_kl < 0 or tc.teacher_kl_steps < 0:
+        raise HybridnavError(f"--teacher-kl and --teacher-kl-steps must be >= 0, got {tc.teacher_kl} and "
+                             f"{tc.teacher_kl_steps}")
+    # Here, not only in the CLI: the Python API and a sweep's trials call this function directly.
+    keep_freed_memory()
     torch.set_num_threads(1)
     cfg = _scenario_for_training(tc)
     out = Path(tc.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    venv = VecMonitor(HybridNavVecEnv(cfg, n_worlds=tc.n_worlds, seed=tc.seed))
-    model = PPO("MlpPolicy", venv, learning_rate=tc.learning_rate, n_steps=tc.n_steps, batch_size=tc.batch_size,
-                n_epochs=tc.n_epochs, gamma=tc.gamma, gae_lambda=tc.gae_lambda, clip_range=tc.clip_range,
-                ent_coef=tc.ent_coef, seed=tc.seed, policy_kwargs=sb3_policy_kwargs(), verbose=0, device="cpu")
+    raw_env = HybridNavVecEnv(cfg, n_worlds=tc.n_worlds, seed=tc.seed)
+    venv = VecMonitor(raw_env)
+    mask_len = cfg.move_length if tc.action_mask else 0
+    algo = _kickstart_ppo_class() if tc.teacher_kl > 0 else PPO
+    model: Any = algo(MaskedActorCriticPolicy if mask_len else "MlpPolicy", venv, learning_rate=tc.learning_rate,
+                 n_steps=tc.n_steps, batch_size=tc.batch_size, n_epochs=tc.n_epochs, gamma=tc.gamma,
+                 gae_lambda=tc.gae_lambda, clip_range=tc.clip_range, ent_coef=tc.ent_coef, seed=tc.seed,
+                 policy_kwargs=sb3_policy_kwargs(mask_move_length=mask_len), verbose=0, device="cpu")
     warm_info: dict[str, Any] = {}
     if tc.warm_start and not tc.resume:
-        net0, warm_info = _warm_start_net(tc, cfg)
+        net0, warm_info = _warm_start_net(tc, cfg, log=None if not progress else _print_round)
         load_policy_into_sb3(model, net0)
     done_before = 0
     curve: list[tuple[int, float, float]] = []
@@ -229,13 +353,48 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
                 evaluate_and_keep(total)
             return True
 
+    class TeacherLabels(BaseCallback):
+        """Kickstarting: the oracle's soft labels of every observation PPO stores, at the same index."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            from hybridnav.imitation import OracleTeacher
+
+            self.teacher = OracleTeacher(cfg)
+            N = raw_env.n_drones
+            self.b, self.n = np.divmod(np.arange(raw_env.num_envs), N)
+            self.pending = np.zeros((raw_env.num_envs, cfg.n_actions), dtype=np.float32)
+
+        def _labels(self) -> np.ndarray:
+            from hybridnav.imitation import soft_labels
+
+            return soft_labels(self.teacher.costs(raw_env.world, self.b, self.n))
+
+        def _on_rollout_start(self) -> None:
+            model.teacher_weight = teacher_kl_weight(tc, done_before + self.num_timesteps)
+            if model.teacher_weight > 0:
+                if model.teacher_probs is None:
+                    model.teacher_probs = np.zeros((tc.n_steps, raw_env.num_envs, cfg.n_actions), dtype=np.float32)
+                # The world now is the one behind the rollout's first observations.
+                self.pending = self._labels()
+
+        def _on_step(self) -> bool:
+            if model.teacher_weight > 0:
+                # Called after the step, before SB3 stores the observation it acted on (at buffer.pos).
+                model.teacher_probs[model.rollout_buffer.pos] = self.pending
+                self.pending = self._labels()
+            return True
+
     if warm_info:
         # The warm start itself is a candidate: PPO's first updates (random value head) may undo it.
         evaluate_and_keep(0)
     remaining = tc.steps - done_before
     if remaining > 0:
-        model.learn(total_timesteps=remaining, callback=Progress(), reset_num_timesteps=True)
-    evaluate_and_keep(done_before + model.num_timesteps)
+        callbacks: list[Any] = [Progress()] + ([TeacherLabels()] if tc.teacher_kl > 0 else [])
+        model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=True)
+        evaluate_and_keep(done_before + model.num_timesteps)
+    elif not warm_info:
+        evaluate_and_keep(done_before)
     bar.close()
     from hybridnav.agents.learned import read_card
 

@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 import torch
 from gymnasium import spaces
+from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
@@ -110,9 +111,14 @@ class PaperCNN(BaseFeaturesExtractor):
         return self.cnn(observations)
 
 
-def sb3_policy_kwargs(second_stride: int = 2) -> dict[str, Any]:
-    """``policy_kwargs`` for SB3 PPO giving the paper's network (pi and vf heads [128, 128], ReLU)."""
-    return dict(
+def sb3_policy_kwargs(second_stride: int = 2, mask_move_length: int = 0) -> dict[str, Any]:
+    """``policy_kwargs`` for SB3 PPO giving the paper's network (pi and vf heads [128, 128], ReLU).
+
+    With ``mask_move_length`` > 0, pass ``MaskedActorCriticPolicy`` as PPO's policy: the kwargs carry
+    its mask.
+    """
+    extra = {"mask_move_length": mask_move_length} if mask_move_length else {}
+    return dict(**extra,
         features_extractor_class=PaperCNN,
         features_extractor_kwargs=dict(second_stride=second_stride),
         net_arch=dict(pi=list(HIDDEN), vf=list(HIDDEN)),
@@ -121,14 +127,122 @@ def sb3_policy_kwargs(second_stride: int = 2) -> dict[str, Any]:
     )
 
 
+class MaskedActorCriticPolicy(ActorCriticPolicy):
+    """SB3's actor-critic with the fixed :class:`ActionMask` on its action logits.
+
+    PPO samples, scores and explores only moves the mask allows, exactly as the
+    :class:`PolicyNet` copied from it (:func:`policy_from_sb3`) will fly.  Built by
+    ``PPO(MaskedActorCriticPolicy, env, policy_kwargs=sb3_policy_kwargs(mask_move_length=L))``.
+    """
+
+    def __init__(self, *args: Any, mask_move_length: int, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.mask_move_length = int(mask_move_length)
+        shape: Any = self.observation_space.shape
+        c, s = int(shape[0]), int(shape[1])
+        n = int(self.action_space.n)  # type: ignore[attr-defined]
+        self.action_mask = ActionMask(n, self.mask_move_length, c, s)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return super()._get_constructor_parameters() | {"mask_move_length": self.mask_move_length}
+
+    def _latents(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        features = self.extract_features(obs)
+        if self.share_features_extractor:
+            return self.mlp_extractor(features)  # type: ignore[no-any-return]
+        pi_features, vf_features = features
+        return self.mlp_extractor.forward_actor(pi_features), self.mlp_extractor.forward_critic(vf_features)
+
+    def _masked_distribution(self, latent_pi: torch.Tensor, obs: torch.Tensor) -> Any:
+        logits = self.action_net(latent_pi).masked_fill(self.action_mask(obs), MASKED_LOGIT)
+        return self.action_dist.proba_distribution(action_logits=logits)  # type: ignore[call-arg]
+
+    def forward(self, obs: torch.Tensor, deterministic: bool = False
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        latent_pi, latent_vf = self._latents(obs)
+        dist = self._masked_distribution(latent_pi, obs)
+        actions = dist.get_actions(deterministic=deterministic)
+        # One discrete action per observation (SB3 reshapes to the action space's shape, () here).
+        return actions.reshape(-1), self.value_net(latent_vf), dist.log_prob(actions)
+
+    def evaluate_actions(self, obs: torch.Tensor, actions: torch.Tensor  # type: ignore[override]
+                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        latent_pi, latent_vf = self._latents(obs)
+        dist = self._masked_distribution(latent_pi, obs)
+        return self.value_net(latent_vf), dist.log_prob(actions), dist.entropy()
+
+    def get_distribution(self, obs: torch.Tensor) -> Any:  # type: ignore[override]
+        features = BasePolicy.extract_features(self, obs, self.pi_features_extractor)
+        return self._masked_distribution(self.mlp_extractor.forward_actor(features), obs)
+
+
+#: the logit a masked move gets: its probability is exactly 0 after the softmax, and no NaN appears
+MASKED_LOGIT = -1e9
+
+
+def forbidden_move_cells(n_actions: int, move_length: int, in_channels: int, obs_size: int) -> list[list[int]]:
+    """For each action, the flat indices into one observation (C*S*S) of the cells
+    :class:`~hybridnav.agents.policy.GreedyPolicy` checks for it: the ``move_length`` cells along a
+    horizontal move on the drone's level, the landing cell of a vertical one (the intermediate
+    altitude is not in view).  An empty list: the move leaves the observed levels (always forbidden).
+    """
+    from hybridnav.world import ACTION_DELTAS
+
+    h, mid, S = obs_size // 2, in_channels // 2, obs_size
+    out = []
+    for a in range(n_actions):
+        dx, dy, dz = (int(v) for v in ACTION_DELTAS[a])
+        if dz:
+            c = mid + dz
+            out.append([(c * S + h) * S + h] if 0 <= c < in_channels else [])
+        else:
+            out.append([(mid * S + h + dx * s) * S + h + dy * s for s in range(1, move_length + 1)])
+    return out
+
+
+class ActionMask(nn.Module):
+    """Which moves cross a forbidden cell, read from the observation: (M, C, S, S) -> bool (M, A).
+
+    The same check as the greedy policy's (a cell reading -1 is forbidden).  Where every move is
+    forbidden nothing is masked (the logits decide, as an unmasked network would).  It holds no
+    weights: a checkpoint records only its ``move_length``.
+    """
+
+    def __init__(self, n_actions: int, move_length: int, in_channels: int, obs_size: int) -> None:
+        super().__init__()
+        self.move_length = int(move_length)
+        cells = forbidden_move_cells(n_actions, move_length, in_channels, obs_size)
+        width = max(len(c) for c in cells)
+        # Padded with the first cell of the move (repeats change nothing); a move with no cell in view
+        # is forbidden outright.
+        idx = torch.tensor([(c + [c[0]] * (width - len(c))) if c else [0] * width for c in cells], dtype=torch.long)
+        self.cells: torch.Tensor
+        self.outside: torch.Tensor
+        self.register_buffer("cells", idx, persistent=False)
+        self.register_buffer("outside", torch.tensor([not c for c in cells]), persistent=False)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        flat = x.reshape(x.shape[0], -1)
+        A, L = self.cells.shape
+        seen = flat[:, self.cells.reshape(-1)].reshape(x.shape[0], A, L)
+        forbidden = (seen <= -1.0).any(dim=2) | self.outside
+        return forbidden & ~forbidden.all(dim=1, keepdim=True)
+
+
 class PolicyNet(nn.Module):
     """The policy alone: observations (M, C, S, S) float32 -> action probabilities (M, A).
 
     Module names mirror SB3's so that :func:`policy_from_sb3` is a plain copy:
     ``features`` (the convolutions), ``pi`` (the [128, 128] ReLU MLP), ``action`` (logits).
+
+    ``mask_move_length`` > 0 builds the fixed :class:`ActionMask` in: a move that crosses a
+    forbidden cell of the observation gets probability 0 (the greedy policy's own rule, so the
+    network need not learn it).  0, and every checkpoint from before the mask, is the paper's
+    network unchanged.
     """
 
-    def __init__(self, in_channels: int, n_actions: int, obs_size: int = 20, second_stride: int = 2) -> None:
+    def __init__(self, in_channels: int, n_actions: int, obs_size: int = 20, second_stride: int = 2,
+                 mask_move_length: int = 0) -> None:
         super().__init__()
         if n_actions not in (4, 6):
             raise HybridnavError(f"n_actions must be 4 (2D) or 6 (3D), got {n_actions}")
@@ -136,10 +250,13 @@ class PolicyNet(nn.Module):
         self.n_actions = int(n_actions)
         self.obs_size = int(obs_size)
         self.second_stride = int(second_stride)
+        self.mask_move_length = int(mask_move_length)
         self.features = _conv_stack(in_channels, second_stride)
         flat = flatten_dim(obs_size, second_stride)
         self.pi = nn.Sequential(nn.Linear(flat, HIDDEN[0]), nn.ReLU(), nn.Linear(HIDDEN[0], HIDDEN[1]), nn.ReLU())
         self.action = nn.Linear(HIDDEN[1], n_actions)
+        self.mask = (ActionMask(n_actions, mask_move_length, in_channels, obs_size)
+                     if mask_move_length > 0 else None)
 
     @property
     def obs_shape(self) -> tuple[int, int, int]:
@@ -147,12 +264,23 @@ class PolicyNet(nn.Module):
 
     def arch(self) -> dict[str, Any]:
         """What a checkpoint needs to rebuild this network (stored in the model card)."""
-        return {"in_channels": self.in_channels, "n_actions": self.n_actions, "obs_size": self.obs_size,
+        arch = {"in_channels": self.in_channels, "n_actions": self.n_actions, "obs_size": self.obs_size,
                 "second_stride": self.second_stride, "conv_channels": CONV_CHANNELS, "hidden": list(HIDDEN)}
+        if self.mask is not None:
+            arch["action_mask"] = {"rule": "moves across a cell reading -1 (forbidden), as GreedyPolicy",
+                                   "move_length": self.mask_move_length}
+        return arch
+
+    def raw_logits(self, x: torch.Tensor) -> torch.Tensor:
+        """The network's action scores (M, A) before the mask."""
+        return self.action(self.pi(self.features(x)))
 
     def logits(self, x: torch.Tensor) -> torch.Tensor:
-        """Unnormalised action scores (M, A)."""
-        return self.action(self.pi(self.features(x)))
+        """Action scores (M, A); with the mask, a forbidden move's is :data:`MASKED_LOGIT`."""
+        z = self.raw_logits(x)
+        if self.mask is not None:
+            z = z.masked_fill(self.mask(x), MASKED_LOGIT)
+        return z
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         logits = self.logits(x)
@@ -162,12 +290,14 @@ class PolicyNet(nn.Module):
         return torch.softmax(logits, dim=-1)
 
 
-def random_policy_net(config: ScenarioConfig, seed: int = 0) -> PolicyNet:
-    """An untrained :class:`PolicyNet` for a scenario with a fixed-seed initialisation (PyTorch's defaults)."""
+def random_policy_net(config: ScenarioConfig, seed: int = 0, *, action_mask: bool = False) -> PolicyNet:
+    """An untrained :class:`PolicyNet` for a scenario with a fixed-seed initialisation (PyTorch's defaults);
+    ``action_mask`` builds in the forbidden-move mask for the scenario's move length."""
     gen_state = torch.random.get_rng_state()
     try:
         torch.manual_seed(seed)
-        net = PolicyNet(config.obs_channels, config.n_actions, config.obs_size)
+        net = PolicyNet(config.obs_channels, config.n_actions, config.obs_size,
+                        mask_move_length=config.move_length if action_mask else 0)
     finally:
         torch.random.set_rng_state(gen_state)
     return net.eval()
@@ -193,7 +323,8 @@ def policy_from_sb3(model: Any) -> PolicyNet:
     conv2 = fe.cnn[2]
     assert isinstance(conv2, nn.Conv2d)
     stride = int(conv2.stride[0])
-    net = PolicyNet(c, int(act_space.n), s, second_stride=stride)
+    net = PolicyNet(c, int(act_space.n), s, second_stride=stride,
+                    mask_move_length=int(getattr(policy, "mask_move_length", 0)))
     pi = policy.mlp_extractor.policy_net
     linears = [m for m in pi if isinstance(m, nn.Linear)]
     acts = [m for m in pi if not isinstance(m, nn.Linear)]
@@ -400,6 +531,7 @@ def read_card(path: str | Path) -> dict[str, Any]:
 
 
 def _arch_from_card(card: Mapping[str, Any], where: str) -> tuple[int, int, int, int]:
+    """(in_channels, n_actions, obs_size, second_stride) from a card's ``arch``, its optional action_mask checked."""
     arch = card.get("arch")
     if not isinstance(arch, dict):
         raise HybridnavError(f"model card {where} has no 'arch' table")
@@ -412,6 +544,11 @@ def _arch_from_card(card: Mapping[str, Any], where: str) -> tuple[int, int, int,
                                  f"second_stride; {k} is {v!r}")
         values.append(v)
     c, a, s, st = values
+    mask = arch.get("action_mask")
+    if mask is not None and not (isinstance(mask, dict) and isinstance(mask.get("move_length"), int)
+                                 and not isinstance(mask.get("move_length"), bool) and 1 <= mask["move_length"] <= 10):
+        raise HybridnavError(f"model card {where}: 'arch.action_mask' must be a table with an integer move_length "
+                             f"1-10, got {mask!r}")
     hidden = arch.get("hidden", list(HIDDEN))
     if arch.get("conv_channels", CONV_CHANNELS) != CONV_CHANNELS or not isinstance(hidden, list) \
             or hidden != list(HIDDEN):
@@ -457,7 +594,9 @@ def load_checkpoint(path: str | Path) -> tuple[PolicyNet, dict[str, Any]]:
                                               for k, v in state.items()):
         raise HybridnavError(f"checkpoint {str(p)!r} must hold a flat dict of tensors (a state_dict)")
     c, a, s, st = _arch_from_card(card, where)
-    net = PolicyNet(c, a, s, second_stride=st)
+    # A card without 'action_mask' (every checkpoint from before it) is the unmasked network.
+    mask = card["arch"].get("action_mask") or {}
+    net = PolicyNet(c, a, s, second_stride=st, mask_move_length=int(mask.get("move_length", 0)))
     expected = net.state_dict()
     missing = sorted(set(expected) - set(state))
     unexpected = sorted(set(state) - set(expected))
@@ -485,6 +624,9 @@ def check_fits(net: PolicyNet, card: Mapping[str, Any], config: ScenarioConfig, 
     if net.n_actions != config.n_actions or net.obs_shape != config.obs_shape or dims != config.dims:
         raise HybridnavError(f"{source} does not fit scenario {config.name!r}: it is {have}; "
                              f"the scenario needs {need}")
+    if net.mask_move_length and net.mask_move_length != config.move_length:
+        raise HybridnavError(f"{source} does not fit scenario {config.name!r}: its action mask checks moves of "
+                             f"{net.mask_move_length} cells; the scenario's move_length is {config.move_length}")
 
 
 def load_policy(path: str | Path, config: ScenarioConfig | str | Path) -> TorchPolicy:
@@ -495,6 +637,7 @@ def load_policy(path: str | Path, config: ScenarioConfig | str | Path) -> TorchP
     return TorchPolicy(net, card)
 
 
-__all__ = ["CHECKPOINT_FORMAT", "PaperCNN", "PolicyNet", "TorchPolicy", "behaviour_clone", "card_path", "check_fits",
-           "code_revision", "flatten_dim", "imitation_observations", "load_checkpoint", "load_policy", "make_card",
-           "policy_from_sb3", "random_policy_net", "read_card", "save_checkpoint", "sb3_policy_kwargs"]
+__all__ = ["CHECKPOINT_FORMAT", "ActionMask", "MaskedActorCriticPolicy", "PaperCNN", "PolicyNet", "TorchPolicy",
+           "behaviour_clone", "card_path", "check_fits", "code_revision", "flatten_dim", "forbidden_move_cells",
+           "imitation_observations", "load_checkpoint", "load_policy", "make_card", "policy_from_sb3",
+           "random_policy_net", "read_card", "save_checkpoint", "sb3_policy_kwargs"]

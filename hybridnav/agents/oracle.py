@@ -384,6 +384,27 @@ class OraclePlanner:
         return best_a, j, best_k + 1
 
 
+    def move_costs(self, world: World, b: int, drone: int, j: int) -> np.ndarray:
+        """(A,) moves the drone would still need to take target j after each action now: 0 where the
+        move takes it, inf where the move crosses a forbidden cell or j cannot be reached from where
+        it lands.  The actions of least cost are the optimal ones (the imitation's soft labels)."""
+        cfg = self.config
+        self._prepare(world, b)
+        assert self._graph is not None
+        pos = world.pos[b, drone]
+        pflat = int(self._graph.flat(pos, world.pad)[0])
+        now = int(world.cycle[b])
+        r = cfg.detect_radius if cfg.task == "search" else cfg.capture_radius
+        taken_at = self._where_taken(world, b, pos, j, now, 1.0)
+        out = np.full(cfg.n_actions, INF)
+        for a in range(cfg.n_actions):
+            if not self._graph.valid[a][pflat]:
+                continue
+            nxt = pos + cfg.move_length * ACTION_DELTAS[a, : cfg.dims]
+            out[a] = 0.0 if np.abs(taken_at - nxt).max() <= r else self.moves_to(world, b, nxt, j, now + 1)
+        return out
+
+
 _SEQUENCES: dict[tuple[int, int], np.ndarray] = {}
 
 

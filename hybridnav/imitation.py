@@ -1,0 +1,235 @@
+"""Imitation of the full-map oracle on the student's own states (DAgger), with soft labels.
+
+The teacher is :class:`~hybridnav.agents.oracle.OraclePlanner` restricted to what the student is
+asked to do: for each drone, every move that takes it one move nearer its *assigned* target (the
+world's assignment, the one its observation's distance term points to) by the breadth-first
+distance over the real forbidden map is optimal, and the label spreads its mass evenly over them.
+Greedy's ties (57 % of its states in 2D, 84-87 % in 3D, issue 19) are then no longer one-hot
+labels that contradict each other; detours around a zone are labelled where greedy is wrong.
+
+:func:`dagger` (Ross et al. 2011): round 0 flies the teacher, every later round the student
+(argmax, as it flies in evaluation); every live drone's observation of every cycle is labelled
+by the teacher and added to one data set, and the student is trained on all of it by soft
+cross-entropy after each round.  The student's own mistakes are thus labelled where it makes them
+(no compounding error as in the behaviour clone, which scored 0 % in closed loop).
+
+The same per-move costs give :func:`move_diagnostics`: how often a policy's move is
+oracle-optimal, worse than the greedy policy's best, misses a capture, hits.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from hybridnav.config import ScenarioConfig
+from hybridnav.errors import HybridnavError
+from hybridnav.world import ACTIVE, World, new_world, observe, step
+
+#: seeds of the imitation's worlds (below the training evaluation's 500_000 and the harness's 1_000_000)
+IMITATION_SEED0 = 200_000
+
+
+class OracleTeacher:
+    """Per-move costs and soft labels from the oracle, for the drones of a batch of worlds."""
+
+    def __init__(self, config: ScenarioConfig) -> None:
+        from hybridnav.agents.oracle import OraclePlanner
+
+        self.config = config
+        # One planner per world of the batch: a planner caches one world's move graph and fields.
+        self._planners: dict[int, OraclePlanner] = {}
+        self._planner_class = OraclePlanner
+
+    def costs(self, world: World, b_idx: np.ndarray, n_idx: np.ndarray) -> np.ndarray:
+        """(M, A) moves left to the assigned target after each action (inf: forbidden or unreachable).
+
+        A drone with no assigned active target, or none it can reach, gets 0 for every safe move.
+        """
+        A = self.config.n_actions
+        out = np.full((len(b_idx), A), math.inf)
+        for k, (b, n) in enumerate(zip(b_idx.tolist(), n_idx.tolist())):
+            planner = self._planners.get(b)
+            if planner is None:
+                planner = self._planners[b] = self._planner_class(self.config)
+            j = int(world.assigned[b, n])
+            if j >= 0 and world.t_state[b, j] == ACTIVE:
+                out[k] = planner.move_costs(world, b, n, j)
+            if not np.isfinite(out[k]).any():
+                # No target, or none reachable: every safe move is as good as another.
+                planner._prepare(world, b)
+                assert planner._graph is not None
+                flat = int(planner._graph.flat(world.pos[b, n], world.pad)[0])
+                out[k] = [0.0 if planner._graph.valid[a][flat] else math.inf for a in range(A)]
+        return out
+
+
+def soft_labels(costs: np.ndarray) -> np.ndarray:
+    """(M, A) float32: mass spread evenly over each row's cheapest moves; uniform where none is finite
+    (a drone boxed in: no move is safe)."""
+    best = costs.min(axis=1, keepdims=True)
+    opt = (costs == best) & np.isfinite(costs)
+    none = ~opt.any(axis=1)
+    opt[none] = True
+    return (opt / opt.sum(axis=1, keepdims=True)).astype(np.float32)
+
+
+def soft_cross_entropy(logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+    """Mean over rows of -sum_a y_a log p_a (p the softmax of ``logits``); masked moves carry no label mass."""
+    logp = logits - logits.logsumexp(dim=1, keepdim=True)
+    return -(labels * logp).where(labels > 0, torch.zeros((), dtype=logp.dtype)).sum(dim=1).mean()
+
+
+@dataclass
+class Round:
+    """One DAgger round, for the learning curve."""
+
+    round: int
+    flown_by: str
+    agent_steps: int
+    dataset: int
+    student_optimal_share: float
+    """share of the round's moves that were oracle-optimal (the student's own, from round 1 on)"""
+    success_rate: float
+    """share of the round's worlds that reached every target"""
+    loss_first: float
+    loss_last: float
+    seconds: float
+
+
+def dagger(config: ScenarioConfig, net: Any, *, rounds: int = 8, worlds_per_round: int = 32,
+           epochs: int = 2, batch_size: int = 256, lr: float = 1e-3, max_dataset: int = 150_000, seed: int = 0,
+           log: Callable[[Round], None] | None = None) -> list[Round]:
+    """Train ``net`` (a :class:`~hybridnav.agents.learned.PolicyNet`, in place) by DAgger; see the module docstring.
+
+    Each round plays ``worlds_per_round`` whole episodes in one batch (seeds from
+    :data:`IMITATION_SEED0`), then makes ``epochs`` passes of Adam over the aggregate data set
+    (the newest ``max_dataset`` samples).  Returns one :class:`Round` per round.
+    """
+    if rounds < 1 or worlds_per_round < 1 or epochs < 1:
+        raise HybridnavError(f"imitation needs rounds, worlds_per_round and epochs >= 1, got {rounds}, "
+                             f"{worlds_per_round}, {epochs}")
+    torch.set_num_threads(1)
+    teacher = OracleTeacher(config)
+    rng = np.random.default_rng(seed)
+    gen = torch.Generator().manual_seed(seed)
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    xs: list[np.ndarray] = []
+    ys: list[np.ndarray] = []
+    history: list[Round] = []
+    cfg = config
+    for r in range(rounds):
+        t0 = time.perf_counter()
+        seed0 = IMITATION_SEED0 + seed * 10_000 + r * worlds_per_round
+        by_teacher = r == 0
+        x, y, optimal, success = _fly_round(cfg, net, teacher, list(range(seed0, seed0 + worlds_per_round)),
+                                            by_teacher, rng)
+        xs.append(x.astype(np.float16))
+        ys.append(y)
+        # Drop whole old rounds once the newer ones alone fill the data set.
+        while len(xs) > 1 and sum(len(a) for a in xs[1:]) >= max_dataset:
+            xs.pop(0)
+            ys.pop(0)
+        X = torch.from_numpy(np.concatenate(xs).astype(np.float32))
+        Y = torch.from_numpy(np.concatenate(ys))
+        X, Y = X[-max_dataset:], Y[-max_dataset:]
+        net.train()
+        losses = []
+        for _ in range(epochs):
+            perm = torch.randperm(len(X), generator=gen)
+            for i in range(0, len(X), batch_size):
+                idx = perm[i:i + batch_size]
+                loss = soft_cross_entropy(net.logits(X[idx]), Y[idx])
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                losses.append(float(loss.detach()))
+        net.eval()
+        k = max(1, len(losses) // epochs)
+        rec = Round(r, "oracle" if by_teacher else "student", len(x), len(X), optimal, success,
+                    float(np.mean(losses[:k])), float(np.mean(losses[-k:])), time.perf_counter() - t0)
+        history.append(rec)
+        if log is not None:
+            log(rec)
+    return history
+
+
+def _fly_round(cfg: ScenarioConfig, net: Any, teacher: OracleTeacher, seeds: list[int], by_teacher: bool,
+               rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Whole episodes flown by the teacher (a random optimal move) or by the student (argmax); every
+    live drone's observation and soft label of every cycle."""
+    w = new_world(cfg, list[int | None](seeds))
+    B = len(seeds)
+    running = np.ones(B, dtype=bool)
+    actions = np.zeros(w.alive.shape, dtype=np.int64)
+    xs, ys, hits = [], [], []
+    while running.any():
+        b, n = np.nonzero(w.alive & running[:, None])
+        if b.size:
+            obs = observe(w, b, n)
+            lab = soft_labels(teacher.costs(w, b, n))
+            if by_teacher:
+                choice = (rng.random(len(lab))[:, None] < np.cumsum(lab, axis=1)).argmax(axis=1)
+            else:
+                with torch.inference_mode():
+                    choice = net.logits(torch.from_numpy(obs)).argmax(dim=1).numpy()
+            actions[b, n] = choice
+            xs.append(obs)
+            ys.append(lab)
+            hits.append(lab[np.arange(len(lab)), choice] > 0)
+        step(w, actions, running)
+        running = ~w.done() & (w.cycle < cfg.max_cycles)
+    return (np.concatenate(xs), np.concatenate(ys), float(np.concatenate(hits).mean()),
+            float(w.success().mean()))
+
+
+# ----- diagnostics ------------------------------------------------------------------------------------------
+
+def move_diagnostics(config: ScenarioConfig, policy: Any, episodes: int, seed0: int) -> dict[str, float]:
+    """The policy alone (argmax) on ``episodes`` worlds, every move judged by the oracle and greedy.
+
+    Returns, over all moves of all live drones: ``oracle_optimal`` (share whose oracle cost is the
+    least), ``worse_than_greedy`` (share whose landing cell reads lower than the greedy policy's best
+    move, the γ = 0 optimum of the observation), ``missed_capture`` (share of the moves where a
+    capture was available and not taken), and per episode ``success_rate`` and ``any_hit_rate``.
+    """
+    from hybridnav.agents import greedy_policy
+
+    greedy = greedy_policy(config)
+    teacher = OracleTeacher(config)
+    w = new_world(config.replace(near_border_frac=0.0), list[int | None](range(seed0, seed0 + episodes)))
+    running = np.ones(episodes, dtype=bool)
+    actions = np.zeros(w.alive.shape, dtype=np.int64)
+    n_moves = n_opt = n_worse = n_capture = n_missed = 0
+    while running.any():
+        b, n = np.nonzero(w.alive & running[:, None])
+        if b.size:
+            obs = observe(w, b, n)
+            a = np.asarray(policy.probs(obs)).argmax(axis=1)
+            costs = teacher.costs(w, b, n)
+            rows = np.arange(len(a))
+            best = costs.min(axis=1)
+            n_opt += int((np.isfinite(best) & (costs[rows, a] == best)).sum())
+            v = greedy.values(obs)
+            n_worse += int((v[rows, a] < v.max(axis=1) - 1e-9).sum())
+            can = (costs == 0).any(axis=1)
+            n_capture += int(can.sum())
+            n_missed += int((can & (costs[rows, a] != 0)).sum())
+            n_moves += len(a)
+            actions[b, n] = a
+        step(w, actions, running)
+        running = ~w.done() & (w.cycle < config.max_cycles)
+    return {"moves": float(n_moves), "oracle_optimal": n_opt / max(n_moves, 1),
+            "worse_than_greedy": n_worse / max(n_moves, 1), "missed_capture": n_missed / max(n_moves, 1),
+            "capture_available": n_capture / max(n_moves, 1), "success_rate": float(w.success().mean()),
+            "any_hit_rate": float((~w.alive).any(axis=1).mean())}
+
+
+__all__ = ["IMITATION_SEED0", "OracleTeacher", "Round", "dagger", "move_diagnostics", "soft_cross_entropy",
+           "soft_labels"]

@@ -1,0 +1,184 @@
+"""Oracle imitation (DAgger, soft labels), the forbidden-move mask, kickstarted PPO, the allocator settings."""
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from hybridnav.agents import greedy_policy
+from hybridnav.agents.learned import (
+    check_fits,
+    imitation_observations,
+    load_checkpoint,
+    load_policy,
+    make_card,
+    random_policy_net,
+    save_checkpoint,
+)
+from hybridnav.agents.oracle import MoveGraph
+from hybridnav.config import load_scenario
+from hybridnav.errors import HybridnavError
+from hybridnav.imitation import OracleTeacher, dagger, move_diagnostics, soft_labels
+from hybridnav.world import new_world
+
+ROOT = Path(__file__).resolve().parents[1]
+#: a small world with obstacles: a DAgger round is a fraction of a second
+TINY = load_scenario("reach2d-obstacles", width=60, height=60, max_cycles=60, n_targets=2, n_obstacles=2)
+R2 = load_scenario("reach2d-obstacles")
+R3 = load_scenario("reach3d-obstacles-8")
+
+
+def test_soft_labels_spread_over_every_optimal_move():
+    cfg = load_scenario("reach2d")
+    w = new_world(cfg, 0)
+    w.pos[0, 0] = (50, 50)
+    w.targets[0] = [(70, 80), (150, 150), (160, 30), (30, 160)]
+    w.assigned[0] = (0, 1)
+    costs = OracleTeacher(cfg).costs(w, np.array([0]), np.array([0]))
+    # Forward (+y) and right (+x) both shorten the way to (70, 80); backward and left lengthen it.
+    np.testing.assert_array_equal(soft_labels(costs)[0], [0.5, 0.0, 0.0, 0.5])
+    w.pos[0, 0] = (70, 78)        # forward lands within the capture radius: the only optimal move
+    costs = OracleTeacher(cfg).costs(w, np.array([0]), np.array([0]))
+    assert costs[0, 0] == 0 and soft_labels(costs)[0].tolist() == [1.0, 0.0, 0.0, 0.0]
+
+
+def test_dagger_loss_falls_and_checkpoint_round_trips(tmp_path):
+    net = random_policy_net(TINY, seed=0, action_mask=True)
+    hist = dagger(TINY, net, rounds=3, worlds_per_round=6, epochs=2, seed=0)
+    assert [r.flown_by for r in hist] == ["oracle", "student", "student"]
+    assert hist[0].student_optimal_share == 1.0                    # the teacher flies only optimal moves
+    assert hist[-1].dataset == sum(r.agent_steps for r in hist)   # the data set aggregates every round
+    assert hist[-1].loss_last < hist[0].loss_first
+    out = save_checkpoint(tmp_path / "dagger.pt", net, make_card(TINY, steps=0))
+    back, card = load_checkpoint(out)
+    assert card["arch"]["action_mask"]["move_length"] == TINY.move_length and back.mask_move_length == 2
+    x = torch.from_numpy(imitation_observations(TINY, n_worlds=4, rounds=4))
+    with torch.no_grad():
+        torch.testing.assert_close(back(x), net(x), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("cfg", [R2, R3], ids=["2d", "3d"])
+def test_mask_never_allows_a_move_across_a_forbidden_cell(cfg):
+    x = imitation_observations(cfg, n_worlds=8, rounds=12, near_obstacle_frac=1.0)
+    net = random_policy_net(cfg, seed=1, action_mask=True)
+    with torch.no_grad():
+        p = net(torch.from_numpy(x)).numpy()
+    safe = np.isfinite(greedy_policy(cfg).values(x))
+    assert (~safe).any(), "the sample must hold forbidden moves for the test to mean something"
+    boxed = ~safe.any(axis=1)
+    assert (p[~boxed][~safe[~boxed]] == 0).all()                    # exactly the greedy policy's check
+    assert (p[safe] > 0).all()
+    np.testing.assert_allclose(p.sum(axis=1), 1.0, rtol=1e-6)
+
+
+def test_mask_agrees_with_the_world_in_2d():
+    # In 2D the observation shows every cell a move crosses: the mask is the world's own rule.
+    w = new_world(R2, 3)
+    graph = MoveGraph(w.forbidden[0], R2)
+    net = random_policy_net(R2, seed=0, action_mask=True)
+    rng = np.random.default_rng(0)
+    from hybridnav.world import observe
+
+    checked = 0
+    for _ in range(300):
+        cell = rng.integers(R2.margin, R2.width - R2.margin, 2)
+        if w.is_forbidden(0, cell):
+            continue
+        w.pos[0, 0] = cell
+        obs = torch.from_numpy(observe(w, np.array([0]), np.array([0])))
+        masked = net.mask(obs).numpy()[0]
+        flat = int(graph.flat(cell, w.pad)[0])
+        valid = np.array([graph.valid[a][flat] for a in range(4)])
+        if valid.any():
+            np.testing.assert_array_equal(masked, ~valid)
+            checked += int((~valid).sum())
+    assert checked > 0
+
+
+def test_a_checkpoint_without_the_mask_loads_and_flies_as_before(tmp_path):
+    net = random_policy_net(R2, seed=4)
+    out = save_checkpoint(tmp_path / "old.pt", net, make_card(R2))
+    card = json.loads((tmp_path / "old.json").read_text())
+    assert "action_mask" not in card["arch"]
+    pol = load_policy(out, R2)
+    assert pol.net.mask is None
+    x = imitation_observations(R2, n_worlds=4, rounds=3, near_obstacle_frac=1.0)
+    with torch.no_grad():
+        np.testing.assert_array_equal(pol.probs(x), net(torch.from_numpy(x)).double().numpy())
+    assert (pol.probs(x)[~np.isfinite(greedy_policy(R2).values(x))] > 0).all()   # unmasked: nothing is zeroed
+
+
+def test_a_masked_checkpoint_is_refused_for_another_move_length(tmp_path):
+    net = random_policy_net(R2, seed=0, action_mask=True)
+    with pytest.raises(HybridnavError, match="action mask checks moves of 2 cells"):
+        check_fits(net, {}, R2.replace(move_length=3))
+    out = save_checkpoint(tmp_path / "m.pt", net, make_card(R2))
+    card = json.loads((tmp_path / "m.json").read_text())
+    card["arch"]["action_mask"] = {"move_length": "2"}
+    (tmp_path / "m.json").write_text(json.dumps(card))
+    with pytest.raises(HybridnavError, match="action_mask"):
+        load_checkpoint(out)
+
+
+def test_move_diagnostics_of_greedy_and_of_a_random_network():
+    g = move_diagnostics(TINY, greedy_policy(TINY), 6, 2_000_000)
+    assert g["worse_than_greedy"] == 0.0 and g["missed_capture"] == 0.0 and g["any_hit_rate"] == 0.0
+    assert 0.5 < g["oracle_optimal"] <= 1.0
+    from hybridnav.agents.learned import TorchPolicy
+
+    r = move_diagnostics(TINY, TorchPolicy(random_policy_net(TINY, seed=0)), 6, 2_000_000)
+    assert r["worse_than_greedy"] > 0.1 and r["oracle_optimal"] < g["oracle_optimal"]
+
+
+def test_kickstarted_ppo_from_oracle_imitation(tmp_path, monkeypatch):
+    import hybridnav.training as training
+
+    calls = []
+    monkeypatch.setattr(training, "keep_freed_memory", lambda: calls.append(1) or {})
+    tc = training.TrainConfig(scenario="reach2d-obstacles", out=str(tmp_path / "ks.pt"), steps=1024, n_worlds=2,
+                              n_steps=128, batch_size=256, n_epochs=1, eval_every=10_000, eval_episodes=2,
+                              warm_start="oracle", action_mask=True, imitation_rounds=2, imitation_worlds=2,
+                              imitation_epochs=1, teacher_kl=1.0, overrides={"max_cycles": 40})
+    card = training.train(tc, progress=False)
+    assert calls == [1]                          # the Python API sets the allocator up itself
+    assert card["arch"]["action_mask"]["move_length"] == 2
+    rounds = card["training"]["imitation_rounds"]
+    assert [r["flown_by"] for r in rounds] == ["oracle", "student"]
+    with open(tmp_path / "ks.logs" / "progress.csv") as f:
+        rows = [r for r in csv.DictReader(f) if r.get("train/teacher_kl")]
+    weights = [float(r["train/teacher_weight"]) for r in rows]
+    assert rows and all(float(r["train/teacher_kl"]) >= 0 for r in rows) and weights == sorted(weights, reverse=True)
+    assert load_policy(tmp_path / "ks.pt", R2).net.mask is not None
+
+
+_RSS_PROBE = """
+import json, sys
+import numpy as np
+from hybridnav import cli, allocator
+def rss():
+    return int(open('/proc/self/statm').read().split()[1]) * 4096
+if sys.argv[1] == 'cli':
+    cli.main(['scenarios'])
+a = np.ones(64 * 2**20 // 8); r0 = rss(); del a
+print(json.dumps({'applied': allocator.applied(), 'kept_mib': (rss() - r0) / 2**20 + 64}))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt: Linux only")
+def test_the_cli_keeps_freed_memory_without_any_malloc_environment():
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    env["PYTHONPATH"] = str(ROOT)
+    got = {}
+    for mode in ("cli", "bare"):
+        out = subprocess.run([sys.executable, "-c", _RSS_PROBE, mode], env=env, capture_output=True, text=True,
+                             check=True, cwd=ROOT).stdout.splitlines()[-1]
+        got[mode] = json.loads(out)
+    assert got["cli"]["applied"]["MALLOC_MMAP_MAX_"] == 0 and got["bare"]["applied"] is None
+    # A freed 64 MiB block stays in the process with the CLI's settings; glibc's defaults unmap it.
+    assert got["cli"]["kept_mib"] > 60 and got["bare"]["kept_mib"] < 4
