@@ -5,13 +5,13 @@ PY      ?= python3.11
 VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
-# glibc returning memory to the OS after every PPO batch costs ~1.6x in training (measured).
-export MALLOC_MMAP_THRESHOLD_ ?= 2000000000
-export MALLOC_TRIM_THRESHOLD_ ?= 4000000000
-# With memory kept (above), every malloc arena glibc adds for a contended thread stays resident: the
-# server's threads (simulation, redraw, explanations, viser's) made the test suite's soak see a
-# one-time ~46 MiB step.  Two arenas bound that.
-export MALLOC_ARENA_MAX ?= 2
+# The hybridnav command and training's Python API set glibc's malloc themselves (hybridnav/allocator.py: memory
+# freed is kept for reuse, two arenas), so `make train` and a plain `hybridnav train` run at the same speed.  The
+# same settings stay exported here for the targets that run other Python processes -- pytest and the benchmark
+# scripts -- whose timings (the suite's ~20 minutes) and memory bounds (the soak's) were measured with them.
+test bench soak: export MALLOC_MMAP_THRESHOLD_ ?= 2000000000
+test bench soak: export MALLOC_TRIM_THRESHOLD_ ?= 4000000000
+test bench soak: export MALLOC_ARENA_MAX ?= 2
 
 .PHONY: setup demo run test lint bench soak train plans eval results clean chromium
 

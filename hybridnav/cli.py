@@ -75,6 +75,26 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_diagnose(args: argparse.Namespace) -> int:
+    import json
+
+    from hybridnav.agents import default_policy, greedy_policy, load_policy
+    from hybridnav.config import load_scenario
+    from hybridnav.evaluation import episode_seeds
+    from hybridnav.imitation import move_diagnostics
+
+    cfg = load_scenario(args.scenario)
+    if args.greedy and args.checkpoint:
+        raise HybridnavError("give --greedy or --checkpoint, not both (each fills the learned slot)")
+    seeds = episode_seeds(args.seed, args.episodes)
+    policy = (greedy_policy(cfg) if args.greedy else load_policy(args.checkpoint, cfg) if args.checkpoint
+              else default_policy(cfg))
+    res = move_diagnostics(cfg, policy, args.episodes, seeds[0])
+    print(json.dumps({"scenario": cfg.name, "policy": repr(policy) if not args.greedy else "greedy",
+                      "world_seeds": [seeds[0], seeds[-1]], **res}))
+    return 0
+
+
 def _cmd_explain(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -312,6 +332,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="agent-steps over which --teacher-kl decays linearly to 0 (default: the whole run)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_cmd_train)
+
+    s = sub.add_parser("diagnose", help="judge every move of the policy alone against the oracle and greedy (JSON)",
+                       description="Fly the learned slot's policy alone (argmax) on evaluation worlds (seeds as "
+                                   "eval's: 1000000 + SEED + i) and report the share of its moves that are "
+                                   "oracle-optimal, worse than the greedy policy's best, captures missed, hits.")
+    s.add_argument("scenario", help="shipped scenario name or path to a .toml file")
+    s.add_argument("--episodes", type=int, default=200)
+    s.add_argument("--seed", type=int, default=0, help="offset of the evaluation seeds (default 0)")
+    s.add_argument("--checkpoint", default=None, help="policy weights (default: the scenario's default policy)")
+    s.add_argument("--greedy", action="store_true", help="judge the hand-written greedy policy instead")
+    s.set_defaults(func=_cmd_diagnose)
 
     s = sub.add_parser("plan", help="tune a search scenario's sweep plan offline (long: see make plans)")
     s.add_argument("scenario", help="shipped scenario name or path to a .toml file (2D search, corner start)")

@@ -117,11 +117,32 @@ def learning_report(episodes: int = 200, seed: int = 0, workers: int = 2, out: P
             ppo = store.run(scen, controller, compare_oracle=False)
             greedy = store.run(scen, controller, greedy=True, compare_oracle=False)
             comparisons.append(Comparison(scen, controller, ckpt.name, ppo, greedy))
-    runs = 2 * len(comparisons)
+    diagnostics = []
+    for c in comparisons:
+        if c.controller == "learned":
+            oracle = store.run(c.scenario, "oracle", compare_oracle=False)
+            diagnostics.append(diagnose_row(c, oracle, episodes, seed))
+    runs = 2 * len(comparisons) + len(diagnostics)
     wall = sum(float(e.metrics["wall_seconds"]) for c in comparisons for e in (c.ppo, c.greedy))
-    text = render_learning(comparisons, training_rows(), episodes, seed, wall, store.provenance(runs), bare)
+    wall += sum(float(d["oracle"].metrics["wall_seconds"]) for d in diagnostics)
+    text = render_learning(comparisons, training_rows(), episodes, seed, wall, store.provenance(runs), bare,
+                           diagnostics)
     atomic_write_text(out, text)
     return out
+
+
+def diagnose_row(c: Comparison, oracle: Evaluation, episodes: int, seed: int) -> dict[str, Any]:
+    """Every move of the default policy and of the greedy policy, alone, judged on the row's episodes
+    (:func:`hybridnav.imitation.move_diagnostics`), beside the oracle's success on them."""
+    from hybridnav.agents import default_policy, greedy_policy
+    from hybridnav.imitation import move_diagnostics
+
+    cfg = load_scenario(c.scenario)
+    seed0 = episode_seeds(seed, episodes)[0]
+    return {"scenario": c.scenario, "checkpoint": c.checkpoint, "oracle": oracle,
+            "ppo": move_diagnostics(cfg, default_policy(cfg), episodes, seed0),
+            "greedy": move_diagnostics(cfg, greedy_policy(cfg), episodes, seed0),
+            "ppo_success": c.ppo.metrics["success_rate"], "greedy_success": c.greedy.metrics["success_rate"]}
 
 
 # ----- training cost, from the model cards ------------------------------------------------------------
@@ -175,7 +196,8 @@ def _diff(d: Interval, scale: float = 100.0, digits: int = 1) -> str:
 
 
 def render_learning(comparisons: Sequence[Comparison], training: Sequence[dict[str, Any]], episodes: int,
-                    seed: int, wall: float, provenance: str = "", bare: Sequence[str] = ()) -> str:
+                    seed: int, wall: float, provenance: str = "", bare: Sequence[str] = (),
+                    diagnostics: Sequence[dict[str, Any]] = ()) -> str:
     seeds = episode_seeds(seed, episodes)
     out = [
         "# Learned policies: what training cost, and what it buys over the greedy policy",
@@ -243,4 +265,36 @@ def render_learning(comparisons: Sequence[Comparison], training: Sequence[dict[s
             f"{_pair(p['mean_cycles'], g['mean_cycles'], decimal)} | {_diff(c.cycles, 1.0)} | {c.verdict} | "
             f"`{c.ppo.command}`; `{c.greedy.command}` |")
     out.append("")
+    if diagnostics:
+        out += render_diagnostics(diagnostics, episodes, seed)
     return "\n".join(out)
+
+
+def render_diagnostics(diagnostics: Sequence[dict[str, Any]], episodes: int, seed: int) -> list[str]:
+    """The per-move table: where each policy alone loses against the oracle."""
+    out = [
+        "## Where the policies alone lose: every move judged",
+        "",
+        "Each policy flies alone (argmax) on the same episodes; every move of every live drone is judged "
+        "(`hybridnav.imitation.move_diagnostics`; one row: `hybridnav diagnose SCENARIO --episodes "
+        f"{episodes} --seed {seed} [--greedy]`).  *Oracle-optimal*: the move shortens the breadth-first way to "
+        "the drone's assigned target over the full forbidden map.  *Worse than greedy's best*: its landing cell "
+        "reads lower than the greedy policy's best move, the best of the observation for one step.  *Missed "
+        "captures*: a move would have taken a target and another was chosen (share of all moves).  *Oracle − "
+        "policy*: the oracle's success rate (the `oracle` controller, full-map planning and joint assignment) "
+        "minus the policy's, in points.",
+        "",
+        "| scenario | policy | success % | oracle − policy, points | oracle-optimal moves % | worse than greedy's "
+        "best % | missed captures % | episodes with a hit % | moves judged |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for d in diagnostics:
+        o = float(d["oracle"].metrics["success_rate"])
+        for name, key, succ in ((f"`{d['checkpoint']}`", "ppo", d["ppo_success"]),
+                                ("greedy", "greedy", d["greedy_success"])):
+            m = d[key]
+            out.append(f"| {d['scenario']} | {name} | {percent(succ)} | {100 * (o - float(succ)):+.1f} | "
+                       f"{percent(m['oracle_optimal'])} | {percent(m['worse_than_greedy'])} | "
+                       f"{percent(m['missed_capture'])} | {percent(m['any_hit_rate'])} | {int(m['moves'])} |")
+    out.append("")
+    return out
