@@ -50,10 +50,16 @@ class OracleTeacher:
     def costs(self, world: World, b_idx: np.ndarray, n_idx: np.ndarray) -> np.ndarray:
         """(M, A) moves left to the assigned target after each action (inf: forbidden or unreachable).
 
-        A drone with no assigned active target, or none it can reach, gets 0 for every safe move.
+        A drone with no assigned active target, or one it cannot reach (a target may lie inside a
+        security zone), gets 0 for every safe move.
         """
+        return self.judge(world, b_idx, n_idx)[0]
+
+    def judge(self, world: World, b_idx: np.ndarray, n_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`costs`, and (M,) bool: the drone has an assigned target it can reach."""
         A = self.config.n_actions
         out = np.full((len(b_idx), A), math.inf)
+        targeted = np.zeros(len(b_idx), dtype=bool)
         for k, (b, n) in enumerate(zip(b_idx.tolist(), n_idx.tolist())):
             planner = self._planners.get(b)
             if planner is None:
@@ -61,13 +67,14 @@ class OracleTeacher:
             j = int(world.assigned[b, n])
             if j >= 0 and world.t_state[b, j] == ACTIVE:
                 out[k] = planner.move_costs(world, b, n, j)
-            if not np.isfinite(out[k]).any():
-                # No target, or none reachable: every safe move is as good as another.
+            targeted[k] = np.isfinite(out[k]).any()
+            if not targeted[k]:
+                # Nothing to go for: every safe move is as good as another.
                 planner._prepare(world, b)
                 assert planner._graph is not None
                 flat = int(planner._graph.flat(world.pos[b, n], world.pad)[0])
                 out[k] = [0.0 if planner._graph.valid[a][flat] else math.inf for a in range(A)]
-        return out
+        return out, targeted
 
 
 def soft_labels(costs: np.ndarray) -> np.ndarray:
@@ -195,8 +202,9 @@ def move_diagnostics(config: ScenarioConfig, policy: Any, episodes: int, seed0: 
     """The policy alone (argmax) on ``episodes`` worlds, every move judged by the oracle and greedy.
 
     Returns, over all moves of all live drones: ``oracle_optimal`` (share whose oracle cost is the
-    least), ``worse_than_greedy`` (share whose landing cell reads lower than the greedy policy's best
-    move, the γ = 0 optimum of the observation), ``missed_capture`` (share of the moves where a
+    least, among the moves of drones with an assigned target they can reach: a target inside a
+    security zone cannot be taken), ``worse_than_greedy`` (share whose landing cell reads lower than
+    the greedy policy's best move, the γ = 0 optimum of the observation), ``missed_capture`` (share of the moves where a
     capture was available and not taken), and per episode ``success_rate`` and ``any_hit_rate``.
     """
     from hybridnav.agents import greedy_policy
@@ -206,26 +214,28 @@ def move_diagnostics(config: ScenarioConfig, policy: Any, episodes: int, seed0: 
     w = new_world(config.replace(near_border_frac=0.0), list[int | None](range(seed0, seed0 + episodes)))
     running = np.ones(episodes, dtype=bool)
     actions = np.zeros(w.alive.shape, dtype=np.int64)
-    n_moves = n_opt = n_worse = n_capture = n_missed = 0
+    n_moves = n_targeted = n_opt = n_worse = n_capture = n_missed = 0
     while running.any():
         b, n = np.nonzero(w.alive & running[:, None])
         if b.size:
             obs = observe(w, b, n)
             a = np.asarray(policy.probs(obs)).argmax(axis=1)
-            costs = teacher.costs(w, b, n)
+            costs, targeted = teacher.judge(w, b, n)
             rows = np.arange(len(a))
+            # Judged against the oracle: the moves of drones with a target they can reach.
             best = costs.min(axis=1)
-            n_opt += int((np.isfinite(best) & (costs[rows, a] == best)).sum())
+            n_targeted += int(targeted.sum())
+            n_opt += int((targeted & (costs[rows, a] == best)).sum())
             v = greedy.values(obs)
             n_worse += int((v[rows, a] < v.max(axis=1) - 1e-9).sum())
-            can = (costs == 0).any(axis=1)
+            can = targeted & (costs == 0).any(axis=1)
             n_capture += int(can.sum())
             n_missed += int((can & (costs[rows, a] != 0)).sum())
             n_moves += len(a)
             actions[b, n] = a
         step(w, actions, running)
         running = ~w.done() & (w.cycle < config.max_cycles)
-    return {"moves": float(n_moves), "oracle_optimal": n_opt / max(n_moves, 1),
+    return {"moves": float(n_moves), "targeted_moves": float(n_targeted), "oracle_optimal": n_opt / max(n_targeted, 1),
             "worse_than_greedy": n_worse / max(n_moves, 1), "missed_capture": n_missed / max(n_moves, 1),
             "capture_available": n_capture / max(n_moves, 1), "success_rate": float(w.success().mean()),
             "any_hit_rate": float((~w.alive).any(axis=1).mean())}
