@@ -182,3 +182,18 @@ def test_the_cli_keeps_freed_memory_without_any_malloc_environment():
     assert got["cli"]["applied"]["MALLOC_MMAP_MAX_"] == 0 and got["bare"]["applied"] is None
     # A freed 64 MiB block stays in the process with the CLI's settings; glibc's defaults unmap it.
     assert got["cli"]["kept_mib"] > 60 and got["bare"]["kept_mib"] < 4
+
+
+def test_cli_refuses_bad_training_and_diagnose_flags(tmp_path, capsys):
+    from hybridnav import cli
+
+    out = str(tmp_path / "x.pt")
+    assert cli.main(["train", "reach2d", "--steps", "0", "--out", out]) == 2
+    assert "0 only with a warm start" in capsys.readouterr().err
+    assert cli.main(["train", "reach2d", "--steps", "10", "--teacher-kl", "-1", "--out", out]) == 2
+    assert "--teacher-kl and --teacher-kl-steps must be >= 0" in capsys.readouterr().err
+    assert cli.main(["diagnose", "reach2d", "--greedy", "--checkpoint", out]) == 2
+    assert "not both" in capsys.readouterr().err
+    assert cli.main(["diagnose", "reach2d-obstacles", "--greedy", "--episodes", "2", "--seed", "1000000"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["world_seeds"] == [2_000_000, 2_000_001] and got["worse_than_greedy"] == 0.0
