@@ -132,7 +132,7 @@ def load_policy_into_sb3(model: Any, net: Any) -> None:
 
 
 def _warm_start_net(tc: TrainConfig, cfg: ScenarioConfig, log: Any = None) -> tuple[Any, dict[str, Any]]:
-    from hybridnav.agents.learned import behaviour_clone, load_policy, random_policy_net
+    from hybridnav.agents.learned import behaviour_clone, check_fits, load_checkpoint, random_policy_net
 
     if tc.warm_start == "oracle":
         from hybridnav.imitation import dagger
@@ -149,8 +149,12 @@ def _warm_start_net(tc: TrainConfig, cfg: ScenarioConfig, log: Any = None) -> tu
         net, acc = behaviour_clone(cfg, steps=tc.bc_steps, batch_size=256, seed=tc.seed)
         return net, {"warm_start": "greedy behaviour clone", "bc_steps": tc.bc_steps,
                      "bc_held_out_accuracy": acc, "bc_seconds": time.perf_counter() - t}
-    pol = load_policy(str(tc.warm_start), cfg)
-    return pol.net, {"warm_start": str(tc.warm_start)}
+    source = f"--warm-start {str(tc.warm_start)!r}"
+    net, card = load_checkpoint(str(tc.warm_start))
+    # Only the weights carry over: the new network's mask is its own (--action-mask, for its move length).
+    net.mask, net.mask_move_length = None, 0
+    check_fits(net, card, cfg, source=source)
+    return net, {"warm_start": str(tc.warm_start)}
 
 
 def teacher_kl_weight(tc: TrainConfig, agent_steps: int) -> float:

@@ -197,3 +197,15 @@ def test_cli_refuses_bad_training_and_diagnose_flags(tmp_path, capsys):
     assert cli.main(["diagnose", "reach2d-obstacles", "--greedy", "--episodes", "2", "--seed", "1000000"]) == 0
     got = json.loads(capsys.readouterr().out)
     assert got["world_seeds"] == [2_000_000, 2_000_001] and got["worse_than_greedy"] == 0.0
+
+
+def test_a_masked_checkpoint_warm_starts_a_scenario_of_another_move_length(tmp_path):
+    # make train warm-starts the search's local policy (1 cell a move) from reach2d-obstacles.pt (2 cells).
+    from hybridnav.training import TrainConfig, train
+
+    src = save_checkpoint(tmp_path / "src.pt", random_policy_net(R2, seed=0, action_mask=True), make_card(R2))
+    local = ROOT / "hybridnav" / "scenarios" / "training" / "search2d-local.toml"
+    card = train(TrainConfig(scenario=str(local), out=str(tmp_path / "local.pt"), steps=256, n_worlds=2, n_steps=64,
+                             batch_size=128, n_epochs=1, eval_every=10_000, eval_episodes=2, warm_start=str(src),
+                             overrides={"max_cycles": 20}), progress=False)
+    assert "action_mask" not in card["arch"] and card["training"]["warm_start"] == str(src)
