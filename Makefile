@@ -52,7 +52,12 @@ soak: setup
 # Each model is 15-25 minutes on one quiet core; training writes beside the shipped file's name.
 train: setup
 	$(BIN)/hybridnav train reach2d --steps 1000000 --out checkpoints/reach2d.pt
-	$(BIN)/hybridnav train reach2d-obstacles --steps 1000000 --out checkpoints/reach2d-obstacles.pt
+	# Imitation of the oracle (DAgger with soft labels, 10 rounds, the action mask built in), then PPO kickstarted by
+	# a decaying teacher-KL term.  The shipped file is this command's, stopped by hand after its 50k-step evaluation
+	# (held-out success 88.0 % against the imitation's 89.5 %): it holds the imitation's weights, kept at 0 PPO steps.
+	$(BIN)/hybridnav train reach2d-obstacles --warm-start oracle --action-mask --imitation-rounds 10 \
+		--imitation-worlds 32 --steps 200000 --teacher-kl 1.0 --teacher-kl-steps 200000 --eval-every 50000 \
+		--eval-episodes 200 --out checkpoints/reach2d-obstacles.pt
 	$(BIN)/hybridnav train reach3d-obstacles-4 --steps 1000000 --out checkpoints/reach3d.pt
 	# The search's local slot: waypoints at 1 cell per move (a training ground, not a paper row).
 	$(BIN)/hybridnav train hybridnav/scenarios/training/search2d-local.toml --steps 300000 \

@@ -181,11 +181,17 @@ class _Target:
         self.output = output
         self.obs_shape = obs_shape
         self.module = _torch_module(policy, output)
+        net = _policy_net(policy)
+        if self.module is None and net is not None and not hasattr(policy, "probs"):
+            from hybridnav.agents.learned import TorchPolicy
+
+            policy = TorchPolicy(net)
         self.policy = policy
         if self.module is None:
             if output == "logits":
-                raise HybridnavError("output 'logits' needs a torch policy (PolicyNet or TorchPolicy); "
-                                     f"{type(policy).__name__} only gives probabilities: use 'logratio' or 'probs'")
+                raise HybridnavError("output 'logits' needs a torch policy (PolicyNet or TorchPolicy) without an "
+                                     f"action mask; {type(policy).__name__} only gives probabilities here: use "
+                                     "'logratio' or 'probs'")
             if not (hasattr(policy, "probs") and hasattr(policy, "n_actions")):
                 raise HybridnavError(f"cannot explain a {type(policy).__name__}: expected a PolicyNet, a "
                                      "TorchPolicy or any Policy with n_actions and probs(obs)")
@@ -236,7 +242,10 @@ def _torch_module(policy: Any, output: str) -> Any:
     ``nn.Linear`` ``action`` whose output are the logits (every :class:`PolicyNet` is).
     """
     net = _policy_net(policy)
-    if net is None:
+    if net is None or getattr(net, "mask", None) is not None:
+        # A network with the fixed action mask (hybridnav.agents.learned.ActionMask) leaves part of its
+        # output to a rule -- a move across a forbidden cell gets probability 0 -- that gradients do not
+        # see: it is explained as a black box, like any policy (LIME and the permutation explainer).
         return None
     import torch
     from torch import nn
