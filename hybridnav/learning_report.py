@@ -172,11 +172,15 @@ def training_rows(checkpoint_dir: Path | None = None) -> list[dict[str, Any]]:
         table = paper.get("table") or ("table3_search2d_static_no_obstacles" if search_local else "")
         training = card.get("training", {})
         quick = card.get("evaluation", {})
+        wall = card.get("wall_time_s")
+        if wall is not None and not card.get("wall_time_includes_warm_start"):
+            # Cards from before the warm start was timed with the run keep its seconds apart.
+            wall = float(wall) + float(training.get("imitation_seconds") or training.get("bc_seconds") or 0.0)
         rows.append({
             "checkpoint": weights.name, "scenario": card.get("scenario", "?"), "reward": _reward_label(card),
             "paper_cycles": paper_training_cycles(table, paper.get("row")), "steps": card.get("steps"),
             "budget": training.get("steps"), "drones": cfg.get("n_drones", 1),
-            "wall_s": card.get("wall_time_s"), "warm_start": training.get("warm_start"),
+            "wall_s": wall, "warm_start": training.get("warm_start"),
             "success": (quick.get("quick_eval") or {}).get("success_rate"), "episodes": quick.get("episodes"),
             "revision": str(card.get("code_revision", "?"))[:12]})
     return rows

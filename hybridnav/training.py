@@ -283,6 +283,8 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
                  gae_lambda=tc.gae_lambda, clip_range=tc.clip_range, ent_coef=tc.ent_coef, seed=tc.seed,
                  policy_kwargs=sb3_policy_kwargs(mask_move_length=mask_len), verbose=0, device="cpu")
     warm_info: dict[str, Any] = {}
+    # The card's wall time counts from here: a warm start (an imitation takes minutes) is part of the cost.
+    t0 = time.perf_counter()
     if tc.warm_start and not tc.resume:
         net0, warm_info = _warm_start_net(tc, cfg, log=None if not progress else _print_round)
         load_policy_into_sb3(model, net0)
@@ -307,7 +309,6 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
         formats = ["csv"]
     model.set_logger(configure(str(out.with_suffix("")) + ".logs", formats))
 
-    t0 = time.perf_counter()
     bar = tqdm(total=tc.steps, initial=min(done_before, tc.steps), unit="step", desc=f"train {cfg.name}",
                disable=not progress, dynamic_ncols=True, mininterval=2.0)
 
@@ -323,7 +324,8 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
             card = make_card(cfg, steps=agent_steps, wall_time_s=time.perf_counter() - t0, seed=tc.seed,
                              evaluation={"quick_eval": res, "episodes": tc.eval_episodes,
                                          "seeds_from": TRAIN_EVAL_SEED0},
-                             training=dataclasses.asdict(tc) | {"scenario_trained": cfg.to_dict()} | warm_info)
+                             training=dataclasses.asdict(tc) | {"scenario_trained": cfg.to_dict()} | warm_info,
+                             wall_time_includes_warm_start=True)
             save_checkpoint(out, net, card)
         torch.save({"policy": model.policy.state_dict(), "optimizer": model.policy.optimizer.state_dict(),
                     "num_timesteps": torch.tensor(done_before + model.num_timesteps),
