@@ -225,7 +225,7 @@ def _kickstart_ppo_class() -> Any:
                             ("kl_teacher", "teacher_kl"), ("clip", "clip_fraction"), ("approx_kl", "approx_kl")):
                 self.logger.record(f"train/{name}", float(np.mean(stats[k])))
             self.logger.record("train/teacher_weight", self.teacher_weight)
-            self.logger.record("train/loss", float(loss))
+            self.logger.record("train/loss", float(loss.detach()))
             self.logger.record("train/explained_variance",
                                explained_variance(buf.values.flatten(), buf.returns.flatten()))
             self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
