@@ -130,12 +130,11 @@ def dagger(config: ScenarioConfig, net: Any, *, rounds: int = 8, worlds_per_roun
     xs: list[np.ndarray] = []
     ys: list[np.ndarray] = []
     history: list[Round] = []
-    cfg = config
     for r in range(rounds):
         t0 = time.perf_counter()
         seed0 = IMITATION_SEED0 + seed * 10_000 + r * worlds_per_round
         by_teacher = r == 0
-        x, y, optimal, success = _fly_round(cfg, net, teacher, list(range(seed0, seed0 + worlds_per_round)),
+        x, y, optimal, success = _fly_round(config, net, teacher, list(range(seed0, seed0 + worlds_per_round)),
                                             by_teacher, rng)
         xs.append(x.astype(np.float16))
         ys.append(y)
