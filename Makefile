@@ -5,13 +5,13 @@ PY      ?= python3.11
 VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
-# glibc returning memory to the OS after every PPO batch costs ~1.6x in training (measured).
-export MALLOC_MMAP_THRESHOLD_ ?= 2000000000
-export MALLOC_TRIM_THRESHOLD_ ?= 4000000000
-# With memory kept (above), every malloc arena glibc adds for a contended thread stays resident: the
-# server's threads (simulation, redraw, explanations, viser's) made the test suite's soak see a
-# one-time ~46 MiB step.  Two arenas bound that.
-export MALLOC_ARENA_MAX ?= 2
+# The hybridnav command and training's Python API set glibc's malloc themselves (hybridnav/allocator.py: memory
+# freed is kept for reuse, two arenas), so `make train` and a plain `hybridnav train` run at the same speed.  The
+# same settings stay exported here for the targets that run other Python processes -- pytest and the benchmark
+# scripts -- whose timings (the suite's ~20 minutes) and memory bounds (the soak's) were measured with them.
+test bench soak: export MALLOC_MMAP_THRESHOLD_ ?= 2000000000
+test bench soak: export MALLOC_TRIM_THRESHOLD_ ?= 4000000000
+test bench soak: export MALLOC_ARENA_MAX ?= 2
 
 .PHONY: setup demo run test lint bench soak train plans eval results clean chromium
 
@@ -52,7 +52,12 @@ soak: setup
 # Each model is 15-25 minutes on one quiet core; training writes beside the shipped file's name.
 train: setup
 	$(BIN)/hybridnav train reach2d --steps 1000000 --out checkpoints/reach2d.pt
-	$(BIN)/hybridnav train reach2d-obstacles --steps 1000000 --out checkpoints/reach2d-obstacles.pt
+	# Imitation of the oracle (DAgger with soft labels, 10 rounds, the action mask built in), then PPO kickstarted by
+	# a decaying teacher-KL term.  The shipped file is this command's, stopped by hand after its 50k-step evaluation
+	# (held-out success 88.0 % against the imitation's 89.5 %): it holds the imitation's weights, kept at 0 PPO steps.
+	$(BIN)/hybridnav train reach2d-obstacles --warm-start oracle --action-mask --imitation-rounds 10 \
+		--imitation-worlds 32 --steps 200000 --teacher-kl 1.0 --teacher-kl-steps 200000 --eval-every 50000 \
+		--eval-episodes 200 --out checkpoints/reach2d-obstacles.pt
 	$(BIN)/hybridnav train reach3d-obstacles-4 --steps 1000000 --out checkpoints/reach3d.pt
 	# The search's local slot: waypoints at 1 cell per move (a training ground, not a paper row).
 	$(BIN)/hybridnav train hybridnav/scenarios/training/search2d-local.toml --steps 300000 \

@@ -140,7 +140,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     tc = TrainConfig(scenario=args.scenario, out=args.out, steps=args.steps, n_worlds=args.worlds,
                      seed=args.seed, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
-                     resume=args.resume, near_border_frac=args.near_border_frac, warm_start=args.warm_start)
+                     resume=args.resume, near_border_frac=args.near_border_frac, warm_start=args.warm_start,
+                     action_mask=args.action_mask, imitation_rounds=args.imitation_rounds,
+                     imitation_worlds=args.imitation_worlds, teacher_kl=args.teacher_kl,
+                     teacher_kl_steps=args.teacher_kl_steps)
     card = train(tc, progress=not args.quiet)
     ev = card.get("evaluation", {}).get("quick_eval", {})
     print(json.dumps({"checkpoint": args.out, "steps": card.get("steps"), "success_rate": ev.get("success_rate"),
@@ -166,6 +169,26 @@ def _train_sweep(args: argparse.Namespace) -> int:
                           "success_rate": ev.get("success_rate"), "any_hit_rate": ev.get("any_hit_rate"),
                           "wall_time_s": round(r["seconds"], 1), "host": r["host"], "retries": r["retries"]}))
     print(f"wrote {path}", file=sys.stderr)
+    return 0
+
+
+def _cmd_diagnose(args: argparse.Namespace) -> int:
+    import json
+
+    from hybridnav.agents import default_policy, greedy_policy, load_policy
+    from hybridnav.config import load_scenario
+    from hybridnav.evaluation import episode_seeds
+    from hybridnav.imitation import move_diagnostics
+
+    cfg = load_scenario(args.scenario)
+    if args.greedy and args.checkpoint:
+        raise HybridnavError("give --greedy or --checkpoint, not both (each fills the learned slot)")
+    seeds = episode_seeds(args.seed, args.episodes)
+    policy = (greedy_policy(cfg) if args.greedy else load_policy(args.checkpoint, cfg) if args.checkpoint
+              else default_policy(cfg))
+    res = move_diagnostics(cfg, policy, args.episodes, seeds[0])
+    print(json.dumps({"scenario": cfg.name, "policy": repr(policy) if not args.greedy else "greedy",
+                      "world_seeds": [seeds[0], seeds[-1]], **res}))
     return 0
 
 
@@ -420,14 +443,34 @@ def build_parser() -> argparse.ArgumentParser:
                    help="share of training targets next to the border (default 0.25 for reach)")
     s.add_argument("--resume", action="store_true", help="continue from the training state beside --out")
     s.add_argument("--warm-start", default=None,
-                   help="'greedy' (behaviour clone of the rule expert) or a checkpoint to start from")
+                   help="'oracle' (DAgger imitation of the full-map oracle), 'greedy' (behaviour clone of the rule "
+                        "expert) or a checkpoint to start from")
     s.add_argument("--sweep", default=None, metavar="FILE.toml",
                    help="train every trial of a sweep file (scenarios x variants x seeds, see hybridnav.sweep) "
                         "and write its summary table")
     s.add_argument("--ray", default=None, metavar="ADDRESS",
                    help="with --sweep: train the trials as Ray tasks on the cluster at HOST:PORT (or 'auto')")
+    s.add_argument("--action-mask", action="store_true",
+                   help="build the fixed mask of moves across forbidden cells into the network")
+    s.add_argument("--imitation-rounds", type=int, default=8, help="--warm-start oracle: DAgger rounds")
+    s.add_argument("--imitation-worlds", type=int, default=32, help="--warm-start oracle: episodes per round")
+    s.add_argument("--teacher-kl", type=float, default=0.0,
+                   help="kickstarting: initial weight of KL(oracle || policy) in PPO's loss (0: plain PPO)")
+    s.add_argument("--teacher-kl-steps", type=int, default=0,
+                   help="agent-steps over which --teacher-kl decays linearly to 0 (default: the whole run)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_cmd_train)
+
+    s = sub.add_parser("diagnose", help="judge every move of the policy alone against the oracle and greedy (JSON)",
+                       description="Fly the learned slot's policy alone (argmax) on evaluation worlds (seeds as "
+                                   "eval's: 1000000 + SEED + i) and report the share of its moves that are "
+                                   "oracle-optimal, worse than the greedy policy's best, captures missed, hits.")
+    s.add_argument("scenario", help="shipped scenario name or path to a .toml file")
+    s.add_argument("--episodes", type=int, default=200)
+    s.add_argument("--seed", type=int, default=0, help="offset of the evaluation seeds (default 0)")
+    s.add_argument("--checkpoint", default=None, help="policy weights (default: the scenario's default policy)")
+    s.add_argument("--greedy", action="store_true", help="judge the hand-written greedy policy instead")
+    s.set_defaults(func=_cmd_diagnose)
 
     s = sub.add_parser("plan", help="tune a search scenario's sweep plan offline (long: see make plans)")
     s.add_argument("scenario", help="shipped scenario name or path to a .toml file (2D search, corner start)")
@@ -531,6 +574,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    # Every command, as the Makefile's exports once did: training and evaluation allocate and free the same
+    # tensors batch after batch (hybridnav/allocator.py says what it sets and why).
+    from hybridnav.allocator import keep_freed_memory
+
+    keep_freed_memory()
     try:
         return int(args.func(args) or 0)
     except HybridnavError as e:
