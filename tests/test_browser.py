@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import io
 import re
-import shutil
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -23,10 +22,6 @@ from hybridnav.errors import HybridnavError
 from hybridnav.session import Session
 from webui.app import App, is_loopback
 from webui.scene import DRONE_Z, from_scene, ground_hit, to_scene
-
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-                 "--disable-sync", "--no-first-run"]
 
 # ----- helpers -------------------------------------------------------------------------------------
 
@@ -90,17 +85,6 @@ def app(tmp_path_factory: pytest.TempPathFactory) -> Iterator[App]:
     yield a
     a.close()
     session.close()
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    if not shutil.which(CHROMIUM):
-        pytest.skip("Debian's chromium is not installed (make chromium)")
-    sync_api = pytest.importorskip("playwright.sync_api")
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")

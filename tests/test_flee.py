@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import itertools
 import json
 
 import numpy as np
 import pytest
+from placements import all_placements
 
 from hybridnav.agents import greedy_policy
 from hybridnav.agents.flee import FleeTeam, flee_steps
@@ -16,7 +16,6 @@ from hybridnav.errors import HybridnavError
 from hybridnav.mission import play_cycle
 from hybridnav.world import World, new_world
 from hybridnav.world.dynamics import step
-from hybridnav.world.generate import group_counts, group_side
 from hybridnav.world.state import ESCAPED, REACHED
 
 #: small enough to enumerate every placement: 3 targets in groups of 2 and 1, zones 2 x 2 in a 6 x 6 area
@@ -27,17 +26,7 @@ SMALL = ScenarioConfig(task="search", width=8, height=8, margin=1, detect_radius
 
 def _all_placements(cfg: ScenarioConfig) -> np.ndarray:
     """(P, T, 2) every labelled placement of the targets, each as likely as the next under the generator."""
-    side = group_side(cfg)
-    m = cfg.margin
-    corners = list(itertools.product(range(m, cfg.width - m - side[0] + 1), range(m, cfg.height - m - side[1] + 1)))
-    per_group = []
-    for n in group_counts(cfg):
-        opts = []
-        for cx, cy in corners:
-            cells = list(itertools.product(range(cx, cx + side[0]), range(cy, cy + side[1])))
-            opts += list(itertools.product(cells, repeat=n))
-        per_group.append(opts)
-    return np.array([[c for g in p for c in g] for p in itertools.product(*per_group)], dtype=np.int64)
+    return np.array(list(all_placements(cfg)), dtype=np.int64)
 
 
 def _batch(cfg: ScenarioConfig, targets: np.ndarray) -> World:

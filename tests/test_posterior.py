@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from placements import all_placements
 
 from hybridnav.agents import coverage as cv
 from hybridnav.agents import posterior as po
@@ -36,21 +37,8 @@ def _random_flight(cfg, rng, unseen):
 def _placements(cfg, finds, unseen):
     """Every placement of the targets (each group a corner and its targets' cells, labelled) that
     the finds allow: the targets outside the unseen cells are exactly the finds."""
-    from hybridnav.world.generate import group_counts, group_side
-
-    side = group_side(cfg)
-    m = cfg.margin
-    corners = list(itertools.product(range(m, cfg.width - m - side[0] + 1), range(m, cfg.height - m - side[1] + 1)))
-    per_group = []
-    for n in group_counts(cfg):
-        opts = []
-        for cx, cy in corners:
-            cells = list(itertools.product(range(cx, cx + side[0]), range(cy, cy + side[1])))
-            opts += list(itertools.product(cells, repeat=n))
-        per_group.append(opts)
     want = sorted(tuple(f) for f in finds)
-    for placement in itertools.product(*per_group):
-        targets = [c for group in placement for c in group]
+    for targets in all_placements(cfg):
         if sorted(c for c in targets if not unseen[c]) == want:
             yield targets
 

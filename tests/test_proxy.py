@@ -21,7 +21,7 @@ import msgspec
 import numpy as np
 import pytest
 import viser
-from test_browser import CHROMIUM, CHROMIUM_ARGS, click, field_inputs, free_cell, page_cycle
+from test_browser import click, field_inputs, free_cell, page_cycle
 from waiting import wait_until
 
 from hybridnav import cli
@@ -168,17 +168,6 @@ def paused(served: tuple[App, AuthProxy]) -> Session:
     s = served[0].session
     s.reset("reach2d-obstacles", 0)
     return s
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    if not shutil.which(CHROMIUM):
-        pytest.skip("Debian's chromium is not installed (make chromium)")
-    sync_api = pytest.importorskip("playwright.sync_api")
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield b
-        b.close()
 
 
 def open_page(context: Any, url: str) -> Any:
