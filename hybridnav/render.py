@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from hybridnav.checks import integer
 from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
 from hybridnav.palette import (
@@ -61,11 +62,8 @@ GAP_COLOR = (200, 200, 200)
 
 
 def check_size(value: Any, what: str = "render_size") -> int:
-    """A frame size in pixels, refused unless an integer in [MIN_SIZE, MAX_SIZE]."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not MIN_SIZE <= int(value) <= MAX_SIZE:
-        raise HybridnavError(f"{what} must be an integer number of pixels in [{MIN_SIZE}, {MAX_SIZE}], "
-                             f"got {value!r}")
-    return int(value)
+    """A frame size in pixels, refused unless an integer in [MIN_SIZE, MAX_SIZE]; ``what`` names it."""
+    return integer(f"{what} (pixels)", value, MIN_SIZE, MAX_SIZE)
 
 
 # ----- what a frame shows ------------------------------------------------------------------------

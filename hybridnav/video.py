@@ -2,8 +2,9 @@
 
 * :class:`VideoWriter`: MP4 through imageio's ffmpeg plugin (``imageio-ffmpeg`` ships the ffmpeg
   binary in its wheel: nothing to install on the machine), GIF through Pillow (no ffmpeg).  The
-  video is written to a temporary file beside the output and renamed over it when complete, so an
-  interrupted or failed write leaves nothing half-written (and any earlier file intact).
+  video is written through :func:`hybridnav.atomic.replacing` (a temporary file beside the output,
+  renamed over it when complete), so an interrupted or failed write leaves nothing half-written
+  (and any earlier file intact).
 * :class:`MissionRecorder`: a mission played by controllers (``hybridnav run --video``), a frame
   per cycle with the decisions' modes and targets, the drones' trails.
 * :func:`history_pictures`: the history of a supervisor state file played back
@@ -13,15 +14,16 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections import deque
 from collections.abc import Mapping, Sequence
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from hybridnav.atomic import replacing
+from hybridnav.checks import integer
 from hybridnav.errors import HybridnavError
 from hybridnav.render import TRAIL_CYCLES, Picture, picture_of, trails_of
 from hybridnav.world.state import SNAPSHOT_FORMAT, World
@@ -47,9 +49,8 @@ def check_video_path(path: str | Path) -> Path:
 
 
 def check_fps(value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not MIN_FPS <= int(value) <= MAX_FPS:
-        raise HybridnavError(f"frames per second must be an integer in [{MIN_FPS}, {MAX_FPS}], got {value!r}")
-    return int(value)
+    """A frame rate: an integer in [MIN_FPS, MAX_FPS]."""
+    return integer("frames per second", value, MIN_FPS, MAX_FPS)
 
 
 class VideoWriter:
@@ -57,6 +58,11 @@ class VideoWriter:
 
     The temporary file is created at construction, so an unwritable output is refused before any
     work is done.  Leaving the ``with`` block by an exception (an interrupt included) deletes it.
+
+    Args:
+        path: the output, ``.mp4`` or ``.gif`` (:func:`check_video_path`).
+        fps: frames per second (:func:`check_fps`).
+        expected: (at most this many frames, of this shape) to refuse a GIF too large for memory now.
     """
 
     def __init__(self, path: str | Path, fps: int = 10, expected: tuple[int, tuple[int, ...]] | None = None) -> None:
@@ -67,12 +73,13 @@ class VideoWriter:
         if expected is not None:
             # (at most this many frames, of this shape): refused now, not after the mission was played
             self.check_budget(*expected)
+        # The temporary file lives as long as this writer: close() completes the replacement,
+        # abort() throws into it, which removes the file.
+        self._replacing = ExitStack()
         try:
-            fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=f".{self.kind}")
+            self._tmp = self._replacing.enter_context(replacing(self.path))
         except OSError as e:
             raise HybridnavError(f"cannot write video {str(self.path)!r}: {e.strerror or e}") from None
-        os.close(fd)
-        self._tmp = Path(tmp)
         self._gif: list[Any] = []
         self._mp4: Any = None
         self._shape: tuple[int, ...] | None = None
@@ -98,16 +105,13 @@ class VideoWriter:
             self._gif.append(Image.fromarray(frame).quantize(256, method=Image.Quantize.MEDIANCUT,
                                                              dither=Image.Dither.NONE))
         else:
-            if self._mp4 is None:
-                import imageio.v2 as iio
-
-                self._mp4 = iio.get_writer(self._tmp, format="FFMPEG", mode="I", fps=self.fps, codec="libx264",
-                                           pixelformat="yuv420p", macro_block_size=1, ffmpeg_log_level="error")
             h, w = frame.shape[:2]
             if h % 2 or w % 2:   # yuv420p needs even sides: pad with the last row / column
                 frame = np.pad(frame, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")
+            if self._mp4 is None:
+                self._mp4 = _mp4_writer(self._tmp, frame.shape, self.fps)
             try:
-                self._mp4.append_data(frame)
+                self._mp4.send(np.ascontiguousarray(frame))
             except OSError as e:   # ffmpeg gone (a full disk, a killed encoder)
                 self.abort()
                 raise HybridnavError(f"cannot write video {str(self.path)!r}: {e}") from None
@@ -127,8 +131,7 @@ class VideoWriter:
             else:
                 self._mp4.close()
                 self._mp4 = None
-            os.chmod(self._tmp, 0o644)
-            os.replace(self._tmp, self.path)
+            self._replacing.close()   # fsync, then the rename over the output
         except OSError as e:
             self.abort()
             raise HybridnavError(f"cannot write video {str(self.path)!r}: {e.strerror or e}") from None
@@ -146,10 +149,8 @@ class VideoWriter:
                 pass
             self._mp4 = None
         self._gif = []
-        try:
-            self._tmp.unlink()
-        except FileNotFoundError:
-            pass
+        # Ends the replacement as if by an error: the temporary file is removed (a second abort is a no-op).
+        self._replacing.__exit__(HybridnavError, HybridnavError("video aborted"), None)
 
     def __enter__(self) -> "VideoWriter":
         return self
@@ -159,6 +160,23 @@ class VideoWriter:
             self.close()
         else:
             self.abort()
+
+
+def _mp4_writer(path: Path, shape: tuple[int, ...], fps: int) -> Any:
+    """A started imageio-ffmpeg frame sink (``send(frame)``, ``close()``) writing H.264 in MP4 to ``path``.
+
+    The settings imageio's FFMPEG plugin passes for ``codec="libx264", pixelformat="yuv420p",
+    macro_block_size=1``; called directly because that plugin refuses a file name that does not
+    end in a video suffix, and the atomic writer's temporary file ends in ".tmp" (so the container
+    is named too: ffmpeg would infer it from the name).
+    """
+    import imageio_ffmpeg
+
+    gen = imageio_ffmpeg.write_frames(str(path), (shape[1], shape[0]), pix_fmt_in="rgb24", pix_fmt_out="yuv420p",
+                                      fps=fps, quality=None, codec="libx264", macro_block_size=1,
+                                      ffmpeg_log_level="error", output_params=["-f", "mp4"])
+    gen.send(None)   # starts ffmpeg
+    return gen
 
 
 def heading_of(world: World, decisions: Mapping[int, Any]) -> tuple[np.ndarray, tuple[str, ...]]:
@@ -185,11 +203,9 @@ class MissionRecorder:
     """Pictures of a mission played on one world, a frame every ``every`` cycles (and the last)."""
 
     def __init__(self, writer: VideoWriter, renderer: Any, every: int = 1) -> None:
-        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
-            raise HybridnavError(f"frames every N cycles: N must be an integer >= 1, got {every!r}")
         self.writer = writer
         self.renderer = renderer
-        self.every = every
+        self.every = integer("cycles between frames", every, 1)
         self._trail: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=TRAIL_CYCLES)
         self._latest: dict[int, Any] = {}
         self._pending: Picture | None = None

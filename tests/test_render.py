@@ -78,9 +78,9 @@ def test_same_state_renders_the_same_pixels() -> None:
 
 
 @pytest.mark.parametrize("bad, match", [
-    ({"render_size": 10}, r"render_size must be an integer number of pixels in \[64, 2048\], got 10"),
-    ({"render_size": True}, r"render_size must be an integer"),
-    ({"render_size": 100.5}, r"render_size must be an integer"),
+    ({"render_size": 10}, r"render_size \(pixels\) must be an integer in \[64, 2048\], got 10"),
+    ({"render_size": True}, r"render_size \(pixels\) must be an integer"),
+    ({"render_size": 100.5}, r"render_size \(pixels\) must be an integer"),
     ({"render_mode": "rgb"}, r"render_mode must be None or one of 'ansi', 'rgb_array', 'human', got 'rgb'"),
 ])
 def test_render_options_are_validated(bad: dict, match: str) -> None:
@@ -204,7 +204,7 @@ def test_unwritable_outputs_are_refused_with_nothing_written(state_file: Path, t
         _refused(capsys, ["video", str(state_file), "--out", str(out), "--quiet"], match)
         _refused(capsys, ["run", "reach2d", "--video", str(out), "--quiet"], match)
     _refused(capsys, ["video", str(state_file), "--out", str(tmp_path / "v.gif"), "--size", "9"],
-             "--size must be an integer number of pixels")
+             "--size (pixels) must be an integer in [64, 2048], got 9")
     _refused(capsys, ["video", str(state_file), "--out", str(tmp_path / "v.gif"), "--fps", "0"],
              "frames per second must be an integer in [1, 60]")
     _refused(capsys, ["run", "reach2d", "--video", str(tmp_path / "v.gif"), "--video-every", "0"],

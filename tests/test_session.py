@@ -6,6 +6,7 @@ import json
 import os
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -515,4 +516,33 @@ def test_view_is_a_copy() -> None:
     v.pos[0] = [0, 0]
     assert s.world_copy().pos[0, 0].tolist() != [0, 0]
     assert v.history_len == 1 and v.cursor == 0 and len(v.trails) == 2
+    s.close()
+
+
+#: state files saved by the code of commit 6de1fba (before the session was split into a package):
+#: a hybrid reach and a hybrid search mission with a history, named saves, a move and a retarget;
+#: each ``.resaved.json`` is what that code wrote after loading the file into a new session of the same
+#: scenario, seed 0, and playing 7 cycles (the history then holds that session's start, the load, the cycles)
+DATA = Path(__file__).parent / "data"
+
+
+@pytest.mark.parametrize("name", ["reach", "search"])
+def test_state_files_of_earlier_code_load_and_save_again_identically(name: str, tmp_path: Path) -> None:
+    from hybridnav.video import history_pictures
+
+    old = DATA / f"session-6de1fba-{name}.json"
+    doc = json.loads(old.read_text())
+    s = Session(doc["scenario"], 0, start_thread=False)
+    s.load_file(old)
+    v = s.view()
+    assert (v.frame_kind, v.history_len, v.cursor) == ("load", 2, 1)
+    assert v.cycle == doc["world"]["arrays"]["cycle"][0] and v.pos.tolist() == doc["world"]["arrays"]["pos"][0]
+    assert list(v.saves) == list(doc["saves"]) == ["first", "cycle 47", "back at 20"]
+    assert s.full_state() == {k: doc[k] for k in ("world", "controllers", "controller", "counters", "seed")}
+    assert s.step(7) == 7
+    again = s.save_file(tmp_path / "again.json")
+    assert again.read_bytes() == (DATA / f"session-6de1fba-{name}.resaved.json").read_bytes()
+    assert len(history_pictures(old)) == len(doc["history"]) == 31
+    s.restore("back at 20")
+    assert s.cycle == doc["saves"]["back at 20"]["world"]["arrays"]["cycle"][0] and s.step(3) == 3
     s.close()
