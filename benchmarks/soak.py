@@ -313,6 +313,7 @@ def run_soak(minutes: float = 1.0, clients: int = 5, *, browser: int = 0, histor
     """Run the soak; returns the figures and the verdict (``ok`` and ``failures``)."""
     from hybridnav.session import MAX_SPEED, Session
     from webui.app import App
+    from webui.panels import widget_id
 
     overrides = dict(DEFAULT_OVERRIDES if overrides is None else overrides)
     session = Session(scenario, seed, speed=MAX_SPEED, history_size=history, overrides=overrides)
@@ -328,7 +329,7 @@ def run_soak(minutes: float = 1.0, clients: int = 5, *, browser: int = 0, histor
     counter = CycleCounter()
     session.subscribe(counter)
     try:
-        cp = ClientProcess(app.url, clients, app.panels.explain_ops._impl.uuid)
+        cp = ClientProcess(app.url, clients, widget_id(app.panels.explain_ops))
         ready = cp.read(timeout=120)
         if not ready.get("ready"):
             failures.append(f"not every client connected: {ready}")
@@ -361,11 +362,10 @@ def run_soak(minutes: float = 1.0, clients: int = 5, *, browser: int = 0, histor
             # explanation), most likely a malloc arena made for the contended worker thread.
             session.play()
             for _ in range(2):
-                app._explain(("lime",), None)
-                if not app._explaining.acquire(timeout=180):
+                app.explain(("lime",))
+                if not app.wait_explained(timeout=180):
                     failures.append("the warm-up explanation did not finish in 180 s")
                     break
-                app._explaining.release()
         session.play()
         t0 = time.monotonic()
         rss0 = rss_mb()

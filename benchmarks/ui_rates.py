@@ -258,8 +258,7 @@ def compare_proxy(browser, session: Session, app: App, args, viewport: dict[str,
                 session.reset(None, args.seed)     # each measure from the mission's start (same overrides)
                 page, ready_s, _ = open_ready(browser, urls[mode], viewport, ignore_https_errors=True)
                 # The proxy's own thread (its event loop: every byte relayed): CPU while measuring.
-                tid = proxy._thread.native_id
-                assert tid is not None
+                tid = proxy.thread_id
                 cpu0, w0 = thread_cpu_s(tid), time.perf_counter()
                 r = measure_rate(page, session, app, args.seconds)
                 r["proxy_cpu_pct"] = 100 * (thread_cpu_s(tid) - cpu0) / (time.perf_counter() - w0)

@@ -27,6 +27,7 @@ from waiting import wait_until
 from hybridnav import cli
 from hybridnav.session import Session
 from webui.app import App
+from webui.panels import widget_id
 from webui.proxy import AuthProxy, AuthSettings, read_only_window, tls_context
 
 CONTROL_TOKEN = "control-token-0123456789"
@@ -135,8 +136,8 @@ def commands(app: App, cell: list[int]) -> list[bytes]:
     """What a supervisor's browser sends to play, step, move a drone (field and drag) and pick a drone."""
     from viser import _messages as m
 
-    run = app.panels.run._impl.uuid
-    pos = app.panels.position._impl.uuid
+    run = widget_id(app.panels.run)
+    pos = widget_id(app.panels.position)
     p = (float(cell[0]), float(cell[1]), 0.0)
     from webui.scene import DRONE_Z, to_scene
 
@@ -274,7 +275,7 @@ def test_a_watch_clients_commands_change_nothing(served: tuple[App, AuthProxy], 
         np.testing.assert_array_equal(s.world_copy().pos[0], before)
         assert proxy.dropped == dropped + 6
         # What it was sent: every input disabled, the gizmos without handles, the watch-only note.
-        run = seen.find("GuiButtonGroupMessage", uuid=app.panels.run._impl.uuid)
+        run = seen.find("GuiButtonGroupMessage", uuid=widget_id(app.panels.run))
         assert run and all(m["props"]["disabled"] is True for m in run)
         inputs = [m for m in seen.messages if isinstance(m.get("props"), dict) and "disabled" in m["props"]]
         assert len(inputs) >= 15 and all(m["props"]["disabled"] is True for m in inputs)
@@ -292,7 +293,7 @@ def test_a_watch_clients_commands_change_nothing(served: tuple[App, AuthProxy], 
         control.send(encode(camera()))
         wait_until(lambda: len(app.server.get_clients()) == n0 + 2, what="the control client counted")
         assert all(m["props"]["disabled"] is False for m in ctrl_seen.find("GuiButtonGroupMessage",
-                                                                           uuid=app.panels.run._impl.uuid))
+                                                                           uuid=widget_id(app.panels.run)))
         control.send(commands(app, cell)[0])      # Step
         wait_until(lambda: s.cycle == 2, what="a control client's Step")
         control.send(commands(app, cell)[2])      # the position field

@@ -535,6 +535,8 @@ def test_clients_leaving_mid_drag_or_mid_explanation_do_not_disturb_the_others(
         live: dict[str, Any], caplog: pytest.LogCaptureFixture) -> None:
     from viser import _messages as m
 
+    from webui.panels import widget_id
+
     app, s = live["app"], live["session"]
     seen = _others_undisturbed(live, {})
 
@@ -569,7 +571,7 @@ def test_clients_leaving_mid_drag_or_mid_explanation_do_not_disturb_the_others(
     seen = _others_undisturbed(live, seen)
 
     # 3. Press LIME and leave at once: the explanation completes, and the next one is accepted.
-    button = app.panels.explain_ops._impl.uuid
+    button = widget_id(app.panels.explain_ops)
     soak.churn_explain(app.url, button, wait_s=0.2, abrupt=True)
     wait_until(lambda: "maps in" in app.panels.explain_status.content, timeout=120,
                what="the orphaned explanation to finish")
@@ -601,9 +603,11 @@ def test_garbage_from_a_client_is_dropped_and_the_others_go_on(live: dict[str, A
     """200 malformed messages, each on a fresh connection: the sender is dropped or ignored, never the server."""
     from viser import _messages as m
 
+    from webui.panels import widget_id
+
     app, s = live["app"], live["session"]
     seen = _others_undisturbed(live, {})
-    pos_uuid = app.panels.position._impl.uuid
+    pos_uuid = widget_id(app.panels.position)
     rnd = random.Random(11)
     kinds = ["bytes", "text", "msgpack-scalar", "no-type", "unknown-type", "bad-fields", "position", "uuid"]
     for k in range(200):

@@ -75,7 +75,7 @@ class App:
         self.redraws = 0
         self.scene = SceneView(self.server.scene, on_drag=self._on_drag, on_select=self._on_scene_select)
         self.panels = Panels(self.server, session, notify=self._notify, on_select=self._on_select,
-                             on_explain=self._explain, state_dir=Path(state_dir))
+                             on_explain=self.explain, state_dir=Path(state_dir))
         self.scene.update(session.view())
         self.server.scene.on_click(modifier="shift")(self._on_shift_click)
         self.server.on_client_connect(self._on_connect)
@@ -237,7 +237,17 @@ class App:
             self._notify(event.client, "Refused", str(e), True)
 
     # ----- explanations ---------------------------------------------------------------------------------------
-    def _explain(self, methods: tuple[str, ...], client: Any) -> None:
+    def explain(self, methods: tuple[str, ...], client: Any = None) -> None:
+        """Explain the selected drone's decision in a worker thread (the Explain tab's buttons).
+
+        Refused (HybridnavError) while another explanation runs or when the drone is lost; the
+        result, or why it failed, goes to the Explain tab and a notification to ``client``
+        (``None``: logged only).  :meth:`wait_explained` waits for it.
+
+        Args:
+            methods: names of :data:`hybridnav.session.EXPLAIN_METHODS`.
+            client: the viser client that asked, or None.
+        """
         if not self._explaining.acquire(blocking=False):
             raise HybridnavError("an explanation is already being computed; wait for it to finish")
         i = self.panels.selected
@@ -266,6 +276,13 @@ class App:
                 self._explaining.release()
 
         threading.Thread(target=work, name="hybridnav-explain", daemon=True).start()
+
+    def wait_explained(self, timeout: float) -> bool:
+        """Wait until no explanation is being computed; False if one still runs after ``timeout`` s."""
+        if not self._explaining.acquire(timeout=timeout):
+            return False
+        self._explaining.release()
+        return True
 
 
 def is_loopback(host: str) -> bool:

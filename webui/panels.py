@@ -125,6 +125,12 @@ def explanation_panels(explanation: Any) -> list[tuple[str, np.ndarray]]:
 
 # ----- the panels -----------------------------------------------------------------------------------
 
+def widget_id(handle: Any) -> str:
+    """The id viser's messages carry for a GUI widget (what a client sends when it is used): for
+    clients that speak viser's protocol themselves (``benchmarks/soak.py``, the tests)."""
+    return str(handle._impl.uuid)   # viser 1.1 keeps it in the handle's private state only
+
+
 class Panels:
     """Builds the GUI once and refreshes it from session views.
 

@@ -312,6 +312,13 @@ class AuthProxy:
             raise self._error
 
     @property
+    def thread_id(self) -> int:
+        """The native id of the proxy's thread (its event loop relays every byte): for CPU accounting."""
+        tid = self._thread.native_id
+        assert tid is not None   # started in __init__
+        return tid
+
+    @property
     def cookie_name(self) -> str:
         return f"hybridnav-{self.port}"
 
