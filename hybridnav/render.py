@@ -11,11 +11,9 @@ cycle number in the top-left corner.  Forward (+y) is up and right (+x) is right
 forbidden) with a side view (x, z) below it, z stretched :data:`Z_STRETCH` times so that the
 30-cell height stays readable beside a 200-cell width.
 
-Why numpy and not matplotlib: a frame must cost well under the 5 ms a 200 frames/s training
-recorder allows on one core (``benchmarks/render_speed.py``).  Everything static (grid, margin,
-zones) is drawn once per obstacle layout and copied; a frame then stamps a few thousand pixels.
-The same :class:`Picture` always gives the same pixels (no randomness, no anti-aliasing that
-depends on the machine).
+Numpy, not matplotlib, for speed (docs/drawing-costs.md, ``benchmarks/render_speed.py``):
+everything static (grid, margin, zones) is drawn once per obstacle layout and copied.  The same
+:class:`Picture` always gives the same pixels (no randomness, no machine-dependent anti-aliasing).
 """
 
 from __future__ import annotations
@@ -278,7 +276,7 @@ class FrameRenderer:
             shares = [top.astype(np.float32), side.astype(np.float32)]
         forb = np.asarray(FORBIDDEN_COLOR, dtype=np.float32)
         for p, share, (base, hatch, cu, cv) in zip(self.panels, shares, self._bases):
-            # Flat pixel indices: numpy's boolean-mask writes to (H, W, 3) cost ~10x more per pixel.
+            # Flat pixel indices: boolean-mask writes to (H, W, 3) cost far more (docs/drawing-costs.md).
             flat = base.reshape(-1, 3).copy()
             a = share.take(cu, axis=0).take(cv, axis=1).T.ravel()     # forbidden share under each pixel
             f = a > 0

@@ -33,8 +33,8 @@ log = logging.getLogger(__name__)
 
 MAX_REDRAW_HZ = 30.0
 #: the panel's refresh rate while playing (texts, timeline); the scene keeps MAX_REDRAW_HZ.  Each
-#: refresh re-renders four markdown blocks in the browser's main thread (~3-4 ms a frame on a slow
-#: client at 8 Hz, measured with software WebGL); 4 Hz still reads as a running counter
+#: refresh re-renders markdown in the browser's main thread (its cost: docs/drawing-costs.md);
+#: 4 Hz still reads as a running counter
 PANEL_HZ = 4.0
 #: the observation image in the Explain tab is re-encoded at most this often
 OBS_IMAGE_HZ = 4.0
@@ -54,13 +54,11 @@ class App:
         self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.server.gui.configure_theme(show_share_button=False, control_width="large", dark_mode=False)
         # The panel docked on the right rather than floating over the 3D view: the canvas then
-        # covers only the area left of it.  In software WebGL (CI, no GPU) every canvas pixel is
-        # paid several times a frame whether or not the panel hides it (a full-screen pass viser
-        # always draws, 4x multisampling, the read-back to the page compositor); at 1280x800 the
-        # canvas shrinks from 1280 to ~890 px wide (benchmarks/ui_rates.py).
+        # covers only the area left of it, and software WebGL (CI, no GPU) pays every canvas pixel
+        # several times a frame whether or not the panel hides it (docs/drawing-costs.md).
         self.server.gui.main_panel.dock_right()
-        # Shadows and the environment map cost ~60% of a frame in software WebGL (CI, no GPU) for
-        # little information on a flat map; without them the 3D scene renders about twice as often.
+        # No shadows or environment map: a large share of a software-rendered frame for little
+        # information on a flat map (docs/drawing-costs.md).
         self.server.scene.configure_default_lights(True, cast_shadow=False)
         self.server.scene.configure_environment_map(None)
         self.host = host

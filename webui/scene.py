@@ -161,9 +161,8 @@ def octahedron_mesh() -> tuple[np.ndarray, np.ndarray]:
     return verts, faces
 
 
-#: ground grid spacing and the darker section lines, in cells.  Every long line costs ~0.3 ms a
-#: frame in software WebGL (benchmarks/ui_rates.py): 25 cells keep the 200-cell world readable
-#: with 18 lines where a 10-cell grid drew 42.
+#: ground grid spacing and the darker section lines, in cells: 25 keep the 200-cell world readable
+#: with few long lines, each paid every frame in software WebGL (docs/drawing-costs.md)
 GRID_CELLS, SECTION_CELLS = 25, 50
 
 
@@ -247,11 +246,9 @@ def ribbons(segs: np.ndarray, width: float, crossed: bool = False) -> tuple[np.n
     """Line segments (K, 2, 3) -> one triangle mesh of thin quads ``width`` wide: vertices, faces.
 
     Why not line segments: viser draws ``add_line_segments`` as an *instanced* mesh, one instance
-    per segment, and software WebGL (SwiftShader: CI, machines without a GPU) pays ~13 us for every
-    instance of every frame whatever its size on screen, where the quads of one plain mesh cost
-    next to nothing each.  For the ~450 static segments of a 20-obstacle map this saves ~3 ms of a
-    ~30 ms frame (what remains is rasterising long thin lines; benchmarks/ui_rates.py).  The price:
-    the width is in scene units, so lines thicken when the camera zooms in.
+    per segment, and software WebGL pays for every instance of every frame, where the quads of one
+    plain mesh cost next to nothing each (docs/drawing-costs.md).  The price: the width is in scene
+    units, so lines thicken when the camera zooms in.
 
     Quads lie flat (normal +z, seen from above) unless the segment is vertical; ``crossed`` adds a
     second quad at right angles to the first so that a line in 3D never vanishes edge-on.
@@ -283,9 +280,8 @@ def ribbons(segs: np.ndarray, width: float, crossed: bool = False) -> tuple[np.n
 
 _IDENTITY = np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32)
 #: settings shared by every solid: in software WebGL each distinct shader program drawn costs a
-#: large fixed time per frame (measured ~10-20 ms under SwiftShader), while more objects of one
-#: program cost little, so all solids are batched meshes with identical material settings and all
-#: lines are screen-space line segments
+#: large fixed time per frame while more objects of one program cost little
+#: (docs/drawing-costs.md), so all solids are batched meshes with identical material settings
 _INSTANCED: dict[str, Any] = {"cast_shadow": False, "receive_shadow": False, "lod": "off"}
 
 
@@ -308,9 +304,8 @@ def _x_to(v: np.ndarray) -> np.ndarray:
 def _batched_of_one(scene: viser.SceneApi, name: str, verts: np.ndarray, faces: np.ndarray, color: Any) -> Any:
     """A mesh drawn as a batched mesh of one instance at the origin.
 
-    Under software WebGL each shader program a frame uses costs ~10 ms of fixed time; a batched
-    mesh with the solids' settings shares their program, where a plain mesh adds one (measured:
-    hiding the three static-line plain meshes raised the rendered update rate from 20 to 26 Hz).
+    A batched mesh with the solids' settings shares their shader program, where a plain mesh adds
+    one, and each program a frame uses has a fixed cost in software WebGL (docs/drawing-costs.md).
     """
     return scene.add_batched_meshes_simple(
         name, verts, faces, batched_wxyzs=_wxyzs(1), batched_positions=np.zeros((1, 3), np.float32),
@@ -551,7 +546,7 @@ class SceneView:
         # One ribbon mesh per drone (see ribbons()), with room for a whole trail: a trail that grows
         # moves vertices (the unused quads collapse to a point) and keeps its faces, so each redraw
         # sends one array, and the frame draws one plain mesh per drone where line segments were
-        # an instance per segment (~25% of a software-rendered frame while playing).
+        # an instance per segment (docs/drawing-costs.md).
         cfg = view.config
         jump = cfg.move_length + 1
         z = DRONE_Z if cfg.dims == 2 else 0.0

@@ -102,7 +102,8 @@ def history_entries(frames: Sequence[Frame]) -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
     size = 0
     for frame in reversed(frames[-HISTORY_FILE_FRAMES:]):
-        # The arrays' own text: parsing the whole state (controller memories, plans) cost ~1 ms a frame.
+        # The arrays' own text: parsing the whole state (controller memories, plans) is far slower
+        # (docs/drawing-costs.md).
         arrays = json.loads(frame.arrays) if frame.arrays else json.loads(frame.state)["world"]["arrays"]
         n = len(frame.alive)
         latest = [None if (d := frame.latest.get(i)) is None else
