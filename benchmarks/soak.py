@@ -532,7 +532,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  churn: {len(r['churns'])} transient clients, resumed after each: "
               f"{all(c['resumed'] for c in r['churns'])}")
     if args.json:
-        Path(args.json).write_text(json.dumps(r, indent=1) + "\n", encoding="utf-8")
+        from hybridnav.atomic import write_json
+
+        write_json(args.json, r, indent=1)
     print("soak: OK" if r["ok"] else "soak: FAILED: " + "; ".join(r["failures"]))
     return 0 if r["ok"] else 1
 

@@ -107,7 +107,7 @@ def test_sb3_vec_video_recorder_writes_a_video(tmp_path: Path) -> None:
 
 
 def _no_leftovers(folder: Path) -> list[str]:
-    return [p.name for p in folder.iterdir() if p.name.startswith(".") and p.name.endswith((".mp4", ".gif"))]
+    return [p.name for p in folder.iterdir() if p.name.startswith(".") and p.name.endswith((".mp4", ".gif", ".tmp"))]
 
 
 @pytest.mark.parametrize("suffix", [".gif", ".mp4"])

@@ -515,8 +515,8 @@ class Session:
         """Write the current state, the named saves and the history up to the current frame to a
         JSON state file, atomically (an interrupted save leaves any previous file intact).
 
-        The format is :mod:`hybridnav.session.files`'; :meth:`load_file` reads it back (its
-        history only checked, see there).  Returns ``path``.
+        The format is described in :mod:`hybridnav.session.files`; :meth:`load_file` reads it back
+        (the history it only checks).  Returns ``path``.
         """
         with self._lock:
             doc = {"format": SESSION_FORMAT, "scenario": self._world.config.name, **self._state_dict(),
