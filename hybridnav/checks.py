@@ -78,7 +78,7 @@ def choice(name: str, value: T, allowed: Collection[T], *, error: type[Hybridnav
     """``value`` itself when it is one of ``allowed``."""
     try:
         ok = value in allowed
-    except TypeError:  # an unhashable value looked up in a set
+    except (TypeError, ValueError):  # an unhashable value looked up in a set; an array has no single truth value
         ok = False
     if not ok:
         raise error(f"{name} must be one of {', '.join(repr(a) for a in allowed)}, got {_shown(value)}")

@@ -9,13 +9,13 @@ where it is silent (see ``FIELD_DOCS``).  Every way a user can get a value wrong
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from hybridnav import checks
 from hybridnav.errors import ConfigError
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
@@ -156,26 +156,19 @@ def field_names() -> list[str]:
 
 
 def _check_int(cfg: ScenarioConfig, name: str, lo: int, hi: int) -> None:
-    v = getattr(cfg, name)
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise ConfigError(f"{name} must be an integer in [{lo}, {hi}], got {v!r}")
-    if not lo <= v <= hi:
-        raise ConfigError(f"{name} must be in [{lo}, {hi}], got {v}")
+    # A numpy integer (a field set from an array) is accepted and stored as a plain int.
+    object.__setattr__(cfg, name, checks.integer(name, getattr(cfg, name), lo, hi, error=ConfigError))
 
 
 def _check_float(cfg: ScenarioConfig, name: str, lo: float, hi: float, *, open_lo: bool = False) -> None:
     v = getattr(cfg, name)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ConfigError(f"{name} must be a finite number in {'(' if open_lo else '['}{lo}, {hi}], got {v!r}")
-    if v < lo or v > hi or (open_lo and v == lo):
-        raise ConfigError(f"{name} must be in {'(' if open_lo else '['}{lo}, {hi}], got {v}")
+    checks.number(name, v, lo, hi, open_lo=open_lo, error=ConfigError)
+    if not isinstance(v, (int, float)):
+        object.__setattr__(cfg, name, float(v))  # a numpy float, stored as a plain one
 
 
 def _check_choice(cfg: ScenarioConfig, name: str, allowed: tuple[str, ...]) -> None:
-    v = getattr(cfg, name)
-    # isinstance first: `in` compares an array element-wise and has no single truth value.
-    if not isinstance(v, str) or v not in allowed:
-        raise ConfigError(f"{name} must be one of {', '.join(repr(a) for a in allowed)}, got {v!r}")
+    checks.choice(name, getattr(cfg, name), allowed, error=ConfigError)
 
 
 def _validate(cfg: ScenarioConfig) -> None:
@@ -203,8 +196,7 @@ def _validate(cfg: ScenarioConfig) -> None:
     _check_choice(cfg, "drone_start", DRONE_STARTS)
     _check_float(cfg, "near_border_frac", 0.0, 1.0)
     for name in ("reward_target", "reward_obstacle", "reward_distance"):
-        if not isinstance(getattr(cfg, name), bool):
-            raise ConfigError(f"{name} must be true or false, got {getattr(cfg, name)!r}")
+        object.__setattr__(cfg, name, checks.boolean(name, getattr(cfg, name), error=ConfigError))
     _check_float(cfg, "target_reward", 0.0, 1000.0)
     _check_float(cfg, "obstacle_penalty", 0.0, 1000.0)
     _check_choice(cfg, "distance", DISTANCES)

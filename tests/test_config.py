@@ -30,11 +30,11 @@ def test_shipped_scenarios_load_and_describe_themselves(name):
 
 
 @pytest.mark.parametrize("field, value, words", [
-    ("width", -3, "width must be in"),
-    ("dims", 4, "dims must be in [2, 3]"),
+    ("width", -3, "width must be an integer in"),
+    ("dims", 4, "dims must be an integer in [2, 3], got 4"),
     ("task", "fly", "task must be one of"),
     ("distance", "chebyshev", "distance must be one of"),
-    ("n_drones", 0, "n_drones must be in"),
+    ("n_drones", 0, "n_drones must be an integer in"),
     ("obs_size", 21, "obs_size must be even"),
     ("obstacle_radius", float("nan"), "obstacle_radius must be a finite number"),
     ("reward_target", "yes", "reward_target must be true or false"),
@@ -45,6 +45,14 @@ def test_bad_values_name_the_field_and_range(field, value, words):
     with pytest.raises(ConfigError, match=None) as e:
         load_scenario("reach2d", **{field: value})
     assert words in str(e.value)
+
+
+def test_numpy_numbers_are_fields_and_bools_are_not():
+    # A field set from an array (a sweep, a notebook) is a plain int afterwards: to_dict stays JSON.
+    cfg = load_scenario("reach2d", n_drones=np.int64(3), obstacle_radius=np.float32(2.5), reward_target=np.bool_(False))
+    assert type(cfg.n_drones) is int and type(cfg.obstacle_radius) is float and cfg.reward_target is False
+    with pytest.raises(ConfigError, match=r"n_drones must be an integer in \[1, 64\], got True"):
+        load_scenario("reach2d", n_drones=True)
 
 
 def test_more_drones_than_free_cells_is_refused():
@@ -83,9 +91,9 @@ def test_config_round_trips_through_dict():
 
 
 @pytest.mark.parametrize("content, words", [
-    ("width = -1\n", "width must be in [8, 2000], got -1"),
+    ("width = -1\n", "width must be an integer in [8, 2000], got -1"),
     ("nonsense = 1\n", "unknown key 'nonsense'"),
-    ("dims = 2\nn_drones = 100000\n", "n_drones must be in"),
+    ("dims = 2\nn_drones = 100000\n", "n_drones must be an integer in"),
     ('task = "reach"\ndims = 2\n[paper]\nx = 1\n[extra]\ny=2\n', "unknown key 'extra'"),
 ])
 def test_cli_prints_one_line_error_exit_2(tmp_path, content, words):
