@@ -29,6 +29,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from hybridnav import checks
 from hybridnav.errors import HybridnavError
 
 #: the Ray release this project is tested with (``pip install 'hybridnav[ray]'``)
@@ -45,7 +46,8 @@ def _import_ray() -> Any:
     try:
         import ray
     except ImportError:
-        raise HybridnavError(f"--ray needs Ray installed: pip install 'hybridnav[ray]' (that is {RAY_PIN})") from None
+        raise HybridnavError("playing on a Ray cluster needs Ray installed: pip install 'hybridnav[ray]' "
+                             f"(that is {RAY_PIN})") from None
     return ray
 
 
@@ -53,13 +55,13 @@ def _probe(address: str) -> None:
     """Refuse an address no one listens on: ``ray.init`` would wait on it for minutes."""
     host, sep, port = address.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise HybridnavError(f"--ray must be HOST:PORT of a Ray head node (e.g. 127.0.0.1:6379) or 'auto', "
+        raise HybridnavError(f"the Ray address must be HOST:PORT of a head node (e.g. 127.0.0.1:6379) or 'auto', "
                              f"got {address!r}")
     try:
         with socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT_S):
             pass
     except OSError as e:
-        raise HybridnavError(f"--ray {address}: no Ray cluster answers there ({e.strerror or e}); start one with "
+        raise HybridnavError(f"Ray cluster {address}: no Ray cluster answers there ({e.strerror or e}); start one with "
                              "`ray start --head` (see README, Running on a cluster)") from None
 
 
@@ -84,10 +86,10 @@ def connect(address: str) -> int:
             # driver given an address does not follow by itself.
             first += ("; the cluster asks for Ray's authentication token: set RAY_AUTH_MODE=token here, with the "
                       "head's ~/.ray/auth_token in this machine's ~/.ray/ (or RAY_AUTH_TOKEN)")
-        raise HybridnavError(f"--ray {address}: cannot join the Ray cluster ({first})") from None
+        raise HybridnavError(f"Ray cluster {address}: cannot join the Ray cluster ({first})") from None
     cpus = int(ray.cluster_resources().get("CPU", 0))
     if cpus < 1:
-        raise HybridnavError(f"--ray {address}: the cluster has no CPU to run tasks on")
+        raise HybridnavError(f"Ray cluster {address}: the cluster has no CPU to run tasks on")
     return cpus
 
 
@@ -184,6 +186,11 @@ def chunks_of(seeds: Sequence[int], size: int) -> list[list[int]]:
     return out
 
 
+def check_chunk(chunk: Any) -> int:
+    """``chunk`` (episodes per Ray task) as an int >= 1, else the one-line error."""
+    return checks.integer("chunk", chunk, 1)
+
+
 def play_runs(runs: Sequence[RunSpec], chunk: int = DEFAULT_CHUNK, progress: bool = True,
               desc: str = "ray") -> dict[str, RunResult]:
     """Play every run's missing seeds on the connected cluster (see the module docstring).
@@ -193,8 +200,7 @@ def play_runs(runs: Sequence[RunSpec], chunk: int = DEFAULT_CHUNK, progress: boo
     ray = _import_ray()
     from tqdm import tqdm
 
-    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
-        raise HybridnavError(f"--chunk must be an integer >= 1, got {chunk!r}")
+    chunk = check_chunk(chunk)
     task = ray.remote(num_cpus=1, max_retries=0)(play_chunk)
     retryable = _retryable(ray)
     by_id = {r.run_id: r for r in runs}

@@ -65,8 +65,6 @@ import copy
 import io
 import json
 import math
-import os
-import tempfile
 import time
 import warnings
 from collections.abc import Iterator, Mapping, Sequence
@@ -76,6 +74,7 @@ from typing import Any
 
 import numpy as np
 
+from hybridnav import atomic, checks
 from hybridnav.errors import HybridnavError
 from hybridnav.world import ACTION_NAMES
 
@@ -303,17 +302,6 @@ def _check_methods(methods: str | Sequence[str]) -> tuple[str, ...]:
     return tuple(dict.fromkeys(ms))
 
 
-def _check_choice(name: str, value: str, allowed: Sequence[str]) -> None:
-    if value not in allowed:
-        raise HybridnavError(f"{name} must be one of {', '.join(repr(a) for a in allowed)}, got {value!r}")
-
-
-def _check_int(name: str, value: Any, lo: int, hi: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
-        raise HybridnavError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
-    return int(value)
-
-
 # ----- LIME ----------------------------------------------------------------------------------------
 
 def segmentation(shape: tuple[int, int, int], block: int = 1) -> np.ndarray:
@@ -456,19 +444,17 @@ def explain(policy: Any, observation: np.ndarray, methods: str | Sequence[str] =
     neighbourhood, SHAP sampling) comes from ``seed`` only.
     """
     ms = _check_methods(methods)
-    _check_choice("output", output, OUTPUTS)
-    _check_choice("shap_explainer", shap_explainer, SHAP_EXPLAINERS)
-    if isinstance(hide_value, bool) or not isinstance(hide_value, (int, float)) or not -1.0 <= hide_value <= 1.0:
-        raise HybridnavError(f"hide_value must be a number in [-1, 1], got {hide_value!r}")
+    checks.choice("output", output, OUTPUTS)
+    checks.choice("shap_explainer", shap_explainer, SHAP_EXPLAINERS)
+    hide_value = checks.number("hide_value", hide_value, -1.0, 1.0)
     obs = _check_observation(policy, observation)
-    lime_block = _check_int("lime_block", lime_block, 1, obs.shape[1])
-    lime_samples = _check_int("lime_samples", lime_samples, 10, 1_000_000)
-    lime_batch = _check_int("lime_batch", lime_batch, 1, 1_000_000)
-    shap_permutations = _check_int("shap_permutations", shap_permutations, 1, 10_000)
-    shap_gradient_samples = _check_int("shap_gradient_samples", shap_gradient_samples, 1, 100_000)
-    seed = _check_int("seed", seed, 0, 2**32 - 1)
-    if not isinstance(lime_kernel_width, (int, float)) or not 0 < lime_kernel_width < 100:
-        raise HybridnavError(f"lime_kernel_width must be a number in (0, 100), got {lime_kernel_width!r}")
+    lime_block = checks.integer("lime_block", lime_block, 1, obs.shape[1])
+    lime_samples = checks.integer("lime_samples", lime_samples, 10, 1_000_000)
+    lime_batch = checks.integer("lime_batch", lime_batch, 1, 1_000_000)
+    shap_permutations = checks.integer("shap_permutations", shap_permutations, 1, 10_000)
+    shap_gradient_samples = checks.integer("shap_gradient_samples", shap_gradient_samples, 1, 100_000)
+    seed = checks.integer("seed", seed, 0, 2**32 - 1)
+    lime_kernel_width = checks.number("lime_kernel_width", lime_kernel_width, 0.0, 100.0, open_lo=True, open_hi=True)
     target = _Target(policy, output, obs.shape)
     hidden = np.full(obs.shape, float(hide_value), dtype=np.float32)
     if shap_background is None:
@@ -540,7 +526,7 @@ def explain_drone(world: Any, drone: int, policy: Any, b: int = 0, **settings: A
     from hybridnav.agents.base import drone_observation
 
     n = world.n_drones
-    if isinstance(drone, bool) or not isinstance(drone, (int, np.integer)) or not 0 <= drone < n:
+    if not checks.is_integer(drone) or not 0 <= drone < n:
         raise HybridnavError(f"drone {drone!r} does not exist: this world has drones 0..{n - 1}")
     if not 0 <= b < world.batch:
         raise HybridnavError(f"world {b} does not exist: the batch holds worlds 0..{world.batch - 1}")
@@ -657,33 +643,17 @@ def render_images(explanation: Explanation) -> dict[str, np.ndarray]:
     return {m: _figure_rgb(figure(explanation, [m])) for m in explanation.methods}
 
 
-def _atomic_write_bytes(path: Path, payload: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(payload)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def render_png(explanation: Explanation, path: str | Path) -> Path:
     """Write every method's figure, stacked, as one PNG (atomically); returns the path."""
     fig = figure(explanation)
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
-    p = Path(path)
-    _atomic_write_bytes(p, buf.getvalue())
-    return p
+    return atomic.write_bytes(path, buf.getvalue())
 
 
 def save_json(explanation: Explanation, path: str | Path) -> Path:
     """Write :meth:`Explanation.to_dict` as JSON (atomically); returns the path."""
-    p = Path(path)
-    _atomic_write_bytes(p, (json.dumps(explanation.to_dict()) + "\n").encode("utf-8"))
-    return p
+    return atomic.write_text(path, json.dumps(explanation.to_dict()) + "\n")
 
 
 

@@ -42,6 +42,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hybridnav import atomic
 from hybridnav.errors import HybridnavError
 
 #: TrainConfig fields a sweep does not set per trial: it names the trials' files and seeds itself
@@ -101,47 +102,51 @@ def _check_settings(where: str, settings: dict[str, Any]) -> dict[str, Any]:
 def load_sweep(path: str | Path) -> Sweep:
     """The trials of a sweep file; a :class:`HybridnavError` naming what is wrong otherwise."""
     from hybridnav.config import load_scenario
+    from hybridnav.training import TrainConfig, check_train_config
 
     p = Path(path)
+    where = f"sweep file {str(p)!r}"
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except OSError as e:
-        raise HybridnavError(f"--sweep {str(p)!r}: cannot read it ({e.strerror or e})") from None
+        raise HybridnavError(f"{where}: cannot read it ({e.strerror or e})") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise HybridnavError(f"--sweep {str(p)!r} is not valid TOML: {e}") from None
+        raise HybridnavError(f"{where} is not valid TOML: {e}") from None
     unknown = sorted(set(data) - set(SWEEP_KEYS))
     if unknown:
-        raise HybridnavError(f"--sweep {str(p)!r}: unknown key(s) {', '.join(unknown)}; "
+        raise HybridnavError(f"{where}: unknown key(s) {', '.join(unknown)}; "
                              f"allowed: {', '.join(SWEEP_KEYS)}")
     scenarios, seeds = data.get("scenarios"), data.get("seeds", [0])
     if not isinstance(scenarios, list) or not scenarios or not all(isinstance(s, str) for s in scenarios):
-        raise HybridnavError(f"--sweep {str(p)!r}: scenarios must be a non-empty list of scenario names or paths")
+        raise HybridnavError(f"{where}: scenarios must be a non-empty list of scenario names or paths")
     if (not isinstance(seeds, list) or not seeds
             or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
-        raise HybridnavError(f"--sweep {str(p)!r}: seeds must be a non-empty list of integers >= 0")
+        raise HybridnavError(f"{where}: seeds must be a non-empty list of integers >= 0")
     if len(set(seeds)) != len(seeds):
-        raise HybridnavError(f"--sweep {str(p)!r}: seeds are listed twice")
+        raise HybridnavError(f"{where}: seeds are listed twice")
     for s in scenarios:
         load_scenario(s)  # an unknown scenario is refused before anything trains
     base = data.get("train", {})
     if not isinstance(base, dict):
-        raise HybridnavError(f"--sweep {str(p)!r}: [train] must be a table of training settings")
-    base = _check_settings(f"--sweep {str(p)!r} [train]", base)
+        raise HybridnavError(f"{where}: [train] must be a table of training settings")
+    base = _check_settings(f"{where} [train]", base)
     variants = data.get("variant", [{"name": ""}])
     if not isinstance(variants, list) or not all(isinstance(v, dict) for v in variants):
-        raise HybridnavError(f"--sweep {str(p)!r}: variants are [[variant]] tables")
+        raise HybridnavError(f"{where}: variants are [[variant]] tables")
     names = [v.get("name") for v in variants]
     if len(variants) > 1 and (not all(isinstance(n, str) and n for n in names) or len(set(names)) != len(names)):
-        raise HybridnavError(f"--sweep {str(p)!r}: each [[variant]] needs its own name")
+        raise HybridnavError(f"{where}: each [[variant]] needs its own name")
     out_dir = Path(str(data.get("out_dir", "checkpoints/sweep")))
     summary = Path(str(data.get("summary", out_dir / "sweep.md")))
     trials = []
     for v in variants:
         name = str(v.get("name") or "")
-        settings = base | _check_settings(f"--sweep {str(p)!r} [[variant]] {name!r}",
-                                          {k: x for k, x in v.items() if k != "name"})
-        if int(settings.get("steps", 1)) < 1:
-            raise HybridnavError(f"--sweep {str(p)!r}: steps must be >= 1")
+        vwhere = f"{where} [[variant]] {name!r}" if name else f"{where} [train]"
+        settings = base | _check_settings(vwhere, {k: x for k, x in v.items() if k != "name"})
+        try:  # the ranges training itself refuses, before any trial trains
+            check_train_config(TrainConfig(scenario=scenarios[0], out="-", seed=seeds[0], **settings))
+        except HybridnavError as e:
+            raise HybridnavError(f"{vwhere}: {e}") from None
         for scen in scenarios:
             stem = Path(scen).stem if scen.endswith(".toml") else scen
             for seed in seeds:
@@ -191,9 +196,7 @@ def _write_trial_files(trial: Trial, files: dict[str, bytes]) -> None:
             card = json.loads(data)
             card.setdefault("training", {})["out"] = str(out)
             data = (json.dumps(card, indent=1) + "\n").encode()
-        tmp = dest.with_name(dest.name + ".tmp")
-        tmp.write_bytes(data)
-        os.replace(tmp, dest)
+        atomic.write_bytes(dest, data)
 
 
 def run_sweep(sweep: Sweep, ray: str | None = None, progress: bool = True) -> list[dict[str, Any]]:
@@ -297,7 +300,5 @@ def summary_markdown(sweep: Sweep, results: list[dict[str, Any]], command: str) 
 
 
 def write_summary(sweep: Sweep, results: list[dict[str, Any]], command: str) -> Path:
-    from hybridnav.evaluation import atomic_write_text
-
-    atomic_write_text(sweep.summary, summary_markdown(sweep, results, command))
+    atomic.write_text(sweep.summary, summary_markdown(sweep, results, command))
     return sweep.summary

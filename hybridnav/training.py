@@ -26,8 +26,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
+from hybridnav import atomic, checks
 from hybridnav.allocator import keep_freed_memory
 from hybridnav.config import ScenarioConfig, load_scenario
 from hybridnav.errors import HybridnavError
@@ -122,6 +122,8 @@ def quick_eval(config: ScenarioConfig, policy: Any, episodes: int, seed0: int = 
 def load_policy_into_sb3(model: Any, net: Any) -> None:
     """Copy a :class:`~hybridnav.agents.learned.PolicyNet` into an SB3 PPO built with
     ``sb3_policy_kwargs()`` (features extractor, policy MLP, action head; the value head stays)."""
+    import torch
+
     policy = model.policy
     with torch.no_grad():
         policy.features_extractor.cnn.load_state_dict(net.features.state_dict())
@@ -149,7 +151,7 @@ def _warm_start_net(tc: TrainConfig, cfg: ScenarioConfig, log: Any = None) -> tu
         net, acc = behaviour_clone(cfg, steps=tc.bc_steps, batch_size=256, seed=tc.seed)
         return net, {"warm_start": "greedy behaviour clone", "bc_steps": tc.bc_steps,
                      "bc_held_out_accuracy": acc, "bc_seconds": time.perf_counter() - t}
-    source = f"--warm-start {str(tc.warm_start)!r}"
+    source = f"warm_start {str(tc.warm_start)!r}"
     net, card = load_checkpoint(str(tc.warm_start))
     # Only the weights carry over: the new network's mask is its own (--action-mask, for its move length).
     net.mask, net.mask_move_length = None, 0
@@ -168,6 +170,7 @@ def _kickstart_ppo_class() -> Any:
     """SB3's PPO with kickstarting's teacher term (Schmitt et al. 2018): the loss of every minibatch
     gains ``w * KL(teacher || policy)``, the teacher's soft labels being stored beside the rollout
     (``teacher_probs``, filled by the training's callback).  With ``w`` = 0 it is SB3's own update."""
+    import torch
     import torch.nn.functional as F
     from stable_baselines3 import PPO
     from stable_baselines3.common.utils import explained_variance
@@ -240,12 +243,31 @@ def _print_round(r: Any) -> None:
           f"{r.loss_last:.3f} ({r.seconds:.0f} s)", flush=True)
 
 
+def check_train_config(tc: TrainConfig) -> None:
+    """Refuse a run that cannot train, before anything is built; errors name the field."""
+    checks.integer("steps", tc.steps, 0 if tc.warm_start else 1)  # 0 with a warm start: it alone is the checkpoint
+    for name in ("n_worlds", "n_steps", "batch_size", "n_epochs", "eval_every", "eval_episodes"):
+        checks.integer(name, getattr(tc, name), 1)
+    checks.integer("seed", tc.seed, 0)
+    checks.number("teacher_kl", tc.teacher_kl, 0.0)
+    checks.integer("teacher_kl_steps", tc.teacher_kl_steps, 0)
+
+
+def _write_curve(path: Path, curve: list[tuple[int, float, float]]) -> None:
+    """The learning curve (agent-steps, held-out success, share of episodes with a hit) as CSV."""
+    with atomic.open_atomic(path, "w") as f:
+        wr = csv.writer(f)
+        wr.writerow(["agent_steps", "success_rate", "any_hit_rate"])
+        wr.writerows(curve)
+
+
 def _train_state_path(out: Path) -> Path:
     return out.with_suffix(".train.pt")
 
 
 def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
     """Run one training; returns the model card of the checkpoint written."""
+    import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.logger import configure
@@ -262,12 +284,7 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
     )
     from hybridnav.vecenv import HybridNavVecEnv
 
-    if tc.steps < 0 or (tc.steps == 0 and not tc.warm_start):
-        raise HybridnavError(f"--steps must be >= 1 (0 only with a warm start: it alone is the checkpoint), "
-                             f"got {tc.steps}")
-    if tc.teacher_kl < 0 or tc.teacher_kl_steps < 0:
-        raise HybridnavError(f"--teacher-kl and --teacher-kl-steps must be >= 0, got {tc.teacher_kl} and "
-                             f"{tc.teacher_kl_steps}")
+    check_train_config(tc)
     # Here, not only in the CLI: the Python API and a sweep's trials call this function directly.
     keep_freed_memory()
     torch.set_num_threads(1)
@@ -294,7 +311,7 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
     state_path = _train_state_path(out)
     if tc.resume:
         if not state_path.is_file():
-            raise HybridnavError(f"--resume: no training state {str(state_path)!r} beside {str(out)!r}")
+            raise HybridnavError(f"resume: no training state {str(state_path)!r} beside {str(out)!r}")
         st = torch.load(state_path, weights_only=True, map_location="cpu")
         model.policy.load_state_dict(st["policy"])
         model.policy.optimizer.load_state_dict(st["optimizer"])
@@ -327,15 +344,14 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
                              training=dataclasses.asdict(tc) | {"scenario_trained": cfg.to_dict()} | warm_info,
                              wall_time_includes_warm_start=True)
             save_checkpoint(out, net, card)
-        torch.save({"policy": model.policy.state_dict(), "optimizer": model.policy.optimizer.state_dict(),
-                    "num_timesteps": torch.tensor(done_before + model.num_timesteps),
-                    "best_success": torch.tensor(best["success_rate"]),
-                    "best_score": torch.tensor(best.get("score", -1.0)),
-                    "curve": torch.tensor(curve, dtype=torch.float64)}, state_path)
-        with open(out.with_suffix(".curve.csv"), "w", newline="") as f:
-            wr = csv.writer(f)
-            wr.writerow(["agent_steps", "success_rate", "any_hit_rate"])
-            wr.writerows(curve)
+        state = {"policy": model.policy.state_dict(), "optimizer": model.policy.optimizer.state_dict(),
+                 "num_timesteps": torch.tensor(done_before + model.num_timesteps),
+                 "best_success": torch.tensor(best["success_rate"]),
+                 "best_score": torch.tensor(best.get("score", -1.0)),
+                 "curve": torch.tensor(curve, dtype=torch.float64)}
+        # Both whole or not at all: a run killed mid-write still resumes from the state before.
+        atomic.write_with(state_path, lambda f: torch.save(state, f))
+        _write_curve(out.with_suffix(".curve.csv"), curve)
 
     class Progress(BaseCallback):
         def __init__(self) -> None:

@@ -110,7 +110,7 @@ def test_paper_on_the_cluster_writes_the_local_tables_and_resumes_from_chunks(cl
 
 @pytest.mark.parametrize("address,message", [
     ("127.0.0.1:9", "no Ray cluster answers there"),
-    ("nonsense", "--ray must be HOST:PORT"),
+    ("nonsense", "the Ray address must be HOST:PORT"),
 ])
 def test_an_unreachable_cluster_is_one_line_and_exit_2(address, message, capsys, tmp_path):
     rc = cli.main(["eval", SCENARIO, "--episodes", "1", "--quiet", "--ray", address, "--reports", str(tmp_path)])

@@ -191,7 +191,7 @@ def test_cli_refuses_bad_training_and_diagnose_flags(tmp_path, capsys):
     assert cli.main(["train", "reach2d", "--steps", "0", "--out", out]) == 2
     assert "0 only with a warm start" in capsys.readouterr().err
     assert cli.main(["train", "reach2d", "--steps", "10", "--teacher-kl", "-1", "--out", out]) == 2
-    assert "--teacher-kl and --teacher-kl-steps must be >= 0" in capsys.readouterr().err
+    assert "teacher_kl must be a finite number in [0, inf], got -1.0" in capsys.readouterr().err
     assert cli.main(["diagnose", "reach2d", "--greedy", "--checkpoint", out]) == 2
     assert "not both" in capsys.readouterr().err
     assert cli.main(["diagnose", "reach2d-obstacles", "--greedy", "--episodes", "2", "--seed", "1000000"]) == 0

@@ -1,6 +1,8 @@
 """A real (tiny) PPO training run: the loss moves, the checkpoint round-trips, resume continues."""
 
+import contextlib
 import csv
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -41,6 +43,32 @@ def test_resume_continues_from_saved_state(tmp_path):
     curve = (tmp_path / "tiny.curve.csv").read_text().splitlines()[1:]
     steps = [float(r.split(",")[0]) for r in curve]
     assert steps == sorted(steps) and steps[-1] >= 2048
+    assert card["steps"] <= 2048 + 512
+
+
+def test_a_training_killed_while_writing_keeps_its_last_state_and_curve(tmp_path, monkeypatch):
+    import torch
+
+    train(_tiny(tmp_path, steps=1024), progress=False)
+    kept = {f.name: f.read_bytes() for f in tmp_path.iterdir() if f.is_file()}
+    real_save = torch.save
+
+    def dying_save(obj, f, *a, **k):
+        if not (isinstance(obj, dict) and "optimizer" in obj):
+            return real_save(obj, f, *a, **k)   # the checkpoint itself; the resume state dies half-written
+        with open(f, "wb") if isinstance(f, (str, Path)) else contextlib.nullcontext(f) as out:
+            out.write(b"half a file")
+        raise OSError("no space left on device")
+
+    monkeypatch.setattr(torch, "save", dying_save)
+    with pytest.raises(OSError, match="no space left"):
+        train(_tiny(tmp_path, steps=2048, resume=True), progress=False)
+    monkeypatch.setattr(torch, "save", real_save)
+    # The resume state and the curve are as the first run left them; no temporary file is left.
+    now = {f.name: f.read_bytes() for f in tmp_path.iterdir() if f.is_file()}
+    assert sorted(now) == sorted(kept)
+    assert all(now[n] == kept[n] for n in ("tiny.train.pt", "tiny.curve.csv"))
+    card = train(_tiny(tmp_path, steps=2048, resume=True), progress=False)
     assert card["steps"] <= 2048 + 512
 
 

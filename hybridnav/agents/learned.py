@@ -37,9 +37,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import os
 import subprocess
-import tempfile
 import time
 import zipfile
 from collections.abc import Mapping
@@ -53,6 +51,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
+from hybridnav import atomic
 from hybridnav.config import ScenarioConfig, load_scenario
 from hybridnav.errors import HybridnavError
 from hybridnav.world import ACTION_NAMES
@@ -473,20 +472,6 @@ def make_card(config: ScenarioConfig, *, steps: int | None = None, wall_time_s: 
     return card
 
 
-def _atomic_write(path: Path, write: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_checkpoint(path: str | Path, net: PolicyNet, card: Mapping[str, Any]) -> Path:
     """Write ``net``'s weights (weights-only) to ``path`` and the model card to ``path`` with ``.json``.
 
@@ -495,7 +480,7 @@ def save_checkpoint(path: str | Path, net: PolicyNet, card: Mapping[str, Any]) -
     """
     p = Path(path)
     state = {k: v.detach().cpu().contiguous().clone() for k, v in net.state_dict().items()}
-    _atomic_write(p, lambda f: torch.save(state, f))
+    atomic.write_with(p, lambda f: torch.save(state, f))
     size = p.stat().st_size
     if size > MAX_CHECKPOINT_BYTES:
         p.unlink()
@@ -506,7 +491,7 @@ def save_checkpoint(path: str | Path, net: PolicyNet, card: Mapping[str, Any]) -
                  "weights_file": p.name, "weights_sha256": hashlib.sha256(p.read_bytes()).hexdigest(),
                  "weights_bytes": size, "saved_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
     text = json.dumps(full, indent=2, sort_keys=True) + "\n"
-    _atomic_write(card_path(p), lambda f: f.write(text.encode("utf-8")))
+    atomic.write_text(card_path(p), text)
     return p
 
 
