@@ -1,4 +1,4 @@
-"""The ``hybridnav`` command.
+"""The ``hybridnav`` command line (:data:`DESCRIPTION` is what ``--help`` says of it).
 
 Each subcommand is a ``_cmd_<name>(args)`` function registered in :func:`build_parser`; heavy
 imports happen inside them so ``hybridnav scenarios`` stays instant.  A
@@ -10,9 +10,13 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from hybridnav.errors import HybridnavError
 
+#: the program's description in ``hybridnav --help`` (plain text: argparse prints it as it is)
+DESCRIPTION = ("hybridnav: multi-drone navigation with a learned policy and expert rules, after the paper's "
+               "hybrid navigator. Each subcommand has its own --help.")
 GREEDY_HELP = ("fly the hand-written greedy policy in the learned slot (the baseline a checkpoint must beat) "
                "instead of the default policy")
 
@@ -263,12 +267,20 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     if args.resume and not (args.paper or args.learning):
         raise HybridnavError("--resume goes with --paper or --learning (it reads back the runs an interrupted "
                              "one left)")
+    if args.results is not None and not args.paper:
+        raise HybridnavError("--results goes with --paper (the document it writes)")
+    if args.table is not None:
+        if not args.paper:
+            raise HybridnavError("--table goes with --paper (it picks the tables of docs/results.md to regenerate)")
+        ev.table_keys(args.table)  # an unknown name is refused before anything runs
     if args.paper and args.learning:
         raise HybridnavError("give --paper or --learning, not both (each writes its own document)")
     if args.chunk is not None and args.ray is None:
         raise HybridnavError("--chunk goes with --ray (episodes per Ray task)")
-    if args.chunk is not None and args.chunk < 1:
-        raise HybridnavError(f"--chunk must be an integer >= 1, got {args.chunk}")
+    if args.chunk is not None:
+        from hybridnav.cluster import check_chunk
+
+        check_chunk(args.chunk)
     if args.paper or args.learning:
         flag = "--paper" if args.paper else "--learning"
         if args.scenarios or args.json or args.checkpoint or args.greedy:
@@ -277,7 +289,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         if args.paper:
             path = ev.paper_report(episodes=args.episodes, seed=args.seed, workers=args.workers,
                                    reports_dir=Path(args.reports), checkpoint_dir=args.checkpoint_dir,
-                                   progress=not args.quiet, resume=args.resume, ray=args.ray, chunk=args.chunk)
+                                   progress=not args.quiet, resume=args.resume, ray=args.ray, chunk=args.chunk,
+                                   tables=args.table, out=Path(args.results) if args.results else ev.RESULTS_PATH)
         else:
             if args.checkpoint_dir:
                 raise HybridnavError("--learning compares the shipped checkpoints: --checkpoint-dir goes with --paper")
@@ -335,19 +348,18 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 def _cmd_plan(args: argparse.Namespace) -> int:
     import json
     import math
-    import os
-    import tempfile
     from pathlib import Path
 
     from tqdm import tqdm
 
+    from hybridnav import atomic, checks
     from hybridnav.agents.plan_tuning import tune_plan
     from hybridnav.config import load_scenario
     from hybridnav.evaluation import git_revision
 
     cfg = load_scenario(args.scenario)
-    if isinstance(args.moves, bool) or args.moves < 0:
-        raise HybridnavError(f"--moves must be an integer >= 0, got {args.moves!r}")
+    # Here as well as in the tuner: it checks them only after minutes of greedy planning.
+    checks.integer("--moves", args.moves, 0)
     if not (args.temperature > 0 and math.isfinite(args.temperature)):
         raise HybridnavError(f"--temperature must be a number > 0, got {args.temperature!r}")
     out = Path(args.out)
@@ -380,13 +392,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         prev = json.loads(Path(args.start).read_text(encoding="utf-8"))
         record["tuning"]["started"].update(command=prev.get("command"), tuning=prev.get("tuning"))
     record["code_revision"] = git_revision()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=out.name, suffix=".tmp")
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        json.dump(record, f, separators=(",", ":"))
-        f.write("\n")
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, out)
+    atomic.write_json(out, record)
     obj = record["objective"]
     print(f"{out}: expected last sighting {obj['expected_last_seen']:.1f} cycles "
           f"(greedy {obj['greedy_expected_last_seen']:.1f}), {args.moves} moves in "
@@ -402,10 +408,19 @@ def _cmd_curves(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_defaults() -> dict[str, Any]:
+    """TrainConfig's field defaults (hybridnav.training imports torch only when training starts)."""
+    import dataclasses
+
+    from hybridnav.training import TrainConfig
+
+    return {f.name: f.default for f in dataclasses.fields(TrainConfig) if f.default is not dataclasses.MISSING}
+
+
 def build_parser() -> argparse.ArgumentParser:
     from hybridnav.agents import CONTROLLER_KINDS
 
-    p = argparse.ArgumentParser(prog="hybridnav", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="hybridnav", description=DESCRIPTION)
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("scenarios", help="list the shipped scenarios")
@@ -431,18 +446,21 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_cmd_video)
 
+    # The defaults are TrainConfig's (declared once, in hybridnav/training.py); the help shows them.
+    td = _train_defaults()
     s = sub.add_parser("train", help="train the paper's PPO policy on a scenario (long: see make train)")
     s.add_argument("scenario", nargs="?", help="shipped scenario name or path to a .toml file")
-    s.add_argument("--steps", type=int, default=1_000_000, help="agent-steps of training")
+    s.add_argument("--steps", type=int, default=td["steps"], help="agent-steps of training (default %(default)s)")
     s.add_argument("--out", help="weights file to write, e.g. checkpoints/reach2d.pt")
-    s.add_argument("--worlds", type=int, default=16, help="worlds run in one batch")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--eval-every", type=int, default=100_000, help="agent-steps between checkpoint evaluations")
-    s.add_argument("--eval-episodes", type=int, default=100)
-    s.add_argument("--near-border-frac", type=float, default=None,
+    s.add_argument("--worlds", type=int, default=td["n_worlds"], help="worlds run in one batch (default %(default)s)")
+    s.add_argument("--seed", type=int, default=td["seed"])
+    s.add_argument("--eval-every", type=int, default=td["eval_every"],
+                   help="agent-steps between checkpoint evaluations (default %(default)s)")
+    s.add_argument("--eval-episodes", type=int, default=td["eval_episodes"])
+    s.add_argument("--near-border-frac", type=float, default=td["near_border_frac"],
                    help="share of training targets next to the border (default 0.25 for reach)")
     s.add_argument("--resume", action="store_true", help="continue from the training state beside --out")
-    s.add_argument("--warm-start", default=None,
+    s.add_argument("--warm-start", default=td["warm_start"],
                    help="'oracle' (DAgger imitation of the full-map oracle), 'greedy' (behaviour clone of the rule "
                         "expert) or a checkpoint to start from")
     s.add_argument("--sweep", default=None, metavar="FILE.toml",
@@ -452,11 +470,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --sweep: train the trials as Ray tasks on the cluster at HOST:PORT (or 'auto')")
     s.add_argument("--action-mask", action="store_true",
                    help="build the fixed mask of moves across forbidden cells into the network")
-    s.add_argument("--imitation-rounds", type=int, default=8, help="--warm-start oracle: DAgger rounds")
-    s.add_argument("--imitation-worlds", type=int, default=32, help="--warm-start oracle: episodes per round")
-    s.add_argument("--teacher-kl", type=float, default=0.0,
+    s.add_argument("--imitation-rounds", type=int, default=td["imitation_rounds"],
+                   help="--warm-start oracle: DAgger rounds (default %(default)s)")
+    s.add_argument("--imitation-worlds", type=int, default=td["imitation_worlds"],
+                   help="--warm-start oracle: episodes per round (default %(default)s)")
+    s.add_argument("--teacher-kl", type=float, default=td["teacher_kl"],
                    help="kickstarting: initial weight of KL(oracle || policy) in PPO's loss (0: plain PPO)")
-    s.add_argument("--teacher-kl-steps", type=int, default=0,
+    s.add_argument("--teacher-kl-steps", type=int, default=td["teacher_kl_steps"],
                    help="agent-steps over which --teacher-kl decays linearly to 0 (default: the whole run)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_cmd_train)
@@ -530,6 +550,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-oracle", action="store_true", help="skip the oracle run used for the path comparison")
     s.add_argument("--reports", default="reports", help="directory for the JSON / Markdown / PNG reports")
     s.add_argument("--paper", action="store_true", help="run every row of the paper's tables; rewrite docs/results.md")
+    s.add_argument("--table", nargs="+", default=None, metavar="NAME",
+                   help="with --paper: run only these tables' rows (table1, table2, figure17, table3, table4, "
+                        "table5) and rewrite only their sections of docs/results.md, the others kept as they are")
     s.add_argument("--learning", action="store_true",
                    help="every reach row with its shipped checkpoint and with --greedy, alone and in the hybrid, "
                         "beside what training cost; rewrite docs/learning.md")
@@ -537,6 +560,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --paper or --learning: read back the runs an earlier one left in reports/paper "
                         "(reports/learning) when they were made by the same code (git trees of hybridnav/ and "
                         "checkpoints/, package versions) and command, and play only the others")
+    s.add_argument("--results", default=None, metavar="FILE",
+                   help="with --paper: the document to write (default docs/results.md)")
     s.add_argument("--checkpoint-dir", default=None,
                    help="with --paper: use DIR/<scenario>.pt for a scenario's learned slot when it exists")
     s.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hybridnav import atomic
 from hybridnav.config import load_scenario
 from hybridnav.evaluation import (
     EVAL_SEED_BASE,
@@ -24,7 +25,6 @@ from hybridnav.evaluation import (
     Evaluation,
     RunRequest,
     RunStore,
-    atomic_write_text,
     decimal,
     episode_seeds,
     git_revision,
@@ -142,7 +142,7 @@ def learning_report(episodes: int = 200, seed: int = 0, workers: int = 2, out: P
                            diagnostics)
     if SWEEP_SUMMARY_PATH.is_file():
         text += "\n## Training sweeps: success over seeds\n\n" + SWEEP_SUMMARY_PATH.read_text(encoding="utf-8")
-    atomic_write_text(out, text)
+    atomic.write_text(out, text)
     return out
 
 

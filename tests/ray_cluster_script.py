@@ -176,9 +176,10 @@ def main(out_path: str) -> int:
                             "report": report(work / "killed") if rc == 0 else None}
 
         # --paper of one scenario on the cluster and locally; then --resume from left chunks.
+        from hybridnav import atomic
         from hybridnav import evaluation as ev
 
-        ev.behaviour_key = lambda: "cluster-test"  # the checkout may hold uncommitted work
+        ev.store.behaviour_key = lambda: "cluster-test"  # the checkout may hold uncommitted work
         names = ["reach2d"]
         t = time.perf_counter()
         ev.paper_report(episodes=6, seed=0, workers=1, out=work / "paper-local.md",
@@ -191,7 +192,7 @@ def main(out_path: str) -> int:
         chunk_dir = work / "paper-ray" / "paper" / ".chunks" / "reach2d-learned-s0-n6"
         recs = first["episodes"]
         for part in (recs[0:2], recs[2:4]):
-            ev.atomic_write_text(chunk_dir / f"{part[0]['seed']}-{part[-1]['seed']}.json",
+            atomic.write_text(chunk_dir / f"{part[0]['seed']}-{part[-1]['seed']}.json",
                                  json.dumps({"behaviour": first["behaviour"], "command": first["command"],
                                              "records": part}))
         ev.paper_report(episodes=6, seed=0, out=work / "paper-resumed.md", reports_dir=work / "paper-ray",

@@ -1,5 +1,6 @@
 """The evaluation harness: seeds, metrics, parallel runs, reports, the CLI and docs/results.md."""
 
+import argparse
 import json
 import subprocess
 
@@ -10,6 +11,7 @@ from hybridnav import evaluation as ev
 from hybridnav.agents import GreedyPolicy
 from hybridnav.config import load_scenario, scenario_names
 from hybridnav.errors import HybridnavError
+from hybridnav.evaluation import store
 
 
 def test_evaluation_seeds_are_disjoint_from_training_seeds():
@@ -17,9 +19,9 @@ def test_evaluation_seeds_are_disjoint_from_training_seeds():
     assert seeds[0] == ev.EVAL_SEED_BASE == 1_000_000 and seeds[-1] == 1_000_199
     assert ev.episode_seeds(100_000, 3) == [1_100_000, 1_100_001, 1_100_002]
     for bad in (-1, 1.5, True):
-        with pytest.raises(HybridnavError, match="--seed"):
+        with pytest.raises(HybridnavError, match="seed must be an integer in"):
             ev.episode_seeds(bad, 3)
-    with pytest.raises(HybridnavError, match="--episodes"):
+    with pytest.raises(HybridnavError, match=r"episodes must be an integer in \[1, inf\], got 0"):
         ev.episode_seeds(0, 0)
 
 
@@ -125,8 +127,9 @@ def test_cli_eval_json_prints_exactly_the_metrics(tmp_path, capsys):
     (["eval", "reach2d", "--checkpoint", "/nonexistent.pt", "--episodes", "1"], "checkpoint"),
     (["eval", "nope-scenario", "--episodes", "1"], "unknown scenario"),
     (["eval", "--episodes", "1"], "give one or more scenarios"),
-    (["eval", "reach2d", "--episodes", "0"], "--episodes"),
-    (["eval", "reach2d", "--workers", "0", "--episodes", "1"], "--workers"),
+    (["eval", "reach2d", "--episodes", "0"], "episodes must be an integer in [1, inf], got 0"),
+    (["eval", "reach2d", "--workers", "0", "--episodes", "1"], "workers must be an integer in [1, inf], got 0"),
+    (["eval", "reach2d", "--table", "table1", "--episodes", "1"], "--table goes with --paper"),
     (["eval", "reach2d", "--resume", "--episodes", "1"], "--resume goes with --paper"),
 ])
 def test_cli_eval_errors_are_one_line(argv, message, capsys, tmp_path):
@@ -169,7 +172,7 @@ def test_paper_report_renders_the_papers_figures_beside_ours(tmp_path):
 def test_an_interrupted_paper_run_resumes_from_the_runs_it_left(tmp_path, monkeypatch, capsys):
     out, reports = tmp_path / "results.md", tmp_path / "reports"
     names = ["reach2d-obstacles"]
-    monkeypatch.setattr(ev, "behaviour_key", lambda: "code-a")
+    monkeypatch.setattr(store, "behaviour_key", lambda: "code-a")
     played = []
     real = ev.evaluate
 
@@ -177,7 +180,7 @@ def test_an_interrupted_paper_run_resumes_from_the_runs_it_left(tmp_path, monkey
         played.append((scen, controller))
         return real(scen, controller, *a, **k)
 
-    monkeypatch.setattr(ev, "evaluate", counting)
+    monkeypatch.setattr(store, "evaluate", counting)
     ev.paper_report(episodes=2, seed=0, workers=1, out=out, reports_dir=reports, progress=False, names=names)
     first = out.read_text()
     assert sorted(played) == [("reach2d-obstacles", c) for c in ("hybrid", "learned", "oracle")]
@@ -198,12 +201,12 @@ def test_an_interrupted_paper_run_resumes_from_the_runs_it_left(tmp_path, monkey
     ev.paper_report(episodes=2, seed=0, workers=1, out=out, reports_dir=reports, progress=False, names=names,
                     resume=True)
     assert played == [] and "3 of 3 runs read back" in out.read_text()
-    monkeypatch.setattr(ev, "behaviour_key", lambda: "code-b")
+    monkeypatch.setattr(store, "behaviour_key", lambda: "code-b")
     ev.paper_report(episodes=2, seed=0, workers=1, out=out, reports_dir=reports, progress=False, names=names,
                     resume=True)
     assert len(played) == 3 and "read back" not in out.read_text()
     # With uncommitted code no run can be matched: it says so, and plays them all.
-    monkeypatch.setattr(ev, "behaviour_key", lambda: None)
+    monkeypatch.setattr(store, "behaviour_key", lambda: None)
     played.clear()
     ev.paper_report(episodes=2, seed=0, workers=1, out=out, reports_dir=reports, progress=False, names=names,
                     resume=True)
@@ -218,3 +221,68 @@ def test_the_behaviour_key_names_the_code_and_is_none_when_it_has_no_name():
         assert key is None
     else:
         assert isinstance(key, str) and len(key) == 16 and key == ev.behaviour_key()
+
+
+def test_paper_table_regenerates_only_its_sections(tmp_path, capsys):
+    out, reports = tmp_path / "results.md", tmp_path / "reports"
+    ev.paper_report(episodes=1, seed=0, workers=1, out=out, reports_dir=reports, progress=False,
+                    names=["reach2d", "reach2d-obstacles"])
+    before = ev.read_sections(out.read_text())
+    assert list(before) == ["table1_reach2d_no_obstacles", "table2_reach2d_4_obstacles"]
+    assert "Made by `hybridnav eval --paper --episodes 1 --seed 0` at code revision" in before[
+        "table2_reach2d_4_obstacles"].text
+    # Table 1 alone again, on other seeds, through the CLI: Table 2's section stays byte for byte.
+    argv = ["eval", "--paper", "--table", "table1", "--episodes", "1", "--seed", "5", "--workers", "1", "--quiet",
+            "--results", str(out), "--reports", str(reports)]
+    assert cli.main(argv) == 0
+    text = out.read_text()
+    after = ev.read_sections(text)
+    assert after["table2_reach2d_4_obstacles"].text == before["table2_reach2d_4_obstacles"].text
+    t1 = after["table1_reach2d_no_obstacles"]
+    assert t1.stamp["command"] == "hybridnav eval --paper --episodes 1 --seed 5 --table table1"
+    assert t1.stamp["world_seeds"] == [1_000_005, 1_000_005] and "--seed 5 --controller learned`" in t1.text
+    # The header says which run made which section.
+    assert "- Table 1 — reach known targets, no obstacles (2D): `hybridnav eval --paper --episodes 1 --seed 5 " \
+           "--table table1`" in text
+    assert "- Table 2 — reach known targets among 4 obstacles (2D): `hybridnav eval --paper --episodes 1 --seed 0`" \
+           in text
+    # An unknown table is one line naming the allowed ones, before anything runs.
+    capsys.readouterr()
+    assert cli.main(["eval", "--paper", "--table", "table9", "--results", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "unknown table 'table9': allowed are table1, table2, figure17, table3, " \
+        "table4, table5" in err
+    assert ev.read_sections(out.read_text()) == after
+
+
+def test_a_results_document_from_before_the_section_markers_keeps_its_sections():
+    legacy = (ev.REPO_ROOT / "docs" / "results.md").read_text()
+    if ev.MARKER in legacy:
+        pytest.skip("docs/results.md has been regenerated with section markers")
+    sections = ev.read_sections(legacy)
+    assert list(sections) == list(ev.PAPER_TABLES)
+    doc = ev.render_document(sections)
+    for s in sections.values():
+        body = s.text.split("\n", 1)[1]   # after the marker line added to it
+        assert body in legacy and body in doc
+        assert s.stamp["whole"] and s.stamp["command"].startswith("hybridnav eval --paper --episodes ")
+    assert "the earlier run of the whole document, code revision" in doc and "Learned slot: " in doc
+    assert ev.read_sections(doc) == sections
+
+
+def test_cli_help_is_plain_text_and_train_defaults_are_trainconfigs(capsys):
+    import dataclasses
+
+    from hybridnav.training import TrainConfig
+
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name, p in [("", parser), *sub.choices.items()]:
+        text = p.format_help()
+        assert "``" not in text and ":class:" not in text and ":func:" not in text, name
+    train = sub.choices["train"]
+    defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
+    for action in train._actions:
+        field = {"worlds": "n_worlds"}.get(action.dest, action.dest)
+        if field in defaults and field not in ("scenario", "out"):   # the two without a default
+            assert action.default == defaults[field], field

@@ -9,6 +9,7 @@ from hybridnav import evaluation as ev
 from hybridnav import learning_report as lr
 from hybridnav.agents import GreedyPolicy
 from hybridnav.config import load_scenario
+from hybridnav.evaluation import store
 
 
 def _record(seed, success=True, cycles=100, dead=0):
@@ -94,7 +95,7 @@ def test_cli_policy_flag_errors_are_one_line(argv, message, capsys, tmp_path):
 
 def test_learning_report_puts_each_reach_row_beside_the_greedy_policy(tmp_path, monkeypatch):
     out, reports = tmp_path / "learning.md", tmp_path / "reports"
-    monkeypatch.setattr(ev, "behaviour_key", lambda: "code-a")
+    monkeypatch.setattr(store, "behaviour_key", lambda: "code-a")
     played = []
     real = ev.evaluate
 
@@ -102,7 +103,7 @@ def test_learning_report_puts_each_reach_row_beside_the_greedy_policy(tmp_path, 
         played.append((scen, controller, k.get("greedy", False)))
         return real(scen, controller, *a, **k)
 
-    monkeypatch.setattr(ev, "evaluate", counting)
+    monkeypatch.setattr(store, "evaluate", counting)
     lr.learning_report(episodes=2, seed=0, workers=1, out=out, reports_dir=reports, progress=False,
                        names=["reach2d-obstacles"])
     text = out.read_text()
