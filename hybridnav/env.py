@@ -26,11 +26,12 @@ from __future__ import annotations
 
 import sys
 from collections import deque
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from pettingzoo import ParallelEnv
+from pettingzoo import AECEnv, ParallelEnv
 
 from hybridnav.config import ScenarioConfig, load_scenario
 from hybridnav.errors import HybridnavError
@@ -236,16 +237,21 @@ class HybridNavParallelEnv(ParallelEnv):
         pass
 
 
-def parallel_env(scenario: str | ScenarioConfig = "reach2d", **overrides: Any) -> HybridNavParallelEnv:
-    """PettingZoo-style module function (``max_cycles_test`` uses it)."""
-    render_mode = overrides.pop("render_mode", None)
-    render_size = overrides.pop("render_size", DEFAULT_SIZE)
+def parallel_env(scenario: str | Path | ScenarioConfig = "reach2d", *, render_mode: str | None = None,
+                 render_size: int = DEFAULT_SIZE, **overrides: Any) -> HybridNavParallelEnv:
+    """The environment of ``scenario`` (a shipped name, a TOML path or a config) with scenario
+    fields ``overrides`` (each validated: a :class:`~hybridnav.errors.ConfigError` names a bad one).
+
+    ``render_mode``: None or one of :data:`RENDER_MODES`; ``render_size``: the frame's side in pixels.
+    PettingZoo-style module function (``max_cycles_test`` uses it)."""
     return HybridNavParallelEnv(load_scenario(scenario, **overrides), render_mode=render_mode,
                                 render_size=render_size)
 
 
-def env(scenario: str | ScenarioConfig = "reach2d", **overrides: Any):  # type: ignore[no-untyped-def]
-    """The AEC version (PettingZoo's conversion of the parallel env)."""
+def env(scenario: str | Path | ScenarioConfig = "reach2d", *, render_mode: str | None = None,
+        render_size: int = DEFAULT_SIZE, **overrides: Any) -> AECEnv:
+    """The same environment through PettingZoo's AEC API (its conversion of :func:`parallel_env`;
+    drones act in turn, a cycle ends after the last live one)."""
     from pettingzoo.utils.conversions import parallel_to_aec
 
-    return parallel_to_aec(parallel_env(scenario, **overrides))
+    return parallel_to_aec(parallel_env(scenario, render_mode=render_mode, render_size=render_size, **overrides))
