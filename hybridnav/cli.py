@@ -199,6 +199,7 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
 def _cmd_explain(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from hybridnav import checks
     from hybridnav import explain as xai
     from hybridnav.agents import default_checkpoint, default_policy, make_controllers
     from hybridnav.agents.learned import PolicyNet, TorchPolicy, load_policy, random_policy_net
@@ -215,9 +216,7 @@ def _cmd_explain(args: argparse.Namespace) -> int:
         cfg = world.config
     else:
         cfg = load_scenario(args.target)
-        seed, cycles = args.seed or 0, args.cycles or 0
-        if cycles < 0:
-            raise HybridnavError(f"--cycles must be >= 0, got {cycles}")
+        seed, cycles = args.seed or 0, checks.integer("--cycles", args.cycles or 0, 0)
         world = new_world(cfg, seed)
     policy: PolicyNet | TorchPolicy
     flown = None if args.checkpoint else default_policy(cfg)

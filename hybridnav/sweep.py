@@ -42,7 +42,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hybridnav import atomic
+from hybridnav import atomic, checks
 from hybridnav.errors import HybridnavError
 
 #: TrainConfig fields a sweep does not set per trial: it names the trials' files and seeds itself
@@ -120,7 +120,7 @@ def load_sweep(path: str | Path) -> Sweep:
     if not isinstance(scenarios, list) or not scenarios or not all(isinstance(s, str) for s in scenarios):
         raise HybridnavError(f"{where}: scenarios must be a non-empty list of scenario names or paths")
     if (not isinstance(seeds, list) or not seeds
-            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
+            or not all(checks.is_integer(s) and s >= 0 for s in seeds)):
         raise HybridnavError(f"{where}: seeds must be a non-empty list of integers >= 0")
     if len(set(seeds)) != len(seeds):
         raise HybridnavError(f"{where}: seeds are listed twice")
