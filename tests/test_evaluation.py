@@ -2,6 +2,7 @@
 
 import argparse
 import json
+import re
 import subprocess
 
 import pytest
@@ -223,18 +224,17 @@ def test_the_behaviour_key_names_the_code_and_is_none_when_it_has_no_name():
         assert isinstance(key, str) and len(key) == 16 and key == ev.behaviour_key()
 
 
-def test_paper_table_regenerates_only_its_sections(tmp_path, capsys):
+def test_paper_table_regenerates_only_its_sections(tmp_path, capsys, monkeypatch):
     out, reports = tmp_path / "results.md", tmp_path / "reports"
     ev.paper_report(episodes=1, seed=0, workers=1, out=out, reports_dir=reports, progress=False,
-                    names=["reach2d", "reach2d-obstacles"])
+                    names=["reach2d", "reach2d-obstacles-euclidean"])
     before = ev.read_sections(out.read_text())
     assert list(before) == ["table1_reach2d_no_obstacles", "table2_reach2d_4_obstacles"]
     assert "Made by `hybridnav eval --paper --episodes 1 --seed 0` at code revision" in before[
         "table2_reach2d_4_obstacles"].text
-    # Table 1 alone again, on other seeds, through the CLI: Table 2's section stays byte for byte.
-    argv = ["eval", "--paper", "--table", "table1", "--episodes", "1", "--seed", "5", "--workers", "1", "--quiet",
-            "--results", str(out), "--reports", str(reports)]
-    assert cli.main(argv) == 0
+    # Table 1 alone again, on other seeds: Table 2's section stays byte for byte.
+    ev.paper_report(episodes=1, seed=5, workers=1, out=out, reports_dir=reports, progress=False, names=["reach2d"],
+                    tables=["table1"])
     text = out.read_text()
     after = ev.read_sections(text)
     assert after["table2_reach2d_4_obstacles"].text == before["table2_reach2d_4_obstacles"].text
@@ -242,11 +242,16 @@ def test_paper_table_regenerates_only_its_sections(tmp_path, capsys):
     assert t1.stamp["command"] == "hybridnav eval --paper --episodes 1 --seed 5 --table table1"
     assert t1.stamp["world_seeds"] == [1_000_005, 1_000_005] and "--seed 5 --controller learned`" in t1.text
     # The header says which run made which section.
-    assert "- Table 1 — reach known targets, no obstacles (2D): `hybridnav eval --paper --episodes 1 --seed 5 " \
-           "--table table1`" in text
-    assert "- Table 2 — reach known targets among 4 obstacles (2D): `hybridnav eval --paper --episodes 1 --seed 0`" \
-           in text
-    # An unknown table is one line naming the allowed ones, before anything runs.
+    assert re.search(r"^- Table 1 \([\d.]+ min\): `hybridnav eval --paper --episodes 1 --seed 5 --table table1`, "
+                     r"code revision \S+$", text, flags=re.M)
+    assert re.search(r"^- Table 2 \([\d.]+ min\): `hybridnav eval --paper --episodes 1 --seed 0`, code revision",
+                     text, flags=re.M)
+    # The CLI hands the names and the document over; an unknown name is one line naming the allowed
+    # ones, before anything runs.
+    asked = {}
+    monkeypatch.setattr(ev, "paper_report", lambda **k: asked.update(k) or k["out"])
+    assert cli.main(["eval", "--paper", "--table", "table4", "figure17", "--results", str(out), "--quiet"]) == 0
+    assert asked["tables"] == ["table4", "figure17"] and asked["out"] == out
     capsys.readouterr()
     assert cli.main(["eval", "--paper", "--table", "table9", "--results", str(out)]) == 2
     err = capsys.readouterr().err

@@ -332,6 +332,10 @@ def read_sections(text: str) -> dict[str, Section]:
     return sections
 
 
+def _short_title(key: str) -> str:
+    return str(PAPER_TABLES[key]["title"]).split(" — ")[0]   # "Table 4", "Figure 17"
+
+
 def render_document(sections: dict[str, Section]) -> str:
     """docs/results.md from its sections (in the paper's order), under a header saying which run made each."""
     out = [
@@ -345,20 +349,25 @@ def render_document(sections: dict[str, Section]) -> str:
         "Sections and the runs that made them:",
         "",
     ]
-    whole = []
+    # One line per run: the sections it made (with their minutes), its command and revision.
+    runs: dict[tuple[Any, ...], list[str]] = {}
     for key in PAPER_TABLES:
-        if key not in sections:
-            continue
-        st = sections[key].stamp
-        if st.get("whole"):
-            whole.append(key)
-            made = f"the earlier run of the whole document, code revision {st['revision']}"
-            if "minutes" in st:
-                made += f", {st['minutes']:.1f} min of runs in all{st.get('provenance', '')}"
+        if key in sections:
+            st = sections[key].stamp
+            run = (st["command"], st["revision"], bool(st.get("whole")), st.get("provenance", ""),
+                   st.get("minutes") if st.get("whole") else None)
+            runs.setdefault(run, []).append(key)
+    for (command, revision, is_whole, provenance, minutes), keys in runs.items():
+        if is_whole:
+            titles = ", ".join(_short_title(k) for k in keys)
+            made = (f"the earlier run of the whole document, code revision {revision}"
+                    + (f", {minutes:.1f} min of runs in all" if minutes is not None else "") + provenance)
         else:
-            made = f"code revision {st['revision']}, {st['minutes']:.1f} min of runs{st.get('provenance', '')}"
-        out.append(f"- {PAPER_TABLES[key]['title']}: `{st['command']}` — {made}")
+            titles = ", ".join(f"{_short_title(k)} ({sections[k].stamp['minutes']:.1f} min)" for k in keys)
+            made = f"code revision {revision}{provenance}"
+        out.append(f"- {titles}: `{command}`, {made}")
     out.append("")
+    whole = [k for k in sections if sections[k].stamp.get("whole")]
     slots = list(dict.fromkeys(sections[k].stamp["learned_slot"] for k in whole if "learned_slot" in sections[k].stamp))
     if slots:
         out += [f"The sections from the earlier whole-document run say their learned slot here: {' '.join(slots)}", ""]
@@ -369,6 +378,7 @@ def render_document(sections: dict[str, Section]) -> str:
         "length (cells flown by all drones) over the episodes both solved, divided by the oracle's.",
         "",
         "Rates in %, cycles per episode (an unfinished episode counts all its cycles).",
+        "",
         "",
     ]
     return "\n".join(out) + "".join(sections[k].text for k in PAPER_TABLES if k in sections)
