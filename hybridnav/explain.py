@@ -700,8 +700,9 @@ def write_outputs(explanation: Explanation, out_dir: str | Path, stem: str) -> t
     """``<out_dir>/<stem>.png`` (the figure) and ``<stem>.json`` (grids, probabilities, settings)."""
     d = Path(out_dir)
     if d.exists() and not d.is_dir():
-        raise HybridnavError(f"--out {str(d)!r} exists and is not a directory")
+        raise HybridnavError(f"output folder {str(d)!r} exists and is not a directory")
     return render_png(explanation, d / f"{stem}.png"), save_json(explanation, d / f"{stem}.json")
+
 
 __all__ = ["EXPLANATION_FORMAT", "METHODS", "OUTPUTS", "SHAP_EXPLAINERS", "Explanation", "explain",
            "explain_drone", "figure", "load_state_world", "render_images", "render_png", "save_json",
