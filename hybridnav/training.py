@@ -245,7 +245,8 @@ def _print_round(r: Any) -> None:
 
 def check_train_config(tc: TrainConfig) -> None:
     """Refuse a run that cannot train, before anything is built; errors name the field."""
-    checks.integer("steps", tc.steps, 0 if tc.warm_start else 1)  # 0 with a warm start: it alone is the checkpoint
+    if checks.integer("steps", tc.steps, 0) == 0 and not tc.warm_start:
+        raise HybridnavError("steps must be >= 1 (0 only with a warm start: it alone is the checkpoint), got 0")
     for name in ("n_worlds", "n_steps", "batch_size", "n_epochs", "eval_every", "eval_episodes"):
         checks.integer(name, getattr(tc, name), 1)
     checks.integer("seed", tc.seed, 0)

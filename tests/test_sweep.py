@@ -47,7 +47,7 @@ def test_a_sweep_is_scenarios_by_variants_by_seeds(tmp_path):
     ('scenarios = ["reach2d"]\n[train]\nsteps = "many"', "steps must be int"),
     ('scenarios = ["reach2d"]\n[train]\nout = "x.pt"', "unknown training setting 'out'"),
     ('scenarios = ["reach2d"]\n[train]\neval_every = 0', "[train]: eval_every must be an integer in [1, inf], got 0"),
-    ('scenarios = ["reach2d"]\n[[variant]]\nname = "a"\nsteps = 0', "[[variant]] 'a': steps must be an integer in"),
+    ('scenarios = ["reach2d"]\n[[variant]]\nname = "a"\nsteps = 0', "[[variant]] 'a': steps must be >= 1 (0 only"),
     ('scenarios = ["reach2d"]\n[[variant]]\nname = "a"\n[[variant]]\nname = "a"', "its own name"),
     ('scenarios = ["reach2d"', "not valid TOML"),
 ])
