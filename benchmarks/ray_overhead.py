@@ -58,7 +58,7 @@ def main() -> int:
     from hybridnav import cluster
     from hybridnav import evaluation as ev
 
-    ev.behaviour_key = lambda: None  # nothing read back: every run is played, both ways
+    ev.store.behaviour_key = lambda: None  # nothing read back: every run is played, both ways (RunStore reads it there)
     work = Path(tempfile.mkdtemp(prefix="hnbench-", dir="/tmp"))
     try:
         n_runs = len({(r.scenario, r.controller) for r in ev.paper_rows(args.names)}) + len(set(args.names))
