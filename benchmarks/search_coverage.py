@@ -36,7 +36,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from hybridnav.agents import coverage  # noqa: E402
 from hybridnav.agents.coverage import prior_density  # noqa: E402
 from hybridnav.agents.hybrid import SweepController  # noqa: E402
-from hybridnav.agents.rules import SWEEP_PATTERNS, SweepRule  # noqa: E402
+from hybridnav.agents.rules import SweepRule  # noqa: E402
+from hybridnav.agents.sweep_geometry import SWEEP_PATTERNS  # noqa: E402
 from hybridnav.config import ScenarioConfig, load_scenario  # noqa: E402
 from hybridnav.mission import play_cycle  # noqa: E402
 from hybridnav.world import REACHED, new_world  # noqa: E402

@@ -7,7 +7,8 @@ import pytest
 
 from hybridnav.agents import coverage as cv
 from hybridnav.agents.hybrid import SweepController
-from hybridnav.agents.rules import SweepRule, sweep_plans
+from hybridnav.agents.rules import SweepRule
+from hybridnav.agents.sweep_geometry import sweep_plans
 from hybridnav.config import ScenarioConfig, load_scenario
 from hybridnav.mission import play_cycle
 from hybridnav.world import REACHED, new_world

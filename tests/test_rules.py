@@ -9,20 +9,15 @@ import pytest
 from hybridnav.agents import GreedyPolicy, PolicyController
 from hybridnav.agents.hybrid import HybridReachController, SweepController
 from hybridnav.agents.rules import (
-    SWEEP_PATTERNS,
     Avoider,
     StuckDetector,
     SweepRule,
     free_actions,
-    lane_ends,
-    lane_split,
-    lane_xs,
     local_obstacle,
     move_is_free,
     segment_is_free,
-    spiral_offsets,
-    sweep_plans,
 )
+from hybridnav.agents.sweep_geometry import SWEEP_PATTERNS, lane_ends, lane_split, lane_xs, spiral_offsets, sweep_plans
 from hybridnav.config import ScenarioConfig, load_scenario
 from hybridnav.errors import HybridnavError
 from hybridnav.mission import play_cycle

@@ -17,13 +17,16 @@ locally does not stop the others' sweep).  The policy in the ``learned`` / ``loc
 distance to (a fictitious target during avoidance, a local-search waypoint), exactly as the paper
 changes "the agent target".  A shield rule keeps every action out of forbidden cells: when the
 policy's own choice would enter one, its best safe action is taken and the decision is counted as
-rule-based (``avoid``).
+rule-based (``avoid``).  Each controller's memory (what a snapshot carries) is a dataclass of
+:func:`~hybridnav.agents.memory.memory_field` s: :class:`ReachMemory`, :class:`SearchMemory`,
+:class:`SweepMemory`.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -31,35 +34,28 @@ import numpy as np
 from hybridnav.agents.base import Decision, Policy, drone_observation
 from hybridnav.agents.coverage import start_cells
 from hybridnav.agents.flee import ALPHA, URGENCY, FleeTeam, Task, choose_passes
-from hybridnav.agents.posterior import MAX_HYPOTHESES, SearchPosterior, TeamSearch, shared_choice
-from hybridnav.agents.rules import (
-    SWEEP_PATTERNS,
-    Avoider,
-    StuckDetector,
-    SweepRule,
+from hybridnav.agents.memory import (
+    ControllerMemory,
     as_choice,
     as_int,
     as_list,
+    as_object_or_none,
     as_point,
     as_segment,
-    free_actions,
-    load_fields,
-    ordered_plans,
-    real_distance,
-    segment_is_free,
-    spiral_offsets,
+    memory_field,
+    nested,
+    reset_memory,
 )
+from hybridnav.agents.posterior import MAX_HYPOTHESES, SearchPosterior, TeamSearch, shared_choice
+from hybridnav.agents.rules import Avoider, StuckAvoidance, StuckDetector, SweepRule, free_actions
+from hybridnav.agents.sweep_geometry import SWEEP_PATTERNS, ordered_plans, spiral_offsets
 from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
 from hybridnav.world import World
 from hybridnav.world.generate import group_counts, group_side
 from hybridnav.world.state import ACTIVE, ESCAPED, REACHED
 
-#: Default rule parameters.  On reach2d-obstacles training seeds 0-299 (greedy policy) success is
-#: 94.3% for stuck windows of 2, 4 and 8 moves and 94.3-94.7% for angles of 30-60 degrees: the rules
-#: are not sensitive to them.  Letting the policy fly to the fictitious target instead of the
-#: rules' move (``steer="policy"``) gave 89.7%.  On search2d-groups-1 seeds 0-59 a local timeout of
-#: 100 / 200 / 400 cycles gave 1135 / 862 / 805 cycles per episode.
+#: Default rule parameters (the rules are not sensitive to them: ``docs/search.md``).
 STUCK_WINDOW = 4
 AVOID_ANGLE_DEG = 45.0
 GIVE_UP_COOLDOWN = 10
@@ -68,6 +64,8 @@ LOCAL_TIMEOUT = 400
 REDECIDE_EVERY = 100
 #: cycles between two choices while some drone has nothing left to fly
 IDLE_REDECIDE = 20
+#: avoidance during local search: the reach task's, toward the waypoint, which moves on when it gives up
+LOCAL_AVOIDANCE = StuckAvoidance(rest=None, keep_window=True)
 
 
 def _tuple(v: np.ndarray) -> tuple[float, ...]:
@@ -149,13 +147,6 @@ def as_detour(v: Any, where: str) -> list[Any]:
     return [int(v[0]), float(v[1]), v[2], int(v[3])]
 
 
-def _check_state(state: Any, kind: str) -> dict[str, Any]:
-    if not isinstance(state, dict) or state.get("kind") != kind:
-        got = state.get("kind") if isinstance(state, dict) else type(state).__name__
-        raise HybridnavError(f"controller state is for {got!r}, expected a {kind!r} controller's state")
-    return state
-
-
 def _pass_move(task: Task, pos: tuple[int, int]) -> tuple[int, tuple[int, int]]:
     """(action, goal cell) one cell along a pass: to its start (across the strips first for a
     vertical pass, along y first for a horizontal one), then along it."""
@@ -168,7 +159,19 @@ def _pass_move(task: Task, pos: tuple[int, int]) -> tuple[int, tuple[int, int]]:
     return (0 if gy > y else 1), (gx, gy)
 
 
-class HybridReachController:
+@dataclass(eq=False, repr=False)
+class ReachMemory(ControllerMemory):
+    """What :class:`HybridReachController` carries from one decision to the next (its JSON memory)."""
+
+    stuck: StuckDetector = memory_field(**nested(StuckDetector))
+    avoider: Avoider = memory_field(**nested(Avoider))
+    #: cycles the stuck detector still rests after avoidance gave up
+    cooldown: int = memory_field(0, check=as_int(0))
+    #: the real target avoidance was started for (a new one ends avoidance)
+    goal_key: list[float] | None = memory_field(None, check=as_point())
+
+
+class HybridReachController(ReachMemory):
     """Reach: the learned policy, and the avoidance rules when the drone is stuck (Table 2, last row).
 
     Parameters: ``stuck_window`` moves without a new best distance mean stuck; ``angle_deg`` is
@@ -189,43 +192,21 @@ class HybridReachController:
         self.angle = math.radians(angle_deg)
         self.cooldown_cycles = cooldown
         self.steer = steer
+        self.avoidance = StuckAvoidance(rest=cooldown)
         self.reset()
 
     def reset(self) -> None:
-        self.stuck = StuckDetector(window=self.stuck_window)
-        self.avoider = Avoider(angle=self.angle)
-        self.cooldown = 0
-        #: the real target avoidance was started for (a new one ends avoidance)
-        self.goal_key: list[float] | None = None
+        reset_memory(self, stuck=StuckDetector(window=self.stuck_window), avoider=Avoider(angle=self.angle))
 
     def decide(self, world: World, drone: int, b: int = 0) -> Decision:
-        cfg = world.config
         pos = world.pos[b, drone]
         if not world.focus_valid[b, drone]:
             a, shielded, p = shielded_action(world, b, drone, self.policy, None)
             return Decision(a, "avoid" if shielded else "learned", None, "no target: policy")
         goal = world.focus[b, drone]
-        key = [float(v) for v in goal]
-        d = real_distance(cfg, pos, goal)
-        if self.avoider.active and key != self.goal_key:
-            # The real target changed (reached, reassigned, moved by a human): start afresh.
-            self.avoider.stop()
-            self.stuck.clear()
-        if self.avoider.active:
-            if self.avoider.exhausted():
-                self.avoider.stop()
-                self.cooldown = self.cooldown_cycles
-            elif d < self.avoider.entry_dist and segment_is_free(world, b, pos, goal):
-                self.avoider.stop()
-                self.stuck.clear()
-            else:
-                return self._avoid(world, drone, b, pos, goal)
-        elif self.cooldown > 0:
-            self.cooldown -= 1
-        elif self.stuck.update(key, d):
-            self.stuck.clear()
-            self.avoider.start(world, b, pos, goal, d)
-            self.goal_key = key
+        avoid, self.cooldown, self.goal_key = self.avoidance.update(world, b, pos, goal, self.stuck, self.avoider,
+                                                                    self.cooldown, self.goal_key)
+        if avoid:
             return self._avoid(world, drone, b, pos, goal)
         a, shielded, p = shielded_action(world, b, drone, self.policy, None)
         if shielded:
@@ -238,18 +219,15 @@ class HybridReachController:
             a, _, _ = shielded_action(world, b, drone, self.policy, fict)
         return Decision(a, "avoid", _tuple(fict), f"stuck: {why}")
 
-    def state_dict(self) -> dict[str, Any]:
-        return {"kind": self.kind, "stuck": self.stuck.to_dict(), "avoider": self.avoider.to_dict(),
-                "cooldown": self.cooldown, "goal_key": self.goal_key}
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        f = load_fields(self.kind, _check_state(state, self.kind), {
-            "kind": as_choice(self.kind), "stuck": lambda v, w: StuckDetector.from_dict(v),
-            "avoider": lambda v, w: Avoider.from_dict(v), "cooldown": as_int(0), "goal_key": as_point()})
-        self.stuck, self.avoider, self.cooldown, self.goal_key = f["stuck"], f["avoider"], f["cooldown"], f["goal_key"]
+@dataclass(eq=False, repr=False)
+class SweepMemory(ControllerMemory):
+    """What :class:`SweepController` carries from one decision to the next."""
+
+    sweep: SweepRule = memory_field(**nested(SweepRule))
 
 
-class SweepController:
+class SweepController(SweepMemory):
     """The exhaustive search alone (the ``sweep only`` baseline rows of Tables 3-5)."""
 
     kind = "sweep"
@@ -258,85 +236,95 @@ class SweepController:
         self.reset()
 
     def reset(self) -> None:
-        self.sweep = SweepRule()
+        reset_memory(self)
 
     def decide(self, world: World, drone: int, b: int = 0) -> Decision:
         a, why = self.sweep.decide(world, drone, b)
         return Decision(a, "sweep", _tuple(self.sweep.goal(world.config, world.pos[b, drone])), why)
 
-    def state_dict(self) -> dict[str, Any]:
-        return {"kind": self.kind, "sweep": self.sweep.to_dict()}
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        f = load_fields(self.kind, _check_state(state, self.kind), {
-            "kind": as_choice(self.kind), "sweep": lambda v, w: SweepRule.from_dict(v)})
-        self.sweep = f["sweep"]
+@dataclass(eq=False, repr=False)
+class SearchMemory(ControllerMemory):
+    """What :class:`HybridSearchController` carries from one decision to the next (its JSON memory)."""
+
+    sweep: SweepRule = memory_field(**nested(SweepRule))
+    #: "sweep", or "local" (searching round the zone's finds)
+    mode: str = memory_field("sweep", check=as_choice("sweep", "local"))
+    #: this drone's finds so far (the world's zone counters when it last looked), and their sum
+    found: int = memory_field(0, check=as_int(0))
+    found_sum: list[float] | None = memory_field(None, check=as_point())
+    #: targets found in the current local zone, as (x, y[, z]) points
+    zone: list[list[float]] = memory_field(factory=list, check=as_list(as_point(optional=False), max_len=10_000))
+    #: cycles of local search without a new find, the spiral's next waypoint, the cycle of the zone's first find
+    timer: int = memory_field(0, check=as_int(0))
+    wp: int = memory_field(0, check=as_int(0))
+    t_detect: int = memory_field(0, check=as_int(0))
+    #: [rank, helpers]: this drone's share of the zone's waypoints (the endgame splits a zone)
+    share: list[int] = memory_field(factory=lambda: [0, 1], check=as_share)
+    #: first points of the zones whose local search this drone finished (never searched again)
+    done_zones: list[list[float]] = memory_field(factory=list,
+                                                 check=as_list(as_point(optional=False), max_len=10_000))
+    #: indices of the targets found by any drone, in the order this drone learnt of them
+    known: list[int] = memory_field(factory=list, check=as_list(as_int(0, 1_000_000), max_len=1_000_000))
+    #: the endgame's open zones (first points) and live drones, and the zone of each live drone
+    eg_zones: list[list[float]] = memory_field(factory=list, check=as_list(as_point(optional=False), max_len=10_000))
+    eg_live: list[int] = memory_field(factory=list, check=as_list(as_int(0, 10_000), max_len=10_000))
+    eg_assign: list[int] = memory_field(factory=list, check=as_list(as_int(0, 10_000), max_len=10_000))
+    #: the search as every drone knows it (posterior detours; None where they do not apply); after a
+    #: load its JSON waits in ``_team_saved`` for the next decision (it needs the world's size)
+    team: TeamSearch | None = memory_field(None, check=as_object_or_none, save=TeamSearch.to_dict, missing=None,
+                                           deferred_to="_team_saved")
+    #: [cycle until which this drone flies a change of flight, cycles it saves in expectation,
+    #: its kind (DETOUR_KINDS), the drone it takes over from (-1: none)]; saved before detours: none
+    detour: list[Any] = memory_field(factory=lambda: [0, 0.0, "detour", -1], check=as_detour, missing=[0, 0.0])
+    #: the moving belief and every drone's pass (fleeing targets; None until the first decision),
+    #: deferred as ``team``; saved before the flee planner: its picture starts afresh
+    flee: FleeTeam | None = memory_field(None, check=as_object_or_none, save=FleeTeam.to_dict, missing=None,
+                                         deferred_to="_flee_saved")
+    stuck: StuckDetector = memory_field(**nested(StuckDetector))
+    avoider: Avoider = memory_field(**nested(Avoider))
+
+    def check_memory(self, values: dict[str, Any]) -> None:
+        if values["mode"] == "local" and not values["zone"]:
+            raise HybridnavError(f"controller memory {self.kind}: a local search needs the targets of its zone")
+        eg_zones, eg_live, eg_assign = values["eg_zones"], values["eg_live"], values["eg_assign"]
+        if len(eg_assign) != len(eg_live) or any(z >= max(len(eg_zones), 1) for z in eg_assign):
+            raise HybridnavError(f"controller memory {self.kind}.eg_assign must give each of the "
+                                 f"{len(eg_live)} drones in eg_live one of the {len(eg_zones)} zones")
 
 
-class HybridSearchController:
+class HybridSearchController(SearchMemory):
     """Search: prior-ordered sweep -> local (policy) on a detection -> sweep after a timeout; endgame.
 
-    The local search uses the scenario's pattern, as the paper's local policy learned it: the
-    targets come in groups, each inside a square of ``group_frac`` of the world, so the rest of a
-    group lies in the box of points within one zone side of every target this drone found in it
-    (the *local zone*).  ``local_steer`` picks how the policy is steered there:
+    Each drone sweeps its passes (:class:`~hybridnav.agents.rules.SweepRule`).  A find, where groups
+    hold ``min_group_size`` targets on average, starts a local search: the policy steered through
+    waypoints in the box where the rest of the find's group can be (the *local zone*), until
+    ``local_timeout`` cycles pass without a new find, the waypoints run out or the zone holds a full
+    group.  Once every group is located (static targets) every drone searches a zone still short of
+    targets (the endgame).  Elsewhere the drones weigh changes of flight under the posterior
+    (:mod:`hybridnav.agents.posterior`), or fly the flee planner (:mod:`hybridnav.agents.flee`).
+    Why each rule and what it measured: ``docs/search.md``.
 
-    * ``"spiral"`` (default): square rings of waypoints round the local zone's mean,
-      ``2 * detect_radius + 1`` apart, skipping waypoints whose detection window is outside the
-      box or already seen by this drone's own sweep; the policy's observation measures distance to
-      the current waypoint.  A non-learned policy can follow it.
-    * ``"reference"``: the observation measures distance to the local zone's mean itself, as the
-      paper's local policy was trained.
-
-    Local search ends (back to the sweep, where it was left) after ``local_timeout`` cycles without
-    a new detection, when the waypoints are used up, or when the zone holds as many targets as a
-    group can (``ceil(n_targets / n_groups)``).  A detection outside the box starts a new zone.
-
-    Local search only reorders what the sweep would see anyway, and the episode lasts until the
-    last target is found: it pays when that last target is likely in the zone just found.  So
-    before the endgame it is only started when groups hold ``min_group_size`` targets on average
-    (``n_targets / n_groups``; 4 targets and the default 3: one group only).  Measured on training
-    seeds 0-59 (greedy policy, the paper's lanes), ``search2d-groups-3`` (groups of 2, 1, 1) takes
-    1188 cycles with the sweep alone and 1285-1378 with local searches (timeouts 100-400, 1-4
-    rings).  With the core-first sweep and the endgame, a local search round the first group of
-    ``search2d-groups-2`` delays locating the second more than it gains (evaluation seeds
-    1,005,000+, 60 episodes): 0.911 of the sweep's cycles with it (``min_group_size=2``), 0.801
-    without; with 5 obstacles 0.942 and 0.809.  With fleeing targets the box drifts toward
-    y = 0 at the flee speed.  Avoidance during local search is the reach task's (``avoid``).
-
-    The endgame (static targets): once the targets found by any drone form as many zones as there
-    are groups, every unfound target lies in a zone that still lacks targets, so every drone
-    leaves the sweep for such a zone (see :meth:`_endgame`).  On ``search2d-groups-1`` (evaluation
-    seeds, 60 episodes) this took the hybrid from 0.76 to 0.73 of the sweep's cycles.
-
-    The sweep (``sweep_pattern``, see :data:`hybridnav.agents.rules.SWEEP_PATTERNS`) is
-    ``"auto"``: for static targets ``"prior-greedy"`` (:mod:`hybridnav.agents.coverage`: passes
-    picked for the most prior target mass seen per cycle, so the dense middle of the area comes
-    before the rim; on the paper's worlds the plan annealed offline, ``checkpoints/plans/``); for
-    fleeing ones the paper's lanes.  On seeds 1,005,000+ (200 episodes, hybrid / lane sweep
-    cycles) ``core-first`` gave 0.729, 0.819, 0.838 and 0.868 for 1-4 groups, the greedy
-    ``prior-greedy`` plan 0.597, 0.732, 0.751 and 0.804, and the tuned plan 0.584, 0.725, 0.732
-    and 0.771 (sets of 200 episodes differ by up to 0.05: ``docs/results.md`` gives each ratio
-    with its interval).
-    Sending the drones to the located zones also when none is sure to be incomplete
-    (``search2d-groups-3``: three zones of one find, one of which holds a second target) took
-    0.751 to 0.770: not done.
-
-    Posterior detours (``detours``, :mod:`hybridnav.agents.posterior`): where local search is off
-    and some group holds more than one target (``search2d-groups-2``, ``-3``), each find (and every
-    ``redecide_every`` cycles after the first, every ``IDLE_REDECIDE`` while a drone has nothing
-    left to fly) the drones weigh, exactly under the prior, changes to their flights against
-    flying on: cutting what cannot hold a target, a short detour beside a find, one drone taking
-    over the end of another's flight, a new plan from the posterior; the change that saves the
-    most expected cycles is flown (in ``sweep`` mode; its reason says so).  Every controller keeps
-    the same picture of the search (the cells the drones have seen, from their shared positions;
-    each drone's plan) and so makes the same choice.  On seeds 1,005,000+ (hybrid / lane sweep cycles, 200 episodes,
-    ``python benchmarks/search_detours.py``) detours alone took 3 groups from 0.732 to 0.722 and 2
-    groups from 0.725 to 0.704; the other changes, 3 groups from 893.2 to 874.8 cycles on held-out
-    seeds 2,000,000+ (see :mod:`hybridnav.agents.posterior`).
+    Args:
+        policy: flies the local search (its observation measures distance to the waypoint).
+        local_timeout: cycles of local search without a new find before the sweep resumes.
+        local_steer: ``"spiral"``, square rings of waypoints ``2 * detect_radius + 1`` apart round the
+            zone (``rings`` of them; None: enough to cover a zone side), or ``"reference"``, the
+            zone's mean itself as the paper's local policy was trained.
+        stuck_window, angle_deg: the avoid rule's, as the reach controller's.
+        min_group_size: the mean group size (``n_targets / n_groups``) from which a find starts a
+            local search before the endgame.
+        sweep_pattern: one of :data:`~hybridnav.agents.sweep_geometry.SWEEP_PATTERNS`.
+        detours, redecide_every: posterior choices on or off, and the cycles between two choices with
+            no new find (0: only on finds).
+        flee_planner, flee_period, urgency, flee_alpha: the flee planner on or off, the flee period it
+            assumes (None: the scenario's), its urgency scale and cycle exponent.
     """
 
     kind = "hybrid-search"
+    #: the JSON of ``team`` and ``flee`` after a load, until the next decision rebuilds them
+    _team_saved: dict[str, Any] | None
+    _flee_saved: dict[str, Any] | None
 
     def __init__(self, policy: Policy, local_timeout: int = LOCAL_TIMEOUT, local_steer: str = "spiral",
                  rings: int | None = None, stuck_window: int = STUCK_WINDOW,
@@ -379,36 +367,8 @@ class HybridSearchController:
         self.reset()
 
     def reset(self) -> None:
-        self.sweep = SweepRule(pattern=self.sweep_pattern)
-        self.mode = "sweep"
-        self.found = 0
-        self.found_sum: list[float] | None = None
-        #: targets found in the current local zone, as (x, y[, z]) points
-        self.zone: list[list[float]] = []
-        self.timer = 0
-        self.wp = 0
-        self.t_detect = 0
-        #: [rank, helpers]: this drone's share of the zone's waypoints (the endgame splits a zone)
-        self.share = [0, 1]
-        #: first points of the zones whose local search this drone finished (never searched again)
-        self.done_zones: list[list[float]] = []
-        #: indices of the targets found by any drone, in the order this drone learnt of them
-        self.known: list[int] = []
-        #: the endgame's open zones (first points) and live drones, and the zone of each live drone
-        self.eg_zones: list[list[float]] = []
-        self.eg_live: list[int] = []
-        self.eg_assign: list[int] = []
-        self.stuck = StuckDetector(window=self.stuck_window)
-        self.avoider = Avoider(angle=self.angle)
-        #: the search as every drone knows it (posterior detours; None where they do not apply)
-        self.team: TeamSearch | None = None
-        self._team_saved: dict[str, Any] | None = None
-        #: [cycle until which this drone flies a change of flight, cycles it saves in expectation,
-        #: its kind (DETOUR_KINDS), the drone it takes over from (-1: none)]
-        self.detour: list[Any] = [0, 0.0, "detour", -1]
-        #: the moving belief and every drone's pass (fleeing targets; None until the first decision)
-        self.flee: FleeTeam | None = None
-        self._flee_saved: dict[str, Any] | None = None
+        reset_memory(self, sweep=SweepRule(pattern=self.sweep_pattern), stuck=StuckDetector(window=self.stuck_window),
+                     avoider=Avoider(angle=self.angle))
 
     # -- fleeing targets (hybridnav.agents.flee) -----------------------------------------------
     def flee_applies(self, cfg: ScenarioConfig) -> bool:
@@ -787,74 +747,10 @@ class HybridSearchController:
         return Decision(a, "sweep", _tuple(self.sweep.goal(cfg, pos)), why)
 
     def _local(self, world: World, drone: int, b: int, pos: np.ndarray, w: np.ndarray) -> Decision:
-        cfg = world.config
-        key = [float(v) for v in w]
-        d = real_distance(cfg, pos, w)
-        if self.avoider.active:
-            if self.avoider.exhausted() or key != self.stuck.key:
-                self.avoider.stop()
-                self.stuck.clear()
-            elif d < self.avoider.entry_dist and segment_is_free(world, b, pos, w):
-                self.avoider.stop()
-                self.stuck.clear()
-            else:
-                a, fict, why = self.avoider.step(world, b, pos, w)
-                return Decision(a, "avoid", _tuple(fict), f"local search, stuck: {why}")
-        if self.stuck.update(key, d):
-            self.avoider.start(world, b, pos, w, d)
-            self.stuck.key = key
+        if LOCAL_AVOIDANCE.update(world, b, pos, w, self.stuck, self.avoider)[0]:
             a, fict, why = self.avoider.step(world, b, pos, w)
             return Decision(a, "avoid", _tuple(fict), f"local search, stuck: {why}")
         a, shielded, p = shielded_action(world, b, drone, self.policy, np.asarray(w, dtype=np.float64))
         if shielded:
             return Decision(a, "avoid", _tuple(w), "local search, shield: the policy's move enters a forbidden cell")
         return Decision(a, "local", _tuple(w), f"local search: {len(self.zone)} found in the zone, waypoint {self.wp}")
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"kind": self.kind, "sweep": self.sweep.to_dict(), "mode": self.mode, "found": self.found,
-                "found_sum": self.found_sum, "zone": self.zone, "timer": self.timer, "wp": self.wp,
-                "t_detect": self.t_detect, "share": self.share, "done_zones": self.done_zones,
-                "known": self.known, "eg_zones": self.eg_zones, "eg_live": self.eg_live,
-                "eg_assign": self.eg_assign,
-                "team": self._team_saved if self.team is None else self.team.to_dict(),
-                "detour": self.detour,
-                "flee": self._flee_saved if self.flee is None else self.flee.to_dict(),
-                "stuck": self.stuck.to_dict(), "avoider": self.avoider.to_dict()}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        state = dict(_check_state(state, self.kind))
-        # Saved before posterior detours existed: none chosen yet, the shared picture starts afresh.
-        state.setdefault("team", None)
-        state.setdefault("detour", [0, 0.0])
-        # Saved before the flee planner: its picture starts afresh.
-        state.setdefault("flee", None)
-        f = load_fields(self.kind, state, {
-            "team": lambda v, w: v, "detour": as_detour, "flee": lambda v, w: v,
-            "kind": as_choice(self.kind), "sweep": lambda v, w: SweepRule.from_dict(v),
-            "mode": as_choice("sweep", "local"), "found": as_int(0), "found_sum": as_point(),
-            "zone": as_list(as_point(optional=False), max_len=10_000), "timer": as_int(0), "wp": as_int(0),
-            "t_detect": as_int(0), "share": as_share,
-            "done_zones": as_list(as_point(optional=False), max_len=10_000),
-            "known": as_list(as_int(0, 1_000_000), max_len=1_000_000),
-            "eg_zones": as_list(as_point(optional=False), max_len=10_000),
-            "eg_live": as_list(as_int(0, 10_000), max_len=10_000),
-            "eg_assign": as_list(as_int(0, 10_000), max_len=10_000),
-            "stuck": lambda v, w: StuckDetector.from_dict(v),
-            "avoider": lambda v, w: Avoider.from_dict(v)})
-        if f["mode"] == "local" and not f["zone"]:
-            raise HybridnavError(f"controller memory {self.kind}: a local search needs the targets of its zone")
-        self.sweep, self.mode, self.found, self.found_sum = f["sweep"], f["mode"], f["found"], f["found_sum"]
-        self.zone, self.timer, self.wp, self.t_detect = f["zone"], f["timer"], f["wp"], f["t_detect"]
-        self.share, self.done_zones, self.known = f["share"], f["done_zones"], f["known"]
-        self.eg_zones, self.eg_live, self.eg_assign = f["eg_zones"], f["eg_live"], f["eg_assign"]
-        if len(self.eg_assign) != len(self.eg_live) or any(z >= max(len(self.eg_zones), 1) for z in self.eg_assign):
-            raise HybridnavError(f"controller memory {self.kind}.eg_assign must give each of the "
-                                 f"{len(self.eg_live)} drones in eg_live one of the {len(self.eg_zones)} zones")
-        self.stuck, self.avoider = f["stuck"], f["avoider"]
-        # The shared picture's seen map needs the world's size: built (and checked) at the next decision.
-        self.team, self._team_saved = None, f["team"]
-        self.detour = f["detour"]
-        if f["flee"] is not None and not isinstance(f["flee"], dict):
-            raise HybridnavError(f"controller memory {self.kind}.flee must be a JSON object or null")
-        # Checked in full (it needs the world's size) at the next decision, as the team picture.
-        self.flee, self._flee_saved = None, f["flee"]

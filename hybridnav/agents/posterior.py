@@ -1,83 +1,13 @@
-"""Search after a find: where the unfound targets are, and which detour (if any) is worth flying.
+"""Search after a find: where the unfound targets can be, and which change of flights pays.
 
-Where the groups are too small for a local search to pay (``search2d-groups-2`` and ``-3``: groups
-of 2, or of 2, 1 and 1), the hybrid's search is the prior-ordered sweep.  A find still says
-something: if it belongs to a pair, its partner lies within one zone side of it, while a lone
-target says nothing about the rest.  Which of the two it is, and so whether a detour round it pays,
-depends on the finds so far and on the cells already seen.  This module answers that exactly under
-the scenario's prior (the group model of :func:`hybridnav.agents.coverage.prior_density`).
-
-**The expected time left** (:meth:`SearchPosterior.expected_remaining`).  A group of ``n`` targets
-has a zone ``Z_c`` with its corner ``c`` uniform over the corners that keep it inside the geofence,
-and its targets independent and uniform in ``Z_c``.  A hypothesis maps each find to a group
-(at most ``n_g`` finds to group ``g``).  Given that a group holds the finds ``A`` and ``m`` unfound
-targets, all of them in the unseen cells ``U``::
-
-    L_g      = sum over c with A in Z_c of  u_c ** m          (u_c: cells of Z_c in U)
-    N_g(t)   = sum over c with A in Z_c of  n_c(t) ** m       (n_c(t): those seen by cycle t from now)
-
-(factors common to every hypothesis dropped), and with ``w_h`` the number of ways to give the finds
-the labels of hypothesis ``h``::
-
-    P(every target seen by t) = sum_h w_h prod_g N_g(t) / sum_h w_h prod_g L_g
-    E[cycles left]            = sum over t of (1 - P(t))
-
-With no finds and groups of one this is :func:`hybridnav.agents.coverage.expected_last_seen`,
-and on a world small enough to enumerate every placement of the targets it is the enumeration's
-expectation (both tested).  The sums of ``n_c ** m`` for ``m >= 2`` over zones that no find pins
-are taken over every ``ZONE_STRIDE``-th corner on each axis and scaled back: on the paper's world
-(3 groups, the shipped plan, no finds) 901.98 cycles against the exact 901.13, in 11 ms instead of
-40.  A stride of 6 was off by 12 cycles: the zones' corners alias with the plan's 11-cell bands.
-
-**The choice** (:func:`choose_flights`).  On each find (and every ``redecide_every`` cycles
-after the first, see :class:`hybridnav.agents.hybrid.HybridSearchController`) each drone's flight
-is first cut to what can still hold a target (:attr:`Belief.possible`: three finds too far apart
-to share a zone, in groups of 2, 1 and 1, leave only the partner of one of them to find, so the
-rest of the area need not be seen), flying straight past every stretch that would see nothing
-of it (:func:`trimmed_path`).  On top of that flight the candidates are:
-
-* for each live drone and each find, a short boustrophedon of passes beside the find (along x
-  or y; the find's band and/or the bands next to it on either side; reaching 1, 2 or 3 bands'
-  widths along it), flown now, the drone's flight after it cut to what the detour left;
-* for each pair of drones, the end of one's flight taken over by the other, flown back from its
-  last cell (:func:`_handovers`): the flights can end far apart once they are cut;
-* from :data:`REPLAN_FINDS` finds on, a new plan for every drone from where it is, over the cells
-  that can hold a target: the greedy of :func:`hybridnav.agents.coverage.greedy_tasks` on the
-  unfound targets' exact density (:meth:`Belief.unfound_density`), with :data:`REPLAN_ALPHAS` x
-  :data:`REPLAN_TIES` variants; the sweep's plan was ordered for the prior, not for the finds.
-
-Each candidate, with the other drones flying theirs, is scored by the expected time left; the
-smallest wins if it saves more than :data:`MIN_GAIN` cycles against flying on as planned.  Every
-drone's controller computes the same choice from the same shared picture (:class:`TeamSearch`),
-so they agree without talking.
-
-Measured with ``python benchmarks/search_detours.py`` (the hybrid on training seeds 1,005,000+,
-200 episodes per row, the same episodes with and without detours; hybrid / lane sweep cycles):
-``search2d-groups-2`` 0.725 -> 0.704, ``search2d-groups-3`` 0.732 -> 0.722; with 5 obstacles
-0.738 -> 0.726 and 0.781 -> 0.782 (the flight model ignores obstacles).  Choosing only on finds
-gave 0.727 for 3 groups; detours of up to 7 bands, 0.721 at twice the cost.  Each choice scores
-about 100 flights in 0.2-0.4 s: an episode with detours takes 2.2-2.4 s on one core where it took
-0.1-0.25.  The evaluation's figures are in ``docs/results.md``.
-
-The cuts, handovers and new plans came after, measured on seeds none of this was tuned on
-(``python benchmarks/search_detours.py search2d-groups-3 --seed 2000000 --episodes 300``, the
-*detours* column, mean cycles): 893.2 with detours alone (``b964584``), 879.8 with the cuts,
-handovers and new plans for the last target only, 874.8 with new plans from the first find on
-(paired difference -18.4 cycles, standard error 8.9; 88 episodes shorter, 73 longer).  On
-model states, without an episode's noise (``python benchmarks/search_choices.py``: the shipped
-plan flown to the k-th find, 40 draws from the generator), the choice expects to save 2.57
-cycles at the first find with new plans and 0.73 without them, 4.92 and 0.34 at the second,
-27.29 and 12.67 at the third.  It costs time: a choice takes 0.5-1.2 s there (with an
-evaluation beside it), an episode about 4.5 s on one core.
-
-Then more new plans, for the cost of fewer: 5 greedy exponents x 4 tie orders
-(:data:`REPLAN_ALPHAS`, :data:`REPLAN_TIES`) instead of 2 x 2 save 4.37, 8.32 and 27.83 cycles
-at the three finds (the same 40 model states; 7 exponents x 2 orders, 3.38, 8.18 and 28.01).
-The tie orders matter more than the exponents: where several passes see the same mass, which one
-comes first sets the rest of the plan.  They cost 2.19, 2.58 and 1.06 s a choice against 1.53,
-1.84 and 0.57 for 2 x 2 (two such runs side by side), once the greedy's pick was compiled
-(``python benchmarks/search_greedy.py --against <an earlier checkout>``: the same plans, about
-ten times faster) and a last target's expectation reduced to one sum over its density.
+:class:`SearchPosterior` gives, exactly under the scenario's group prior
+(:func:`hybridnav.agents.coverage.prior_density`), the expected cycles until every target is seen
+for given flights, finds and unseen cells (:class:`Belief`: the posterior given the finds).
+:func:`choose_flights` weighs flying on against cutting flights to where targets can be, a detour
+beside a find, a handover between drones and new plans, and returns the change that saves the most
+expected cycles (None below :data:`MIN_GAIN`).  :class:`TeamSearch` is the picture every drone
+keeps alike (cells seen, each drone's plan), so every controller makes the same choice
+(:func:`shared_choice`).  The derivation and the measurements: ``docs/search.md``.
 """
 
 from __future__ import annotations
@@ -95,9 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybridnav.agents.coverage import Segment, flown_cells, greedy_tasks, task_plans
+from hybridnav.agents.memory import as_int, as_list, as_segment, load_fields
 from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
-from hybridnav.world.generate import group_counts
+from hybridnav.world.generate import group_counts, group_side
 
 try:
     import numba as _nb
@@ -106,16 +37,14 @@ except ImportError as e:  # pragma: no cover - numba is a dependency
 
 #: a seen time that means "never"
 NEVER = 1 << 30
-#: corner stride of the zone sums for two or more unfound targets in one zone (see the module doc)
+#: corner stride of the zone sums for two or more unfound targets in one zone (its error: ``docs/search.md``)
 ZONE_STRIDE = 3
 #: how far a detour reaches along its passes, in band widths (``2 * detect_radius + 1``)
 DETOUR_REACH = (1, 2, 3)
 #: the bands a detour flies, as offsets from the find's band
 DETOUR_BANDS = ((1,), (-1,), (-1, 1), (0,), (-1, 0, 1), (1, 2), (-2, -1))
-#: the greedy's exponents and tie orders tried for a new plan from the posterior.  On model states
-#: (``python benchmarks/search_choices.py``, 40 per find) 2 x 2 variants saved 2.57, 4.92 and
-#: 27.29 cycles in expectation at the 1st, 2nd and 3rd finds; 5 x 4 save 4.37, 8.32 and 27.83
-#: (7 x 2: 3.38, 8.18, 28.01), for 0.5-0.7 s more a choice
+#: the greedy's exponents and tie orders tried for a new plan from the posterior (what more
+#: variants save and cost: ``docs/search.md``)
 REPLAN_ALPHAS = (0.8, 1.0, 1.2, 1.4, 1.7)
 REPLAN_TIES = (0, 1, 2, 3)
 #: a new plan from the posterior is tried from this many finds on
@@ -285,11 +214,14 @@ def _sees_new(unseen: np.ndarray, path: np.ndarray, r: int) -> np.ndarray:
 
 
 class SearchPosterior:
-    """The expected time until every target is seen, for a flight from now, given the finds."""
+    """The expected time until every target is seen, for a flight from now, given the finds.
+
+    A hypothesis gives each find a group; each group's zone corner is uniform over the corners
+    that keep it inside the geofence, its targets uniform in the zone.  Exact but for the zone sums
+    of two or more unfound targets in a zone no find pins, taken over every ``stride``-th corner.
+    """
 
     def __init__(self, cfg: ScenarioConfig, stride: int = ZONE_STRIDE) -> None:
-        from hybridnav.world.generate import group_side
-
         self.cfg = cfg
         self.counts = group_counts(cfg)
         self.side = [int(v) for v in group_side(cfg)]
@@ -854,8 +786,6 @@ class TeamSearch:
 
     @classmethod
     def from_dict(cls, cfg: ScenarioConfig, d: object, where: str) -> "TeamSearch":
-        from hybridnav.agents.rules import as_int, as_list, as_segment, load_fields
-
         pt = as_list(as_int(-1_000_000, 1_000_000), max_len=3)
         f = load_fields(where, d, {
             "starts": as_list(pt, max_len=1024), "plans": as_list(as_list(as_segment), max_len=1024),

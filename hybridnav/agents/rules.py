@@ -1,133 +1,69 @@
-"""The rule engine of the paper (Sections 3.2.1-3.2.2): assignment, stuck detection, avoidance, sweep.
+"""The expert rules of the paper (Sections 3.2.1-3.2.2): free moves, stuck detection, avoidance, sweep.
 
-Everything here decides from what one drone may know:
+Every rule decides from what one drone may know: its own cell and the forbidden cells of its
+observation window (read straight from the world's forbidden map around it), the geofence
+(``width``, ``height``, ``margin``) and security radius, its focus (reach) or its own finds
+(search), and its own memory.  It never reads ``world.obstacles`` or another drone's state.
 
-* its own cell and the forbidden cells of its local window (the ``-1`` cells of its observation,
-  read here straight from the world's forbidden map around the drone: the same cells, without
-  building the whole observation);
-* the mission's geofence (``width``, ``height``, ``margin`` of the scenario), so a rule can tell the
-  border margin from an obstacle's security zone, and the security-zone radius;
-* its assigned target or focus (reach), or the targets it found itself (search);
-* its own memory, kept in small classes whose ``to_dict``/``from_dict`` are plain JSON.
+* :class:`StuckDetector` — ``window`` moves in a row without a new best distance: stuck.
+* :class:`Avoider` — round the blocking obstacle (estimated from the window by
+  :func:`local_obstacle`) through a fictitious target on a circle, ``angle`` further round at
+  each step (Figures 7-8); the caller leaves avoidance once a straight path to the goal is free.
+* :class:`SweepRule` — one drone's exhaustive search: its passes (:mod:`hybridnav.agents.sweep_geometry`)
+  flown with Figure 9's priority (onto the pass's line, along it, round whatever blocks both).
 
-It never reads ``world.obstacles`` or another drone's state.
-
-Rules
------
-* **Target assignment** — closest active target, distinct while active targets are at least as
-  many as live drones: the world does it (:func:`assign_targets`, re-exported here) because the
-  observation and the reward depend on it.
-* **Stuck detection** (:class:`StuckDetector`) — ``window`` moves in a row without a new best
-  distance to the target ("repeats several movements ... without decreasing the distance").
-* **Obstacle avoidance** (:class:`Avoider`) — the blocking obstacle is estimated from the window;
-  a fictitious target is placed on a circle around it, at ``angle`` from the drone's bearing on
-  that circle, on the side that turns toward the real target.  It is re-placed at every step
-  (Figure 8: the check runs at each step), so the drone describes the circle of Figure 7; the
-  caller leaves avoidance once a free straight path to the real target exists.
-* **Exhaustive search** (:class:`SweepRule`) — vertical lanes ``2 * detect_radius + 1`` apart so
-  that every cell is within detection of a lane, split among drones in contiguous blocks balanced
-  for the travel from the start corner (Figure 10); the movement priority of Figure 9 (back to the
-  lane first, then along it, then around whatever blocks both) with the same avoidance.  The
-  hybrid covers the same area in another order: passes picked for the most prior target mass seen
-  per cycle (:mod:`hybridnav.agents.coverage`), or the dense core of the prior before the rim
-  (:func:`core_first_plans`).
+Target assignment is the world's (:func:`assign_targets`, re-exported).  Each memory is a dataclass
+of :func:`hybridnav.agents.memory.memory_field` s: plain JSON, checked on load.
 """
 
 from __future__ import annotations
 
 import math
-import threading
 from collections import deque
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from hybridnav.agents.coverage import Segment, pass_lines, prior_greedy_plans, warm_prior_greedy_plans
+from hybridnav.agents.memory import (
+    as_bool,
+    as_choice,
+    as_float,
+    as_int,
+    as_list,
+    as_optional,
+    as_point,
+    as_segment,
+    load_fields,
+    memory_dict,
+    memory_field,
+    read_memory,
+)
+from hybridnav.agents.sweep_geometry import (
+    SWEEP_PATTERNS,
+    Segment,
+    lane_plan,
+    lane_split,
+    lane_xs,
+    nearer_end,
+    ordered_plans,
+    pass_axis,
+    pass_band,
+    pass_heading,
+    snap_to_lattice,
+    sweep_plans,
+    warm_sweep_plans,
+)
 from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
 from hybridnav.world import ACTION_DELTAS, World, assign_targets, distance
 
-# ----- controller memory from JSON: checked field by field -------------------------------------------
-Conv = Callable[[Any, str], Any]
-
-
-def _bad(where: str, want: str, got: Any) -> HybridnavError:
-    return HybridnavError(f"controller memory {where} must be {want}, got {got!r:.60}")
-
-
-def as_int(lo: int | None = None, hi: int | None = None) -> Conv:
-    def conv(v: Any, where: str) -> int:
-        if isinstance(v, bool) or not isinstance(v, int) or (lo is not None and v < lo) or (hi is not None and v > hi):
-            raise _bad(where, f"an integer in [{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]",
-                       v)
-        return int(v)
-    return conv
-
-
-def as_float(lo: float = -math.inf, hi: float = math.inf, *, none_is: float | None = None) -> Conv:
-    def conv(v: Any, where: str) -> float:
-        if v is None and none_is is not None:
-            return none_is
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
-            raise _bad(where, f"a finite number in [{lo}, {hi}]", v)
-        return float(v)
-    return conv
-
-
-def as_choice(*allowed: Any) -> Conv:
-    def conv(v: Any, where: str) -> Any:
-        if isinstance(v, bool) and not any(isinstance(a, bool) for a in allowed) or v not in allowed:
-            raise _bad(where, "one of " + ", ".join(repr(a) for a in allowed), v)
-        return v
-    return conv
-
-
-def as_bool(v: Any, where: str) -> bool:
-    if not isinstance(v, bool):
-        raise _bad(where, "true or false", v)
-    return v
-
-
-def as_point(optional: bool = True) -> Conv:
-    """A point: a list of 2 or 3 finite numbers (or null when optional)."""
-    num = as_float()
-
-    def conv(v: Any, where: str) -> list[float] | None:
-        if v is None and optional:
-            return None
-        if not isinstance(v, list) or not 2 <= len(v) <= 3:
-            raise _bad(where, "a list of 2 or 3 numbers" + (" or null" if optional else ""), v)
-        return [num(x, where) for x in v]
-    return conv
-
-
-def as_list(item: Conv, max_len: int = 100_000) -> Conv:
-    def conv(v: Any, where: str) -> list[Any]:
-        if not isinstance(v, list) or len(v) > max_len:
-            raise _bad(where, f"a list of at most {max_len} items", v)
-        return [item(x, f"{where}[{i}]") for i, x in enumerate(v)]
-    return conv
-
-
-def load_fields(name: str, d: Any, spec: dict[str, Conv]) -> dict[str, Any]:
-    """Check a memory dict against ``spec`` (field -> converter): every field, nothing else."""
-    if not isinstance(d, dict):
-        raise HybridnavError(f"controller memory {name} must be a JSON object, got {type(d).__name__}")
-    missing = sorted(set(spec) - set(d))
-    unknown = sorted(set(d) - set(spec))
-    if missing or unknown:
-        raise HybridnavError(f"controller memory {name}: " + "; ".join(
-            ([f"missing {', '.join(missing)}"] if missing else []) + ([f"unknown {', '.join(unknown)}"] if unknown
-                                                                       else [])))
-    return {k: conv(d[k], f"{name}.{k}") for k, conv in spec.items()}
-
-
 __all__ = [
-    "SWEEP_PATTERNS", "Avoider", "StuckDetector", "SweepRule", "assign_targets", "core_first_plans", "resolve_pattern",
-    "free_actions", "lane_plan", "lane_xs", "lane_split", "local_obstacle", "move_is_free", "rule_move",
-    "segment_is_free", "spiral_offsets", "sweep_plans", "window_forbidden",
+    "Avoider", "StuckAvoidance", "StuckDetector", "SweepRule", "assign_targets", "free_actions", "local_obstacle",
+    "move_is_free", "real_distance", "rule_move", "segment_is_free", "window_forbidden",
+    # Re-exported for their callers outside agents/ (session.py: sweep_plans, warm_sweep_plans; flee.py:
+    # as_int, as_list, load_fields); their home is sweep_geometry.py and memory.py.
+    "as_int", "as_list", "load_fields", "sweep_plans", "warm_sweep_plans",
 ]
 
 
@@ -321,6 +257,11 @@ def local_obstacle(world: World, b: int, pos: np.ndarray, goal: np.ndarray) -> n
 
 
 # ----- stuck detection ------------------------------------------------------------------------------
+def _jf(x: float) -> float | None:
+    """JSON has no infinity: store it as null."""
+    return None if math.isinf(x) else float(x)
+
+
 @dataclass
 class StuckDetector:
     """``window`` moves in a row without a new best distance to the same target means stuck.
@@ -328,10 +269,12 @@ class StuckDetector:
     ``key`` identifies the target (its cell); a new key restarts the count.
     """
 
-    window: int = 4
-    key: list[float] | None = None
-    best: float = math.inf
-    since_best: int = 0
+    window: int = memory_field(4, check=as_int(1, 10_000))
+    #: the target the distances are to (None: none yet)
+    key: list[float] | None = memory_field(None, check=as_point())
+    #: the best distance to it so far (inf, saved as null: none yet), and the moves since
+    best: float = memory_field(math.inf, check=as_float(0.0, none_is=math.inf), save=_jf)
+    since_best: int = memory_field(0, check=as_int(0))
 
     def update(self, key: list[float], dist: float) -> bool:
         """Record the distance before this move; True when the drone is stuck."""
@@ -348,19 +291,12 @@ class StuckDetector:
         self.key, self.best, self.since_best = None, math.inf, 0
 
     def to_dict(self) -> dict[str, Any]:
-        return {"window": self.window, "key": self.key, "best": _jf(self.best), "since_best": self.since_best}
+        return memory_dict(self)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "StuckDetector":
         """Refuses (HybridnavError) anything :meth:`to_dict` cannot have written."""
-        return cls(**load_fields("stuck", d, {"window": as_int(1, 10_000), "key": as_point(),
-                                               "best": as_float(0.0, none_is=math.inf),
-                                               "since_best": as_int(0)}))
-
-
-def _jf(x: float) -> float | None:
-    """JSON has no infinity: store it as null."""
-    return None if math.isinf(x) else float(x)
+        return cls(**read_memory(cls, d, "stuck"))
 
 
 # ----- obstacle avoidance by fictitious targets ------------------------------------------------------
@@ -368,34 +304,42 @@ def _jf(x: float) -> float | None:
 class Avoider:
     """Going around the blocking obstacle through fictitious targets on a circle (Figures 7-8).
 
-    Memory (all JSON): whether avoidance is on, the side (+1 counter-clockwise, -1 clockwise), the
-    distance to the real goal when it started (the caller's progress test), the steps taken, the
-    angle gone round the obstacle (and the best so far, and the moves since it last grew: a
-    drone that does not get round, blocked by the margin or another obstacle, turns back the
-    other way), how many moves in a row failed to get nearer the fictitious target, the side
-    flips, and the last centre and side (an obstacle met again is gone around the same way, so
-    the drone does not swing back and forth).
+    A drone that does not get round (blocked by the margin or another obstacle: too many failed
+    moves, or no new best turn for ``stall_limit`` moves) turns back the other way; an obstacle met
+    again is gone round the same way, so the drone does not swing back and forth.
     """
 
-    angle: float = math.radians(45.0)
-    patience: int = 3
-    stall_limit: int = 8
-    max_steps: int = 120
-    active: bool = False
-    side: int = 1
-    entry_dist: float = 0.0
-    steps: int = 0
-    failed: int = 0
-    flips: int = 0
-    turned: float = 0.0
-    best_turn: float = 0.0
-    stall: int = 0
-    prev: list[float] | None = None
-    centre: list[float] | None = None
-    fict: list[float] | None = None
-    last_centre: list[float] | None = None
-    last_side: int = 0
-    last_action: int = -1
+    #: the fictitious target's angle further round the circle (radians)
+    angle: float = memory_field(math.radians(45.0), check=as_float(1e-6, math.pi))
+    #: moves in a row that fail to get nearer the fictitious target before the side flips
+    patience: int = memory_field(3, check=as_int(1, 10_000))
+    #: moves without a new best turn before the side flips
+    stall_limit: int = memory_field(8, check=as_int(1, 10_000))
+    #: steps before avoidance gives up (:meth:`exhausted`)
+    max_steps: int = memory_field(120, check=as_int(1, 1_000_000))
+    active: bool = memory_field(False, check=as_bool)
+    #: +1 counter-clockwise, -1 clockwise
+    side: int = memory_field(1, check=as_choice(1, -1))
+    #: the distance to the real goal when avoidance started (the caller's progress test)
+    entry_dist: float = memory_field(0.0, check=as_float(0.0))
+    steps: int = memory_field(0, check=as_int(0))
+    #: moves in a row that did not get nearer the fictitious target
+    failed: int = memory_field(0, check=as_int(0))
+    #: side flips so far
+    flips: int = memory_field(0, check=as_int(0))
+    #: the angle gone round the obstacle, the best so far, the moves since it last grew
+    turned: float = memory_field(0.0, check=as_float())
+    best_turn: float = memory_field(0.0, check=as_float())
+    stall: int = memory_field(0, check=as_int(0))
+    #: the drone's last position (x, y), the obstacle's estimated centre, the fictitious target
+    prev: list[float] | None = memory_field(None, check=as_point())
+    centre: list[float] | None = memory_field(None, check=as_point())
+    fict: list[float] | None = memory_field(None, check=as_point())
+    #: the last avoidance's centre and side: an obstacle met again is gone round the same way
+    last_centre: list[float] | None = memory_field(None, check=as_point())
+    last_side: int = memory_field(0, check=as_choice(1, 0, -1))
+    #: the last move (-1: none), whose reverse is taken only when nothing else is free
+    last_action: int = memory_field(-1, check=as_int(-1, 5))
 
     def start(self, world: World, b: int, pos: np.ndarray, goal: np.ndarray, dist: float,
               side: int | None = None) -> None:
@@ -496,18 +440,12 @@ class Avoider:
         return self.steps >= self.max_steps or self.flips > 2
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        return memory_dict(self)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "Avoider":
         """Refuses (HybridnavError) anything :meth:`to_dict` cannot have written."""
-        return cls(**load_fields("avoider", d, {
-            "angle": as_float(1e-6, math.pi), "patience": as_int(1, 10_000), "stall_limit": as_int(1, 10_000),
-            "max_steps": as_int(1, 1_000_000), "active": as_bool, "side": as_choice(1, -1),
-            "entry_dist": as_float(0.0), "steps": as_int(0), "failed": as_int(0), "flips": as_int(0),
-            "turned": as_float(), "best_turn": as_float(), "stall": as_int(0), "prev": as_point(),
-            "centre": as_point(), "fict": as_point(), "last_centre": as_point(), "last_side": as_choice(1, 0, -1),
-            "last_action": as_int(-1, 5)}))
+        return cls(**read_memory(cls, d, "avoider"))
 
 
 def _turn_side(world: World, b: int, pos: np.ndarray, goal: np.ndarray, centre: np.ndarray) -> int:
@@ -532,307 +470,62 @@ def _turn_side(world: World, b: int, pos: np.ndarray, goal: np.ndarray, centre: 
     return 1 if (cross < 0).sum() >= (cross > 0).sum() else -1
 
 
-# ----- exhaustive search: vertical lanes ------------------------------------------------------------
-def lane_xs(cfg: ScenarioConfig) -> list[int]:
-    """x of every lane: ``2 * detect_radius + 1`` apart, so each interior column is within detection."""
-    return pass_lines(cfg.margin, cfg.width - cfg.margin - 1, cfg.detect_radius)
+# ----- stuck -> avoid -> back, toward one goal ------------------------------------------------------
+@dataclass(frozen=True)
+class StuckAvoidance:
+    """The reach task's avoid rule toward one goal, on a drone's :class:`StuckDetector` and :class:`Avoider`.
 
+    Each cycle :meth:`update` says whether the drone avoids (the caller flies :meth:`Avoider.step`)
+    or flies its own policy.  Avoidance starts when the detector reports stuck; it ends when the
+    goal changes, when the drone is nearer the goal than when it started with a free straight path
+    to it, or when the avoider is exhausted (gave up).
 
-def lane_ends(cfg: ScenarioConfig) -> tuple[int, int]:
-    """(y_low, y_high): lane ends, ``detect_radius`` inside the geofence so its edge rows are seen."""
-    lo, hi = cfg.margin, cfg.height - cfg.margin
-    y_lo = min(lo + cfg.detect_radius, (lo + hi - 1) // 2)
-    y_hi = max(hi - 1 - cfg.detect_radius, y_lo)
-    return y_lo, y_hi
-
-
-def lane_split(cfg: ScenarioConfig) -> list[list[int]]:
-    """Lanes (indices into :func:`lane_xs`) of each drone: contiguous blocks, left to right.
-
-    The blocks balance each drone's work: its lanes, plus the flight from the start corner
-    (x = margin, all drones start there) to its first lane.  The plan depends only on the
-    scenario, so every drone computes the same split without talking to the others.
+    Args:
+        rest: cycles the detector rests after avoidance gave up (the reach controller's cooldown);
+            None: giving up ends avoidance like a goal change.
+        keep_window: the detector's window names the goal avoided (it is not cleared when avoidance
+            starts) and watches again in the cycle avoidance ends (local search); otherwise the goal
+            avoided is kept by the caller and watching resumes at the next cycle (reach).
     """
-    xs = lane_xs(cfg)
-    y_lo, y_hi = lane_ends(cfg)
-    lane_cost = (y_hi - y_lo) + (2 * cfg.detect_radius + 1)
-    n = len(xs)
-    N = cfg.n_drones
 
-    def fits(limit: float) -> list[list[int]] | None:
-        blocks, k = [], 0
-        for _ in range(N):
-            start = k
-            while k < n and (xs[start] - cfg.margin) + (k - start + 1) * lane_cost <= limit:
-                k += 1
-            blocks.append(list(range(start, k)))
-        return blocks if k == n else None
+    rest: int | None = None
+    keep_window: bool = False
 
-    lo, hi = 0.0, float((cfg.width + n * lane_cost) * 2)
-    best = fits(hi)
-    for _ in range(60):
-        mid = (lo + hi) / 2
-        got = fits(mid)
-        if got is not None:
-            best, hi = got, mid
-        else:
-            lo = mid
-    assert best is not None
-    return best
-
-
-def spiral_offsets(step: int, rings: int) -> list[tuple[int, int]]:
-    """Square rings of waypoints around a point, ``step`` apart, ring by ring outward (ring 1 first).
-
-    Ring k is the square of half-side ``k * step``, walked counter-clockwise from its lower-left
-    corner in ``step`` increments (8k points).
-    """
-    out: list[tuple[int, int]] = [(0, 0)]
-    for k in range(1, rings + 1):
-        a = k * step
-        pts = []
-        for i in range(2 * k):
-            pts.append((-a + i * step, -a))
-        for i in range(2 * k):
-            pts.append((a, -a + i * step))
-        for i in range(2 * k):
-            pts.append((a - i * step, a))
-        for i in range(2 * k):
-            pts.append((-a, a - i * step))
-        out.extend(pts)
-    return out
-
-
-# ----- sweep plans: straight passes (segments) each drone flies in order ------------------------------
-
-#: how a sweep orders its passes: the paper's lanes; the dense core of the target prior first;
-#: passes picked one by one for the most target mass seen per cycle (``prior-greedy``,
-#: :mod:`hybridnav.agents.coverage`; the plan tuned offline where one is shipped for the scenario's
-#: plan fields, ``checkpoints/plans/``); or "auto" (prior-greedy for static targets, lanes for
-#: fleeing ones: see :func:`resolve_pattern`)
-SWEEP_PATTERNS = ("lanes", "core-first", "prior-greedy", "auto")
-
-
-def resolve_pattern(cfg: ScenarioConfig, pattern: str) -> str:
-    """``"auto"`` made concrete for a scenario.
-
-    Targets that flee once detected leave the prior's dense core and escape over the rim before a
-    core-first sweep gets there (``search2d-moving-groups-4``, 200 episodes: 58.5% of the targets
-    found against 68.5% with the lanes), so they get the lanes.
-    """
-    if pattern != "auto":
-        return pattern
-    return "lanes" if cfg.target_motion == "flee" else "prior-greedy"
-
-
-def ordered_plans(cfg: ScenarioConfig, pattern: str) -> list[list[Segment]] | None:
-    """Every drone's passes for a pattern other than the lanes; ``None`` for the lanes.
-
-    A pattern that does not apply to the scenario falls back: ``prior-greedy`` to ``core-first``
-    (3D, random starts, moves of several cells), ``core-first`` to the lanes (a world too small
-    for a core).
-    """
-    concrete = resolve_pattern(cfg, pattern)
-    if concrete == "prior-greedy":
-        plans = prior_greedy_plans(cfg)
-        if plans is not None:
-            return plans
-        concrete = "core-first"
-    if concrete == "core-first":
-        return core_first_plans(cfg)
-    return None
-
-
-def lane_segment(cfg: ScenarioConfig, k: int, direction: int) -> Segment:
-    """Lane ``k`` of :func:`lane_xs`, flown up (``direction`` 1) or down (-1)."""
-    x = lane_xs(cfg)[k]
-    y_lo, y_hi = lane_ends(cfg)
-    return [x, y_lo, x, y_hi] if direction > 0 else [x, y_hi, x, y_lo]
-
-
-def lane_plan(cfg: ScenarioConfig, lanes: list[int], direction: int) -> list[Segment]:
-    """The lanes ``lanes`` in order, alternating direction (a boustrophedon), the first one ``direction``."""
-    out = []
-    for k in lanes:
-        out.append(lane_segment(cfg, k, direction))
-        direction = -direction
-    return out
-
-
-def _loop_point(corners: list[tuple[int, int]], t: float) -> tuple[int, int]:
-    """The point at arc length ``t`` along the closed polyline ``corners``."""
-    n = len(corners)
-    for i in range(n):
-        (ax, ay), (bx, by) = corners[i], corners[(i + 1) % n]
-        seg = abs(bx - ax) + abs(by - ay)
-        if t <= seg:
-            f = t / seg if seg else 0.0
-            return int(round(ax + (bx - ax) * f)), int(round(ay + (by - ay) * f))
-        t -= seg
-    return corners[0]
-
-
-def _loop_arc(corners: list[tuple[int, int]], t0: float, length: float) -> list[Segment]:
-    """The passes along the closed polyline ``corners`` from arc length ``t0``, ``length`` long."""
-    n = len(corners)
-    cum = [0.0]
-    for i in range(n):
-        (ax, ay), (bx, by) = corners[i], corners[(i + 1) % n]
-        cum.append(cum[-1] + abs(bx - ax) + abs(by - ay))
-    P = cum[-1]
-    if P == 0 or length <= 0:
-        return []
-    pts = [_loop_point(corners, t0)]
-    # The corners passed on the way (twice round covers a start late in the loop), then the end.
-    for k in range(1, 2 * n + 1):
-        c = cum[k % n] + P * (k // n)
-        if t0 < c < t0 + length:
-            pts.append(corners[k % n])
-    pts.append(_loop_point(corners, (t0 + length) % P))
-    return [[a[0], a[1], b[0], b[1]] for a, b in zip(pts, pts[1:]) if a != b]
-
-
-def _loop_param(corners: list[tuple[int, int]], p: tuple[int, int]) -> float:
-    """Arc length of the point of the closed polyline nearest to ``p`` (first such, from corner 0)."""
-    best, best_t, t = math.inf, 0.0, 0.0
-    n = len(corners)
-    for i in range(n):
-        (ax, ay), (bx, by) = corners[i], corners[(i + 1) % n]
-        seg = abs(bx - ax) + abs(by - ay)
-        # Axis-aligned: clamp p onto the segment.
-        qx = min(max(p[0], min(ax, bx)), max(ax, bx))
-        qy = min(max(p[1], min(ay, by)), max(ay, by))
-        d = abs(qx - p[0]) + abs(qy - p[1])
-        if d < best:
-            best, best_t = d, t + abs(qx - ax) + abs(qy - ay)
-        t += seg
-    return best_t
-
-
-def core_first_plans(cfg: ScenarioConfig) -> list[list[Segment]] | None:
-    """Each drone's first pass when the dense core of the target prior is swept before the rim.
-
-    A search group's zone is a square of side ``group_frac`` placed uniformly inside the
-    geofence, so a target's density along each axis is a trapezoid: flat in the middle and
-    falling linearly toward the geofence (in the paper's world, zones of 40 cells: the outermost
-    band of ``2 * detect_radius + 1`` = 11 cells has 15% of the middle's density on average).
-    The plan sweeps the core (everything but that outer band) with vertical lanes, split among
-    the drones in contiguous blocks, each block flown from its end nearest the world's centre
-    column outward; then the rim as one closed loop of passes cut in as many equal arcs as there
-    are drones, placed so that the longest flight from a block's end to its drone's arc is
-    shortest.  It covers every cell inside the geofence, like the lanes.
-
-    ``None`` when the world is too small for a core (the lanes are used then).  The plan depends
-    on the scenario only, so every drone computes the same one.
-    """
-    r = cfg.detect_radius
-    s = 2 * r + 1
-    x_lo, x_hi = cfg.margin, cfg.width - cfg.margin - 1
-    y_lo, y_hi = cfg.margin, cfg.height - cfg.margin - 1
-    cx_lo, cx_hi, cy_lo, cy_hi = x_lo + s, x_hi - s, y_lo + s, y_hi - s
-    N = cfg.n_drones
-    if cx_hi - cx_lo + 1 < s * N or cy_hi - cy_lo + 1 < s:
-        return None
-    xs = pass_lines(cx_lo, cx_hi, r)
-    ys = pass_lines(cy_lo, cy_hi, r)
-    ya, yb = ys[0], ys[-1]
-    n = len(xs)
-    sizes = [n // N + (1 if k < n % N else 0) for k in range(N)]
-    centre = (x_lo + x_hi) / 2
-    plans: list[list[Segment]] = []
-    ends: list[tuple[int, int]] = []
-    k0 = 0
-    for size in sizes:
-        block = xs[k0: k0 + size]
-        k0 += size
-        if block and abs(block[-1] - centre) < abs(block[0] - centre):
-            block = block[::-1]
-        segs, up = [], True
-        for x in block:
-            segs.append([x, ya, x, yb] if up else [x, yb, x, ya])
-            up = not up
-        plans.append(segs)
-        ends.append((segs[-1][2], segs[-1][3]) if segs else (x_lo, y_lo))
-    # The rim: one loop of passes detect_radius inside the geofence, counter-clockwise.
-    fx0, fx1 = x_lo + r, max(x_hi - r, x_lo + r)
-    fy0, fy1 = y_lo + r, max(y_hi - r, y_lo + r)
-    corners = [(fx0, fy0), (fx1, fy0), (fx1, fy1), (fx0, fy1)]
-    P = 2.0 * ((fx1 - fx0) + (fy1 - fy0))
-    cuts = [_loop_param(corners, e) for e in ends]
-    best: list[list[Segment]] = []
-    best_cost = (math.inf, math.inf)
-    for rotation in (1, -1):
-        # Clockwise is the counter-clockwise loop walked backwards: mirror the arc lengths.
-        loop = corners if rotation > 0 else [corners[0], *corners[:0:-1]]
-        cut = [c if rotation > 0 else (P - c) % P for c in cuts]
-        for first in range(N):
-            # N equal arcs from drone `first`'s cut; the drones take them in their order round the loop.
-            seq = sorted(range(N), key=lambda i: ((cut[i] - cut[first]) % P, i))
-            arcs: list[list[Segment]] = [[] for _ in range(N)]
-            travel = []
-            for j, i in enumerate(seq):
-                arc = _loop_arc(loop, cut[first] + j * P / N, P / N)
-                if arc:
-                    # Flown from whichever end is nearer to where the drone finished its block.
-                    d0 = abs(arc[0][0] - ends[i][0]) + abs(arc[0][1] - ends[i][1])
-                    d1 = abs(arc[-1][2] - ends[i][0]) + abs(arc[-1][3] - ends[i][1])
-                    if d1 < d0:
-                        arc = [[x1, y1, x0, y0] for x0, y0, x1, y1 in reversed(arc)]
-                    travel.append(min(d0, d1))
-                arcs[i] = arc
-            cost = (max(travel, default=0.0), sum(travel))
-            if cost < best_cost:
-                best, best_cost = arcs, cost
-    return [plan + arc for plan, arc in zip(plans, best)]
-
-
-def warm_sweep_plans(cfg: ScenarioConfig, pattern: str) -> threading.Thread | None:
-    """Start building the sweep's plan in the background where it takes long (``prior-greedy``:
-    about a second on the paper's world); the thread, or ``None`` where there is nothing to build."""
-    if cfg.task != "search" or resolve_pattern(cfg, pattern) != "prior-greedy":
-        return None
-    return warm_prior_greedy_plans(cfg)
-
-
-def sweep_plans(cfg: ScenarioConfig, pattern: str = "lanes") -> list[list[Segment]]:
-    """Every drone's first pass of the sweep ``pattern`` (see :data:`SWEEP_PATTERNS`).
-
-    Lanes are shown flown up first; a drone flies its first lane from the end nearer to it.
-    """
-    if pattern not in SWEEP_PATTERNS:
-        raise HybridnavError(f"sweep pattern must be one of {', '.join(SWEEP_PATTERNS)}, got {pattern!r}")
-    plans = ordered_plans(cfg, pattern)
-    if plans is not None:
-        return plans
-    split = lane_split(cfg)
-    return [lane_plan(cfg, split[d] if d < len(split) else [], 1) for d in range(cfg.n_drones)]
-
-
-def _nearer_end(cfg: ScenarioConfig, pos: np.ndarray) -> int:
-    """1 when the lanes' lower end is the nearer to ``pos`` (fly up first), else -1."""
-    y_lo, y_hi = lane_ends(cfg)
-    return 1 if abs(int(pos[1]) - y_lo) <= abs(int(pos[1]) - y_hi) else -1
-
-
-def _axis(seg: Segment) -> int:
-    """0 for a pass along x, 1 along y (a point counts as along y)."""
-    return 0 if seg[1] == seg[3] and seg[0] != seg[2] else 1
-
-
-def _heading(seg: Segment) -> int:
-    """+1 or -1: the sign of the pass along its axis (a point: +1)."""
-    a = _axis(seg)
-    d = seg[2 + a] - seg[a]
-    return 1 if d >= 0 else -1
-
-
-def _band(seg: Segment, r: int, upto: int | None = None) -> tuple[int, int, int, int]:
-    """(x0, x1, y0, y1) inclusive: the cells within ``r`` of the pass (of its part up to ``upto``)."""
-    a = _axis(seg)
-    p0, p1 = [seg[0], seg[1]], [seg[2], seg[3]]
-    if upto is not None:
-        p1[a] = upto
-    return (min(p0[0], p1[0]) - r, max(p0[0], p1[0]) + r, min(p0[1], p1[1]) - r, max(p0[1], p1[1]) + r)
+    def update(self, world: World, b: int, pos: np.ndarray, goal: np.ndarray, stuck: StuckDetector,
+               avoider: Avoider, resting: int = 0, avoided: list[float] | None = None
+               ) -> tuple[bool, int, list[float] | None]:
+        """One cycle toward ``goal``: ``(avoid, resting, avoided)``, the last two the caller's new
+        rest count and goal avoided (``avoided``: with ``keep_window``, ``stuck.key`` is used)."""
+        key = [float(v) for v in goal]
+        d = real_distance(world.config, pos, goal)
+        if self.keep_window:
+            avoided = stuck.key
+        if avoider.active and key != avoided:
+            # The goal changed (reached, reassigned, moved by a human, the next waypoint): start afresh.
+            avoider.stop()
+            stuck.clear()
+        if avoider.active:
+            if avoider.exhausted():
+                avoider.stop()
+                if self.rest is not None:
+                    return False, self.rest, avoided
+                stuck.clear()
+            elif d < avoider.entry_dist and segment_is_free(world, b, pos, goal):
+                avoider.stop()
+                stuck.clear()
+                if not self.keep_window:
+                    return False, resting, avoided
+            else:
+                return True, resting, avoided
+        elif resting > 0:
+            return False, resting - 1, avoided
+        if stuck.update(key, d):
+            if not self.keep_window:
+                stuck.clear()
+                avoided = key
+            avoider.start(world, b, pos, goal, d)
+            return True, resting, avoided
+        return False, resting, avoided
 
 
 #: detours round obstacles allowed on one leg of the sweep before the leg is given up
@@ -844,27 +537,30 @@ class SweepRule:
     """One drone's exhaustive search: its passes in order, then every lane again (a second pass).
 
     ``pattern`` orders the first pass (:data:`SWEEP_PATTERNS`): ``"lanes"`` is the paper's
-    (vertical lanes, contiguous blocks, :func:`lane_split`); ``"core-first"`` sweeps the dense
-    middle of the target prior before the rim (:func:`core_first_plans`); ``"prior-greedy"``
-    flies the passes :func:`hybridnav.agents.coverage.prior_greedy_plans` picks by the prior.
+    (vertical lanes, contiguous blocks, :func:`~hybridnav.agents.sweep_geometry.lane_split`);
+    ``"core-first"`` sweeps the dense middle of the target prior before the rim
+    (:func:`~hybridnav.agents.sweep_geometry.core_first_plans`); ``"prior-greedy"`` flies the passes
+    :func:`hybridnav.agents.coverage.prior_greedy_plans` picks by the prior.
 
-    Memory (JSON): the plan (passes ``[x0, y0, x1, y1]``), the position in it, the leg
-    (``"to_lane"`` flying to the start of a pass, ``"lane"`` along it, ``"resume"`` back to where
-    the pass was left), the farthest coordinate reached along the pass (where a local search left
-    it) and the avoidance state.  The goal of every leg is a point; the moves toward it follow
-    Figure 9's priority: first onto the pass's line, then along it, and when both are blocked,
-    round the obstacle (:class:`Avoider`) until a free straight path to the goal exists again.
+    The goal of every leg is a point; the moves toward it follow Figure 9's priority: first onto
+    the pass's line, then along it, and when both are blocked, round the obstacle
+    (:class:`Avoider`) until a free straight path to the goal exists again.
     """
 
-    pattern: str = "lanes"
-    plan: list[Segment] = field(default_factory=list)
-    cursor: int = 0
-    leg: str = "to_lane"
-    reach: int | None = None
-    started: bool = False
-    avoider: Avoider = field(default_factory=Avoider)
-    legs_done: int = 0
-    detours: int = 0
+    pattern: str = memory_field("lanes", check=as_choice(*SWEEP_PATTERNS))
+    #: the passes ``[x0, y0, x1, y1]`` in order (empty until the first decision builds them)
+    plan: list[Segment] = memory_field(factory=list, check=as_list(as_segment, max_len=100_000))
+    #: the pass flown now
+    cursor: int = memory_field(0, check=as_int(0))
+    #: ``"to_lane"`` flying to the pass's start, ``"lane"`` along it, ``"resume"`` back to where it was left
+    leg: str = memory_field("to_lane", check=as_choice("to_lane", "lane", "resume"))
+    #: the farthest coordinate reached along the pass (where a local search left it; None: not on it yet)
+    reach: int | None = memory_field(None, check=as_optional(as_int(-1_000_000, 1_000_000)))
+    started: bool = memory_field(False, check=as_bool)
+    avoider: Avoider = memory_field(factory=Avoider, check=lambda v, w: Avoider.from_dict(v), save=Avoider.to_dict)
+    #: legs finished, and detours round obstacles on the current one (:data:`MAX_DETOURS`)
+    legs_done: int = memory_field(0, check=as_int(0))
+    detours: int = memory_field(0, check=as_int(0))
 
     # -- the plan --------------------------------------------------------------------------
     def _begin(self, cfg: ScenarioConfig, drone: int, pos: np.ndarray) -> None:
@@ -876,7 +572,7 @@ class SweepRule:
             split = lane_split(cfg)
             own = split[drone] if drone < len(split) else []
             # Start with the lane end nearest to the drone (corner starts: the bottom).
-            self.plan = lane_plan(cfg, list(own), _nearer_end(cfg, pos))
+            self.plan = lane_plan(cfg, list(own), nearer_end(cfg, pos))
         if not self.plan:
             self._second_pass(cfg, pos)
 
@@ -887,7 +583,7 @@ class SweepRule:
         if abs(xs[-1] - int(pos[0])) < abs(xs[0] - int(pos[0])):
             order.reverse()
         last = self.plan[-1] if self.plan else None
-        direction = -_heading(last) if last is not None and _axis(last) == 1 else _nearer_end(cfg, pos)
+        direction = -pass_heading(last) if last is not None and pass_axis(last) == 1 else nearer_end(cfg, pos)
         self.plan.extend(lane_plan(cfg, order, direction))
 
     def segment(self) -> Segment:
@@ -896,7 +592,7 @@ class SweepRule:
     def goal(self, cfg: ScenarioConfig, pos: np.ndarray) -> np.ndarray:
         """(D,) the current leg's goal cell, on the drone's lattice (moves of L cells keep x, y mod L)."""
         seg = self.segment()
-        a = _axis(seg)
+        a = pass_axis(seg)
         if self.leg == "to_lane":
             x, y = seg[0], seg[1]
         else:
@@ -904,7 +600,7 @@ class SweepRule:
             if self.leg == "resume" and self.reach is not None:
                 x, y = (self.reach, y) if a == 0 else (x, self.reach)
         g = np.array(pos, dtype=np.int64).copy()
-        g[0], g[1] = _snap(x, int(pos[0]), cfg), _snap(y, int(pos[1]), cfg)
+        g[0], g[1] = snap_to_lattice(x, int(pos[0]), cfg), snap_to_lattice(y, int(pos[1]), cfg)
         return g
 
     def _next_leg(self, cfg: ScenarioConfig, pos: np.ndarray) -> None:
@@ -930,7 +626,7 @@ class SweepRule:
         # Only once the drone has flown part of the pass on its line: one stuck in a pocket short of
         # the pass (it never got onto the line) drops the pass, as before, and heads elsewhere.
         if self.leg in ("lane", "resume") and self.reach is not None:
-            ax, head = _axis(seg), _heading(seg)
+            ax, head = pass_axis(seg), pass_heading(seg)
             # The farthest of the drone, the farthest point reached and the pass's start: each cut
             # moves the start on, so a drone that cannot get anywhere near the pass ends it.
             along = [int(pos[ax]), int(seg[ax]), self.reach]
@@ -959,9 +655,9 @@ class SweepRule:
         if x1 < x0 or y1 < y0:
             return True
         seen = np.zeros((x1 - x0 + 1, y1 - y0 + 1), dtype=bool)
-        bands = [_band(s, r) for s in self.plan[: self.cursor]]
+        bands = [pass_band(s, r) for s in self.plan[: self.cursor]]
         if self.cursor < len(self.plan) and self.leg in ("lane", "resume") and self.reach is not None:
-            bands.append(_band(self.segment(), r, upto=self.reach))
+            bands.append(pass_band(self.segment(), r, upto=self.reach))
         for bx0, bx1, by0, by1 in bands:
             if bx1 < x0 or bx0 > x1 or by1 < y0 or by0 > y1:
                 continue
@@ -1006,12 +702,12 @@ class SweepRule:
             goal = self.goal(cfg, pos)
         L = cfg.move_length
         seg = self.segment()
-        a_ax = _axis(seg)
+        a_ax = pass_axis(seg)
         p_ax = 1 - a_ax
-        line = _snap(seg[p_ax], int(pos[p_ax]), cfg)
+        line = snap_to_lattice(seg[p_ax], int(pos[p_ax]), cfg)
         if self.leg == "lane" and int(pos[p_ax]) == line:
             v = int(pos[a_ax])
-            self.reach = v if self.reach is None else (max(self.reach, v) if _heading(seg) > 0
+            self.reach = v if self.reach is None else (max(self.reach, v) if pass_heading(seg) > 0
                                                        else min(self.reach, v))
         dist = float(np.abs(goal[:2] - pos[:2]).sum())
         if self.avoider.active:
@@ -1055,15 +751,15 @@ class SweepRule:
         if c is None or self.leg != "lane":
             return None
         seg = self.segment()
-        a_ax = _axis(seg)
+        a_ax = pass_axis(seg)
         p_ax = 1 - a_ax
-        line = _snap(seg[p_ax], int(pos[p_ax]), cfg)
+        line = snap_to_lattice(seg[p_ax], int(pos[p_ax]), cfg)
         # The line on the obstacle's low side (-x for a vertical pass); a tie: the first pass goes
         # round on the low side (the geofence's side, with no band next to it), the others high.
         low = line < c[p_ax] or (line == round(c[p_ax]) and self.cursor == 0)
         # Heading +y, passing on the -x side is clockwise (-1); every other heading is a rotation
         # of that one: heading +x the low side (-y) is on the right, counter-clockwise.
-        left_is_low = (a_ax == 1) == (_heading(seg) > 0)
+        left_is_low = (a_ax == 1) == (pass_heading(seg) > 0)
         return -1 if low == left_is_low else 1
 
     def _arrived(self, cfg: ScenarioConfig, pos: np.ndarray, goal: np.ndarray) -> bool:
@@ -1072,8 +768,8 @@ class SweepRule:
             # A pass is done once its end is reached or passed (also round an obstacle that hides
             # the end: the end is then pulled back in front of it, see _adjust_goal).
             seg = self.segment()
-            ax = _axis(seg)
-            return (int(goal[ax]) - int(pos[ax])) * _heading(seg) < L
+            ax = pass_axis(seg)
+            return (int(goal[ax]) - int(pos[ax])) * pass_heading(seg) < L
         return abs(int(goal[0]) - int(pos[0])) < L and abs(int(goal[1]) - int(pos[1])) < L
 
     def _adjust_goal(self, world: World, b: int, pos: np.ndarray) -> np.ndarray:
@@ -1090,8 +786,8 @@ class SweepRule:
         goal = self.goal(cfg, pos)
         h = cfg.obs_size // 2
         seg = self.segment()
-        ax = _axis(seg)
-        head = _heading(seg)
+        ax = pass_axis(seg)
+        head = pass_heading(seg)
         if np.abs(goal[:2] - pos[:2]).max() >= h or not world.is_forbidden(b, goal):
             return goal
         lo, hi = cfg.margin, (cfg.width, cfg.height)[ax] - cfg.margin - 1
@@ -1135,9 +831,7 @@ class SweepRule:
         return out if lo <= int(out[ax]) <= hi else None
 
     def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["avoider"] = self.avoider.to_dict()
-        return d
+        return memory_dict(self)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "SweepRule":
@@ -1145,35 +839,11 @@ class SweepRule:
 
         Whether the passes lie inside the scenario is checked at the first decision.
         """
-        f = load_fields("sweep", d, {
-            "pattern": as_choice(*SWEEP_PATTERNS),
-            "plan": as_list(as_segment, max_len=100_000), "cursor": as_int(0),
-            "leg": as_choice("to_lane", "lane", "resume"),
-            "reach": lambda v, w: None if v is None else as_int(-1_000_000, 1_000_000)(v, w),
-            "started": as_bool,
-            "avoider": lambda v, w: Avoider.from_dict(v), "legs_done": as_int(0), "detours": as_int(0)})
+        f = read_memory(cls, d, "sweep")
         if f["started"] and f["cursor"] >= len(f["plan"]):
             raise HybridnavError(f"controller memory sweep.cursor {f['cursor']} is past its plan of "
                                  f"{len(f['plan'])} passes")
         return cls(**f)
-
-
-def as_segment(v: Any, where: str) -> Segment:
-    """A pass ``[x0, y0, x1, y1]`` of integers, along x or along y."""
-    if not isinstance(v, list | tuple) or len(v) != 4:
-        raise _bad(where, "a pass [x0, y0, x1, y1]", v)
-    seg = [as_int(-1_000_000, 1_000_000)(c, f"{where}[{i}]") for i, c in enumerate(v)]
-    if seg[0] != seg[2] and seg[1] != seg[3]:
-        raise _bad(where, "a pass along x or along y (x0 == x1 or y0 == y1)", v)
-    return seg
-
-def _snap(v: int, ref: int, cfg: ScenarioConfig) -> int:
-    """``v`` moved to the nearest value ``== ref (mod move_length)``, the cells a drone at ref reaches."""
-    L = cfg.move_length
-    if L == 1:
-        return int(v)
-    k = round((v - ref) / L)
-    return int(ref + k * L)
 
 
 def real_distance(cfg: ScenarioConfig, a: np.ndarray, b: np.ndarray) -> float:
