@@ -1,31 +1,15 @@
 """Search coverage ordered by the target prior: the ``prior-greedy`` sweep plan.
 
-Without local search, finding unknown targets is pure coverage: a target is found when a drone
-first comes within ``detect_radius`` of it, and the episode lasts until the last one is found.  The
-scenario says where targets are likely: each group's zone is a square of side ``group_frac`` placed
-uniformly inside the geofence, and its targets are uniform inside it (:func:`prior_density`).
-
-:func:`prior_greedy_plans` builds each drone's passes from that prior.  The drone that is free
-first takes, among every straight pass between two points of the sweep's lattice (the lines
-``2 * detect_radius + 1`` apart that the lanes use, so bands tile the area), the one that sees the
-most not-yet-seen target mass per cycle spent, counting the flight to its start:
-``mass / (travel + length + 1) ** alpha``.  ``alpha`` above 1 favours short, near passes over long
-ones of the same rate, which keeps the sweep from leaving holes it must fly back for.  A few
-``alpha`` values are tried and the plan with the smallest expected time until the last of
-``n_groups`` targets is seen (:func:`expected_last_seen`, exact under the prior) is kept.
-
-Measured with ``benchmarks/search_coverage.py`` on the paper's world (the real sweep rule, 4000
-target sets from the generator): the expected cycle at which the last of 4 targets in 4 groups
-is seen is 0.778 of the paper's lanes', where the core-first order gives 0.841 and a
-density-ordered bound with no travel and no turns 0.694.
-
-The plan depends only on the scenario (its drones' corner start, world size, prior), so every
-drone computes the same one without talking; it is cached per scenario.
-
-Where a plan tuned offline is shipped for the scenario's plan fields (``checkpoints/plans/*.json``,
-written by ``hybridnav plan``: the greedy plan annealed on the exact objective, see
-:mod:`hybridnav.agents.plan_tuning`), that plan is flown instead; :func:`load_plan_file` checks
-it first (its format and fields, every pass inside the geofence, every cell seen).
+:func:`prior_density` is the probability of a target in each cell under the scenario's group model
+(each group's zone a square of side ``group_frac`` placed uniformly inside the geofence, its targets
+uniform in it); :func:`expected_last_seen` the exact expected cycle at which the last of ``n_groups``
+targets is seen, for a flight.  :func:`prior_greedy_plans` builds each drone's passes on the sweep's
+lattice: the drone free first takes the pass that sees the most unseen mass per cycle, ``mass /
+(travel + length + 1) ** alpha``, for a few ``alpha`` values, and keeps the plan with the smallest
+:func:`expected_last_seen`.  The plan depends only on the scenario, so every drone computes the same
+one (cached); where a plan tuned offline is shipped for the scenario's plan fields
+(``checkpoints/plans/*.json``, :mod:`hybridnav.agents.plan_tuning`) it is flown instead, checked by
+:func:`load_plan_file`.  What the orders measured: ``docs/search.md``.
 """
 
 from __future__ import annotations
@@ -43,9 +27,8 @@ import numpy as np
 from hybridnav.config import ScenarioConfig
 
 #: ``alpha`` values :func:`prior_greedy_plans` tries, each with the 4 tie orders of
-#: :func:`greedy_tasks`.  On the paper's world (4 groups) the 16 plans take 962-1013 cycles to see
-#: the last target (expected, exact under the prior), where the core-first order takes 1034:
-#: the plan is sensitive to small choices, so several are built and the best is kept
+#: :func:`greedy_tasks`: the plan is sensitive to small choices, so several are built and the best
+#: is kept (their spread: ``docs/search.md``)
 ALPHAS = (1.2, 1.3, 1.4, 1.5)
 #: the weight of a cell with no prior mass, relative to the densest cell's
 EPS = 1e-3

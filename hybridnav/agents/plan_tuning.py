@@ -1,26 +1,14 @@
 """Offline tuning of a search plan: simulated annealing of the passes on the exact objective.
 
-The greedy of :mod:`hybridnav.agents.coverage` builds a plan in about a second, but it is short-
-sighted: on the paper's world (4 groups) its best variant takes 962 cycles, in expectation, to
-see the last target, where the lanes take 1236.5.  :func:`anneal_tasks` improves such a plan by
-trial and error on the objective itself (:func:`hybridnav.agents.coverage.expected_last_seen`
-of the flight the sweep rule really flies): a move changes the plan a little (moves a pass
-elsewhere in a drone's list or to the other drone, reverses one or a run of them, swaps two,
-shifts an end or the whole pass by a few cells, drops one, splits one in two), the new plan is
-scored, and it is kept if it is better, or worse by little at a temperature that falls over the
-run.  A plan that leaves a cell of the area unseen is never kept.
-
-Measured on the paper's world with :func:`tune_plan` (``hybridnav plan``; figures in the shipped
-files' ``objective``, recipe in ``make plans``): 4 million moves in three runs (about 25 minutes
-on one core: 379 s a million) take 4 groups from 962.2 to 925.1 cycles (0.748 of the lanes' 1236.5); 800,000
-moves take 1 group from 573.4 to 553.6 and 2 groups from 771.5 to 747.1.  One run's result
-varies by about 2% with its seed (2 million moves from the greedy: 929.8 with seed 2, 946.7 with
-seed 1).  That is far too long for a mission's start, and the plan depends only on the scenario,
-so tuned plans are built by ``make plans`` and shipped as JSON in ``checkpoints/plans/``
-(:func:`hybridnav.agents.coverage.shipped_plan` picks the one that fits a scenario).
-
-Scoring a plan takes about half a millisecond with numba (a flight of ~4000 cells, a window
-marked at each, and the sum over time): numba is required here, not at mission time.
+The greedy plan of :mod:`hybridnav.agents.coverage` is short-sighted.  :func:`anneal_tasks`
+improves it by trial and error on the objective itself
+(:func:`hybridnav.agents.coverage.expected_last_seen` of the flight the sweep rule really flies):
+a move changes the plan a little (moves, reverses, swaps, shifts, drops or splits passes), the new
+plan is scored and kept if better, or worse by little at a temperature that falls over the run;
+a plan that leaves a cell unseen is never kept.  :func:`tune_plan` (``hybridnav plan``, ``make
+plans``) takes minutes to hours, so tuned plans are shipped as JSON in ``checkpoints/plans/``
+(:func:`hybridnav.agents.coverage.shipped_plan`).  Numba is required here, not at mission time.
+What the runs gained and cost: ``docs/search.md``.
 """
 
 from __future__ import annotations
