@@ -9,6 +9,8 @@ observation window (read straight from the world's forbidden map around it), the
 * :class:`Avoider` — round the blocking obstacle (estimated from the window by
   :func:`local_obstacle`) through a fictitious target on a circle, ``angle`` further round at
   each step (Figures 7-8); the caller leaves avoidance once a straight path to the goal is free.
+* :class:`StuckAvoidance` — the two together toward one goal, as both hybrids fly them (the reach
+  target; a local-search waypoint).
 * :class:`SweepRule` — one drone's exhaustive search: its passes (:mod:`hybridnav.agents.sweep_geometry`)
   flown with Figure 9's priority (onto the pass's line, along it, round whatever blocks both).
 
