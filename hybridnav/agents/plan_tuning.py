@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from hybridnav import checks
 from hybridnav.agents.coverage import (
     Segment,
     best_greedy_tasks,
@@ -223,10 +224,9 @@ def anneal_tasks(cfg: ScenarioConfig, starts: np.ndarray, density: np.ndarray, t
     ``t_end`` over the tries; the same arguments give the same plan (the tries are seeded and
     counted, not timed).  ``tasks`` must already see every cell of the area.
     """
-    if isinstance(moves, bool) or not isinstance(moves, int) or moves < 0:
-        raise HybridnavError(f"moves must be an integer >= 0, got {moves!r}")
-    if not (t_start > 0 and t_end > 0):
-        raise HybridnavError(f"temperatures must be > 0, got {t_start!r} and {t_end!r}")
+    moves = checks.integer("moves", moves, 0)
+    t_start = checks.number("t_start (temperature)", t_start, 0.0, open_lo=True)
+    t_end = checks.number("t_end (temperature)", t_end, 0.0, open_lo=True)
     rng = np.random.default_rng(seed)
     cur = [list(map(list, mine)) for mine in tasks]
     cur_v, missed = score_tasks(cfg, starts, density, cur, n)
