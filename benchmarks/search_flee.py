@@ -1,13 +1,18 @@
 """The flee planner against the lane sweep on the same episodes (Table 4's rows, and robustness).
 
     .venv/bin/python benchmarks/search_flee.py [--episodes 50] [--seed 1000000] [--groups 2 3 4]
-        [--urgency 400 ...] [--alpha 1.0] [--true-period 16] [--assumed-period 16] [--workers 1]
+        [--urgency 1600 ...] [--alpha 1.0] [--true-period 16] [--assumed-period 16] [--workers 1]
+        [--no-estimate] [--no-lost] [--lookahead 0]
 
 World seeds are ``1,000,000 + seed + i`` for episode i, as ``hybridnav eval --seed`` plays them.
 For each group count and each planner setting (``--urgency`` values: the planner's knob): the
 share of episodes with every target found, the mean cycles, and the cycle ratio against the lane
 sweep on the same worlds (``--true-period``: the flee period the world runs; ``--assumed-period``
-the one the planner is told, default the world's).
+the one the planner is told, default the world's).  ``--no-estimate``: the planner keeps the period
+it is told (no estimate from what the drones see); ``--no-lost``: after an escape it weighs mass as
+before one; ``--lookahead N``: its N best passes are weighed with the pass after them
+(hybridnav.agents.flee's PERIOD_RATIOS, LOST and LOOKAHEAD).  Each row also gives the mean targets
+found per episode, the planner's and the sweep's.
 """
 
 from __future__ import annotations
@@ -25,13 +30,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def episode(args: tuple) -> tuple[int, bool, int, float]:
     """(cycles, every target found, targets found, wall seconds) of one episode."""
-    groups, kind, seed, true_period, assumed, urgency, alpha = args
-    from hybridnav.agents import default_policy, make_controllers
+    groups, kind, seed, true_period, assumed, urgency, alpha, design = args
+    from hybridnav.agents import default_policy, flee, make_controllers
     from hybridnav.agents.hybrid import HybridSearchController
     from hybridnav.config import load_scenario
     from hybridnav.mission import run_episode
     from hybridnav.world import new_world
 
+    flee.PERIOD_RATIOS, flee.LOST, flee.LOOKAHEAD = design
     cfg = load_scenario(f"search2d-moving-groups-{groups}")
     if true_period is not None:
         cfg = cfg.replace(flee_period=true_period)
@@ -51,29 +57,37 @@ def main() -> None:
     ap.add_argument("--groups", type=int, nargs="+", default=[2, 3, 4])
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--seed", type=int, default=1_000_000)
-    ap.add_argument("--urgency", type=float, nargs="+", default=[400.0])
+    ap.add_argument("--urgency", type=float, nargs="+", default=[1600.0])
     ap.add_argument("--alpha", type=float, default=1.0)
     ap.add_argument("--true-period", type=int, default=None)
     ap.add_argument("--assumed-period", type=int, default=None)
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--no-estimate", action="store_true")
+    ap.add_argument("--no-lost", action="store_true")
+    ap.add_argument("--lookahead", type=int, default=None)
     args = ap.parse_args()
+    from hybridnav.agents import flee
+    design = ((1.0,) if args.no_estimate else flee.PERIOD_RATIOS, flee.LOST and not args.no_lost,
+              flee.LOOKAHEAD if args.lookahead is None else args.lookahead)
     seeds = [1_000_000 + args.seed + i for i in range(args.episodes)]
     print(f"{args.episodes} episodes, world seeds {seeds[0]}+, true period {args.true_period or 'scenario'}, "
-          f"assumed {args.assumed_period or 'true'}, alpha {args.alpha}")
-    print(f"{'groups':>6} {'planner':>14} {'found %':>8} {'cycles':>8} {'ratio':>6} {'s/ep':>6}")
+          f"assumed {args.assumed_period or 'true'}, alpha {args.alpha}, periods x{design[0]}, lost {design[1]}, "
+          f"lookahead {design[2]}")
+    print(f"{'groups':>6} {'planner':>14} {'found %':>8} {'cycles':>8} {'ratio':>6} {'targets':>7} {'s/ep':>6}")
     pool = mp.Pool(args.workers) if args.workers > 1 else None
     run = pool.map if pool else (lambda f, xs: list(map(f, xs)))
     for g in args.groups:
-        sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0) for s in seeds])
+        sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0, design) for s in seeds])
         sc = np.array([r[0] for r in sweep], float)
         print(f"{g:>6} {'lane sweep':>14} {100 * np.mean([r[1] for r in sweep]):8.1f} {sc.mean():8.1f} "
-              f"{1.0:6.3f} {np.mean([r[3] for r in sweep]):6.2f}", flush=True)
+              f"{1.0:6.3f} {np.mean([r[2] for r in sweep]):7.2f} {np.mean([r[3] for r in sweep]):6.2f}", flush=True)
         for u in args.urgency:
-            rows = run(episode, [(g, "hybrid", s, args.true_period, args.assumed_period, u, args.alpha)
+            rows = run(episode, [(g, "hybrid", s, args.true_period, args.assumed_period, u, args.alpha, design)
                                  for s in seeds])
             hc = np.array([r[0] for r in rows], float)
             print(f"{g:>6} {'S=' + format(u, 'g'):>14} {100 * np.mean([r[1] for r in rows]):8.1f} {hc.mean():8.1f} "
-                  f"{hc.sum() / sc.sum():6.3f} {np.mean([r[3] for r in rows]):6.2f}", flush=True)
+                  f"{hc.sum() / sc.sum():6.3f} {np.mean([r[2] for r in rows]):7.2f} "
+                  f"{np.mean([r[3] for r in rows]):6.2f}", flush=True)
     if pool:
         pool.close()
 

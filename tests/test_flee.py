@@ -180,9 +180,10 @@ def test_history_jump_shows_the_belief_of_that_cycle(name: str) -> None:
 
 def test_a_find_where_the_picture_saw_nothing_resets_it() -> None:
     """A target found in a start cell the picture had seen empty (the world's flee period is not the
-    one assumed) makes the picture forget what it saw, so the passes cover the strips again."""
+    one assumed) makes a picture without other periods to take forget what it saw, so the passes
+    cover the strips again."""
     cfg = load_scenario("search2d-moving-groups-2")
-    team = FleeTeam(cfg, 16)
+    team = FleeTeam(cfg, 16, estimate=False)
     team.observe({0: (40, 60)}, 1, {}, {})
     assert team.seen[40, 60]
     team.observe({0: (40, 61)}, 2, {0: (41, 60, 0)}, {})        # the flee starts: no clash yet
@@ -194,3 +195,27 @@ def test_a_find_where_the_picture_saw_nothing_resets_it() -> None:
     y = 60 - team.k(200)
     team.observe({0: (100, 100)}, 200, {0: (41, 60, 0), 1: (40, y, 0)}, {})
     assert not team.seen[40, 60] and team.seen[100, 100 + team.k(199)]
+
+
+def test_a_find_the_assumed_period_cannot_explain_switches_the_period() -> None:
+    """The same find as above, with the picture also kept under the other flee periods: it takes a
+    period under which that start cell was never seen (slower than the one assumed), and keeps what
+    that picture saw instead of forgetting."""
+    cfg = load_scenario("search2d-moving-groups-2")
+    team = FleeTeam(cfg, 16)
+    assert sorted(team.alts) == [4, 6, 8, 11, 23, 32, 45, 64]
+    team.observe({0: (40, 60)}, 1, {}, {})
+    team.observe({0: (40, 61)}, 2, {0: (47, 60, 0)}, {})
+    for c in range(3, 200):
+        team.observe({0: (40, 61)}, c, {0: (47, 60, 0)}, {})
+    assert team.period == 16
+    y = 60 - team.k(200)
+    team.observe({0: (100, 100)}, 200, {0: (47, 60, 0), 1: (40, y, 0)}, {})
+    # under 4..23 that start cell was seen empty; under 32, 45 and 64 it never was
+    assert team.period in (32, 45, 64) and team.clashes == 0 and team.assumed == 16
+    assert team.alts[16].clashes == 1
+    assert team.seen[40, 60] and team.known[1] == (40, y + team.k(199))
+    # the memory keeps every picture
+    back = FleeTeam.from_dict(cfg, json.loads(json.dumps(team.to_dict())), "flee")
+    assert back.period == team.period and sorted(back.alts) == sorted(team.alts)
+    np.testing.assert_array_equal(back.alts[16].seen, team.alts[16].seen)

@@ -48,11 +48,28 @@ Drones choose in index order; a strip another drone takes is not offered again.
 Every controller keeps the same picture and makes the same choice, so the drones agree without
 talking.  The period the planner assumes is its own parameter (``flee_period`` of
 :class:`hybridnav.agents.hybrid.HybridSearchController`), not read from the world.
+
+**Once a target has escaped** the episode can no longer succeed, and it still runs until every
+other target is found or has escaped too; a target near the margin ends its part soon on its own,
+one high up keeps the search going for ``P h`` cycles.  So the weight becomes the cycles the mass
+would stay out (:data:`LOST`): the drones take the high, long-lived mass first.
+
+**The flee period, estimated** (:meth:`FleeTeam.estimate_period`).  The picture is also kept under
+other periods (:data:`PERIOD_RATIOS`: factors of sqrt 2 within 4 of the one assumed), each from the
+same drone positions, finds and escapes.  At every find or escape the planner takes the period
+whose picture explains them best: fewest finds or escapes where that picture had seen nothing (a
+clash, impossible at the true period but for the one approximation above), then the highest
+likelihood -- the posterior's weight of the placements that agree with the finds, the escapes,
+the cells seen empty and the escapes *not* seen (a slow period leaves more targets unescaped) --
+times the prior (the period assumed: odds :data:`ASSUMED_ODDS` against all the others).  No
+knowledge of the world's period is used: only what the drones saw, and when.
 """
 
 from __future__ import annotations
 
+import copy
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,6 +92,33 @@ ALPHA = 1.0
 STALL = 6
 #: mass below this (expected targets per row of a strip) is treated as none
 EPS = 1e-6
+#: after an escape, weigh mass by the cycles it would stay out (see :func:`_urgency`)
+LOST = True
+#: the passes (best first by their own value) whose follow-up pass is weighed too; 0: greedy
+LOOKAHEAD = 0
+#: the flee periods the picture also keeps, as multiples of the one assumed (ratios of sqrt 2 within
+#: a factor 4): at every find or escape it takes the period that explains what was seen best
+PERIOD_RATIOS = (0.25, 0.354, 0.5, 0.707, 1.0, 1.414, 2.0, 2.828, 4.0)
+#: the prior odds of the period assumed against all the others together
+ASSUMED_ODDS = 1.0
+
+
+#: the last pictures' densities, weights and passes, shared by the controllers of one team (each
+#: keeps the same picture and would compute the same; the key holds everything the result depends on)
+_SHARED: "OrderedDict[tuple, object]" = OrderedDict()
+_SHARED_SIZE = 64
+
+
+def _shared(key: tuple, make):  # type: ignore[no-untyped-def]
+    """``make()``, or the value computed for ``key`` before (by this or another controller)."""
+    if key in _SHARED:
+        _SHARED.move_to_end(key)
+        return _SHARED[key]
+    value = make()
+    _SHARED[key] = value
+    if len(_SHARED) > _SHARED_SIZE:
+        _SHARED.popitem(last=False)
+    return value
 
 
 def flee_steps(cycle: int, t0: int | None, period: int) -> int:
@@ -103,22 +147,37 @@ class Task:
 class FleeTeam:
     """The search as every drone knows it: seen start cells, the finds, the flee's start, the passes."""
 
-    def __init__(self, cfg: ScenarioConfig, period: int) -> None:
+    def __init__(self, cfg: ScenarioConfig, period: int, estimate: bool = True) -> None:
         self.cfg = cfg
         self.period = int(period)
+        #: the period assumed (the estimate's prior)
+        self.assumed = int(period)
         #: start cells (x, y) known to hold no unfound target
         self.seen = np.zeros((cfg.width, cfg.height), dtype=bool)
         #: the step of the first detection (None: the targets are still static)
         self.t0: int | None = None
         #: target index -> start cell of the targets found or escaped
         self.known: dict[int, tuple[int, int]] = {}
+        #: the targets seen escaping (one is enough: the episode can no longer succeed)
+        self.escapes: set[int] = set()
         #: the last cycle observed
         self.cycle = -1
         self.tasks: dict[int, Task] = {}
         #: passes chosen in a row that fly no cell along their strip (see :meth:`stalled`)
         self.stall = 0
+        #: finds or escapes where this picture had seen nothing
+        self.clashes = 0
         self._post = SearchPosterior(cfg)
         self._density: tuple[tuple, np.ndarray | None] | None = None
+        self._weight: tuple[tuple, float] | None = None
+        #: the same picture under the other flee periods (see :data:`PERIOD_RATIOS`), by period
+        self.alts: dict[int, FleeTeam] = {}
+        if estimate:
+            for ratio in PERIOD_RATIOS:
+                p = max(1, round(period * ratio))
+                if p != self.period and p not in self.alts:
+                    self.alts[p] = FleeTeam(cfg, p, estimate=False)
+                    self.alts[p].assumed = self.assumed
 
     # -- what the drones see -----------------------------------------------------------------
     def k(self, cycle: int) -> int:
@@ -146,6 +205,7 @@ class FleeTeam:
         clash |= any(t not in self.known and self.seen[x, min(y + self.k(cycle), H - 1)]
                      for t, (x, y) in escaped.items())
         if clash:
+            self.clashes += 1
             self.forget(cycle)
             new = True
         ks = {self.k(cycle - 1), self.k(cycle)} if cycle > 0 else set()
@@ -162,8 +222,35 @@ class FleeTeam:
         for t, (x, y) in escaped.items():
             if t not in self.known:
                 self.known[t] = (x, y + self.k(cycle))
+                self.escapes.add(t)
                 new = True
+        for alt in self.alts.values():
+            alt.observe(positions, cycle, reached, escaped)
+        if new and self.alts and self.t0 is not None:
+            self.estimate_period(cycle)
         return new
+
+    _STATE = ("period", "seen", "t0", "known", "escapes", "stall", "clashes", "_density", "_weight")
+
+    def _log_odds(self, cycle: int) -> float:
+        """How well this picture's period explains what was seen: fewer clashes first, then the log
+        likelihood of the finds and of the cells seen empty (the posterior's weight), plus the prior."""
+        w = self.likelihood(cycle)
+        prior = math.log(ASSUMED_ODDS) if self.period == self.assumed else -math.log(max(len(PERIOD_RATIOS) - 1, 1))
+        return -1e9 * self.clashes + (math.log(w) if w > 0 else -1e6) + prior
+
+    def estimate_period(self, cycle: int) -> None:
+        """Take the flee period (among the one assumed and :attr:`alts`) that explains the finds, the
+        escapes and the cells seen empty best: its picture becomes this one's."""
+        best = max(self.alts.values(), key=lambda a: a._log_odds(cycle))
+        if best._log_odds(cycle) > self._log_odds(cycle):
+            del self.alts[best.period]
+            for name in self._STATE:
+                mine, theirs = getattr(self, name), getattr(best, name)
+                setattr(self, name, theirs)
+                setattr(best, name, mine)
+            best.assumed = self.assumed
+            self.alts[best.period] = best
 
     def unseen(self, cycle: int) -> np.ndarray:
         """(W, H) start cells that can still hold an unfound, unescaped target at ``cycle``."""
@@ -175,15 +262,36 @@ class FleeTeam:
 
     def start_density(self, cycle: int) -> np.ndarray | None:
         """(W, H) expected unfound targets per *start* cell at ``cycle`` (None: none can be left)."""
-        key = (cycle if self.t0 is not None else -1, self.seen.sum(), tuple(sorted(self.known.items())), self.t0)
+        key = self._key(cycle)
         if self._density is not None and self._density[0] == key:
             return self._density[1]
         finds = list(self.known.values())
-        d = None
-        if len(finds) < self.cfg.n_targets:
-            d = self._post.given(finds, self.unseen(cycle)).unfound_density()
+
+        def make() -> np.ndarray | None:
+            if len(finds) >= self.cfg.n_targets:
+                return None
+            return self._post.given(finds, self.unseen(cycle)).unfound_density()
+
+        d = _shared(("density", *key), make)
         self._density = (key, d)
         return d
+
+    def _key(self, cycle: int) -> tuple:
+        """Everything the picture's density and weight at ``cycle`` depend on."""
+        return (self.cfg, cycle if self.t0 is not None else -1, self.seen.tobytes(),
+                tuple(sorted(self.known.items())), self.t0, self.period)
+
+    def likelihood(self, cycle: int) -> float:
+        """The prior weight of the placements that agree with this picture at ``cycle`` (see
+        :meth:`hybridnav.agents.posterior.Belief.weight`): how well its flee period explains the
+        finds, the escapes and the cells seen empty (and the escapes not seen)."""
+        key = self._key(cycle)
+        if self._weight is None or self._weight[0] != key:
+            finds = list(self.known.values())
+            w = _shared(("weight", *key), lambda: self._post.given(finds, self.unseen(cycle)).weight()
+                        if len(finds) < self.cfg.n_targets else 0.0)
+            self._weight = (key, w)
+        return self._weight[1]
 
     def density(self, cycle: int) -> np.ndarray | None:
         """(W, H) expected unfound targets per cell, where they are at ``cycle``."""
@@ -221,9 +329,10 @@ class FleeTeam:
 
     # -- memory ------------------------------------------------------------------------------
     def to_dict(self) -> dict:
-        return {"period": self.period, "seen": _pack(self.seen), "t0": self.t0, "cycle": self.cycle,
-                "stall": self.stall,
-                "known": [[t, x, y] for t, (x, y) in sorted(self.known.items())],
+        return {"period": self.period, "assumed": self.assumed, "seen": _pack(self.seen), "t0": self.t0,
+                "cycle": self.cycle, "stall": self.stall, "clashes": self.clashes,
+                "alts": [alt.to_dict() for _, alt in sorted(self.alts.items())],
+                "known": [[t, x, y] for t, (x, y) in sorted(self.known.items())], "escapes": sorted(self.escapes),
                 "tasks": [[d, *task.to_list()] for d, task in sorted(self.tasks.items())]}
 
     @classmethod
@@ -240,12 +349,24 @@ class FleeTeam:
             ints = [as_int(0, 1_000_000)(c, f"{w}[{i}]") for i, c in enumerate(v[:6])]
             return [*ints, float(v[6]), v[7]]
 
+        if isinstance(d, dict):
+            # saved before escapes were kept apart and before the period was estimated
+            d = {"escapes": [], "clashes": 0, "alts": [], "assumed": d.get("period"), **d}
         f = load_fields(where, d, {
             "period": as_int(1, 1000), "seen": lambda v, w: v, "t0": as_opt_int, "cycle": as_int(-1),
-            "stall": as_int(0, 1_000_000),
+            "stall": as_int(0, 1_000_000), "clashes": as_int(0, 1_000_000), "assumed": as_int(1, 1000),
+            "alts": as_list(lambda v, w: v, max_len=len(PERIOD_RATIOS)),
             "known": as_list(as_list(as_int(-1_000_000, 1_000_000), max_len=3), max_len=1024),
+            "escapes": as_list(as_int(0, max(cfg.n_targets - 1, 0)), max_len=1024),
             "tasks": as_list(as_task, max_len=1024)})
-        team = cls(cfg, f["period"])
+        team = cls(cfg, f["period"], estimate=False)
+        team.assumed, team.clashes = f["assumed"], f["clashes"]
+        for i, alt in enumerate(f["alts"]):
+            a = cls.from_dict(cfg, alt, f"{where}.alts[{i}]")
+            if a.alts or a.period == team.period or a.period in team.alts:
+                raise HybridnavError(f"controller memory {where}.alts[{i}] must be a picture of another flee "
+                                     f"period, without pictures of its own")
+            team.alts[a.period] = a
         team.seen = _unpack(f["seen"], (cfg.width, cfg.height), f"{where}.seen")
         team.t0, team.cycle, team.stall = f["t0"], f["cycle"], f["stall"]
         for row in f["known"]:
@@ -253,6 +374,7 @@ class FleeTeam:
                 raise HybridnavError(f"controller memory {where}.known rows must be [target, x, y] with a target "
                                      f"index below {cfg.n_targets}")
             team.known[row[0]] = (row[1], row[2])
+        team.escapes = set(f["escapes"])
         for row in f["tasks"]:
             team.tasks[row[0]] = Task(seg=row[1:5], on_pass=bool(row[5]), saves=row[6], kind=row[7])
         return team
@@ -289,14 +411,22 @@ def _row_runs(rows: np.ndarray, gap: int) -> list[np.ndarray]:
     return out
 
 
-def _urgency(h: np.ndarray, period: int, scale: float) -> np.ndarray:
+def _urgency(h: np.ndarray, period: int, scale: float, lost: bool = False) -> np.ndarray:
     """Weight of mass ``h`` cells above the margin: the share of ``scale`` cycles it has left
-    before it escapes taken away (mass with more time left than that weighs :data:`BASE`)."""
+    before it escapes taken away (mass with more time left than that weighs :data:`BASE`).
+
+    ``lost`` (a target has escaped: the episode can no longer succeed): the cycles the mass would
+    still stay out on its own, per ``scale`` -- what finding it cuts from the search; mass about to
+    escape anyway weighs nothing.
+    """
+    if lost:
+        return period * np.maximum(h, 0) / scale
     return np.maximum(1.0 - period * np.maximum(h, 0) / scale, 0.0) + BASE
 
 
-def _strip_pass(cfg: ScenarioConfig, rows: np.ndarray, pos: tuple[int, int], x: int, k_now: int, fleeing: bool,
-                period: int, scale: float, up: bool) -> tuple[float, float, list[int], int, float] | None:
+def _strip_pass(cfg: ScenarioConfig, rows: np.ndarray, pos: tuple[int, int], x: int, k_now: float, fleeing: bool,
+                period: int, scale: float, up: bool,
+                lost: bool = False) -> tuple[float, float, list[int], int, float] | None:
     """(urgent mass caught, cycles, [x0, y0, x1, y1], travel, mass caught) of a vertical pass over one strip.
 
     ``rows`` (H,) is the strip's unfound mass per *start* row; the pass covers the rows that can
@@ -341,12 +471,12 @@ def _strip_pass(cfg: ScenarioConfig, rows: np.ndarray, pos: tuple[int, int], x: 
         ye = int(max(ys - math.ceil(length), m))
     travel = abs(px - x) + abs(py - ys)
     got = rows[idx][caught]
-    mass = float((got * _urgency(h[caught], period, scale)).sum())
+    mass = float((got * _urgency(h[caught], period, scale, lost)).sum())
     return mass, float(travel + abs(ye - ys) + 1), [x, ys, x, ye], travel, float(got.sum())
 
 
 def _band_pass(cfg: ScenarioConfig, cols: np.ndarray, pos: tuple[int, int], y: int, period: int, scale: float,
-               rightward: bool) -> tuple[float, float, list[int], int, float] | None:
+               rightward: bool, lost: bool = False) -> tuple[float, float, list[int], int, float] | None:
     """A horizontal pass along band line ``y`` over the columns with mass (static targets only);
     ``cols`` (W,) is the band's mass per column."""
     m, r = cfg.margin, cfg.detect_radius
@@ -358,53 +488,78 @@ def _band_pass(cfg: ScenarioConfig, cols: np.ndarray, pos: tuple[int, int], y: i
     xe = max(min(x1 - r, cfg.width - m - 1), xs) if rightward else min(max(x0 + r, m), xs)
     travel = abs(pos[0] - xs) + abs(pos[1] - y)
     got = float(cols.sum())
-    mass = got * float(_urgency(np.array(max(y - m, 0)), period, scale))
+    mass = got * float(_urgency(np.array(max(y - m, 0)), period, scale, lost))
     return mass, float(travel + abs(xe - xs) + 1), [xs, y, xe, y], travel, got
+
+
+def _options(cfg: ScenarioConfig, strips: np.ndarray, bands: np.ndarray | None, pos: tuple[int, int],
+             k_now: float, fleeing: bool, period: int, scale: float, lost: bool,
+             taken: set[tuple[str, int]]) -> list[tuple[float, float, Task, tuple[str, int]]]:
+    """Every pass a drone at ``pos`` may fly next: (urgent mass caught, cycles, the pass, its strip or band)."""
+    m, r = cfg.margin, cfg.detect_radius
+    xs, _ = strip_columns(cfg)
+    out = []
+    for i, x in enumerate(xs):
+        if ("s", i) in taken:
+            continue
+        for rows in _row_runs(strips[i], 2 * r + 1):
+            for up in (True, False):
+                p = _strip_pass(cfg, rows, pos, x, k_now, fleeing, period, scale, up, lost)
+                if p is not None and p[0] > 0:
+                    out.append((p[0], p[1], Task(seg=p[2], on_pass=p[3] == 0, saves=p[4], kind="strip"), ("s", i)))
+    if bands is not None:
+        for j, y in enumerate(pass_lines(m, cfg.height - m - 1, r)):
+            if ("b", j) in taken:
+                continue
+            for right in (True, False):
+                p = _band_pass(cfg, bands[j], pos, y, period, scale, right, lost)
+                if p is not None and p[0] > 0:
+                    out.append((p[0], p[1], Task(seg=p[2], on_pass=p[3] == 0, saves=p[4], kind="band"), ("b", j)))
+    return out
 
 
 def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
                   urgency: float = URGENCY, alpha: float = ALPHA) -> dict[int, Task]:
     """Every live drone's next pass (see the module doc); a drone with nothing worth flying gets none."""
+    key = ("passes", *team._key(cycle), tuple(sorted(positions.items())), bool(team.escapes), float(urgency),
+           float(alpha), LOST, LOOKAHEAD)
+    return copy.deepcopy(_shared(key, lambda: _choose_passes(cfg, team, positions, cycle, urgency, alpha)))
+
+
+def _choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
+                   urgency: float, alpha: float) -> dict[int, Task]:
     d0 = team.start_density(cycle)
     if d0 is None:
         return {}
     fleeing = team.t0 is not None
+    lost = LOST and bool(team.escapes)
     k_now = team.k(cycle)
     period = team.period
-    xs, cols = strip_columns(cfg)
+    _, cols = strip_columns(cfg)
     strips = np.stack([d0[a:b].sum(axis=0) for a, b in cols])          # (strips, H) mass per start row
     m, r = cfg.margin, cfg.detect_radius
     bands_y = pass_lines(m, cfg.height - m - 1, r)
     bands = None if fleeing else np.stack([d0[:, max(y - r, 0): y + r + 1].sum(axis=1) for y in bands_y])
-    taken_s: set[int] = set()
-    taken_b: set[int] = set()
+    taken: set[tuple[str, int]] = set()
     out: dict[int, Task] = {}
     for d in sorted(positions):
-        best: tuple[float, Task, tuple[str, int]] | None = None
-        for i, x in enumerate(xs):
-            if i in taken_s:
-                continue
-            for rows in _row_runs(strips[i], 2 * r + 1):
-                for up in (True, False):
-                    p = _strip_pass(cfg, rows, positions[d], x, k_now, fleeing, period, urgency, up)
-                    if p is None or p[0] <= 0:
-                        continue
-                    v = p[0] / p[1] ** alpha
-                    if best is None or v > best[0]:
-                        best = (v, Task(seg=p[2], on_pass=p[3] == 0, saves=p[4], kind="strip"), ("s", i))
-        if bands is not None:
-            for j, y in enumerate(bands_y):
-                if j in taken_b:
-                    continue
-                for right in (True, False):
-                    p = _band_pass(cfg, bands[j], positions[d], y, period, urgency, right)
-                    if p is None or p[0] <= 0:
-                        continue
-                    v = p[0] / p[1] ** alpha
-                    if v > (best[0] if best is not None else 0.0):
-                        best = (v, Task(seg=p[2], on_pass=p[3] == 0, saves=p[4], kind="band"), ("b", j))
-        if best is None:
+        opts = _options(cfg, strips, bands, positions[d], k_now, fleeing, period, urgency, lost, taken)
+        if not opts:
             continue
-        out[d] = best[1]
-        (taken_s if best[2][0] == "s" else taken_b).add(best[2][1])
+        score = [o[0] / o[1] ** alpha for o in opts]
+        best = int(np.argmax(score))
+        if LOOKAHEAD > 0 and len(opts) > 1:
+            # the pass and the best one after it (from where it ends, the flee gone on meanwhile):
+            # a short pass that leaves the drone far from everything else weighs less
+            two = []
+            for i in np.argsort(score)[::-1][:LOOKAHEAD]:
+                m1, c1, task, key = opts[i]
+                k2 = k_now + (c1 / period if fleeing else 0.0)
+                nxt = _options(cfg, strips, bands, (task.seg[2], task.seg[3]), k2, fleeing, period, urgency, lost,
+                               taken | {key})
+                v2 = max(((m1 + m2) / (c1 + c2) ** alpha for m2, c2, _, _ in nxt), default=m1 / c1 ** alpha)
+                two.append((v2, -int(i)))
+            best = -max(two)[1]
+        out[d] = opts[best][2]
+        taken.add(opts[best][3])
     return out

@@ -491,8 +491,11 @@ class HybridSearchController:
         else:
             what = f"band y={y0} {'right' if x1 >= x0 else 'left'} x {x0}->{x1}"
         state = (f"fleeing for {team.k(cycle)} moves" if team.t0 is not None else "targets still static")
+        if team.period != team.assumed:
+            state += f", every {team.period} cycles by what the drones saw (told {team.assumed})"
+        lost = ("; a target escaped, so those that would stay out longest go first" if team.escapes else "")
         why = (f"flee planner: {what}, {'on the pass' if task.on_pass else 'flying to it'}; catches "
-               f"{task.saves:.2f} targets in expectation before they escape ({state})")
+               f"{task.saves:.2f} targets in expectation before they escape ({state}){lost}")
         return Decision(a, "sweep", (float(goal[0]), float(goal[1])), why)
 
     # -- posterior detours (hybridnav.agents.posterior) --------------------------------------

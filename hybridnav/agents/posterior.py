@@ -401,12 +401,19 @@ class Belief:
         u_c ** (m - 1), over its weight.  Zone counts come from prefix sums (every corner, no stride).
         """
         if self._density is None:
-            self._density = (self._unfound_density(),)
+            self._density = (self._sums(True)[0],)
         return self._density[0]
 
-    def _unfound_density(self) -> np.ndarray | None:
+    def weight(self) -> float:
+        """The prior weight of every placement that agrees with the finds and the unseen cells: the
+        likelihood of what was seen, up to a constant (hybridnav.agents.flee compares flee periods by it)."""
+        return self._sums(False)[1]
+
+    def _sums(self, densities: bool) -> tuple[np.ndarray | None, float]:
+        """(the unfound density or None, the weight of the placements that agree), the density only
+        when asked for (the weight alone needs no per-cell sums)."""
         if sum(self.post.counts) <= len(self.finds):
-            return None
+            return None, 0.0
         side_x, side_y = self.post.side
         unseen = np.zeros(self.shape)
         unseen[self.ux, self.uy] = 1.0
@@ -428,6 +435,9 @@ class Belief:
                     continue
                 cx, cy = np.arange(cx0, cx1 + 1)[:, None], np.arange(cy0, cy1 + 1)[None, :]
                 u = cum[cx + side_x, cy + side_y] - cum[cx, cy + side_y] - cum[cx + side_x, cy] + cum[cx, cy]
+                if not densities:
+                    per_term[key] = (float((u ** m).sum()), None)
+                    continue
                 # each cell's sum of u_c ** (m - 1) over the corners in range whose zone holds it
                 q = np.zeros((W + 1, H + 1))
                 q[cx0 + 1: cx1 + 2, cy0 + 1: cy1 + 2] = u ** (m - 1)
@@ -451,8 +461,8 @@ class Belief:
                 if d is not None:
                     total += (weight / wk) * d
         if not den > 0:
-            return None
-        return total / den
+            return None, 0.0
+        return (total / den if densities else None), den
 
     def _last_weights(self) -> np.ndarray | None:
         """The last unfound target's density on the unseen cells (``ux``, ``uy``), or None (no weight)."""
