@@ -80,9 +80,9 @@ from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
 
 #: the planner's default urgency scale S in cycles (see the module doc).  On seeds 2,000,000+ (40 episodes,
-#: benchmarks/search_flee.py) S = 600 / 1000 / 1600 / 2400 found every target in 82.5 / 95.0 / 95.0 / 82.5% of
-#: 3-group episodes at 0.997 / 0.990 / 0.941 / 0.947 of the sweep's cycles; 4 groups, 85.0 / 85.0 / 80.0% for
-#: S = 600 / 1000 / 1600 at 1.031 / 1.067 / 1.023
+#: ``benchmarks/search_flee.py --seed 1000000 --urgency 800 1600 3200``, docs/search.md) S = 800 / 1600 / 3200
+#: found every target in 92.5 / 95.0 / 70.0% of 3-group episodes at 1.030 / 0.943 / 0.840 of the sweep's
+#: cycles; 4 groups, 87.5 / 80.0% for S = 800 / 1600 at 1.127 / 1.007
 URGENCY = 1600.0
 #: the weight of mass in no danger of escaping (relative to mass escaping now: 1 + BASE)
 BASE = 0.05
