@@ -15,6 +15,18 @@ from hybridnav.mission import play_cycle
 from hybridnav.world import World
 
 OLD = Path(__file__).parent / "data" / "memories-6de1fba.json"
+#: Memory keys added since 6de1fba, by the part of the memory that holds them: the flee planner's
+#: period estimate (what it was told, contradictions seen, the other periods' pictures, escapes).
+ADDED_SINCE = {"flee": {"assumed", "clashes", "alts", "escapes"}}
+
+
+def _as_before(memory: dict) -> dict:
+    """``memory`` without the keys added since the fixture was written (and only those)."""
+    out = dict(memory)
+    for part, keys in ADDED_SINCE.items():
+        if isinstance(out.get(part), dict):
+            out[part] = {k: v for k, v in out[part].items() if k not in keys}
+    return out
 
 
 def _cases():
@@ -25,7 +37,7 @@ def _cases():
 def test_memories_saved_by_the_code_before_load_and_continue_identically(case):
     """Memories written by 6de1fba (tests/data/make_memories.py): each loads, is written back as the
     same JSON text (same keys in the same order, same encodings), and the mission goes on with the
-    decisions and memories that code made."""
+    decisions and memories that code made (apart from the keys added since, ``ADDED_SINCE``)."""
     w = World.from_dict(case["world"])
     ctrls = make_controllers(w.config, case["controller"])
     for c, m in zip(ctrls, case["memories"], strict=True):
@@ -35,7 +47,8 @@ def test_memories_saved_by_the_code_before_load_and_continue_identically(case):
         got = play_cycle(w, ctrls)
         assert {str(n): d.to_dict() for n, d in got.decisions.items()} == want
     assert w.pos.tolist() == case["pos_after"]
-    assert [json.dumps(c.state_dict()) for c in ctrls] == [json.dumps(m) for m in case["memories_after"]]
+    # Written after playing on, a memory may carry the keys added since (listed in ADDED_SINCE); all else is equal.
+    assert [json.dumps(_as_before(c.state_dict())) for c in ctrls] == [json.dumps(m) for m in case["memories_after"]]
 
 
 def test_the_fixture_holds_the_states_it_is_for():
