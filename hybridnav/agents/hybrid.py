@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from hybridnav import checks
 from hybridnav.agents.base import Decision, Policy, drone_observation
 from hybridnav.agents.coverage import start_cells
 from hybridnav.agents.flee import ALPHA, URGENCY, FleeTeam, Task, choose_passes
@@ -185,8 +186,7 @@ class HybridReachController(ReachMemory):
 
     def __init__(self, policy: Policy, stuck_window: int = STUCK_WINDOW, angle_deg: float = AVOID_ANGLE_DEG,
                  cooldown: int = GIVE_UP_COOLDOWN, steer: str = "rules") -> None:
-        if steer not in ("rules", "policy"):
-            raise HybridnavError(f"steer must be 'rules' or 'policy', got {steer!r}")
+        checks.choice("steer", steer, ("rules", "policy"))
         self.policy = policy
         self.stuck_window = stuck_window
         self.angle = math.radians(angle_deg)
@@ -332,27 +332,19 @@ class HybridSearchController(SearchMemory):
                  sweep_pattern: str = "auto", detours: bool = True, redecide_every: int = REDECIDE_EVERY,
                  flee_planner: bool = True, flee_period: int | None = None, urgency: float = URGENCY,
                  flee_alpha: float = ALPHA) -> None:
-        if flee_period is not None and (isinstance(flee_period, bool) or not isinstance(flee_period, int)
-                                        or not 1 <= flee_period <= 1000):
-            raise HybridnavError(f"flee_period must be an integer in [1, 1000] or None (the scenario's), "
-                                 f"got {flee_period!r}")
-        if not (isinstance(urgency, (int, float)) and not isinstance(urgency, bool) and 0 < urgency < math.inf):
-            raise HybridnavError(f"urgency must be a positive finite number of cycles, got {urgency!r}")
-        if not (isinstance(flee_alpha, (int, float)) and not isinstance(flee_alpha, bool) and 0 <= flee_alpha <= 4):
-            raise HybridnavError(f"flee_alpha must be a number in [0, 4], got {flee_alpha!r}")
+        if flee_period is not None:
+            flee_period = checks.integer("flee_period (None: the scenario's)", flee_period, 1, 1000)
+        urgency = checks.number("urgency (cycles)", urgency, 0.0, open_lo=True)
+        flee_alpha = checks.number("flee_alpha", flee_alpha, 0.0, 4.0)
         #: the flee planner (hybridnav.agents.flee): on or off, the flee period it assumes (None: the
         #: scenario's), its urgency scale and cycle exponent
         self.flee_planner = bool(flee_planner)
         self.flee_period = flee_period
         self.urgency = float(urgency)
         self.flee_alpha = float(flee_alpha)
-        if local_steer not in ("spiral", "reference"):
-            raise HybridnavError(f"local_steer must be 'spiral' or 'reference', got {local_steer!r}")
-        if sweep_pattern not in SWEEP_PATTERNS:
-            raise HybridnavError(f"sweep_pattern must be one of {', '.join(SWEEP_PATTERNS)}, got {sweep_pattern!r}")
-        self.sweep_pattern = sweep_pattern
-        if isinstance(redecide_every, bool) or not isinstance(redecide_every, int) or redecide_every < 0:
-            raise HybridnavError(f"redecide_every must be an integer >= 0 (0: only on finds), got {redecide_every!r}")
+        checks.choice("local_steer", local_steer, ("spiral", "reference"))
+        self.sweep_pattern = checks.choice("sweep_pattern", sweep_pattern, SWEEP_PATTERNS)
+        redecide_every = checks.integer("redecide_every (0: only on finds)", redecide_every, 0)
         self.detours = bool(detours)
         self.redecide_every = redecide_every
         self._posterior: SearchPosterior | None = None
