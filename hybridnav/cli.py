@@ -143,7 +143,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
                      resume=args.resume, near_border_frac=args.near_border_frac, warm_start=args.warm_start,
                      action_mask=args.action_mask, imitation_rounds=args.imitation_rounds,
                      imitation_worlds=args.imitation_worlds, teacher_kl=args.teacher_kl,
-                     teacher_kl_steps=args.teacher_kl_steps)
+                     teacher_kl_steps=args.teacher_kl_steps,
+                     mix_scenarios=[m for m in (args.mix or "").split(",") if m])
     card = train(tc, progress=not args.quiet)
     ev = card.get("evaluation", {}).get("quick_eval", {})
     print(json.dumps({"checkpoint": args.out, "steps": card.get("steps"), "success_rate": ev.get("success_rate"),
@@ -454,6 +455,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="build the fixed mask of moves across forbidden cells into the network")
     s.add_argument("--imitation-rounds", type=int, default=8, help="--warm-start oracle: DAgger rounds")
     s.add_argument("--imitation-worlds", type=int, default=32, help="--warm-start oracle: episodes per round")
+    s.add_argument("--mix", default=None, metavar="SCENARIO,...",
+                   help="--warm-start oracle: further scenarios (same observation) whose worlds the imitation flies "
+                        "too, e.g. every obstacle count; the checkpoint is chosen on their mean")
     s.add_argument("--teacher-kl", type=float, default=0.0,
                    help="kickstarting: initial weight of KL(oracle || policy) in PPO's loss (0: plain PPO)")
     s.add_argument("--teacher-kl-steps", type=int, default=0,

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -112,18 +112,32 @@ class Round:
 
 def dagger(config: ScenarioConfig, net: Any, *, rounds: int = 8, worlds_per_round: int = 32,
            epochs: int = 2, batch_size: int = 256, lr: float = 1e-3, max_dataset: int = 150_000, seed: int = 0,
-           log: Callable[[Round], None] | None = None) -> list[Round]:
+           mix: Sequence[ScenarioConfig] = (), log: Callable[[Round], None] | None = None) -> list[Round]:
     """Train ``net`` (a :class:`~hybridnav.agents.learned.PolicyNet`, in place) by DAgger; see the module docstring.
 
-    Each round plays ``worlds_per_round`` whole episodes in one batch (seeds from
-    :data:`IMITATION_SEED0`), then makes ``epochs`` passes of Adam over the aggregate data set
-    (the newest ``max_dataset`` samples).  Returns one :class:`Round` per round.
+    Each round plays ``worlds_per_round`` whole episodes (seeds from :data:`IMITATION_SEED0`),
+    then makes ``epochs`` passes of Adam over the aggregate data set (the newest ``max_dataset``
+    samples).  With ``mix`` (further scenarios of the same observation and actions, e.g. every
+    obstacle count the policy will fly), a round's worlds are dealt in turn to ``config`` and each
+    of ``mix``: the data set then holds the states of all of them.  Returns one :class:`Round` per round.
     """
     if rounds < 1 or worlds_per_round < 1 or epochs < 1:
         raise HybridnavError(f"imitation needs rounds, worlds_per_round and epochs >= 1, got {rounds}, "
                              f"{worlds_per_round}, {epochs}")
+    configs = [config, *mix]
+    for other in mix:
+        if (other.obs_shape, other.n_actions, other.move_length) != (config.obs_shape, config.n_actions,
+                                                                     config.move_length):
+            raise HybridnavError(f"imitation mixes scenarios of one observation and action set: {other.name!r} has "
+                                 f"observation {other.obs_shape}, {other.n_actions} actions and move_length "
+                                 f"{other.move_length}; {config.name!r} has {config.obs_shape}, "
+                                 f"{config.n_actions} and {config.move_length}")
+    if worlds_per_round < len(configs):
+        raise HybridnavError(f"imitation over {len(configs)} scenarios needs at least that many worlds per round, "
+                             f"got {worlds_per_round}")
     torch.set_num_threads(1)
-    teacher = OracleTeacher(config)
+    # One teacher per scenario: a teacher's planners are keyed by the index of a world in its batch.
+    teachers = [OracleTeacher(c) for c in configs]
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(seed)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
@@ -134,8 +148,13 @@ def dagger(config: ScenarioConfig, net: Any, *, rounds: int = 8, worlds_per_roun
         t0 = time.perf_counter()
         seed0 = IMITATION_SEED0 + seed * 10_000 + r * worlds_per_round
         by_teacher = r == 0
-        x, y, optimal, success = _fly_round(config, net, teacher, list(range(seed0, seed0 + worlds_per_round)),
-                                            by_teacher, rng)
+        parts = [_fly_round(c, net, t, chunk.tolist(), by_teacher, rng) for c, t, chunk in
+                 zip(configs, teachers, np.array_split(np.arange(seed0, seed0 + worlds_per_round), len(configs)))]
+        x = np.concatenate([p[0] for p in parts])
+        y = np.concatenate([p[1] for p in parts])
+        # Weighted by moves (optimal share) and by worlds (success), as one batch would count them.
+        optimal = float(sum(p[2] * len(p[0]) for p in parts) / len(x))
+        success = float(sum(p[3] * p[4] for p in parts) / worlds_per_round)
         xs.append(x.astype(np.float16))
         ys.append(y)
         # Drop whole old rounds once the newer ones alone fill the data set.
@@ -167,7 +186,7 @@ def dagger(config: ScenarioConfig, net: Any, *, rounds: int = 8, worlds_per_roun
 
 
 def _fly_round(cfg: ScenarioConfig, net: Any, teacher: OracleTeacher, seeds: list[int], by_teacher: bool,
-               rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float, float]:
+               rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float, float, int]:
     """Whole episodes flown by the teacher (a random optimal move) or by the student (argmax); every
     live drone's observation and soft label of every cycle."""
     w = new_world(cfg, list[int | None](seeds))
@@ -192,7 +211,7 @@ def _fly_round(cfg: ScenarioConfig, net: Any, teacher: OracleTeacher, seeds: lis
         step(w, actions, running)
         running = ~w.done() & (w.cycle < cfg.max_cycles)
     return (np.concatenate(xs), np.concatenate(ys), float(np.concatenate(hits).mean()),
-            float(w.success().mean()))
+            float(w.success().mean()), B)
 
 
 # ----- diagnostics ------------------------------------------------------------------------------------------

@@ -85,12 +85,16 @@ class TrainConfig:
     """kickstarting: weight of KL(oracle's soft labels || policy) in PPO's loss at the start"""
     teacher_kl_steps: int = 0
     """agent-steps over which that weight decays linearly to 0 (0: the whole run)"""
+    mix_scenarios: list[str] = field(default_factory=list)
+    """further scenarios (same observation and actions) the policy will fly, e.g. every obstacle count:
+    the imitation's worlds are dealt among ``scenario`` and these, and the checkpoint is chosen on the
+    mean quick evaluation over all of them; PPO's own rollouts fly ``scenario``"""
     overrides: dict[str, Any] = field(default_factory=dict)
-    """scenario field overrides for training (e.g. max_cycles)"""
+    """scenario field overrides for training (e.g. max_cycles), applied to ``mix_scenarios`` too"""
 
 
-def _scenario_for_training(tc: TrainConfig) -> ScenarioConfig:
-    cfg = load_scenario(tc.scenario, **tc.overrides)
+def _scenario_for_training(tc: TrainConfig, scenario: str | None = None) -> ScenarioConfig:
+    cfg = load_scenario(tc.scenario if scenario is None else scenario, **tc.overrides)
     frac = tc.near_border_frac
     if frac is None:
         frac = 0.25 if cfg.task == "reach" else 0.0
@@ -131,7 +135,8 @@ def load_policy_into_sb3(model: Any, net: Any) -> None:
         policy.action_net.load_state_dict(net.action.state_dict())
 
 
-def _warm_start_net(tc: TrainConfig, cfg: ScenarioConfig, log: Any = None) -> tuple[Any, dict[str, Any]]:
+def _warm_start_net(tc: TrainConfig, cfg: ScenarioConfig, mix: list[ScenarioConfig], log: Any = None
+                    ) -> tuple[Any, dict[str, Any]]:
     from hybridnav.agents.learned import behaviour_clone, check_fits, load_checkpoint, random_policy_net
 
     if tc.warm_start == "oracle":
@@ -140,7 +145,7 @@ def _warm_start_net(tc: TrainConfig, cfg: ScenarioConfig, log: Any = None) -> tu
         t = time.perf_counter()
         net = random_policy_net(cfg, seed=tc.seed, action_mask=tc.action_mask)
         history = dagger(cfg, net, rounds=tc.imitation_rounds, worlds_per_round=tc.imitation_worlds,
-                         epochs=tc.imitation_epochs, seed=tc.seed, log=log)
+                         epochs=tc.imitation_epochs, seed=tc.seed, mix=mix, log=log)
         return net, {"warm_start": "oracle imitation (DAgger, soft labels)",
                      "imitation_rounds": [dataclasses.asdict(r) for r in history],
                      "imitation_seconds": time.perf_counter() - t}
@@ -272,6 +277,10 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
     keep_freed_memory()
     torch.set_num_threads(1)
     cfg = _scenario_for_training(tc)
+    mix = [_scenario_for_training(tc, name) for name in tc.mix_scenarios]
+    if mix and tc.warm_start not in (None, "oracle"):
+        raise HybridnavError("--mix is for the oracle imitation and the checkpoint's choice: give --warm-start oracle "
+                             "or none")
     out = Path(tc.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     raw_env = HybridNavVecEnv(cfg, n_worlds=tc.n_worlds, seed=tc.seed)
@@ -286,7 +295,7 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
     # The card's wall time counts from here: a warm start (an imitation takes minutes) is part of the cost.
     t0 = time.perf_counter()
     if tc.warm_start and not tc.resume:
-        net0, warm_info = _warm_start_net(tc, cfg, log=None if not progress else _print_round)
+        net0, warm_info = _warm_start_net(tc, cfg, mix, log=None if not progress else _print_round)
         load_policy_into_sb3(model, net0)
     done_before = 0
     curve: list[tuple[int, float, float]] = []
@@ -314,7 +323,11 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
 
     def evaluate_and_keep(agent_steps: int) -> None:
         net = policy_from_sb3(model)
-        res = quick_eval(cfg, TorchPolicy(net), tc.eval_episodes)
+        res: dict[str, Any] = dict(quick_eval(cfg, TorchPolicy(net), tc.eval_episodes))
+        if mix:
+            # Chosen on every scenario it will fly: the mean over the mixture, each one's figures in the card.
+            each = {cfg.name: res} | {c.name: quick_eval(c, TorchPolicy(net), tc.eval_episodes) for c in mix}
+            res = {k: float(np.mean([r[k] for r in each.values()])) for k in res} | {"per_scenario": each}
         curve.append((agent_steps, res["success_rate"], res["any_hit_rate"]))
         # Best = highest success, then fewest episodes with a hit (a drone lost is worse than slow).
         score = res["success_rate"] - 0.5 * res["any_hit_rate"]
