@@ -1,7 +1,7 @@
 """A checkpoint against the hand-written greedy policy on the same episodes, alone and in the hybrid.
 
     .venv/bin/python benchmarks/compare_checkpoint.py reach2d-obstacles --checkpoint PATH \\
-        [--episodes 400] [--seed 1000000] [--controllers learned,hybrid] [--workers 1]
+        [--episodes 400] [--seed 1000000] [--controllers learned,hybrid] [--workers 1] [--set FIELD=VALUE]
 
 For each controller both policies fly the learned slot on the evaluation worlds ``1000000 + SEED + i``
 (``hybridnav eval``'s seeds; develop with ``--seed 1000000`` or more, never on ``--seed 0``'s episodes,
@@ -19,6 +19,7 @@ import time
 
 from hybridnav import evaluation as ev
 from hybridnav.agents import greedy_policy, load_policy
+from hybridnav.cli import scenario_overrides
 from hybridnav.config import load_scenario
 from hybridnav.imitation import move_diagnostics
 
@@ -36,10 +37,12 @@ def main() -> None:
     ap.add_argument("--controllers", default="learned,hybrid")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--set", action="append", metavar="FIELD=VALUE",
+                    help="scenario field override for both policies, e.g. --set obs_levels=5 --set obs_level_step=1")
     args = ap.parse_args()
-    cfg = load_scenario(args.scenario)
+    cfg = load_scenario(args.scenario, **scenario_overrides(args.set or []))
     out: dict[str, object] = {"scenario": cfg.name, "checkpoint": args.checkpoint, "episodes": args.episodes,
-                              "seed": args.seed}
+                              "seed": args.seed, "overrides": args.set or []}
     for controller in args.controllers.split(","):
         t = time.perf_counter()
         mine = ev.evaluate(cfg, controller, args.episodes, args.seed, args.workers, checkpoint=args.checkpoint,

@@ -144,12 +144,33 @@ def _cmd_train(args: argparse.Namespace) -> int:
                      action_mask=args.action_mask, imitation_rounds=args.imitation_rounds,
                      imitation_worlds=args.imitation_worlds, teacher_kl=args.teacher_kl,
                      teacher_kl_steps=args.teacher_kl_steps,
-                     mix_scenarios=[m for m in (args.mix or "").split(",") if m])
+                     mix_scenarios=[m for m in (args.mix or "").split(",") if m],
+                     overrides=scenario_overrides(args.set or []))
     card = train(tc, progress=not args.quiet)
     ev = card.get("evaluation", {}).get("quick_eval", {})
     print(json.dumps({"checkpoint": args.out, "steps": card.get("steps"), "success_rate": ev.get("success_rate"),
                       "any_hit_rate": ev.get("any_hit_rate"), "wall_time_s": card.get("wall_time_total_s")}))
     return 0
+
+
+def scenario_overrides(pairs: list[str]) -> dict[str, object]:
+    """``FIELD=VALUE`` strings -> scenario field overrides; VALUE is read as a TOML value (``5``, ``true``,
+    ``"manhattan"``), else taken as a bare string.  The scenario itself validates the values."""
+    import tomllib
+
+    from hybridnav.config import field_names
+
+    out: dict[str, object] = {}
+    for pair in pairs:
+        name, sep, text = pair.partition("=")
+        if not sep or name.strip() not in field_names():
+            raise HybridnavError(f"--set takes FIELD=VALUE with a scenario field, got {pair!r}; fields: "
+                                 f"{', '.join(field_names())}")
+        try:
+            out[name.strip()] = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[name.strip()] = text
+    return out
 
 
 def _train_sweep(args: argparse.Namespace) -> int:
@@ -455,6 +476,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="build the fixed mask of moves across forbidden cells into the network")
     s.add_argument("--imitation-rounds", type=int, default=8, help="--warm-start oracle: DAgger rounds")
     s.add_argument("--imitation-worlds", type=int, default=32, help="--warm-start oracle: episodes per round")
+    s.add_argument("--set", action="append", metavar="FIELD=VALUE",
+                   help="override a scenario field for training, e.g. --set obs_levels=5 --set obs_level_step=1 "
+                        "(the observation that sees every altitude a vertical move passes); repeatable")
     s.add_argument("--mix", default=None, metavar="SCENARIO,...",
                    help="--warm-start oracle: further scenarios (same observation) whose worlds the imitation flies "
                         "too, e.g. every obstacle count; the checkpoint is chosen on their mean")

@@ -29,7 +29,7 @@ MAX_CELLS = 2**26
 #: scenario files larger than this are refused unread (the shipped ones are under 2 KB)
 MAX_SCENARIO_BYTES = 1024 * 1024
 #: fields that only mean something in 3D; a 2D scenario file that sets one is refused
-THREE_D_ONLY = ("depth", "margin_z", "obs_levels")
+THREE_D_ONLY = ("depth", "margin_z", "obs_levels", "obs_level_step")
 
 
 @dataclass(frozen=True)
@@ -71,6 +71,7 @@ class ScenarioConfig:
     distance_scale: float = 20.0
     obs_size: int = 20
     obs_levels: int = 3
+    obs_level_step: int = 0
     max_cycles: int = 200
     paper: Mapping[str, Any] = field(default_factory=dict, compare=False, hash=False)
 
@@ -87,6 +88,11 @@ class ScenarioConfig:
     def obs_channels(self) -> int:
         """1 in 2D; in 3D one channel per altitude level seen (``obs_levels``)."""
         return 1 if self.dims == 2 else self.obs_levels
+
+    @property
+    def level_step(self) -> int:
+        """3D: altitude in cells between two observed levels (``obs_level_step``; 0 means ``move_length``)."""
+        return self.obs_level_step or self.move_length
 
     @property
     def obs_shape(self) -> tuple[int, int, int]:
@@ -145,7 +151,9 @@ FIELD_DOCS: dict[str, str] = {
     "distance": "'manhattan' (the paper's alternative paths) or 'euclidean'",
     "distance_scale": "cells of distance worth one unit of reward (ours: 20, the observation width)",
     "obs_size": "side of the local observation window (paper: 20)",
-    "obs_levels": "3D: altitude levels seen, one channel each, spaced move_length apart (ours: 3)",
+    "obs_levels": "3D: altitude levels seen, one channel each, spaced obs_level_step apart (ours: 3)",
+    "obs_level_step": "3D: cells of altitude between observed levels; 0 = move_length, the paper's view (the levels "
+                      "an up/down move lands on); 1 shows every altitude a vertical move passes, so its mask is exact",
     "max_cycles": "episode limit in cycles (paper: 200 for reach)",
     "paper": "the paper's figures for this row (informational, used by the report)",
 }
@@ -215,6 +223,14 @@ def _validate(cfg: ScenarioConfig) -> None:
     _check_int(cfg, "obs_levels", 1, 9)
     if cfg.obs_levels % 2 == 0:
         raise ConfigError(f"obs_levels must be odd (the drone's own level in the middle), got {cfg.obs_levels}")
+    _check_int(cfg, "obs_level_step", 0, cfg.move_length if isinstance(cfg.move_length, int) else 10)
+    if cfg.obs_level_step and cfg.move_length % cfg.obs_level_step:
+        raise ConfigError(f"obs_level_step must divide move_length {cfg.move_length} (so the level an up/down move "
+                          f"lands on is in view) or be 0, got {cfg.obs_level_step}")
+    if cfg.dims == 3 and (cfg.obs_levels // 2) * cfg.level_step < cfg.move_length:
+        raise ConfigError(f"obs_levels {cfg.obs_levels} at obs_level_step {cfg.obs_level_step} do not reach the level "
+                          f"an up/down move of {cfg.move_length} cells lands on: use obs_levels >= "
+                          f"{2 * (cfg.move_length // cfg.level_step) + 1}")
     _check_int(cfg, "max_cycles", 1, 1_000_000)
     if not isinstance(cfg.paper, Mapping):
         raise ConfigError("paper must be a table of the paper's figures")

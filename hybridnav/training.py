@@ -290,7 +290,9 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
     model: Any = algo(MaskedActorCriticPolicy if mask_len else "MlpPolicy", venv, learning_rate=tc.learning_rate,
                  n_steps=tc.n_steps, batch_size=tc.batch_size, n_epochs=tc.n_epochs, gamma=tc.gamma,
                  gae_lambda=tc.gae_lambda, clip_range=tc.clip_range, ent_coef=tc.ent_coef, seed=tc.seed,
-                 policy_kwargs=sb3_policy_kwargs(mask_move_length=mask_len), verbose=0, device="cpu")
+                 policy_kwargs=sb3_policy_kwargs(mask_move_length=mask_len,
+                                                 mask_level_step=cfg.level_step if cfg.dims == 3 else 0),
+                 verbose=0, device="cpu")
     warm_info: dict[str, Any] = {}
     # The card's wall time counts from here: a warm start (an imitation takes minutes) is part of the cost.
     t0 = time.perf_counter()

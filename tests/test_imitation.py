@@ -32,6 +32,8 @@ ROOT = Path(__file__).resolve().parents[1]
 TINY = load_scenario("reach2d-obstacles", width=60, height=60, max_cycles=60, n_targets=2, n_obstacles=2)
 R2 = load_scenario("reach2d-obstacles")
 R3 = load_scenario("reach3d-obstacles-8")
+#: the detour view: every altitude a vertical move passes is an observed level
+R3_DETOUR = R3.replace(obs_levels=5, obs_level_step=1)
 
 
 def test_soft_labels_spread_over_every_optimal_move():
@@ -63,7 +65,7 @@ def test_dagger_loss_falls_and_checkpoint_round_trips(tmp_path):
         torch.testing.assert_close(back(x), net(x), rtol=0, atol=0)
 
 
-@pytest.mark.parametrize("cfg", [R2, R3], ids=["2d", "3d"])
+@pytest.mark.parametrize("cfg", [R2, R3, R3_DETOUR], ids=["2d", "3d", "3d-every-altitude"])
 def test_mask_never_allows_a_move_across_a_forbidden_cell(cfg):
     x = imitation_observations(cfg, n_worlds=8, rounds=12, near_obstacle_frac=1.0)
     net = random_policy_net(cfg, seed=1, action_mask=True)
@@ -99,6 +101,67 @@ def test_mask_agrees_with_the_world_in_2d():
             np.testing.assert_array_equal(masked, ~valid)
             checked += int((~valid).sum())
     assert checked > 0
+
+
+def _vertical_traps(w, cfg):
+    """Free cells from which "up" lands on a free cell but passes a forbidden one (a ball's cap)."""
+    (px, py, pz), m = w.pad, cfg.margin
+    f = w.forbidden[0, px + m:px + cfg.width - m, py + m:py + cfg.height - m]
+    z = np.arange(pz + cfg.margin_z, pz + cfg.depth - cfg.margin_z - 2)
+    i, j, k = np.nonzero(~f[..., z] & f[..., z + 1] & ~f[..., z + 2])
+    return np.stack([i + m, j + m, z[k] - pz], axis=1)
+
+
+def test_every_altitude_in_view_makes_the_3d_mask_the_worlds_own_rule():
+    # In the paper's view a vertical move's middle altitude is unseen: the mask lets it through a
+    # ball's cap (a hit, measured in learned2.md).  With obs_level_step = 1 the mask is the world's.
+    masks = {}
+    for name, cfg in (("paper", R3), ("detour", R3_DETOUR)):
+        w = new_world(cfg.replace(n_obstacles=20), 7)
+        traps = _vertical_traps(w, cfg)
+        assert len(traps), "the world must hold a ball cap for the test to mean something"
+        graph = MoveGraph(w.forbidden[0], cfg)
+        net = random_policy_net(cfg, seed=0, action_mask=True)
+        from hybridnav.world import observe
+
+        wrong = 0
+        for cell in traps[:40]:
+            w.pos[0, 0] = cell
+            obs = torch.from_numpy(observe(w, np.array([0]), np.array([0])))
+            masked = net.mask(obs).numpy()[0]
+            valid = np.array([graph.valid[a][int(graph.flat(cell, w.pad)[0])] for a in range(6)])
+            assert not valid[4]                                     # up crosses the cap: the world forbids it
+            wrong += int(not masked[4])
+        masks[name] = wrong
+    assert masks["paper"] > 0 and masks["detour"] == 0
+
+
+def test_the_detour_view_is_refused_where_the_levels_differ(tmp_path):
+    net = random_policy_net(R3_DETOUR, seed=0, action_mask=True)
+    out = save_checkpoint(tmp_path / "d.pt", net, make_card(R3_DETOUR))
+    card = json.loads((tmp_path / "d.json").read_text())
+    assert card["config"]["obs_level_step"] == 1 and card["arch"]["action_mask"]["level_step"] == 1
+    assert load_policy(out, R3_DETOUR).net.mask.level_step == 1
+    with pytest.raises(HybridnavError, match=r"observation \(5, 20, 20\).*needs.*\(3, 20, 20\)"):
+        load_policy(out, R3)
+    # Same shape, other spacing: five levels two cells apart.
+    with pytest.raises(HybridnavError, match="levels 1 cells apart.*2 apart"):
+        load_policy(out, R3.replace(obs_levels=5))
+
+
+def test_detour_view_compiled_observation_equals_numpy_reference():
+    from hybridnav.world import observe
+    from hybridnav.world.observe import observe_numpy
+
+    w = new_world(R3_DETOUR, [3, 4])
+    b, n = np.nonzero(w.alive)
+    o = observe(w, b, n)
+    np.testing.assert_array_equal(o, observe_numpy(w, b, n))
+    # Level c is altitude z + (c - 2): the drone's own cell (centre of level 2) is free, and on the
+    # ground margin's edge every level below is forbidden.
+    w.pos[0, 0, 2] = R3_DETOUR.margin_z
+    o = observe(w, np.array([0]), np.array([0]))[0]
+    assert (o[:2] == -1).all() and (o[2] > -1).any()
 
 
 def test_a_checkpoint_without_the_mask_loads_and_flies_as_before(tmp_path):
@@ -197,6 +260,23 @@ def test_cli_refuses_bad_training_and_diagnose_flags(tmp_path, capsys):
     assert cli.main(["diagnose", "reach2d-obstacles", "--greedy", "--episodes", "2", "--seed", "1000000"]) == 0
     got = json.loads(capsys.readouterr().out)
     assert got["world_seeds"] == [2_000_000, 2_000_001] and got["worse_than_greedy"] == 0.0
+    assert cli.main(["train", "reach3d-obstacles-4", "--set", "nope=1", "--out", out]) == 2
+    assert "--set takes FIELD=VALUE with a scenario field, got 'nope=1'" in capsys.readouterr().err
+    assert cli.main(["train", "reach3d-obstacles-4", "--set", "obs_level_step=1", "--out", out]) == 2
+    assert "obs_levels 3 at obs_level_step 1 do not reach" in capsys.readouterr().err
+    assert cli.main(["train", "reach3d-obstacles-4", "--mix", "reach2d-obstacles", "--warm-start", "oracle",
+                     "--steps", "0", "--imitation-rounds", "1", "--out", out]) == 2
+    assert "imitation mixes scenarios of one observation" in capsys.readouterr().err
+
+
+def test_obs_level_step_is_checked():
+    from hybridnav.config import ConfigError
+
+    with pytest.raises(ConfigError, match=r"obs_level_step must be in \[0, 2\], got 3"):
+        R3.replace(obs_level_step=3)
+    with pytest.raises(ConfigError, match="obs_level_step must divide move_length 4"):
+        R3.replace(move_length=4, obs_levels=9, obs_level_step=3)
+    assert R3.level_step == 2 and R3_DETOUR.level_step == 1 and R3.replace(obs_level_step=2).level_step == 2
 
 
 def test_a_masked_checkpoint_warm_starts_a_scenario_of_another_move_length(tmp_path):

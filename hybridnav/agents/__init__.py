@@ -49,7 +49,7 @@ def default_checkpoint(config: ScenarioConfig) -> Path | None:
 
 def greedy_policy(config: ScenarioConfig) -> GreedyPolicy:
     """The hand-written greedy policy sized for ``config`` (``--greedy``; the fallback of :func:`default_policy`)."""
-    return GreedyPolicy(config.n_actions, config.move_length, config.obs_size)
+    return GreedyPolicy(config.n_actions, config.move_length, config.obs_size, level_step=config.level_step)
 
 
 def default_policy(config: ScenarioConfig) -> Policy:

@@ -111,13 +111,14 @@ class PaperCNN(BaseFeaturesExtractor):
         return self.cnn(observations)
 
 
-def sb3_policy_kwargs(second_stride: int = 2, mask_move_length: int = 0) -> dict[str, Any]:
+def sb3_policy_kwargs(second_stride: int = 2, mask_move_length: int = 0, mask_level_step: int = 0) -> dict[str, Any]:
     """``policy_kwargs`` for SB3 PPO giving the paper's network (pi and vf heads [128, 128], ReLU).
 
     With ``mask_move_length`` > 0, pass ``MaskedActorCriticPolicy`` as PPO's policy: the kwargs carry
-    its mask.
+    its mask (``mask_level_step``: the observation's altitude between levels, 0 = the move length).
     """
-    extra = {"mask_move_length": mask_move_length} if mask_move_length else {}
+    extra = ({"mask_move_length": mask_move_length, "mask_level_step": mask_level_step}
+             if mask_move_length else {})
     return dict(**extra,
         features_extractor_class=PaperCNN,
         features_extractor_kwargs=dict(second_stride=second_stride),
@@ -135,16 +136,18 @@ class MaskedActorCriticPolicy(ActorCriticPolicy):
     ``PPO(MaskedActorCriticPolicy, env, policy_kwargs=sb3_policy_kwargs(mask_move_length=L))``.
     """
 
-    def __init__(self, *args: Any, mask_move_length: int, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, mask_move_length: int, mask_level_step: int = 0, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.mask_move_length = int(mask_move_length)
+        self.mask_level_step = int(mask_level_step) or self.mask_move_length
         shape: Any = self.observation_space.shape
         c, s = int(shape[0]), int(shape[1])
         n = int(self.action_space.n)  # type: ignore[attr-defined]
-        self.action_mask = ActionMask(n, self.mask_move_length, c, s)
+        self.action_mask = ActionMask(n, self.mask_move_length, c, s, self.mask_level_step)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        return super()._get_constructor_parameters() | {"mask_move_length": self.mask_move_length}
+        return super()._get_constructor_parameters() | {"mask_move_length": self.mask_move_length,
+                                                        "mask_level_step": self.mask_level_step}
 
     def _latents(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         features = self.extract_features(obs)
@@ -180,21 +183,26 @@ class MaskedActorCriticPolicy(ActorCriticPolicy):
 MASKED_LOGIT = -1e9
 
 
-def forbidden_move_cells(n_actions: int, move_length: int, in_channels: int, obs_size: int) -> list[list[int]]:
+def forbidden_move_cells(n_actions: int, move_length: int, in_channels: int, obs_size: int,
+                         level_step: int | None = None) -> list[list[int]]:
     """For each action, the flat indices into one observation (C*S*S) of the cells
     :class:`~hybridnav.agents.policy.GreedyPolicy` checks for it: the ``move_length`` cells along a
-    horizontal move on the drone's level, the landing cell of a vertical one (the intermediate
-    altitude is not in view).  An empty list: the move leaves the observed levels (always forbidden).
+    horizontal move on the drone's level; of a vertical one, the cells above/below the drone on the
+    observed levels (``level_step`` cells apart, the move length by default: then the landing cell
+    alone, the intermediate altitude is not in view; with 1, every cell the move passes).  An empty
+    list: the move lands outside the observed levels (always forbidden).
     """
     from hybridnav.world import ACTION_DELTAS
 
     h, mid, S = obs_size // 2, in_channels // 2, obs_size
+    step = level_step or move_length
     out = []
     for a in range(n_actions):
         dx, dy, dz = (int(v) for v in ACTION_DELTAS[a])
         if dz:
-            c = mid + dz
-            out.append([(c * S + h) * S + h] if 0 <= c < in_channels else [])
+            cs = [mid + dz * (s // step) for s in range(step, move_length + 1, step)]
+            lands = move_length % step == 0 and 0 <= mid + dz * (move_length // step) < in_channels
+            out.append([(c * S + h) * S + h for c in cs] if lands else [])
         else:
             out.append([(mid * S + h + dx * s) * S + h + dy * s for s in range(1, move_length + 1)])
     return out
@@ -208,10 +216,12 @@ class ActionMask(nn.Module):
     weights: a checkpoint records only its ``move_length``.
     """
 
-    def __init__(self, n_actions: int, move_length: int, in_channels: int, obs_size: int) -> None:
+    def __init__(self, n_actions: int, move_length: int, in_channels: int, obs_size: int,
+                 level_step: int | None = None) -> None:
         super().__init__()
         self.move_length = int(move_length)
-        cells = forbidden_move_cells(n_actions, move_length, in_channels, obs_size)
+        self.level_step = int(level_step or move_length)
+        cells = forbidden_move_cells(n_actions, move_length, in_channels, obs_size, self.level_step)
         width = max(len(c) for c in cells)
         # Padded with the first cell of the move (repeats change nothing); a move with no cell in view
         # is forbidden outright.
@@ -237,12 +247,13 @@ class PolicyNet(nn.Module):
 
     ``mask_move_length`` > 0 builds the fixed :class:`ActionMask` in: a move that crosses a
     forbidden cell of the observation gets probability 0 (the greedy policy's own rule, so the
-    network need not learn it).  0, and every checkpoint from before the mask, is the paper's
-    network unchanged.
+    network need not learn it); ``mask_level_step`` is the observation's altitude between 3D
+    levels (0: the move length, the paper's view).  0, and every checkpoint from before the mask,
+    is the paper's network unchanged.
     """
 
     def __init__(self, in_channels: int, n_actions: int, obs_size: int = 20, second_stride: int = 2,
-                 mask_move_length: int = 0) -> None:
+                 mask_move_length: int = 0, mask_level_step: int = 0) -> None:
         super().__init__()
         if n_actions not in (4, 6):
             raise HybridnavError(f"n_actions must be 4 (2D) or 6 (3D), got {n_actions}")
@@ -251,11 +262,12 @@ class PolicyNet(nn.Module):
         self.obs_size = int(obs_size)
         self.second_stride = int(second_stride)
         self.mask_move_length = int(mask_move_length)
+        self.mask_level_step = int(mask_level_step) or self.mask_move_length
         self.features = _conv_stack(in_channels, second_stride)
         flat = flatten_dim(obs_size, second_stride)
         self.pi = nn.Sequential(nn.Linear(flat, HIDDEN[0]), nn.ReLU(), nn.Linear(HIDDEN[0], HIDDEN[1]), nn.ReLU())
         self.action = nn.Linear(HIDDEN[1], n_actions)
-        self.mask = (ActionMask(n_actions, mask_move_length, in_channels, obs_size)
+        self.mask = (ActionMask(n_actions, mask_move_length, in_channels, obs_size, self.mask_level_step)
                      if mask_move_length > 0 else None)
 
     @property
@@ -267,8 +279,11 @@ class PolicyNet(nn.Module):
         arch = {"in_channels": self.in_channels, "n_actions": self.n_actions, "obs_size": self.obs_size,
                 "second_stride": self.second_stride, "conv_channels": CONV_CHANNELS, "hidden": list(HIDDEN)}
         if self.mask is not None:
-            arch["action_mask"] = {"rule": "moves across a cell reading -1 (forbidden), as GreedyPolicy",
-                                   "move_length": self.mask_move_length}
+            mask: dict[str, Any] = {"rule": "moves across a cell reading -1 (forbidden), as GreedyPolicy",
+                                    "move_length": self.mask_move_length}
+            if self.mask_level_step != self.mask_move_length:
+                mask["level_step"] = self.mask_level_step
+            arch["action_mask"] = mask
         return arch
 
     def raw_logits(self, x: torch.Tensor) -> torch.Tensor:
@@ -297,7 +312,8 @@ def random_policy_net(config: ScenarioConfig, seed: int = 0, *, action_mask: boo
     try:
         torch.manual_seed(seed)
         net = PolicyNet(config.obs_channels, config.n_actions, config.obs_size,
-                        mask_move_length=config.move_length if action_mask else 0)
+                        mask_move_length=config.move_length if action_mask else 0,
+                        mask_level_step=config.level_step if action_mask and config.dims == 3 else 0)
     finally:
         torch.random.set_rng_state(gen_state)
     return net.eval()
@@ -324,7 +340,8 @@ def policy_from_sb3(model: Any) -> PolicyNet:
     assert isinstance(conv2, nn.Conv2d)
     stride = int(conv2.stride[0])
     net = PolicyNet(c, int(act_space.n), s, second_stride=stride,
-                    mask_move_length=int(getattr(policy, "mask_move_length", 0)))
+                    mask_move_length=int(getattr(policy, "mask_move_length", 0)),
+                    mask_level_step=int(getattr(policy, "mask_level_step", 0)))
     pi = policy.mlp_extractor.policy_net
     linears = [m for m in pi if isinstance(m, nn.Linear)]
     acts = [m for m in pi if not isinstance(m, nn.Linear)]
@@ -596,7 +613,8 @@ def load_checkpoint(path: str | Path) -> tuple[PolicyNet, dict[str, Any]]:
     c, a, s, st = _arch_from_card(card, where)
     # A card without 'action_mask' (every checkpoint from before it) is the unmasked network.
     mask = card["arch"].get("action_mask") or {}
-    net = PolicyNet(c, a, s, second_stride=st, mask_move_length=int(mask.get("move_length", 0)))
+    net = PolicyNet(c, a, s, second_stride=st, mask_move_length=int(mask.get("move_length", 0)),
+                    mask_level_step=int(mask.get("level_step", 0)))
     expected = net.state_dict()
     missing = sorted(set(expected) - set(state))
     unexpected = sorted(set(state) - set(expected))
@@ -627,6 +645,23 @@ def check_fits(net: PolicyNet, card: Mapping[str, Any], config: ScenarioConfig, 
     if net.mask_move_length and net.mask_move_length != config.move_length:
         raise HybridnavError(f"{source} does not fit scenario {config.name!r}: its action mask checks moves of "
                              f"{net.mask_move_length} cells; the scenario's move_length is {config.move_length}")
+    if config.dims == 3:
+        step = card_level_step(card)
+        if step != config.level_step:
+            raise HybridnavError(f"{source} does not fit scenario {config.name!r}: it was trained on 3D levels "
+                                 f"{step} cells apart (obs_level_step); the scenario's are {config.level_step} apart")
+
+
+def card_level_step(card: Mapping[str, Any]) -> int:
+    """The altitude between observed 3D levels a network was trained on: its card's ``obs_level_step``,
+    0 or absent (every card from before the field) meaning its ``move_length``."""
+    cfg = card.get("config")
+    cfg = cfg if isinstance(cfg, Mapping) else {}
+    step, length = cfg.get("obs_level_step", 0), cfg.get("move_length", ScenarioConfig.move_length)
+    for name, v in (("obs_level_step", step), ("move_length", length)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise HybridnavError(f"model card's config.{name} must be a non-negative integer, got {v!r}")
+    return step or length
 
 
 def load_policy(path: str | Path, config: ScenarioConfig | str | Path) -> TorchPolicy:
@@ -638,6 +673,6 @@ def load_policy(path: str | Path, config: ScenarioConfig | str | Path) -> TorchP
 
 
 __all__ = ["CHECKPOINT_FORMAT", "ActionMask", "MaskedActorCriticPolicy", "PaperCNN", "PolicyNet", "TorchPolicy",
-           "behaviour_clone", "card_path", "check_fits", "code_revision", "flatten_dim", "forbidden_move_cells",
-           "imitation_observations", "load_checkpoint", "load_policy", "make_card", "policy_from_sb3",
-           "random_policy_net", "read_card", "save_checkpoint", "sb3_policy_kwargs"]
+           "behaviour_clone", "card_level_step", "card_path", "check_fits", "code_revision", "flatten_dim",
+           "forbidden_move_cells", "imitation_observations", "load_checkpoint", "load_policy", "make_card",
+           "policy_from_sb3", "random_policy_net", "read_card", "save_checkpoint", "sb3_policy_kwargs"]

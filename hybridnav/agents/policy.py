@@ -16,13 +16,16 @@ class GreedyPolicy:
     compared with.
     """
 
-    def __init__(self, n_actions: int, move_length: int, obs_size: int = 20, sharpness: float = 200.0):
+    def __init__(self, n_actions: int, move_length: int, obs_size: int = 20, sharpness: float = 200.0,
+                 level_step: int | None = None):
         if n_actions not in (4, 6):
             raise ValueError(f"n_actions must be 4 or 6, got {n_actions}")
         self.n_actions = n_actions
         self.move_length = move_length
         self.obs_size = obs_size
         self.sharpness = sharpness
+        #: 3D: altitude between observed levels (the scenario's ``level_step``; move_length in the paper's view)
+        self.level_step = level_step or move_length
 
     def values(self, obs: np.ndarray) -> np.ndarray:
         """(M, A) landing value per action, -inf where the move crosses a forbidden cell."""
@@ -37,13 +40,14 @@ class GreedyPolicy:
             val = np.zeros(M)
             for s in range(1, self.move_length + 1):
                 if dz:
-                    c = mid + dz * (1 if s == self.move_length else 0)
+                    # Only the altitudes on an observed level are checked: in the paper's view
+                    # (level_step = move_length) that is the landing level alone.
+                    if s % self.level_step:
+                        continue
+                    c = mid + dz * (s // self.level_step)
                     if c < 0 or c >= C:
                         ok[:] = False
                         break
-                    # Intermediate altitudes are not in view: only the landing level is checked.
-                    if s < self.move_length:
-                        continue
                     v = obs[:, c, h, h]
                 else:
                     v = obs[:, mid, h + dx * s, h + dy * s]

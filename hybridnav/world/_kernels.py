@@ -35,7 +35,7 @@ def observe_kernel(fb, pad, b_idx, n_idx, pos, focus, fvalid, ovr_focus, ovr_val
 
     ``fb`` is (B, X, Y, Z) bool (Z = 1 in 2D) and ``pad`` its 3 paddings; ``pos``/``focus`` are
     the world's (B, N, D) arrays, or ``ovr_focus`` (M, D) when ``use_ovr``.  Parameters are
-    packed (numba's per-call cost grows with the argument count): ``iparams`` = S, C, L,
+    packed (numba's per-call cost grows with the argument count): ``iparams`` = S, C, L (altitude between levels),
     capture radius, show targets, manhattan, distance term on; ``fparams`` = scale, limit.
     """
     D = pos.shape[2]

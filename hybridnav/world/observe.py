@@ -1,7 +1,9 @@
 """The local observation: a (C, S, S) map of the reward a drone would get by moving to each cell.
 
 ``obs[c, i, j]`` is the cell ``(x + i - S/2, y + j - S/2)`` (3D: at altitude
-``z + (c - C//2) * move_length``, so the channels are the levels the drone reaches with up/down).
+``z + (c - C//2) * level_step``; ``level_step`` is ``move_length`` by default, so the channels are the
+levels the drone reaches with up/down, and 1 with ``obs_level_step = 1``: every altitude a vertical
+move passes through).
 Values, in priority order:
 
 * ``-1``  forbidden (margin, security zone, outside the world) — entering it kills the drone;
@@ -65,7 +67,7 @@ def observe_numpy(world: World, b_idx: np.ndarray, n_idx: np.ndarray,
     b_idx = np.asarray(b_idx, dtype=np.int64).reshape(-1)
     n_idx = np.asarray(n_idx, dtype=np.int64).reshape(-1)
     M = b_idx.size
-    S, C, L = cfg.obs_size, cfg.obs_channels, cfg.move_length
+    S, C, L = cfg.obs_size, cfg.obs_channels, cfg.level_step
     h = S // 2
     pos = world.pos[b_idx, n_idx]                                        # (M, D)
     offs = np.arange(S) - h                                               # (S,)

@@ -56,7 +56,7 @@ def pad_widths(cfg: ScenarioConfig) -> tuple[int, ...]:
     pad_xy = cfg.obs_size // 2 + cfg.move_length + 1
     if cfg.dims == 2:
         return (pad_xy, pad_xy)
-    pad_z = (cfg.obs_levels // 2) * cfg.move_length + cfg.move_length + 1
+    pad_z = (cfg.obs_levels // 2) * cfg.level_step + cfg.move_length + 1
     return (pad_xy, pad_xy, pad_z)
 
 
@@ -251,7 +251,8 @@ class KernelArgs:
         cfg = world.config
         fb = world.forbidden if cfg.dims == 3 else world.forbidden[..., None]
         pad = np.array(tuple(world.pad) + ((0,) if cfg.dims == 2 else ()), dtype=np.int64)
-        ip = np.array([cfg.obs_size, cfg.obs_channels, cfg.move_length, cfg.capture_radius,
+        # The observation kernel's "L" is the altitude between its levels (move_length in the paper's view).
+        ip = np.array([cfg.obs_size, cfg.obs_channels, cfg.level_step, cfg.capture_radius,
                        cfg.task == "reach", cfg.distance == "manhattan", cfg.reward_distance], dtype=np.int64)
         fp = np.array([cfg.distance_scale, TERM_LIMIT], dtype=np.float64)
         sp = np.array([cfg.n_actions, cfg.move_length,
