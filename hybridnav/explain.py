@@ -235,17 +235,86 @@ def _policy_net(policy: Any) -> Any:
     return None
 
 
+#: a masked move's penalty in the explained log-ratio and logits of a network with the action mask:
+#: log(1 / PROB_FLOOR), the log-ratio the black-box path gives a ruled-out move (p = 0 read as the floor)
+MASK_PENALTY = -math.log(PROB_FLOOR)
+
+
+def _mask_indicator(mask: Any) -> Any:
+    """(M, C, S, S) -> (M, A) in {0, 1}: 1 where the network's :class:`~hybridnav.agents.learned.ActionMask`
+    rules the move out, built from ReLUs and linear maps only, so that DeepLIFT/DeepSHAP treat it exactly.
+
+    A cell reads -1 (forbidden) or lies in [-0.9, 1] (``TERM_LIMIT``, a target's +1, the hidden 0), so
+    ``relu((-x - 1 + d) / d)`` with d = 0.05 is exactly 1 on a forbidden cell and 0 elsewhere; a move's
+    count of forbidden cells ``n`` becomes ``1 - relu(1 - n)``.  Where several of its cells are
+    forbidden, DeepLIFT shares the move's indicator equally among them (the Shapley values of an "any").
+    Moves with no cell in view are ruled out by a constant.
+    """
+    import torch
+    from torch import nn
+
+    d = 0.05
+    A, L = mask.cells.shape
+    width = int(mask.cells.max()) + 1
+
+    class Indicator(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            # One 1 per distinct cell a move checks (ActionMask pads its rows with repeats).
+            w = torch.zeros(A, width)
+            for a in range(A):
+                if not bool(mask.outside[a]):
+                    w[a, torch.unique(mask.cells[a])] = 1.0
+            # A move with no cell in view counts one forbidden cell always: the bias (a constant, no credit).
+            self.cells = nn.Linear(width, A)
+            with torch.no_grad():
+                self.cells.weight.copy_(w)
+                self.cells.bias.copy_(mask.outside.to(torch.float32))
+            self.forbidden = nn.ReLU()
+            self.clip = nn.ReLU()
+
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            flat = x.reshape(x.shape[0], -1)[:, :width]
+            return 1.0 - self.clip(1.0 - self.cells(self.forbidden((-flat - 1.0 + d) / d)))
+
+    return Indicator()
+
+
+def _masked_scores(scores: Any, indicator: Any, centred: bool) -> Any:
+    """The explained output of a network with the action mask: its logits (``logratio``: centred) minus
+    :data:`MASK_PENALTY` on every move the mask rules out.
+
+    The mask is part of the module, as ReLUs (:func:`_mask_indicator`), so Deep SHAP sees it: the
+    forbidden cells a move crosses carry its penalty.  Centred, a penalty on every move cancels, as the
+    mask itself lifts when every move is ruled out.
+    """
+    from torch import nn
+
+    class MaskedScores(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.scores = scores
+            self.indicator = indicator
+
+        def forward(self, x: Any) -> Any:
+            y = self.scores(x) - MASK_PENALTY * self.indicator(x)
+            return y - y.mean(dim=1, keepdim=True) if centred else y
+
+    return MaskedScores()
+
+
 def _torch_module(policy: Any, output: str) -> Any:
     """A private ``nn.Sequential`` computing the explained output of a PolicyNet-like network.
 
     "PolicyNet-like": an ``nn.Module`` with submodules ``features``, ``pi`` and a final
-    ``nn.Linear`` ``action`` whose output are the logits (every :class:`PolicyNet` is).
+    ``nn.Linear`` ``action`` whose output are the logits (every :class:`PolicyNet` is).  With the
+    fixed action mask, ``logratio`` and ``logits`` are :func:`_masked_scores` (the mask as ReLUs,
+    which Deep SHAP explains at the unmasked network's speed); ``probs`` of a masked network is
+    explained as a black box (None: LIME and the permutation explainer on its exact probabilities).
     """
     net = _policy_net(policy)
-    if net is None or getattr(net, "mask", None) is not None:
-        # A network with the fixed action mask (hybridnav.agents.learned.ActionMask) leaves part of its
-        # output to a rule -- a move across a forbidden cell gets probability 0 -- that gradients do not
-        # see: it is explained as a black box, like any policy (LIME and the permutation explainer).
+    mask = getattr(net, "mask", None) if net is not None else None
+    if net is None or (mask is not None and output == "probs"):
         return None
     import torch
     from torch import nn
@@ -254,13 +323,15 @@ def _torch_module(policy: Any, output: str) -> Any:
     # ordinary (autograd-capable) parameters.
     with torch.inference_mode(False):
         head = copy.deepcopy(net.action)
-        if output == "logratio":
+        if output == "logratio" and mask is None:
             # Centring the last linear layer's rows gives z_a - mean_b z_b: still one linear layer,
             # which DeepLIFT/DeepSHAP treat exactly.
             with torch.no_grad():
                 head.weight -= head.weight.mean(dim=0, keepdim=True)
                 head.bias -= head.bias.mean()
         layers: list[nn.Module] = [copy.deepcopy(net.features), copy.deepcopy(net.pi), head]
+        if mask is not None:
+            return _masked_scores(nn.Sequential(*layers), _mask_indicator(mask), centred=output == "logratio").eval()
         if output == "probs":
             layers.append(nn.Softmax(dim=1))
         return nn.Sequential(*layers).eval()

@@ -232,6 +232,45 @@ def test_the_obstacle_property_is_not_a_given():
         _check_obstacle_property(random_policy_net(R2, seed=0))
 
 
+@pytest.mark.parametrize("output", ["logratio", "logits"])
+def test_a_masked_network_is_explained_exactly_with_its_mask(output):
+    """The action mask is part of what Deep SHAP explains: on a linear network with the mask, its
+    values equal the exact Shapley values (enumerated) of the masked output, the forbidden cells a
+    move crosses sharing its penalty.  Where nothing is masked the output is the network's own."""
+    from hybridnav.agents.learned import ActionMask
+    from hybridnav.explain import MASK_PENALTY
+
+    class MaskedLinearNet(LinearNet):
+        def logits(self, x):
+            return super().logits(x).masked_fill(self.mask(x), -1e9)
+
+    net = MaskedLinearNet(R2.obs_shape, 4, seed=3)
+    net.mask = ActionMask(4, R2.move_length, 1, 20)
+    obs = np.zeros(R2.obs_shape, np.float32)
+    cells = [(0, 10, 11), (0, 10, 12), (0, 12, 10), (0, 3, 4), (0, 15, 9), (0, 9, 10)]
+    for (c, i, j), v in zip(cells, (-1.0, -1.0, -1.0, 0.7, -0.4, 0.9)):
+        obs[c, i, j] = v                 # forward (+y): both cells forbidden; right (+x): its far cell
+    ex = explain(net, obs, methods=["shap"], output=output)
+    assert ex.diagnostics["shap"]["explainer"] == "deep" and ex.diagnostics["shap"]["additivity_error"] < 1e-4
+    np.testing.assert_array_equal(ex.probs == 0, [True, False, False, True])
+
+    def f(x):
+        with torch.no_grad():
+            z = LinearNet.logits(net, torch.from_numpy(x)).double()
+            y = z - MASK_PENALTY * net.mask(torch.from_numpy(x)).double()
+            return (y - y.mean(dim=1, keepdim=True) if output == "logratio" else y).numpy()
+
+    phi = _exact_shapley(f, obs, 0.0, cells)
+    got = ex.contributions["shap"]
+    for k, (c, i, j) in enumerate(cells):
+        np.testing.assert_allclose(got[:, c, i, j], phi[k], atol=1e-4)
+    # Both cells ahead share forward's penalty; the unmasked network's output where nothing is masked.
+    clear = np.zeros_like(obs)
+    clear[0, 3, 4] = 0.7
+    ex0 = explain(net, clear, methods=["shap"], output=output)
+    np.testing.assert_allclose(ex0.contributions["shap"], net.exact(clear, np.zeros_like(clear), output), atol=1e-5)
+
+
 @pytest.mark.skipif(not CHECKPOINT.is_file(), reason=f"no trained checkpoint at {CHECKPOINT}")
 def test_obstacle_ahead_on_the_trained_reach_policy():
     _check_obstacle_property(load_policy(CHECKPOINT, R2))
