@@ -28,6 +28,28 @@ def _hits(records: list[dict]) -> list[dict]:  # type: ignore[type-arg]
     return [{"seed": r["seed"], "hit": r["dead"] > 0} for r in records]
 
 
+def batched_alone(cfg, policy, seeds: list[int]) -> list[dict]:  # type: ignore[no-untyped-def, type-arg]
+    """The policy alone (argmax, as the ``learned`` controller flies it) on every seed's world at once:
+    one record per episode (seed, success, hit, cycles), the harness's worlds and decisions in a
+    batch, many times faster than one episode at a time for a network (``--batched``)."""
+    import numpy as np
+
+    from hybridnav.world import new_world, observe, step
+
+    w = new_world(cfg, list(seeds))
+    running = np.ones(len(seeds), dtype=bool)
+    actions = np.zeros(w.alive.shape, dtype=np.int64)
+    while running.any():
+        b, n = np.nonzero(w.alive & running[:, None])
+        if b.size:
+            actions[b, n] = np.asarray(policy.probs(observe(w, b, n))).argmax(axis=1)
+        step(w, actions, running)
+        running = ~w.done() & (w.cycle < cfg.max_cycles)
+    ok, dead = w.success(), (~w.alive).sum(axis=1)
+    return [{"seed": s, "success": bool(ok[i]), "dead": int(dead[i]), "cycles": int(w.cycle[i])}
+            for i, s in enumerate(seeds)]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenario")
@@ -39,8 +61,31 @@ def main() -> None:
     ap.add_argument("--json", default=None)
     ap.add_argument("--set", action="append", metavar="FIELD=VALUE",
                     help="scenario field override for both policies, e.g. --set obs_levels=5 --set obs_level_step=1")
+    ap.add_argument("--batched", action="store_true",
+                    help="the policy alone only, all episodes in one batch (see batched_alone); no diagnostics")
     args = ap.parse_args()
     cfg = load_scenario(args.scenario, **scenario_overrides(args.set or []))
+    if args.batched:
+        seeds = ev.episode_seeds(args.seed, args.episodes)
+        t = time.perf_counter()
+        mine = batched_alone(cfg, load_policy(args.checkpoint, cfg), seeds)
+        base = batched_alone(cfg, greedy_policy(cfg), seeds)
+        s = ev.paired_difference_interval(mine, base, "success")
+        h = ev.paired_difference_interval(_hits(mine), _hits(base), "hit")
+        rate = {k: (100 * sum(r["success"] for r in v) / len(v), 100 * sum(r["dead"] > 0 for r in v) / len(v))
+                for k, v in (("checkpoint", mine), ("greedy", base))}
+        print(f"{cfg.name} [learned, batched] {args.episodes} episodes, seed {args.seed} "
+              f"({time.perf_counter() - t:.0f} s)" + (f", overrides {' '.join(args.set)}" if args.set else ""))
+        print(f"  success %   checkpoint {rate['checkpoint'][0]:.1f}  greedy {rate['greedy'][0]:.1f}  "
+              f"difference {100 * s[0]:+.1f} points (95% {100 * s[1]:+.1f} to {100 * s[2]:+.1f})")
+        print(f"  any hit %   checkpoint {rate['checkpoint'][1]:.1f}  greedy {rate['greedy'][1]:.1f}  "
+              f"difference {100 * h[0]:+.1f} points (95% {100 * h[1]:+.1f} to {100 * h[2]:+.1f})", flush=True)
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump({"scenario": cfg.name, "overrides": args.set or [], "episodes": args.episodes,
+                           "seed": args.seed, "checkpoint": mine, "greedy": base, "success_diff": s,
+                           "hit_diff": h}, f, indent=1, default=float)
+        return
     out: dict[str, object] = {"scenario": cfg.name, "checkpoint": args.checkpoint, "episodes": args.episodes,
                               "seed": args.seed, "overrides": args.set or []}
     for controller in args.controllers.split(","):

@@ -77,6 +77,19 @@ def speed(repeats: int, checkpoint: str | None) -> float:
         print(f"  warm (median of {repeats}): LIME {med[0]:.3f} s  SHAP {med[1]:.3f} s  total {med[2]:.3f} s"
               + (f"  -> {med[2] / GOAL_S:.3f} of the {GOAL_S:.0f} s goal" if name.startswith("reach2d") else ""))
         results[name] = (cold, med)
+        if name.startswith("reach2d") and getattr(getattr(policy, "net", None), "mask", None) is not None:
+            # Side by side: the same masked network through the permutation explainer (the path it took
+            # before its mask was built into the explained module), first call and warm.
+            perm = []
+            for _ in range(repeats + 1):
+                t = time.perf_counter()
+                ex = explain(policy, obs, shap_explainer="permutation")
+                perm.append((ex.diagnostics["lime"]["seconds"], ex.diagnostics["shap"]["seconds"],
+                             time.perf_counter() - t))
+            pmed = [statistics.median(r[i] for r in perm[1:]) for i in range(3)]
+            print(f"  baseline, SHAP permutation on the masked net: first call SHAP {perm[0][1]:.3f} s total "
+                  f"{perm[0][2]:.3f} s; warm SHAP {pmed[1]:.3f} s total {pmed[2]:.3f} s -> auto is "
+                  f"{pmed[2] / med[2]:.1f}x faster warm, {perm[0][2] / cold[2]:.1f}x on the first call")
     cold, med = results["reach2d-obstacles"]
     print(f"\n2D LIME + SHAP, all actions, one core: {med[2]:.3f} s warm ({med[2] / GOAL_S:.3f} x goal), "
           f"{cold[2]:.3f} s for the first call, {t_import + cold[2]:.2f} s with the imports "

@@ -56,6 +56,16 @@ evaluations than the 2 s budget allows for 400 cells.  On probabilities Deep is 
 ``z_a``) while Permutation reaches 0.94, so ``output="probs"`` uses the PermutationExplainer (exact
 in expectation, additive by construction), as do policies that are not torch modules (e.g.
 ``GreedyPolicy``).  ``shap_explainer`` may name ``deep``, ``gradient`` or ``permutation``.
+
+A network with the fixed action mask (:class:`~hybridnav.agents.learned.ActionMask`): for
+``logratio`` and ``logits`` the mask is built into the explained module as ReLUs and linear maps
+(:func:`_mask_indicator`), a ruled-out move scoring :data:`MASK_PENALTY` = log(1/``PROB_FLOOR``)
+lower (the log-ratio the black-box path reads for p = 0).  Deep SHAP then explains it at the
+unmasked network's speed, exactly on the mask's part (the forbidden cells a move crosses share its
+penalty, as the Shapley values of an "any" do), and the user reads one map in which the obstacle
+ahead speaks against the move it rules out.  Before, gradients could not see the mask, and the
+permutation explainer took 2.7 s warm, 30 s on a process's first call.  ``probs`` of a masked
+network stays a black box (its exact zeros).
 """
 
 from __future__ import annotations
