@@ -59,6 +59,13 @@ train: setup
 		--imitation-worlds 32 --steps 200000 --teacher-kl 1.0 --teacher-kl-steps 200000 --eval-every 50000 \
 		--eval-episodes 200 --out checkpoints/reach2d-obstacles.pt
 	$(BIN)/hybridnav train reach3d-obstacles-4 --steps 1000000 --out checkpoints/reach3d.pt
+	# One 3D policy for 4-20 obstacles with the detour view (every altitude a vertical move passes is a level, so
+	# the mask is exact): DAgger over the five obstacle counts at once.  Not a role default yet: the paper rows
+	# keep the paper's view (3 levels), which this file does not fit.
+	$(BIN)/hybridnav train reach3d-obstacles-4 --set obs_levels=5 --set obs_level_step=1 \
+		--mix reach3d-obstacles-8,reach3d-obstacles-12,reach3d-obstacles-16,reach3d-obstacles-20 --steps 0 \
+		--warm-start oracle --action-mask --imitation-rounds 10 --imitation-worlds 40 --eval-episodes 100 \
+		--out checkpoints/reach3d-detour.pt
 	# The search's local slot: waypoints at 1 cell per move (a training ground, not a paper row).
 	$(BIN)/hybridnav train hybridnav/scenarios/training/search2d-local.toml --steps 300000 \
 		--warm-start checkpoints/reach2d-obstacles.pt --out checkpoints/search-local.pt

@@ -61,6 +61,7 @@ def main() -> None:
     ap.add_argument("--json", default=None)
     ap.add_argument("--set", action="append", metavar="FIELD=VALUE",
                     help="scenario field override for both policies, e.g. --set obs_levels=5 --set obs_level_step=1")
+    ap.add_argument("--no-diagnostics", action="store_true", help="skip the per-move diagnostics (slow in 3D)")
     ap.add_argument("--batched", action="store_true",
                     help="the policy alone only, all episodes in one batch (see batched_alone); no diagnostics")
     args = ap.parse_args()
@@ -107,7 +108,9 @@ def main() -> None:
               f"difference {c[0]:+.1f} (95% {c[1]:+.1f} to {c[2]:+.1f})", flush=True)
         out[controller] = {"checkpoint": m, "greedy": g, "success_diff": s, "hit_diff": h, "cycles_diff": c}
     seed0 = ev.episode_seeds(args.seed, args.episodes)[0]
-    for name, pol in (("checkpoint", load_policy(args.checkpoint, cfg)), ("greedy", greedy_policy(cfg))):
+    judged = [] if args.no_diagnostics else [("checkpoint", load_policy(args.checkpoint, cfg)),
+                                               ("greedy", greedy_policy(cfg))]
+    for name, pol in judged:
         d = move_diagnostics(cfg, pol, args.episodes, seed0)
         out[f"diagnostics_{name}"] = d
         print(f"  moves of the {name} alone: oracle-optimal {100 * d['oracle_optimal']:.1f} %, worse than greedy's "
