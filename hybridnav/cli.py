@@ -147,12 +147,34 @@ def _cmd_train(args: argparse.Namespace) -> int:
                      resume=args.resume, near_border_frac=args.near_border_frac, warm_start=args.warm_start,
                      action_mask=args.action_mask, imitation_rounds=args.imitation_rounds,
                      imitation_worlds=args.imitation_worlds, teacher_kl=args.teacher_kl,
-                     teacher_kl_steps=args.teacher_kl_steps)
+                     teacher_kl_steps=args.teacher_kl_steps,
+                     mix_scenarios=[m for m in (args.mix or "").split(",") if m],
+                     overrides=scenario_overrides(args.set or []))
     card = train(tc, progress=not args.quiet)
     ev = card.get("evaluation", {}).get("quick_eval", {})
     print(json.dumps({"checkpoint": args.out, "steps": card.get("steps"), "success_rate": ev.get("success_rate"),
                       "any_hit_rate": ev.get("any_hit_rate"), "wall_time_s": card.get("wall_time_total_s")}))
     return 0
+
+
+def scenario_overrides(pairs: list[str]) -> dict[str, object]:
+    """``FIELD=VALUE`` strings -> scenario field overrides; VALUE is read as a TOML value (``5``, ``true``,
+    ``"manhattan"``), else taken as a bare string.  The scenario itself validates the values."""
+    import tomllib
+
+    from hybridnav.config import field_names
+
+    out: dict[str, object] = {}
+    for pair in pairs:
+        name, sep, text = pair.partition("=")
+        if not sep or name.strip() not in field_names():
+            raise HybridnavError(f"--set takes FIELD=VALUE with a scenario field, got {pair!r}; fields: "
+                                 f"{', '.join(field_names())}")
+        try:
+            out[name.strip()] = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[name.strip()] = text
+    return out
 
 
 def _train_sweep(args: argparse.Namespace) -> int:
@@ -473,6 +495,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--warm-start oracle: DAgger rounds (default %(default)s)")
     s.add_argument("--imitation-worlds", type=int, default=td["imitation_worlds"],
                    help="--warm-start oracle: episodes per round (default %(default)s)")
+    s.add_argument("--set", action="append", metavar="FIELD=VALUE",
+                   help="override a scenario field for training, e.g. --set obs_levels=5 --set obs_level_step=1 "
+                        "(the observation that sees every altitude a vertical move passes); repeatable")
+    s.add_argument("--mix", default=None, metavar="SCENARIO,...",
+                   help="--warm-start oracle: further scenarios (same observation) whose worlds the imitation flies "
+                        "too, e.g. every obstacle count; the checkpoint is chosen on their mean")
     s.add_argument("--teacher-kl", type=float, default=td["teacher_kl"],
                    help="kickstarting: initial weight of KL(oracle || policy) in PPO's loss (0: plain PPO)")
     s.add_argument("--teacher-kl-steps", type=int, default=td["teacher_kl_steps"],
