@@ -272,7 +272,7 @@ def test_cli_refuses_bad_training_and_diagnose_flags(tmp_path, capsys):
 def test_obs_level_step_is_checked():
     from hybridnav.config import ConfigError
 
-    with pytest.raises(ConfigError, match=r"obs_level_step must be in \[0, 2\], got 3"):
+    with pytest.raises(ConfigError, match=r"obs_level_step must be an integer in \[0, 2\], got 3"):
         R3.replace(obs_level_step=3)
     with pytest.raises(ConfigError, match="obs_level_step must divide move_length 4"):
         R3.replace(move_length=4, obs_levels=9, obs_level_step=3)

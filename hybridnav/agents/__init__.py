@@ -28,8 +28,10 @@ def default_checkpoint(config: ScenarioConfig) -> Path | None:
     """The shipped checkpoint for a scenario, or None.
 
     A checkpoint named after the scenario wins; otherwise the one of its role — reach 2D without
-    obstacles, reach 2D with obstacles, reach 3D — but only for the paper's main reward
-    (T - O - dD, Manhattan): an ablation row must not borrow a model trained on another reward.
+    obstacles, reach 2D with obstacles, reach 3D in the paper's view, reach 3D in the detour view
+    (``obs_levels`` 5, ``obs_level_step`` 1: every altitude a vertical move passes) — but only for the
+    paper's main reward (T - O - dD, Manhattan): an ablation row must not borrow a model trained on
+    another reward.
     """
     # The scenario's own file only for a plain name: a name read from a user's state file may be
     # anything (a path, "..", thousands of characters) and must not reach the file system.
@@ -38,7 +40,11 @@ def default_checkpoint(config: ScenarioConfig) -> Path | None:
     main_reward = (config.reward_target and config.reward_distance and config.distance == "manhattan"
                    and (config.reward_obstacle or config.n_obstacles == 0))
     if config.task == "reach" and main_reward:
-        role = "reach3d" if config.dims == 3 else ("reach2d-obstacles" if config.n_obstacles else "reach2d")
+        if config.dims == 3:
+            detour_view = config.obs_levels == 5 and config.level_step == 1
+            role = "reach3d-detour" if detour_view else "reach3d"
+        else:
+            role = "reach2d-obstacles" if config.n_obstacles else "reach2d"
         candidates.append(CHECKPOINT_DIR / f"{role}.pt")
     # Search has no role default: checkpoints/search-local.pt (PPO on waypoints at 1 cell per move)
     # flew the local search no better than the greedy policy — search2d-groups-1 hybrid/sweep 0.754
