@@ -8,64 +8,22 @@ per action, sorted by probability: LIME green (for) / red (against), SHAP pink (
 
 What is explained (``output``):
 
-* ``"logratio"`` (default): the centred log-probability ``log p_a - mean_b log p_b``, which
-  equals the centred logit ``z_a - mean_b z_b``.  It is what the softmax actually sees (a cell that
-  raises every logit alike changes no probability and gets no credit), and it is additive in the
-  network's last layer, so DeepSHAP is accurate on it (measured below).
+* ``"logratio"`` (default): the centred log-probability ``log p_a - mean_b log p_b`` (= the
+  centred logit), what the softmax sees and additive in the network's last layer.
 * ``"logits"``: the raw action scores ``z_a`` (torch policies only).
 * ``"probs"``: the probabilities themselves (as LIME's classic image example).
 
-Both methods hide a cell by setting it to ``hide_value`` (default 0.0: in the observation 0
-means "no information": neither wall -1, nor target +1, nor a distance gradient).  SHAP's
-baseline is the observation with every cell hidden, unless ``shap_background`` is given, so the
-two methods answer the same question: how much does seeing this cell, rather than nothing, move
-the output?
+Both methods hide a cell by setting it to ``hide_value`` (default 0.0, "no information" in the
+observation); SHAP's baseline is the all-hidden observation unless ``shap_background`` is given,
+so both answer: how much does seeing this cell, rather than nothing, move the output?
 
-LIME: :class:`lime.lime_base.LimeBase` (LIME 0.2.0.1's surrogate: kernel ``sqrt(exp(-d^2/w^2))``
-on the cosine distance, ridge with alpha 1) on a neighbourhood built exactly as
-``LimeImageExplainer.data_labels`` builds it (same random stream, same first all-on sample), but
-vectorised: the library's per-sample Python loop takes 0.4 s for 400 superpixels and 1000 samples
-here, ours 4 ms (``tests/test_explain.py`` checks the weights are the library's).  One superpixel
-per cell, or per ``lime_block`` x ``lime_block`` block, never across altitude levels.  A block's
-weight is shared equally by its cells, so a grid always sums to the surrogate's total.
-
-SHAP explainer (``shap_explainer="auto"``), chosen by measurement on this network: a PolicyNet
-imitating GreedyPolicy, 2D, one thread, torch 2.13, SHAP 0.51, baseline the all-hidden
-observation, 3 observations; the reference is SHAP's PermutationExplainer with 2 x 100
-permutations (its halves agree to a correlation of 1.000 on logits, 0.989 on probabilities).
-Reproduce with ``python benchmarks/explain_speed.py --compare`` (times below on a loaded 2-core
-machine; the explainers' order did not change between runs):
-
-================  =========  ==============  ====================  ==============
-output 'logratio' time       additivity err  correlation with ref  top-10 overlap
-================  =========  ==============  ====================  ==============
-Deep (DeepLIFT)   14 ms      1e-6            0.982                 8.9 / 10
-Gradient, 200     172 ms     3e-2            0.930                 7.1
-Kernel, 2048      450 ms     1e-15           0.493                 5.5
-Partition, 1000   300 ms     1e-14           0.707                 2.5
-Permutation, 10   1056 ms    1e-6            0.997                 9.2
-================  =========  ==============  ====================  ==============
-
-(the same on raw logits.)  Deep is kept for logits and log-ratios: within 0.015 of the most
-accurate (Permutation, the reference's own estimator) at 1/70 of its time, exactly additive, and
-with no numba compilation on first use (Permutation's first call in a process costs 6-14 s here).
-With separate non-inplace ReLU modules it runs on torch 2.13 without warnings.  Gradient
-(expected gradients) is hook-free but noisy and not additive; Kernel and Partition need far more
-evaluations than the 2 s budget allows for 400 cells.  On probabilities Deep is poor (correlation
-0.40: SHAP treats the softmax as an element-wise nonlinearity, attributing ``p_a`` only through
-``z_a``) while Permutation reaches 0.94, so ``output="probs"`` uses the PermutationExplainer (exact
-in expectation, additive by construction), as do policies that are not torch modules (e.g.
-``GreedyPolicy``).  ``shap_explainer`` may name ``deep``, ``gradient`` or ``permutation``.
-
-A network with the fixed action mask (:class:`~hybridnav.agents.learned.ActionMask`): for
-``logratio`` and ``logits`` the mask is built into the explained module as ReLUs and linear maps
-(:func:`_mask_indicator`), a ruled-out move scoring :data:`MASK_PENALTY` = log(1/``PROB_FLOOR``)
-lower (the log-ratio the black-box path reads for p = 0).  Deep SHAP then explains it at the
-unmasked network's speed, exactly on the mask's part (the forbidden cells a move crosses share its
-penalty, as the Shapley values of an "any" do), and the user reads one map in which the obstacle
-ahead speaks against the move it rules out.  Before, gradients could not see the mask, and the
-permutation explainer took 2.7 s warm, 30 s on a process's first call.  ``probs`` of a masked
-network stays a black box (its exact zeros).
+LIME is LIME 0.2.0.1's surrogate on a neighbourhood built as ``LimeImageExplainer`` builds it,
+vectorised (one superpixel per cell or per ``lime_block`` block, never across levels; a block's
+weight is shared equally by its cells).  SHAP (``shap_explainer="auto"``) is Deep SHAP for
+``logratio``/``logits`` of torch networks — with the fixed action mask built in as ReLUs, a
+ruled-out move scoring :data:`MASK_PENALTY` lower — and the permutation explainer for ``probs``
+and for policies that are not torch modules.  Why these choices, with the measurements and the
+commands that give them: ``docs/explain.md``.
 """
 
 from __future__ import annotations
