@@ -1,0 +1,149 @@
+"""The cost of one cycle as the fleet grows (2, 4, 8, 16 drones), per drone, side by side in one run.
+
+    .venv/bin/python benchmarks/fleet_scaling.py [--family reach2d|reach3d|search2d] [--seconds 3] [--cycles 60]
+
+For each fleet size of a scenario family (the 2-drone row is the paper's scenario, the others the
+``<family>-fleet-N`` scenarios of issue 22):
+
+(a) env step through the PettingZoo parallel API (``hybridnav.make_env``), random actions, resets
+    included: agent-steps per second and microseconds per drone-step;
+(b) the hybrid controller's decision: the time of ``Controller.decide`` per drone, over the cycles
+    of real hybrid episodes (evaluation seeds 1000000 + i), the world's own step excluded.
+
+Each figure is the best of ``--rounds`` interleaved rounds, printed with its ratio against the
+2-drone row measured in the same run (a ratio near 1 in the per-drone columns means the cost
+grows linearly with the fleet). The process is
+pinned to one core, like benchmarks/env_throughput.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from hybridnav import make_env  # noqa: E402
+from hybridnav.agents import make_controllers  # noqa: E402
+from hybridnav.config import load_scenario  # noqa: E402
+from hybridnav.world import new_world, step  # noqa: E402
+
+#: the 2-drone baseline of each family (the paper's scenario) and its fleet scenarios
+FAMILIES = {
+    "reach2d": ["reach2d-obstacles", "reach2d-fleet-4", "reach2d-fleet-8", "reach2d-fleet-16"],
+    "reach3d": ["reach3d-obstacles-20", "reach3d-fleet-4", "reach3d-fleet-8", "reach3d-fleet-16"],
+    "search2d": ["search2d-obstacles-groups-1", "search2d-fleet-4", "search2d-fleet-8", "search2d-fleet-16"],
+}
+EVAL_SEED = 1_000_000
+
+
+def pin_one_core() -> None:
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[-1]})
+
+
+def env_rate(name: str, seconds: float) -> float:
+    """(a): agent-steps per second through the PettingZoo parallel API, random actions."""
+    env = make_env(name)
+    env.reset(seed=0)
+    n_actions = env.action_space(env.possible_agents[0]).n
+    table = np.random.default_rng(0).integers(0, n_actions, (4096, len(env.possible_agents))).tolist()
+    i = 0
+
+    def burst() -> int:
+        nonlocal i
+        done = 0
+        for _ in range(200):
+            if not env.agents:
+                env.reset()
+            row = table[i % 4096]
+            i += 1
+            acts = {a: row[k] for k, a in enumerate(env.agents)}
+            env.step(acts)
+            done += len(acts)
+        return done
+
+    burst()   # warm-up: numba kernels, caches
+    done, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        done += burst()
+    return done / (time.perf_counter() - t0)
+
+
+def decision_time(name: str, cycles: int) -> tuple[float, int, int]:
+    """(b): (seconds per drone decision, decisions timed, hits) over ``cycles`` cycles of hybrid
+    episodes; a finished episode is followed by the next evaluation seed."""
+    cfg = load_scenario(name)
+    controllers = make_controllers(cfg, "hybrid")
+    seed = EVAL_SEED
+    world = new_world(cfg, seed)
+    actions = np.zeros((1, cfg.n_drones), dtype=np.int64)
+    spent, decisions, hits, played = 0.0, 0, 0, 0
+    warm = 3   # the first cycles build plans and compile kernels; they are not timed
+    while played < cycles + warm:
+        if world.done()[0] or world.cycle[0] >= cfg.max_cycles:
+            hits += int((~world.alive[0]).sum())
+            seed += 1
+            world = new_world(cfg, seed)
+            for c in controllers:
+                c.reset()
+        t0 = time.perf_counter()
+        live = np.flatnonzero(world.alive[0])
+        for n in live:
+            actions[0, n] = controllers[n].decide(world, int(n), 0).action
+        dt = time.perf_counter() - t0
+        if played >= warm:
+            spent += dt
+            decisions += len(live)
+        step(world, actions)
+        played += 1
+    hits += int((~world.alive[0]).sum())
+    return spent / max(decisions, 1), decisions, hits
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--family", choices=sorted(FAMILIES), default="reach2d")
+    p.add_argument("--seconds", type=float, default=3.0, help="timing window of each env measurement")
+    p.add_argument("--cycles", type=int, default=60, help="hybrid cycles timed per fleet size")
+    p.add_argument("--rounds", type=int, default=3,
+                   help="rounds over all fleet sizes; each figure is the best of its rounds (a shared machine "
+                        "only ever adds time)")
+    args = p.parse_args()
+    pin_one_core()
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"family {args.family}; one core; load average {load:.1f} at start")
+    names = FAMILIES[args.family]
+    rates: dict[str, list[float]] = {n: [] for n in names}
+    decs: dict[str, list[tuple[float, int, int]]] = {n: [] for n in names}
+    for _ in range(args.rounds):
+        for name in names:   # interleaved: a slow spell of the machine touches every size alike
+            rates[name].append(env_rate(name, args.seconds))
+            decs[name].append(decision_time(name, args.cycles))
+    rows = []
+    for name in names:
+        per_decision, decisions, hits = min(decs[name])
+        rows.append((name, load_scenario(name), max(rates[name]), per_decision, decisions, hits))
+    base_rate, base_dec = rows[0][2], rows[0][3]
+    print(f"{'scenario':<30}{'drones':>7}{'targets':>8}{'obst.':>6}{'world':>12}"
+          f"{'env agent-steps/s':>19}{'us/drone':>10}{'x2-drone':>9}"
+          f"{'hybrid ms/drone':>16}{'x2-drone':>9}{'ms/cycle':>9}{'decisions':>10}{'hits':>5}")
+    for name, cfg, rate, per_decision, decisions, hits in rows:
+        world = "x".join(str(v) for v in cfg.shape)
+        print(f"{name:<30}{cfg.n_drones:>7}{cfg.n_targets:>8}{cfg.n_obstacles:>6}{world:>12}"
+              f"{rate:>19,.0f}{1e6 / rate:>10.1f}{base_rate / rate:>8.2f}x"
+              f"{1e3 * per_decision:>16.3f}{per_decision / base_dec:>8.2f}x"
+              f"{1e3 * per_decision * cfg.n_drones:>9.1f}{decisions:>10}{hits:>5}")
+    print(f"best of {args.rounds} rounds; load average {os.getloadavg()[0]:.1f} at the end" if hasattr(os, "getloadavg")
+          else f"best of {args.rounds} rounds")
+    print("x2-drone: cost per drone against the 2-drone row (1.00x = grows linearly with the fleet); "
+          "ms/cycle = hybrid ms/drone x drones")
+
+
+if __name__ == "__main__":
+    main()
