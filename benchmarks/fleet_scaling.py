@@ -6,7 +6,9 @@ For each fleet size of a scenario family (the 2-drone row is the paper's scenari
 ``<family>-fleet-N`` scenarios of issue 22):
 
 (a) env step through the PettingZoo parallel API (``hybridnav.make_env``), random actions, resets
-    included: agent-steps per second and microseconds per drone-step;
+    included: agent-steps per second and microseconds per drone-step (as benchmarks/env_throughput.py);
+    ``replay``: the same, replaying the hybrid's own missions of (b) (same seeds and actions), so
+    the drones live as in a real mission instead of dying within a few random moves;
 (b) the hybrid controller's decision: the time of ``Controller.decide`` per drone, over the cycles
     of real hybrid episodes (evaluation seeds 1000000 + i), the world's own step excluded.
 
@@ -75,13 +77,15 @@ def env_rate(name: str, seconds: float) -> float:
     return done / (time.perf_counter() - t0)
 
 
-def decision_time(name: str, cycles: int) -> tuple[float, int, int]:
-    """(b): (seconds per drone decision, decisions timed, hits) over ``cycles`` cycles of hybrid
-    episodes; a finished episode is followed by the next evaluation seed."""
+def decision_time(name: str, cycles: int) -> tuple[float, int, int, list[tuple[int, list[list[int]]]]]:
+    """(b): (seconds per drone decision, decisions timed, hits, the missions played as (seed, each
+    cycle's actions of every drone)) over ``cycles`` cycles of hybrid missions; a finished mission
+    is followed by the next evaluation seed."""
     cfg = load_scenario(name)
     controllers = make_controllers(cfg, "hybrid")
     seed = EVAL_SEED
     world = new_world(cfg, seed)
+    missions: list[tuple[int, list[list[int]]]] = [(seed, [])]
     actions = np.zeros((1, cfg.n_drones), dtype=np.int64)
     spent, decisions, hits, played = 0.0, 0, 0, 0
     warm = 3   # the first cycles build plans and compile kernels; they are not timed
@@ -90,6 +94,7 @@ def decision_time(name: str, cycles: int) -> tuple[float, int, int]:
             hits += int((~world.alive[0]).sum())
             seed += 1
             world = new_world(cfg, seed)
+            missions.append((seed, []))
             for c in controllers:
                 c.reset()
         t0 = time.perf_counter()
@@ -100,10 +105,36 @@ def decision_time(name: str, cycles: int) -> tuple[float, int, int]:
         if played >= warm:
             spent += dt
             decisions += len(live)
+        missions[-1][1].append(actions[0].tolist())
         step(world, actions)
         played += 1
     hits += int((~world.alive[0]).sum())
-    return spent / max(decisions, 1), decisions, hits
+    return spent / max(decisions, 1), decisions, hits, missions
+
+
+def replay_rate(name: str, missions: list[tuple[int, list[list[int]]]], seconds: float) -> float:
+    """(a'): agent-steps per second through the PettingZoo parallel API replaying the hybrid's own
+    missions (same seeds, same actions, so the same trajectories): the drones live as long as they
+    do in a real mission, where random actions kill most of them within a few cycles."""
+    env = make_env(name)
+
+    def once() -> int:
+        done = 0
+        for seed, rows in missions:
+            env.reset(seed=seed)
+            for row in rows:
+                if not env.agents:
+                    break
+                acts = {a: row[int(a.split("_")[1])] for a in env.agents}
+                env.step(acts)
+                done += len(acts)
+        return done
+
+    once()
+    done, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        done += once()
+    return done / (time.perf_counter() - t0)
 
 
 def main() -> None:
@@ -120,24 +151,29 @@ def main() -> None:
     print(f"family {args.family}; one core; load average {load:.1f} at start")
     names = FAMILIES[args.family]
     rates: dict[str, list[float]] = {n: [] for n in names}
+    replays: dict[str, list[float]] = {n: [] for n in names}
     decs: dict[str, list[tuple[float, int, int]]] = {n: [] for n in names}
     for _ in range(args.rounds):
         for name in names:   # interleaved: a slow spell of the machine touches every size alike
+            per_decision, decisions, hits, missions = decision_time(name, args.cycles)
+            decs[name].append((per_decision, decisions, hits))
             rates[name].append(env_rate(name, args.seconds))
-            decs[name].append(decision_time(name, args.cycles))
+            replays[name].append(replay_rate(name, missions, args.seconds))
     rows = []
     for name in names:
         per_decision, decisions, hits = min(decs[name])
-        rows.append((name, load_scenario(name), max(rates[name]), per_decision, decisions, hits))
-    base_rate, base_dec = rows[0][2], rows[0][3]
+        rows.append((name, load_scenario(name), max(rates[name]), max(replays[name]), per_decision, decisions, hits))
+    base_rate, base_replay, base_dec = rows[0][2], rows[0][3], rows[0][4]
     print(f"{'scenario':<30}{'drones':>7}{'targets':>8}{'obst.':>6}{'world':>12}"
-          f"{'env agent-steps/s':>19}{'us/drone':>10}{'x2-drone':>9}"
-          f"{'hybrid ms/drone':>16}{'x2-drone':>9}{'ms/cycle':>9}{'decisions':>10}{'hits':>5}")
-    for name, cfg, rate, per_decision, decisions, hits in rows:
+          f"{'random: steps/s':>16}{'us/drone':>9}{'x2-dr.':>7}"
+          f"{'replay: steps/s':>16}{'us/drone':>9}{'x2-dr.':>7}"
+          f"{'hybrid ms/drone':>16}{'x2-dr.':>7}{'ms/cycle':>9}{'decisions':>10}{'hits':>5}")
+    for name, cfg, rate, replay, per_decision, decisions, hits in rows:
         world = "x".join(str(v) for v in cfg.shape)
         print(f"{name:<30}{cfg.n_drones:>7}{cfg.n_targets:>8}{cfg.n_obstacles:>6}{world:>12}"
-              f"{rate:>19,.0f}{1e6 / rate:>10.1f}{base_rate / rate:>8.2f}x"
-              f"{1e3 * per_decision:>16.3f}{per_decision / base_dec:>8.2f}x"
+              f"{rate:>16,.0f}{1e6 / rate:>9.1f}{base_rate / rate:>6.2f}x"
+              f"{replay:>16,.0f}{1e6 / replay:>9.1f}{base_replay / replay:>6.2f}x"
+              f"{1e3 * per_decision:>16.3f}{per_decision / base_dec:>6.2f}x"
               f"{1e3 * per_decision * cfg.n_drones:>9.1f}{decisions:>10}{hits:>5}")
     print(f"best of {args.rounds} rounds; load average {os.getloadavg()[0]:.1f} at the end" if hasattr(os, "getloadavg")
           else f"best of {args.rounds} rounds")

@@ -28,7 +28,8 @@ from webui.app import App  # noqa: E402
 BASELINE = "reach2d-obstacles"
 
 
-def measure(scenario: str, seed: int, seconds: float, browser, state_dir: Path) -> dict:  # type: ignore[no-untyped-def]
+def measure(scenario: str, seed: int, seconds: float, browser, state_dir: Path,  # type: ignore[no-untyped-def]
+            dpr: float | None = None) -> dict:
     session = Session(scenario, seed)          # the default speed, as `hybridnav serve` plays
     app = App(session, port=0, state_dir=state_dir)
     try:
@@ -38,7 +39,8 @@ def measure(scenario: str, seed: int, seconds: float, browser, state_dir: Path) 
         if browser is not None:
             from ui_rates import measure_rate, open_ready
 
-            page, _, _ = open_ready(browser, app.url, {"width": 1280, "height": 800})
+            url = app.url + (f"/?fixedDpr={dpr:g}" if dpr else "")
+            page, _, _ = open_ready(browser, url, {"width": 1280, "height": 800})
             r = measure_rate(page, session, app, seconds)
             out.update(window_s=r["seconds"], cycles_s=r["cycles_s"], redraws_s=r["redraws_s"], cpu_pct=r["cpu_pct"],
                        page_updates_hz=r["updates_hz"], page_fps=r["fps"])
@@ -67,6 +69,8 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--seconds", type=float, default=20.0)
     p.add_argument("--browser", action="store_true", help="connect a chromium page while playing")
+    p.add_argument("--dpr", type=float, default=None,
+                   help="with --browser: open the page with viser's ?fixedDpr=DPR (README: a browser without GPU)")
     args = p.parse_args()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"machine: {os.cpu_count()} CPUs, load average {load:.1f} at start")
@@ -79,7 +83,7 @@ def main() -> None:
         with sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             for name in (BASELINE, args.scenario):
-                rows.append(measure(name, args.seed, args.seconds, browser, state_dir))
+                rows.append(measure(name, args.seed, args.seconds, browser, state_dir, args.dpr))
             browser.close()
     else:
         for name in (BASELINE, args.scenario):
