@@ -664,15 +664,19 @@ class HybridSearchController:
         seen = set(self.known)
         self.known += [int(t) for t in np.flatnonzero(world.t_state[b] == REACHED) if int(t) not in seen]
         found = world.targets[b, self.known].astype(np.float64).reshape(-1, world.targets.shape[2])
-        clusters: list[list[list[float]]] = []
-        for t in found:
-            for c in clusters:
-                if all(bool((np.abs(np.asarray(m[:2]) - t[:2]) <= side - 1).all()) for m in c):
-                    c.append([float(v) for v in t])
+        # Which pairs of finds are within one zone side, all at once: pair by pair it cost a numpy
+        # call per (find, member) every decision, half of a 16-drone search's time (docs/fleets.md).
+        xy = found[:, :2]
+        near = (np.abs(xy[:, None, :] - xy[None, :, :]) <= side - 1).all(axis=-1).tolist()
+        members: list[list[int]] = []
+        for i in range(len(found)):
+            for c in members:
+                if all(near[i][j] for j in c):
+                    c.append(i)
                     break
             else:
-                clusters.append([[float(v) for v in t]])
-        return clusters
+                members.append([i])
+        return [[[float(v) for v in found[j]] for j in c] for c in members]
 
     def _endgame(self, world: World, drone: int, b: int) -> tuple[list[list[float]], int, int] | None:
         """(zone, rank, helpers) when every group has been located and some surely incomplete.
