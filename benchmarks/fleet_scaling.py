@@ -14,8 +14,9 @@ For each fleet size of a scenario family (the 2-drone row is the paper's scenari
 
 Each figure is the best of ``--rounds`` interleaved rounds, printed with its ratio against the
 2-drone row measured in the same run (a ratio near 1 in the per-drone columns means the cost
-grows linearly with the fleet). The process is
-pinned to one core, like benchmarks/env_throughput.py.
+grows linearly with the fleet). The process is pinned to one core, like
+benchmarks/env_throughput.py, and every time is this process's CPU time (as in
+benchmarks/render_speed.py): on a shared machine other jobs then slow it less than wall time.
 """
 
 from __future__ import annotations
@@ -71,10 +72,10 @@ def env_rate(name: str, seconds: float) -> float:
         return done
 
     burst()   # warm-up: numba kernels, caches
-    done, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
+    done, t0 = 0, time.process_time()
+    while time.process_time() - t0 < seconds:
         done += burst()
-    return done / (time.perf_counter() - t0)
+    return done / (time.process_time() - t0)
 
 
 def decision_time(name: str, cycles: int) -> tuple[float, int, int, list[tuple[int, list[list[int]]]]]:
@@ -97,11 +98,11 @@ def decision_time(name: str, cycles: int) -> tuple[float, int, int, list[tuple[i
             missions.append((seed, []))
             for c in controllers:
                 c.reset()
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         live = np.flatnonzero(world.alive[0])
         for n in live:
             actions[0, n] = controllers[n].decide(world, int(n), 0).action
-        dt = time.perf_counter() - t0
+        dt = time.process_time() - t0
         if played >= warm:
             spent += dt
             decisions += len(live)
@@ -131,10 +132,10 @@ def replay_rate(name: str, missions: list[tuple[int, list[list[int]]]], seconds:
         return done
 
     once()
-    done, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
+    done, t0 = 0, time.process_time()
+    while time.process_time() - t0 < seconds:
         done += once()
-    return done / (time.perf_counter() - t0)
+    return done / (time.process_time() - t0)
 
 
 def main() -> None:
@@ -148,7 +149,7 @@ def main() -> None:
     args = p.parse_args()
     pin_one_core()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"family {args.family}; one core; load average {load:.1f} at start")
+    print(f"family {args.family}; one core, CPU time; load average {load:.1f} at start")
     names = FAMILIES[args.family]
     rates: dict[str, list[float]] = {n: [] for n in names}
     replays: dict[str, list[float]] = {n: [] for n in names}
