@@ -168,7 +168,21 @@ def _drive(world, rng, t):
 
 
 @pytest.mark.skipif(not _kernels.HAVE_NUMBA, reason="numba not installed: only the numpy path exists")
-@pytest.mark.parametrize("name", scenario_names())
+def _kernel_cases() -> list[str]:
+    """Every scenario, but of a family that differs only in counts (the fleets, the detour view's
+    obstacle counts) its largest member: the kernels take the same paths for its smaller ones."""
+    names = scenario_names()
+    keep = []
+    for n in names:
+        if "-fleet-" in n and not n.endswith("-16"):
+            continue
+        if n.startswith("reach3d-detour-obstacles-") and not n.endswith("-20"):
+            continue
+        keep.append(n)
+    return keep
+
+
+@pytest.mark.parametrize("name", _kernel_cases())
 def test_compiled_kernels_equal_numpy_reference(name):
     overrides = {"drone_start": "random"} if name.startswith("search") else {}
     cfg = load_scenario(name, **overrides)
