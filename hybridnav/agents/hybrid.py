@@ -27,7 +27,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -622,7 +622,8 @@ class HybridSearchController(SearchMemory):
         # Which pairs of finds are within one zone side, all at once: pair by pair it cost a numpy
         # call per (find, member) every decision, half of a 16-drone search's time (docs/fleets.md).
         xy = found[:, :2]
-        near = (np.abs(xy[:, None, :] - xy[None, :, :]) <= side - 1).all(axis=-1).tolist()
+        pairs = np.asarray(np.abs(xy[:, None, :] - xy[None, :, :]) <= side - 1).all(axis=-1)
+        near = cast("list[list[bool]]", pairs.tolist())  # numpy's stubs type tolist() of a bool array loosely
         members: list[list[int]] = []
         for i in range(len(found)):
             for c in members:
