@@ -90,12 +90,12 @@ def test_short_hybrid_mission_of_16_drones_has_no_hits(name, cycles):
 
 
 @pytest.mark.parametrize("lines, words", [
-    ("n_drones = 0\n", "n_drones must be in [1, 64], got 0"),
-    ("n_drones = 65\n", "n_drones must be in [1, 64], got 65"),
+    ("n_drones = 0\n", "n_drones must be an integer in [1, 64], got 0"),
+    ("n_drones = 65\n", "n_drones must be an integer in [1, 64], got 65"),
     ("n_drones = 16.5\n", "n_drones must be an integer in [1, 64], got 16.5"),
     ('n_drones = "16"\n', "n_drones must be an integer in [1, 64], got '16'"),
-    ("n_targets = 0\n", "n_targets must be in [1, 256], got 0"),
-    ("n_obstacles = 300\n", "n_obstacles must be in [0, 256], got 300"),
+    ("n_targets = 0\n", "n_targets must be an integer in [1, 256], got 0"),
+    ("n_obstacles = 300\n", "n_obstacles must be an integer in [0, 256], got 300"),
     ("width = 26\nheight = 26\nmargin = 12\n", "n_drones 16 is more than the 4 free cells"),
 ])
 def test_bad_fleet_values_are_refused_on_one_line(tmp_path, lines, words):
@@ -104,7 +104,9 @@ def test_bad_fleet_values_are_refused_on_one_line(tmp_path, lines, words):
     kept = [line for line in base.splitlines() if line.split(" = ")[0] not in
             {line.split(" = ")[0] for line in lines.splitlines()}]
     p = tmp_path / "fleet.toml"
-    p.write_text("\n".join(kept) + "\n" + lines)
+    # The wrong lines go before the first table ([paper]), where the scenario's own fields are.
+    first_table = next(i for i, line in enumerate(kept) if line.startswith("["))
+    p.write_text("\n".join(kept[:first_table]) + "\n" + lines + "\n".join(kept[first_table:]) + "\n")
     r = subprocess.run([sys.executable, "-m", "hybridnav.cli", "run", str(p)], capture_output=True, text=True)
     assert r.returncode == 2
     assert "Traceback" not in r.stderr
