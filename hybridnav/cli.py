@@ -285,25 +285,32 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     from hybridnav import evaluation as ev
 
-    if args.resume and not (args.paper or args.learning):
-        raise HybridnavError("--resume goes with --paper or --learning (it reads back the runs an interrupted "
-                             "one left)")
-    if args.results is not None and not args.paper:
-        raise HybridnavError("--results goes with --paper (the document it writes)")
+    documents = [f for f, on in (("--paper", args.paper), ("--learning", args.learning), ("--beyond", args.beyond))
+                 if on]
+    if len(documents) > 1:
+        given = f"not both {documents[0]} and {documents[1]}" if len(documents) == 2 else "not all three"
+        raise HybridnavError(f"give one of --paper, --learning and --beyond, {given} (each writes its own document)")
+    if args.resume and not documents:
+        raise HybridnavError("--resume goes with --paper, --learning or --beyond (it reads back the runs an "
+                             "interrupted one left)")
+    if args.results is not None and not (args.paper or args.beyond):
+        raise HybridnavError("--results goes with --paper or --beyond (the document it writes)")
     if args.table is not None:
-        if not args.paper:
-            raise HybridnavError("--table goes with --paper (it picks the tables of docs/results.md to regenerate)")
-        ev.table_keys(args.table)  # an unknown name is refused before anything runs
-    if args.paper and args.learning:
-        raise HybridnavError("give --paper or --learning, not both (each writes its own document)")
+        if args.paper:
+            ev.table_keys(args.table)  # an unknown name is refused before anything runs
+        elif args.beyond:
+            ev.beyond_table_keys(args.table)
+        else:
+            raise HybridnavError("--table goes with --paper or --beyond (it picks the tables of docs/results.md or "
+                                 "docs/beyond.md to regenerate)")
     if args.chunk is not None and args.ray is None:
         raise HybridnavError("--chunk goes with --ray (episodes per Ray task)")
     if args.chunk is not None:
         from hybridnav.cluster import check_chunk
 
         check_chunk(args.chunk)
-    if args.paper or args.learning:
-        flag = "--paper" if args.paper else "--learning"
+    if documents:
+        flag = documents[0]
         if args.scenarios or args.json or args.checkpoint or args.greedy:
             raise HybridnavError(f"{flag} runs every row itself: give no scenarios, --json, --checkpoint or "
                                  "--greedy" + (" (use --checkpoint-dir for trained weights)" if args.paper else ""))
@@ -312,6 +319,13 @@ def _cmd_eval(args: argparse.Namespace) -> int:
                                    reports_dir=Path(args.reports), checkpoint_dir=args.checkpoint_dir,
                                    progress=not args.quiet, resume=args.resume, ray=args.ray, chunk=args.chunk,
                                    tables=args.table, out=Path(args.results) if args.results else ev.RESULTS_PATH)
+        elif args.beyond:
+            if args.checkpoint_dir:
+                raise HybridnavError("--beyond flies each role's default policy: --checkpoint-dir goes with --paper")
+            path = ev.beyond_report(episodes=args.episodes, seed=args.seed, workers=args.workers,
+                                    reports_dir=Path(args.reports), progress=not args.quiet, resume=args.resume,
+                                    ray=args.ray, chunk=args.chunk, tables=args.table,
+                                    out=Path(args.results) if args.results else ev.BEYOND_PATH)
         else:
             if args.checkpoint_dir:
                 raise HybridnavError("--learning compares the shipped checkpoints: --checkpoint-dir goes with --paper")
@@ -577,18 +591,23 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-oracle", action="store_true", help="skip the oracle run used for the path comparison")
     s.add_argument("--reports", default="reports", help="directory for the JSON / Markdown / PNG reports")
     s.add_argument("--paper", action="store_true", help="run every row of the paper's tables; rewrite docs/results.md")
+    s.add_argument("--beyond", action="store_true",
+                   help="every row beyond the paper (wind, sensing, fleets, crossing, detour views) with its "
+                        "oracle's ceiling and its baseline; rewrite docs/beyond.md")
     s.add_argument("--table", nargs="+", default=None, metavar="NAME",
                    help="with --paper: run only these tables' rows (table1, table2, figure17, table3, table4, "
-                        "table5) and rewrite only their sections of docs/results.md, the others kept as they are")
+                        "table5) and rewrite only their sections of docs/results.md, the others kept as they are; "
+                        "with --beyond: wind, sensing, fleets, cross, detour_view (docs/beyond.md)")
     s.add_argument("--learning", action="store_true",
                    help="every reach row with its shipped checkpoint and with --greedy, alone and in the hybrid, "
                         "beside what training cost; rewrite docs/learning.md")
     s.add_argument("--resume", action="store_true",
-                   help="with --paper or --learning: read back the runs an earlier one left in reports/paper "
-                        "(reports/learning) when they were made by the same code (git trees of hybridnav/ and "
-                        "checkpoints/, package versions) and command, and play only the others")
+                   help="with --paper, --learning or --beyond: read back the runs an earlier one left in "
+                        "reports/paper (reports/learning, reports/beyond) when they were made by the same code (git "
+                        "trees of hybridnav/ and checkpoints/, package versions) and command, and play only the others")
     s.add_argument("--results", default=None, metavar="FILE",
-                   help="with --paper: the document to write (default docs/results.md)")
+                   help="with --paper or --beyond: the document to write (default docs/results.md, "
+                        "docs/beyond.md)")
     s.add_argument("--checkpoint-dir", default=None,
                    help="with --paper: use DIR/<scenario>.pt for a scenario's learned slot when it exists")
     s.add_argument("--quiet", action="store_true", help="no progress bar")

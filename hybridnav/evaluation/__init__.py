@@ -15,6 +15,18 @@ One concern per module:
 Every name is re-exported here: ``from hybridnav.evaluation import X`` is the public way in.
 """
 
+from hybridnav.evaluation.beyond import (
+    BEYOND_NAMES,
+    BEYOND_PATH,
+    BEYOND_TABLES,
+    BeyondRow,
+    beyond_command,
+    beyond_report,
+    beyond_rows,
+    beyond_table_keys,
+    read_beyond_sections,
+    render_beyond_document,
+)
 from hybridnav.evaluation.paper import (
     MARKER,
     PAPER_TABLES,
@@ -26,6 +38,7 @@ from hybridnav.evaluation.paper import (
     PaperRow,
     Section,
     learned_slot_note,
+    marker_line,
     paper_command,
     paper_report,
     paper_rows,
@@ -33,6 +46,7 @@ from hybridnav.evaluation.paper import (
     read_sections,
     render_document,
     render_section,
+    scenario_settings,
     table_keys,
 )
 from hybridnav.evaluation.reports import (
@@ -78,6 +92,8 @@ from hybridnav.evaluation.store import (
 )
 
 __all__ = [
+    "BEYOND_NAMES", "BEYOND_PATH", "BEYOND_TABLES", "BeyondRow", "beyond_command", "beyond_report", "beyond_rows",
+    "beyond_table_keys", "marker_line", "read_beyond_sections", "render_beyond_document", "scenario_settings",
     "BOOTSTRAP_LEVEL", "BOOTSTRAP_RESAMPLES", "EVAL_SEED_BASE", "GREEDY_LABEL", "KEY_PACKAGES", "LEARNED_MODES",
     "MARKER",
     "PAPER_TABLES", "PHASE_KEYS", "PUBLIC_KEYS", "REPO_ROOT", "REPORTS_DIR", "RESULTS_PATH", "SEARCH_NOTE",

@@ -255,14 +255,14 @@ def render_section(table: str, trows: Sequence[PaperRow], runs: dict[tuple[str, 
     """One table's section of docs/results.md: what made it, the settings, the paper's figures beside ours."""
     spec = PAPER_TABLES[table]
     a, b = stamp["world_seeds"]
-    out = [_marker(stamp), f"## {spec['title']}", "",
+    out = [marker_line(stamp), f"## {spec['title']}", "",
            f"Made by `{stamp['command']}` at code revision {stamp['revision']}: {stamp['episodes']} episodes per row "
            f"on world seeds {a}–{b}; {stamp['minutes']:.1f} min of runs{stamp['provenance']}.", ""]
     policies = sorted({runs[(r.scenario, r.controller)].policy for r in trows if r.controller in ("hybrid", "learned")})
     if policies:
         out += [learned_slot_note(trows, policies), ""]
     scen = list(dict.fromkeys(r.scenario for r in trows))
-    out += ["Settings: " + "; ".join(_settings(load_scenario(n)) for n in scen) + ".", ""]
+    out += ["Settings: " + "; ".join(scenario_settings(load_scenario(n)) for n in scen) + ".", ""]
     if table in SEARCH_TABLES:
         out += [SEARCH_NOTE, ""]
         out += _search_table(table, spec, trows, runs)
@@ -284,7 +284,7 @@ class Section:
 MARKER = "<!-- section "
 
 
-def _marker(stamp: dict[str, Any]) -> str:
+def marker_line(stamp: dict[str, Any]) -> str:
     return MARKER + json.dumps(stamp, ensure_ascii=False, separators=(", ", ": ")) + " -->"
 
 
@@ -326,7 +326,7 @@ def read_sections(text: str) -> dict[str, Section]:
             slot = re.search(r"^Learned slot: .*$", text, flags=re.M)
             if slot:
                 stamp["learned_slot"] = slot.group(0)
-            chunk = _marker(stamp) + "\n" + chunk
+            chunk = marker_line(stamp) + "\n" + chunk
         if key in PAPER_TABLES:
             sections[key] = Section(stamp, chunk)
     return sections
@@ -384,7 +384,7 @@ def render_document(sections: dict[str, Section]) -> str:
     return "\n".join(out) + "".join(sections[k].text for k in PAPER_TABLES if k in sections)
 
 
-def _settings(cfg: ScenarioConfig) -> str:
+def scenario_settings(cfg: ScenarioConfig) -> str:
     """The scenario choices a reader needs beside its figures (the paper does not give them all)."""
     parts = [f"{cfg.width}×{cfg.height}" + (f"×{cfg.depth}" if cfg.dims == 3 else ""),
              f"{cfg.move_length} cell(s) per move", f"{cfg.max_cycles} cycles"]
