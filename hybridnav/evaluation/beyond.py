@@ -30,7 +30,7 @@ from typing import Any
 from hybridnav import atomic
 from hybridnav.config import ScenarioConfig, load_scenario, scenario_names
 from hybridnav.errors import HybridnavError
-from hybridnav.evaluation.paper import MARKER, Section, marker_line, scenario_settings
+from hybridnav.evaluation.paper import MARKER, Section, marker_line, named_tables, scenario_settings
 from hybridnav.evaluation.reports import REPORTS_DIR, decimal, percent
 from hybridnav.evaluation.runner import EVAL_SEED_BASE, Evaluation, episode_seeds
 from hybridnav.evaluation.statistics import paired_difference_interval, paired_ratio_interval
@@ -96,14 +96,7 @@ class BeyondRow:
 
 def beyond_table_keys(names: Iterable[str]) -> list[str]:
     """The :data:`BEYOND_TABLES` keys of ``names`` (short or full names), in the document's order."""
-    keys = set()
-    for name in names:
-        key = BEYOND_NAMES.get(name, name)
-        if key not in BEYOND_TABLES:
-            raise HybridnavError(f"unknown table {name!r}: allowed are {', '.join(BEYOND_NAMES)} (or their full "
-                                 f"names, e.g. {BEYOND_NAMES['wind']})")
-        keys.add(key)
-    return [k for k in BEYOND_TABLES if k in keys]
+    return named_tables(names, BEYOND_NAMES, list(BEYOND_TABLES))
 
 
 def _natural(text: str) -> tuple[Any, ...]:
@@ -304,14 +297,17 @@ def _reach_table(trows: Sequence[BeyondRow], runs: dict[tuple[str, str, bool], E
         gap = orc.metrics["success_rate"] - hy.metrics["success_rate"]
         cells += [f"{_rate(orc)} ({r.oracle})", f"{100 * gap:+.1f}"]
         if baseline:
-            if r.baseline:
-                base = runs[(r.baseline, "hybrid", False)]
-                cells += [f"{_rate(base)} (`{r.baseline}`)",
-                          _pct_interval(paired_difference_interval(hy.records, base.records))]
-            else:
-                cells += ["—", "—"]
+            cells += _baseline_cells(r, hy, runs)
         out.append("| " + " | ".join(cells) + " |")
     return out
+
+
+def _baseline_cells(r: BeyondRow, hy: Evaluation, runs: dict[tuple[str, str, bool], Evaluation]) -> list[str]:
+    """The baseline's hybrid success and the row's hybrid minus it, on the same seeds (or dashes)."""
+    if r.baseline is None:
+        return ["—", "—"]
+    base = runs[(r.baseline, "hybrid", False)]
+    return [f"{_rate(base)} (`{r.baseline}`)", _pct_interval(paired_difference_interval(hy.records, base.records))]
 
 
 def _search_table(trows: Sequence[BeyondRow], runs: dict[tuple[str, str, bool], Evaluation]) -> list[str]:
@@ -329,12 +325,7 @@ def _search_table(trows: Sequence[BeyondRow], runs: dict[tuple[str, str, bool], 
                  _ratio_interval(paired_ratio_interval(hy.records, sw.records, "cycles")),
                  f"{_rate(orc)} ({r.oracle})"]
         if baseline:
-            if r.baseline:
-                base = runs[(r.baseline, "hybrid", False)]
-                cells += [f"{_rate(base)} (`{r.baseline}`)",
-                          _pct_interval(paired_difference_interval(hy.records, base.records))]
-            else:
-                cells += ["—", "—"]
+            cells += _baseline_cells(r, hy, runs)
         out.append("| " + " | ".join(cells) + " |")
     return out
 

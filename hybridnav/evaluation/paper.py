@@ -148,14 +148,21 @@ TABLE_NAMES = {key.split("_")[0]: key for key in PAPER_TABLES}
 
 def table_keys(names: Iterable[str]) -> list[str]:
     """The :data:`PAPER_TABLES` keys of ``names`` (short or full names), in the document's order."""
+    return named_tables(names, TABLE_NAMES, list(PAPER_TABLES))
+
+
+def named_tables(names: Iterable[str], short: dict[str, str], order: Sequence[str]) -> list[str]:
+    """The table keys that ``names`` give (a short name of ``short`` or a key), in ``order``; an
+    unknown name is refused, naming the short names allowed."""
     keys = set()
     for name in names:
-        key = TABLE_NAMES.get(name, name)
-        if key not in PAPER_TABLES:
-            raise HybridnavError(f"unknown table {name!r}: allowed are {', '.join(TABLE_NAMES)} (or their full "
-                                 f"names, e.g. {TABLE_NAMES['table4']})")
+        key = short.get(name, name)
+        if key not in order:
+            example = next(iter(short.items()))
+            raise HybridnavError(f"unknown table {name!r}: allowed are {', '.join(short)} (or their full names, "
+                                 f"e.g. {example[1]} for {example[0]})")
         keys.add(key)
-    return [k for k in PAPER_TABLES if k in keys]
+    return [k for k in order if k in keys]
 
 
 def paper_command(episodes: int, seed: int, tables: Sequence[str] | None = None,
