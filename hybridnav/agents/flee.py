@@ -424,98 +424,154 @@ def _urgency(h: np.ndarray, period: int, scale: float, lost: bool = False) -> np
     return np.maximum(1.0 - period * np.maximum(h, 0) / scale, 0.0) + BASE
 
 
-def _strip_pass(cfg: ScenarioConfig, rows: np.ndarray, pos: tuple[int, int], x: int, k_now: float, fleeing: bool,
-                period: int, scale: float, up: bool,
-                lost: bool = False) -> tuple[float, float, list[int], int, float] | None:
-    """(urgent mass caught, cycles, [x0, y0, x1, y1], travel, mass caught) of a vertical pass over one strip.
+def _strip_runs(cfg: ScenarioConfig, strips: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every run a vertical pass may cover (:func:`_row_runs` of each strip, strip by strip): their
+    mass per start row (N, H) and the strip each belongs to (N,)."""
+    r = cfg.detect_radius
+    runs, owner = [], []
+    for i, rows in enumerate(strips):
+        for run in _row_runs(rows, 2 * r + 1):
+            runs.append(run)
+            owner.append(i)
+    if not runs:
+        return np.zeros((0, cfg.height)), np.zeros(0, dtype=np.int64)
+    return np.stack(runs), np.asarray(owner, dtype=np.int64)
 
-    ``rows`` (H,) is the strip's unfound mass per *start* row; the pass covers the rows that can
-    hold a target on arrival, flown up from the lowest or down from the highest.
+
+def _strip_passes(cfg: ScenarioConfig, rows: np.ndarray, xs: np.ndarray, pos: tuple[int, int], k_now: float,
+                  fleeing: bool, period: int, scale: float, up: bool, lost: bool = False) -> dict[str, np.ndarray]:
+    """Vertical passes over many runs at once, all flown up or all down: ``rows`` (N, H) each run's
+    unfound mass per *start* row, ``xs`` (N,) its strip's centre.  Returns arrays (N,): ``ok`` (there
+    is a pass: something alive on arrival, and caught), ``mass`` (urgent mass caught), ``cycles``,
+    ``seg`` (N, 4) [x0, y0, x1, y1], ``travel`` and ``got`` (mass caught).
+
+    A pass covers the rows that can hold a target on arrival, flown up from the lowest or down from
+    the highest; the flee goes on while the drone travels to it.
     """
     m, r, H = cfg.margin, cfg.detect_radius, cfg.height
-    idx = np.flatnonzero(rows > EPS)
-    if not len(idx):
-        return None
+    n = len(rows)
+    at = np.arange(n)
+    has = rows > EPS
+    first = has.argmax(axis=1)
+    last = H - 1 - has[:, ::-1].argmax(axis=1)
     px, py = pos
-    lo_now, hi_now = int(idx[0]) - k_now, int(idx[-1]) - k_now
-    # travel first (the flee goes on meanwhile)
-    ys_guess = (lo_now + r) if up else (hi_now - r)
-    ys_guess = min(max(ys_guess, m), H - m - 1)
-    travel = abs(px - x) + abs(py - ys_guess)
-    drift = travel / period if fleeing else 0.0
-    y_start = idx.astype(np.float64) - k_now - drift          # where each row's targets are on arrival
+    guess = (first - k_now + r) if up else (last - k_now - r)
+    guess = np.minimum(np.maximum(guess, m), H - m - 1)
+    travel = np.abs(px - xs) + np.abs(py - guess)
+    drift = travel / period if fleeing else np.zeros(n)
+    y_start = (np.arange(H, dtype=np.float64)[None, :] - k_now) - drift[:, None]   # each row's targets on arrival
     h = y_start - m
-    alive = h >= 0
-    if not alive.any():
-        return None
-    lo, hi = float(y_start[alive].min()), float(y_start[alive].max())
-    if up:
-        ys = int(min(max(math.floor(lo) + r, m), H - m - 1))
-        # the top row drifts down while the pass climbs: meet it at ys + (hi - r - ys) / (1 + 1/P)
-        rise = max(hi - r - ys, 0.0)
-        length = rise / (1.0 + 1.0 / period) if fleeing else rise
-        ye = int(min(ys + math.ceil(length), H - m - 1))
-        caught = alive
-    else:
-        ys = int(min(max(math.ceil(hi) - r, m), H - m - 1))
-        if fleeing:
-            # a row at y is met after j cycles, ys - j - r = y - j / P; it must still be above the margin
-            j = np.maximum((ys - r - y_start) / (1.0 - 1.0 / period), 0.0)
-            caught = alive & (y_start - j / period >= m)
-            if not caught.any():
-                return None
-            length = float(j[caught].max())
-        else:
+    alive = has & (h >= 0)
+    ok = alive.any(axis=1)
+    lo = y_start[at, alive.argmax(axis=1)]
+    hi = y_start[at, H - 1 - alive[:, ::-1].argmax(axis=1)]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if up:
+            ys = np.minimum(np.maximum(np.floor(lo) + r, m), H - m - 1).astype(np.int64)
+            # the top row drifts down while the pass climbs: meet it at ys + (hi - r - ys) / (1 + 1/P)
+            rise = np.maximum(hi - r - ys, 0.0)
+            length = rise / (1.0 + 1.0 / period) if fleeing else rise
+            ye = np.minimum(ys + np.ceil(length), H - m - 1).astype(np.int64)
             caught = alive
-            length = max(ys - (lo + r), 0.0)
-        ye = int(max(ys - math.ceil(length), m))
-    travel = abs(px - x) + abs(py - ys)
-    got = rows[idx][caught]
-    mass = float((got * _urgency(h[caught], period, scale, lost)).sum())
-    return mass, float(travel + abs(ye - ys) + 1), [x, ys, x, ye], travel, float(got.sum())
+        else:
+            ys = np.minimum(np.maximum(np.ceil(hi) - r, m), H - m - 1).astype(np.int64)
+            if fleeing:
+                # a row at y is met after j cycles, ys - j - r = y - j / P; it must still be above the margin
+                j = np.maximum(((ys - r)[:, None] - y_start) / (1.0 - 1.0 / period), 0.0)
+                caught = alive & (y_start - j / period >= m)
+                ok &= caught.any(axis=1)
+                length = np.where(ok, np.where(caught, j, -np.inf).max(axis=1), 0.0)
+            else:
+                caught = alive
+                length = np.maximum(ys - (lo + r), 0.0)
+            ye = np.maximum(ys - np.ceil(length), m).astype(np.int64)
+    travel = np.abs(px - xs) + np.abs(py - ys)
+    got = np.where(caught, rows, 0.0)
+    mass = (got * _urgency(h, period, scale, lost)).sum(axis=1)
+    return {"ok": ok, "mass": mass, "cycles": (travel + np.abs(ye - ys) + 1).astype(np.float64),
+            "seg": np.stack([xs, ys, xs, ye], axis=1), "travel": travel, "got": got.sum(axis=1)}
 
 
-def _band_pass(cfg: ScenarioConfig, cols: np.ndarray, pos: tuple[int, int], y: int, period: int, scale: float,
-               rightward: bool, lost: bool = False) -> tuple[float, float, list[int], int, float] | None:
-    """A horizontal pass along band line ``y`` over the columns with mass (static targets only);
-    ``cols`` (W,) is the band's mass per column."""
-    m, r = cfg.margin, cfg.detect_radius
-    idx = np.flatnonzero(cols > EPS)
-    if not len(idx):
-        return None
-    x0, x1 = int(idx[0]), int(idx[-1])
-    xs = max(min(x0 + r, cfg.width - m - 1), m) if rightward else min(max(x1 - r, m), cfg.width - m - 1)
-    xe = max(min(x1 - r, cfg.width - m - 1), xs) if rightward else min(max(x0 + r, m), xs)
-    travel = abs(pos[0] - xs) + abs(pos[1] - y)
-    got = float(cols.sum())
-    mass = got * float(_urgency(np.array(max(y - m, 0)), period, scale, lost))
-    return mass, float(travel + abs(xe - xs) + 1), [xs, y, xe, y], travel, got
+def _band_passes(cfg: ScenarioConfig, bands: np.ndarray, pos: tuple[int, int], ys: list[int], period: int,
+                 scale: float, rightward: bool, lost: bool = False) -> dict[str, np.ndarray]:
+    """Horizontal passes along every band line ``ys`` at once (static targets only), over the
+    columns with mass; ``bands`` (B, W) is each band's mass per column.  Arrays as :func:`_strip_passes`."""
+    m, r, W = cfg.margin, cfg.detect_radius, cfg.width
+    y = np.asarray(ys, dtype=np.int64)
+    has = bands > EPS
+    x0 = has.argmax(axis=1)
+    x1 = W - 1 - has[:, ::-1].argmax(axis=1)
+    if rightward:
+        xs = np.maximum(np.minimum(x0 + r, W - m - 1), m)
+        xe = np.maximum(np.minimum(x1 - r, W - m - 1), xs)
+    else:
+        xs = np.minimum(np.maximum(x1 - r, m), W - m - 1)
+        xe = np.minimum(np.maximum(x0 + r, m), xs)
+    travel = np.abs(pos[0] - xs) + np.abs(pos[1] - y)
+    got = bands.sum(axis=1)
+    mass = got * _urgency(np.maximum(y - m, 0), period, scale, lost)
+    return {"ok": has.any(axis=1), "mass": mass, "cycles": (travel + np.abs(xe - xs) + 1).astype(np.float64),
+            "seg": np.stack([xs, y, xe, y], axis=1), "travel": travel, "got": got}
 
 
-def _options(cfg: ScenarioConfig, strips: np.ndarray, bands: np.ndarray | None, pos: tuple[int, int],
-             k_now: float, fleeing: bool, period: int, scale: float, lost: bool,
-             taken: set[tuple[str, int]]) -> list[tuple[float, float, Task, tuple[str, int]]]:
-    """Every pass a drone at ``pos`` may fly next: (urgent mass caught, cycles, the pass, its strip or band)."""
+@dataclass
+class Options:
+    """The passes a drone may fly next, best candidates in a fixed order (strips, then bands): per
+    pass its urgent mass caught, cycles, [x0, y0, x1, y1], travel, mass caught, kind (0 strip, 1 band)
+    and the strip's or band's index."""
+
+    mass: np.ndarray
+    cycles: np.ndarray
+    seg: np.ndarray
+    travel: np.ndarray
+    got: np.ndarray
+    kind: np.ndarray
+    index: np.ndarray
+
+    def task(self, i: int) -> Task:
+        return Task(seg=[int(c) for c in self.seg[i]], on_pass=bool(self.travel[i] == 0), saves=float(self.got[i]),
+                    kind="strip" if self.kind[i] == 0 else "band")
+
+
+def _options(cfg: ScenarioConfig, runs: tuple[np.ndarray, np.ndarray], bands: np.ndarray | None,
+             pos: tuple[int, int], k_now: float, fleeing: bool, period: int, scale: float, lost: bool,
+             taken: set[tuple[int, int]]) -> Options:
+    """Every pass a drone at ``pos`` may fly next (strips and bands in ``taken`` are not offered):
+    per strip, each of its runs (:func:`_strip_runs`) flown up then down; then per band line (before
+    the flee), flown right then left.  Only passes that catch some urgent mass."""
     m, r = cfg.margin, cfg.detect_radius
     xs, _ = strip_columns(cfg)
-    out = []
-    for i, x in enumerate(xs):
-        if ("s", i) in taken:
-            continue
-        for rows in _row_runs(strips[i], 2 * r + 1):
-            for up in (True, False):
-                p = _strip_pass(cfg, rows, pos, x, k_now, fleeing, period, scale, up, lost)
-                if p is not None and p[0] > 0:
-                    out.append((p[0], p[1], Task(seg=p[2], on_pass=p[3] == 0, saves=p[4], kind="strip"), ("s", i)))
+    rows, owner = runs
+    keep = np.array([(0, int(i)) not in taken for i in owner], dtype=bool)
+    rows, owner = rows[keep], owner[keep]
+    cx = np.asarray(xs, dtype=np.int64)[owner]
+    parts = []
+    if len(rows):
+        up = _strip_passes(cfg, rows, cx, pos, k_now, fleeing, period, scale, True, lost)
+        down = _strip_passes(cfg, rows, cx, pos, k_now, fleeing, period, scale, False, lost)
+        both = {name: np.stack([up[name], down[name]], axis=1).reshape(2 * len(rows), *up[name].shape[1:])
+                for name in up}
+        both["kind"], both["index"] = np.zeros(2 * len(rows), dtype=np.int64), np.repeat(owner, 2)
+        parts.append(both)
     if bands is not None:
-        for j, y in enumerate(pass_lines(m, cfg.height - m - 1, r)):
-            if ("b", j) in taken:
-                continue
-            for right in (True, False):
-                p = _band_pass(cfg, bands[j], pos, y, period, scale, right, lost)
-                if p is not None and p[0] > 0:
-                    out.append((p[0], p[1], Task(seg=p[2], on_pass=p[3] == 0, saves=p[4], kind="band"), ("b", j)))
-    return out
+        lines = pass_lines(m, cfg.height - m - 1, r)
+        free = np.array([(1, j) not in taken for j in range(len(lines))], dtype=bool)
+        if free.any():
+            idx = np.flatnonzero(free)
+            ys = [lines[j] for j in idx]
+            right = _band_passes(cfg, bands[idx], pos, ys, period, scale, True, lost)
+            left = _band_passes(cfg, bands[idx], pos, ys, period, scale, False, lost)
+            both = {name: np.stack([right[name], left[name]], axis=1).reshape(2 * len(idx), *right[name].shape[1:])
+                    for name in right}
+            both["kind"], both["index"] = np.ones(2 * len(idx), dtype=np.int64), np.repeat(idx, 2)
+            parts.append(both)
+    if not parts:
+        empty = np.zeros(0)
+        return Options(empty, empty, np.zeros((0, 4), dtype=np.int64), empty, empty, empty.astype(np.int64),
+                       empty.astype(np.int64))
+    cat = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
+    sel = cat["ok"] & (cat["mass"] > 0)
+    return Options(*(cat[name][sel] for name in ("mass", "cycles", "seg", "travel", "got", "kind", "index")))
 
 
 def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
@@ -537,29 +593,31 @@ def _choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tup
     period = team.period
     _, cols = strip_columns(cfg)
     strips = np.stack([d0[a:b].sum(axis=0) for a, b in cols])          # (strips, H) mass per start row
+    runs = _strip_runs(cfg, strips)
     m, r = cfg.margin, cfg.detect_radius
     bands_y = pass_lines(m, cfg.height - m - 1, r)
     bands = None if fleeing else np.stack([d0[:, max(y - r, 0): y + r + 1].sum(axis=1) for y in bands_y])
-    taken: set[tuple[str, int]] = set()
+    taken: set[tuple[int, int]] = set()
     out: dict[int, Task] = {}
     for d in sorted(positions):
-        opts = _options(cfg, strips, bands, positions[d], k_now, fleeing, period, urgency, lost, taken)
-        if not opts:
+        opts = _options(cfg, runs, bands, positions[d], k_now, fleeing, period, urgency, lost, taken)
+        if not len(opts.mass):
             continue
-        score = [o[0] / o[1] ** alpha for o in opts]
+        score = opts.mass / opts.cycles ** alpha
         best = int(np.argmax(score))
-        if LOOKAHEAD > 0 and len(opts) > 1:
+        if LOOKAHEAD > 0 and len(score) > 1:
             # the pass and the best one after it (from where it ends, the flee gone on meanwhile):
             # a short pass that leaves the drone far from everything else weighs less
             two = []
             for i in np.argsort(score)[::-1][:LOOKAHEAD]:
-                m1, c1, task, key = opts[i]
+                m1, c1 = opts.mass[i], opts.cycles[i]
                 k2 = k_now + (c1 / period if fleeing else 0.0)
-                nxt = _options(cfg, strips, bands, (task.seg[2], task.seg[3]), k2, fleeing, period, urgency, lost,
-                               taken | {key})
-                v2 = max(((m1 + m2) / (c1 + c2) ** alpha for m2, c2, _, _ in nxt), default=m1 / c1 ** alpha)
+                end = (int(opts.seg[i, 2]), int(opts.seg[i, 3]))
+                nxt = _options(cfg, runs, bands, end, k2, fleeing, period, urgency, lost,
+                               taken | {(int(opts.kind[i]), int(opts.index[i]))})
+                v2 = float(((m1 + nxt.mass) / (c1 + nxt.cycles) ** alpha).max()) if len(nxt.mass) else m1 / c1 ** alpha
                 two.append((v2, -int(i)))
             best = -max(two)[1]
-        out[d] = opts[best][2]
-        taken.add(opts[best][3])
+        out[d] = opts.task(best)
+        taken.add((int(opts.kind[best]), int(opts.index[best])))
     return out
