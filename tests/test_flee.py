@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
 from placements import all_placements
 
-from hybridnav.agents import greedy_policy
+from hybridnav.agents import flee, greedy_policy
+from hybridnav.agents.coverage import pass_lines
 from hybridnav.agents.flee import FleeTeam, flee_steps
 from hybridnav.agents.hybrid import HybridSearchController
 from hybridnav.config import ScenarioConfig, load_scenario
@@ -219,3 +221,102 @@ def test_a_find_the_assumed_period_cannot_explain_switches_the_period() -> None:
     back = FleeTeam.from_dict(cfg, json.loads(json.dumps(team.to_dict())), "flee")
     assert back.period == team.period and sorted(back.alts) == sorted(team.alts)
     np.testing.assert_array_equal(back.alts[16].seen, team.alts[16].seen)
+
+
+def _one_strip_pass(cfg: ScenarioConfig, rows: np.ndarray, pos: tuple[int, int], x: int, k_now: float,
+                    fleeing: bool, period: int, scale: float, up: bool, lost: bool):  # type: ignore[no-untyped-def]
+    """One vertical pass worked out alone, as the planner did before it took every strip at once:
+    (urgent mass, cycles, [x0, y0, x1, y1], travel, mass caught), or None."""
+    m, r, H = cfg.margin, cfg.detect_radius, cfg.height
+    idx = np.flatnonzero(rows > flee.EPS)
+    if not len(idx):
+        return None
+    lo_now, hi_now = int(idx[0]) - k_now, int(idx[-1]) - k_now
+    guess = min(max((lo_now + r) if up else (hi_now - r), m), H - m - 1)
+    drift = (abs(pos[0] - x) + abs(pos[1] - guess)) / period if fleeing else 0.0
+    y_at = idx.astype(np.float64) - k_now - drift
+    alive = y_at - m >= 0
+    if not alive.any():
+        return None
+    lo, hi = float(y_at[alive].min()), float(y_at[alive].max())
+    if up:
+        ys = int(min(max(math.floor(lo) + r, m), H - m - 1))
+        rise = max(hi - r - ys, 0.0)
+        ye = int(min(ys + math.ceil(rise / (1.0 + 1.0 / period) if fleeing else rise), H - m - 1))
+        caught = alive
+    else:
+        ys = int(min(max(math.ceil(hi) - r, m), H - m - 1))
+        if fleeing:
+            j = np.maximum((ys - r - y_at) / (1.0 - 1.0 / period), 0.0)
+            caught = alive & (y_at - j / period >= m)
+            if not caught.any():
+                return None
+            length = float(j[caught].max())
+        else:
+            caught, length = alive, max(ys - (lo + r), 0.0)
+        ye = int(max(ys - math.ceil(length), m))
+    travel = abs(pos[0] - x) + abs(pos[1] - ys)
+    got = rows[idx][caught]
+    u = flee._urgency(y_at[caught] - m, period, scale, lost)
+    return float((got * u).sum()), float(travel + abs(ye - ys) + 1), [x, ys, x, ye], travel, float(got.sum())
+
+
+def _one_band_pass(cfg: ScenarioConfig, cols: np.ndarray, pos: tuple[int, int], y: int, period: int, scale: float,
+                   right: bool, lost: bool):  # type: ignore[no-untyped-def]
+    """One horizontal pass worked out alone (static targets), or None."""
+    m, r, W = cfg.margin, cfg.detect_radius, cfg.width
+    idx = np.flatnonzero(cols > flee.EPS)
+    if not len(idx):
+        return None
+    x0, x1 = int(idx[0]), int(idx[-1])
+    xs = max(min(x0 + r, W - m - 1), m) if right else min(max(x1 - r, m), W - m - 1)
+    xe = max(min(x1 - r, W - m - 1), xs) if right else min(max(x0 + r, m), xs)
+    travel = abs(pos[0] - xs) + abs(pos[1] - y)
+    got = float(cols.sum())
+    mass = got * float(flee._urgency(np.array(max(y - m, 0)), period, scale, lost))
+    return mass, float(travel + abs(xe - xs) + 1), [xs, y, xe, y], travel, got
+
+
+@pytest.mark.parametrize("fleeing", [False, True])
+def test_passes_for_all_strips_at_once_match_each_pass_worked_out_alone(fleeing: bool) -> None:
+    """The planner weighs every strip's runs (and bands) in one go: each candidate pass -- its mass,
+    cycles, segment, travel -- and their order must be those of the passes worked out one by one."""
+    cfg = load_scenario("search2d-moving-groups-4")
+    xs, cols = flee.strip_columns(cfg)
+    lines = pass_lines(cfg.margin, cfg.height - cfg.margin - 1, cfg.detect_radius)
+    rng = np.random.default_rng(7)
+    compared = 0
+    for trial in range(12):
+        d0 = rng.random((cfg.width, cfg.height)) ** 8 * (rng.random((cfg.width, 1)) < 0.6)
+        d0[:, rng.integers(0, cfg.height, 60)] = 0.0           # rows seen empty split strips into runs
+        strips = np.stack([d0[a:b].sum(axis=0) for a, b in cols])
+        bands = None if fleeing else np.stack([d0[:, max(y - cfg.detect_radius, 0): y + cfg.detect_radius + 1]
+                                               .sum(axis=1) for y in lines])
+        pos = (int(rng.integers(cfg.margin, cfg.width - cfg.margin)), int(rng.integers(cfg.margin, 60)))
+        k_now = float(rng.integers(0, 12)) + (0.37 if trial % 3 == 0 else 0.0) if fleeing else 0.0
+        period, lost = int(rng.choice([4, 16, 32])), bool(trial % 2)
+        taken = {(0, int(i)) for i in rng.choice(len(xs), 3, replace=False)} | {(1, 2)}
+        want = []
+        for i, x in enumerate(xs):
+            if (0, i) in taken:
+                continue
+            for rows in flee._row_runs(strips[i], 2 * cfg.detect_radius + 1):
+                for up in (True, False):
+                    p = _one_strip_pass(cfg, rows, pos, x, k_now, fleeing, period, 1600.0, up, lost)
+                    if p is not None and p[0] > 0:
+                        want.append((p, 0, i))
+        if bands is not None:
+            for j, y in enumerate(lines):
+                for right in (True, False):
+                    p = _one_band_pass(cfg, bands[j], pos, y, period, 1600.0, right, lost)
+                    if (1, j) not in taken and p is not None and p[0] > 0:
+                        want.append((p, 1, j))
+        got = flee._options(cfg, flee._strip_runs(cfg, strips), bands, pos, k_now, fleeing, period, 1600.0, lost,
+                            taken)
+        assert len(got.mass) == len(want) > 10
+        for n, (p, kind, index) in enumerate(want):
+            assert (got.kind[n], got.index[n]) == (kind, index)
+            assert got.seg[n].tolist() == p[2] and got.travel[n] == p[3] and got.cycles[n] == p[1]
+            assert got.mass[n] == pytest.approx(p[0], rel=1e-12) and got.got[n] == pytest.approx(p[4], rel=1e-12)
+        compared += len(want)
+    assert compared > 200
