@@ -43,8 +43,15 @@ band, the one with the most *urgent mass caught per cycle*::
 ``u`` is the share of ``S`` cycles (``urgency``) the mass has no longer left before it escapes:
 mass with more than ``S`` cycles left weighs only :data:`BASE`, so the drones first go where
 targets would escape soon and sweep the rest by plain mass rate.  ``S`` is the planner's knob
-between found % and cycles (small: fewer cycles, large: more of the low-lying mass first).
-Drones choose in index order; a strip another drone takes is not offered again.
+between found % and cycles (small: the mass about to escape weighs far more than the rest, so the
+drones fly to it first, at more cycles; large: closer to plain mass rate, fewer cycles, more
+escapes; docs/search.md measures both ways).
+With :data:`LOOKAHEAD` the best few passes by that value are each weighed together with the best
+pass after them (flown from where the first ends, the flee gone on meanwhile): a short pass that
+leaves the drone far from everything else loses to one that leads on.
+Drones choose in index order; a strip another drone takes is not offered again.  The candidate
+passes of every strip and band are worked out together (:func:`_options`, numpy over all of them):
+a lookahead replan costs a few passes' worth of numpy calls, not hundreds.
 Every controller keeps the same picture and makes the same choice, so the drones agree without
 talking.  The period the planner assumes is its own parameter (``flee_period`` of
 :class:`hybridnav.agents.hybrid.HybridSearchController`), not read from the world.
@@ -94,7 +101,9 @@ STALL = 6
 EPS = 1e-6
 #: after an escape, weigh mass by the cycles it would stay out (see :func:`_urgency`)
 LOST = True
-#: the passes (best first by their own value) whose follow-up pass is weighed too; 0: greedy
+#: the passes (best first by their own value) whose follow-up pass is weighed too; 0: greedy.  6 fits the
+#: decision budget since the candidates are worked out together, but did not pay on seeds 2,000,000+ (120
+#: episodes: 3 groups 85.8 vs 89.2 % found, 4 groups 83.3 % either way, same cycles; docs/search.md)
 LOOKAHEAD = 0
 #: the flee periods the picture also keeps, as multiples of the one assumed (ratios of sqrt 2 within
 #: a factor 4): at every find or escape it takes the period that explains what was seen best
