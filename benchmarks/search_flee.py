@@ -1,12 +1,11 @@
 """The flee planner against the lane sweep on the same episodes (Table 4's rows, and robustness).
 
     .venv/bin/python benchmarks/search_flee.py [--episodes 50] [--seed 1000000] [--groups 2 3 4]
-        [--urgency S ...] [--alpha 1.0] [--true-period 16] [--assumed-period 16] [--workers 1]
+        [--urgency 1600 ...] [--alpha 1.0] [--true-period 16] [--assumed-period 16] [--workers 1]
         [--no-estimate] [--no-lost] [--lookahead 0]
 
 World seeds are ``1,000,000 + seed + i`` for episode i, as ``hybridnav eval --seed`` plays them.
-For each group count and each planner setting (``--urgency`` values: the planner's knob; without
-it, the planner's default for the group count, ``flee.default_urgency``, marked ``*``): the
+For each group count and each planner setting (``--urgency`` values: the planner's knob): the
 share of episodes with every target found, the mean cycles, and the cycle ratio against the lane
 sweep on the same worlds (``--true-period``: the flee period the world runs; ``--assumed-period``
 the one the planner is told, default the world's).  ``--no-estimate``: the planner keeps the period
@@ -58,7 +57,7 @@ def main() -> None:
     ap.add_argument("--groups", type=int, nargs="+", default=[2, 3, 4])
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--seed", type=int, default=1_000_000)
-    ap.add_argument("--urgency", type=float, nargs="+", default=None)
+    ap.add_argument("--urgency", type=float, nargs="+", default=[1600.0])
     ap.add_argument("--alpha", type=float, default=1.0)
     ap.add_argument("--true-period", type=int, default=None)
     ap.add_argument("--assumed-period", type=int, default=None)
@@ -68,7 +67,6 @@ def main() -> None:
     ap.add_argument("--lookahead", type=int, default=None)
     args = ap.parse_args()
     from hybridnav.agents import flee
-    from hybridnav.config import load_scenario
     design = ((1.0,) if args.no_estimate else flee.PERIOD_RATIOS, flee.LOST and not args.no_lost,
               flee.LOOKAHEAD if args.lookahead is None else args.lookahead)
     seeds = [1_000_000 + args.seed + i for i in range(args.episodes)]
@@ -83,13 +81,11 @@ def main() -> None:
         sc = np.array([r[0] for r in sweep], float)
         print(f"{g:>6} {'lane sweep':>14} {100 * np.mean([r[1] for r in sweep]):8.1f} {sc.mean():8.1f} "
               f"{1.0:6.3f} {np.mean([r[2] for r in sweep]):7.2f} {np.mean([r[3] for r in sweep]):6.2f}", flush=True)
-        for u in args.urgency or [None]:
+        for u in args.urgency:
             rows = run(episode, [(g, "hybrid", s, args.true_period, args.assumed_period, u, args.alpha, design)
                                  for s in seeds])
             hc = np.array([r[0] for r in rows], float)
-            s_default = flee.default_urgency(load_scenario(f"search2d-moving-groups-{g}"))
-            label = "S=" + (format(u, "g") if u is not None else f"{s_default:g}*")
-            print(f"{g:>6} {label:>14} {100 * np.mean([r[1] for r in rows]):8.1f} {hc.mean():8.1f} "
+            print(f"{g:>6} {'S=' + format(u, 'g'):>14} {100 * np.mean([r[1] for r in rows]):8.1f} {hc.mean():8.1f} "
                   f"{hc.sum() / sc.sum():6.3f} {np.mean([r[2] for r in rows]):7.2f} "
                   f"{np.mean([r[3] for r in rows]):6.2f}", flush=True)
     if pool:

@@ -91,14 +91,6 @@ from hybridnav.errors import HybridnavError
 #: found every target in 92.5 / 95.0 / 70.0% of 3-group episodes at 1.030 / 0.943 / 0.840 of the sweep's
 #: cycles; 4 groups, 87.5 / 80.0% for S = 800 / 1600 at 1.127 / 1.007
 URGENCY = 1600.0
-#: the default urgency scale per group count where it differs from :data:`URGENCY`: with 3 and 4
-#: groups a larger S (closer to plain mass rate) cuts cycles and still finds every target far more often
-#: than the sweep.  Seeds 2,000,040+, 80 episodes (``benchmarks/search_flee.py --groups 3 --episodes 80
-#: --seed 1000040 --urgency 2000 2400 2800``, the same with ``--groups 4``; S = 1600: ``--lookahead 0``),
-#: found % / cycles over the sweep's: 3 groups (sweep 66.2 %) S = 1600 / 2000 / 2400: 86.2 / 0.958,
-#: 87.5 / 0.974, 83.8 / 0.905; 4 groups (sweep 57.5 %) S = 1600 / 2000 / 2400 / 2800: 85.0 / 0.990,
-#: 76.2 / 0.986, 73.8 / 0.929, 67.5 / 0.935 (docs/search.md)
-URGENCY_BY_GROUPS: dict[int, float] = {3: 2400.0, 4: 2400.0}
 #: the weight of mass in no danger of escaping (relative to mass escaping now: 1 + BASE)
 BASE = 0.05
 #: the default exponent of a pass's cycles in its value
@@ -136,12 +128,6 @@ def _shared(key: tuple, make):  # type: ignore[no-untyped-def]
     if len(_SHARED) > _SHARED_SIZE:
         _SHARED.popitem(last=False)
     return value
-
-
-def default_urgency(cfg: ScenarioConfig) -> float:
-    """The planner's urgency scale S for ``cfg`` when it is not given: :data:`URGENCY_BY_GROUPS` for
-    its group count, else :data:`URGENCY`."""
-    return URGENCY_BY_GROUPS.get(cfg.n_groups, URGENCY)
 
 
 def flee_steps(cycle: int, t0: int | None, period: int) -> int:

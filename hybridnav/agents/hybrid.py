@@ -34,7 +34,7 @@ import numpy as np
 from hybridnav import checks
 from hybridnav.agents.base import Decision, Policy, drone_observation
 from hybridnav.agents.coverage import start_cells
-from hybridnav.agents.flee import ALPHA, FleeTeam, Task, choose_passes, default_urgency
+from hybridnav.agents.flee import ALPHA, URGENCY, FleeTeam, Task, choose_passes
 from hybridnav.agents.memory import (
     ControllerMemory,
     as_choice,
@@ -318,8 +318,7 @@ class HybridSearchController(SearchMemory):
         detours, redecide_every: posterior choices on or off, and the cycles between two choices with
             no new find (0: only on finds).
         flee_planner, flee_period, urgency, flee_alpha: the flee planner on or off, the flee period it
-            assumes (None: the scenario's), its urgency scale (None: ``flee.default_urgency``, by the
-            scenario's group count) and cycle exponent.
+            assumes (None: the scenario's), its urgency scale and cycle exponent.
     """
 
     kind = "hybrid-search"
@@ -331,19 +330,17 @@ class HybridSearchController(SearchMemory):
                  rings: int | None = None, stuck_window: int = STUCK_WINDOW,
                  angle_deg: float = AVOID_ANGLE_DEG, min_group_size: float = 3.0,
                  sweep_pattern: str = "auto", detours: bool = True, redecide_every: int = REDECIDE_EVERY,
-                 flee_planner: bool = True, flee_period: int | None = None, urgency: float | None = None,
+                 flee_planner: bool = True, flee_period: int | None = None, urgency: float = URGENCY,
                  flee_alpha: float = ALPHA) -> None:
         if flee_period is not None:
             flee_period = checks.integer("flee_period (None: the scenario's)", flee_period, 1, 1000)
-        if urgency is not None:
-            urgency = checks.number("urgency (cycles; None: the planner's default for the scenario)", urgency,
-                                    0.0, open_lo=True)
+        urgency = checks.number("urgency (cycles)", urgency, 0.0, open_lo=True)
         flee_alpha = checks.number("flee_alpha", flee_alpha, 0.0, 4.0)
         #: the flee planner (hybridnav.agents.flee): on or off, the flee period it assumes (None: the
-        #: scenario's), its urgency scale (None: by the scenario's group count) and cycle exponent
+        #: scenario's), its urgency scale and cycle exponent
         self.flee_planner = bool(flee_planner)
         self.flee_period = flee_period
-        self.urgency = None if urgency is None else float(urgency)
+        self.urgency = float(urgency)
         self.flee_alpha = float(flee_alpha)
         checks.choice("local_steer", local_steer, ("spiral", "reference"))
         self.sweep_pattern = checks.choice("sweep_pattern", sweep_pattern, SWEEP_PATTERNS)
@@ -418,7 +415,6 @@ class HybridSearchController(SearchMemory):
                    for t in np.flatnonzero(st == REACHED)}
         escaped = {int(t): (int(world.targets[b, t, 0]), int(world.targets[b, t, 1]))
                    for t in np.flatnonzero(st == ESCAPED)}
-        urgency = self.urgency if self.urgency is not None else default_urgency(cfg)
         if cycle != team.cycle:
             new = team.observe(positions, cycle, reached, escaped)
             for n, t in team.tasks.items():
@@ -426,14 +422,14 @@ class HybridSearchController(SearchMemory):
                     t.on_pass = True
             due = new or any(n not in team.tasks or team.tasks[n].done(positions[n]) for n in live)
             if due and (st == ACTIVE).any():
-                team.tasks = choose_passes(cfg, team, positions, cycle, urgency, self.flee_alpha)
+                team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha)
                 if not team.tasks or team.stalled(team.tasks):
                     # Nothing left where the picture says targets can be (or passes of one cell
                     # there, again and again), yet some are out: the period assumed is not the
                     # world's.  Search again from the finds alone.
                     team.forget(cycle)
                     team.stall = 0
-                    team.tasks = choose_passes(cfg, team, positions, cycle, urgency, self.flee_alpha)
+                    team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha)
         task = team.tasks.get(drone)
         pos = positions.get(drone, (int(world.pos[b, drone, 0]), int(world.pos[b, drone, 1])))
         if task is None or task.done(pos):
