@@ -57,8 +57,8 @@ def test_scenario_toml_fuzz(toml_path, table, garbage):
 
 
 @pytest.fixture(scope="module")
-def toml_path(tmp_path_factory):
-    return tmp_path_factory.mktemp("toml") / "s.toml"
+def toml_path(ram_tmp):
+    return ram_tmp("toml") / "s.toml"
 
 
 _BASE = new_world(ScenarioConfig(n_obstacles=3), 5).to_dict()

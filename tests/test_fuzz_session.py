@@ -32,6 +32,7 @@ import random
 import time
 import zipfile
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -231,8 +232,8 @@ class StateBase:
 
 
 @pytest.fixture(scope="module")
-def state_bases(tmp_path_factory: pytest.TempPathFactory) -> list[StateBase]:
-    tmp = tmp_path_factory.mktemp("state-fuzz")
+def state_bases(ram_tmp: Callable[[str], Path]) -> list[StateBase]:
+    tmp = ram_tmp("state-fuzz")
     # Reach in avoidance (with the shipped policy, seed 13 starts going round an obstacle at cycle
     # 33: the file holds live rule memory), search with drone 1 in local search at cycle 45, and a 3D world.
     bases = [StateBase(tmp, "reach2d-obstacles", 13, 30, until_avoiding=100),
@@ -326,9 +327,9 @@ class CkptBase:
 
 
 @pytest.fixture(scope="module")
-def ckpt(tmp_path_factory: pytest.TempPathFactory) -> CkptBase:
+def ckpt(ram_tmp: Callable[[str], Path]) -> CkptBase:
     torch.set_num_threads(1)
-    return CkptBase(tmp_path_factory.mktemp("ckpt-fuzz"))
+    return CkptBase(ram_tmp("ckpt-fuzz"))
 
 
 def _pickle_payload_variants(marker: Path) -> list[bytes]:
@@ -459,23 +460,39 @@ def command_bases() -> list[CommandBase]:
         b.s.close()
 
 
+#: the commands that take a drone, and those that take the argument ``a``
+DRONE_COMMANDS = ("move_drone", "set_target", "observation", "explain_methods")
+A_COMMANDS = ("goto", "step", "set_speed", "reset", "save", "restore", "delete_save", "explain_methods")
+#: any argument, nearly right or odd
+A_ARG = st.one_of(PLAUSIBLE, ARG)
+
+
 @FUZZ
-@given(base_i=st.integers(0, 2), cmd=st.sampled_from(COMMANDS), idx=st.integers(-2, 3), odd_drone=ARG,
-       a=st.one_of(PLAUSIBLE, ARG), x=INTERIOR, y=INTERIOR, z=st.integers(2, 27), which=st.integers(0, 7),
-       scenario=SCENARIO_ARG, overrides=OVERRIDES)
-def test_session_command_fuzz(command_bases, base_i, cmd, idx, odd_drone, a, x, y, z, which, scenario, overrides):
+@given(base_i=st.integers(0, 2), cmd=st.sampled_from(COMMANDS), idx=st.integers(-2, 3), which=st.integers(0, 7),
+       data=st.data())
+def test_session_command_fuzz(command_bases, base_i, cmd, idx, which, data):
     base = command_bases[base_i]
     s = base.s
-    # Hypothesis favours the simplest branch of a one_of, so the mix is chosen explicitly: an odd
-    # drone argument one time in eight, else an index in [-2, 3]; for positions and targets, the
-    # odd argument a quarter of the time, else a cell inside the margins (x, y, and z in 3D),
-    # and for set_target also a target index.
-    drone = odd_drone if which == 7 else idx
-    cell = [x, y, z] if s.config.dims == 3 else [x, y]
-    where = a if which < 2 else cell
+    # Each argument is drawn only when the command takes it, from the same strategy as always
+    # (drawing all of them for every input was half of the test's time).  Hypothesis favours the
+    # simplest branch of a one_of, so the mix is chosen explicitly: an odd drone argument one time
+    # in eight, else an index in [-2, 3]; for positions and targets, the odd argument a quarter of
+    # the time, else a cell inside the margins (x, y, and z in 3D), and for set_target also a
+    # target index.
+    draw = data.draw
+    drone = (draw(ARG, label="odd_drone") if which == 7 else idx) if cmd in DRONE_COMMANDS else None
+    a = draw(A_ARG, label="a") if cmd in A_COMMANDS else None
+    where: Any = None
+    if cmd == "set_target" and which == 6:
+        where = int(draw(INTERIOR, label="x")) % 5
+    elif cmd in ("move_drone", "set_target"):
+        where = draw(A_ARG, label="a") if which < 2 else [draw(INTERIOR, label="x"), draw(INTERIOR, label="y")] + (
+            [draw(st.integers(2, 27), label="z")] if s.config.dims == 3 else [])
+    if cmd == "reset":
+        scenario, overrides = draw(SCENARIO_ARG, label="scenario"), draw(OVERRIDES, label="overrides")
     call = {
         "move_drone": lambda: s.move_drone(drone, where),
-        "set_target": lambda: s.set_target(drone, int(x) % 5 if which == 6 else where),
+        "set_target": lambda: s.set_target(drone, where),
         "goto": lambda: s.goto(a),
         "step": lambda: s.step(a),
         "set_speed": lambda: s.set_speed(a),
@@ -514,7 +531,10 @@ def test_session_command_fuzz(command_bases, base_i, cmd, idx, odd_drone, a, x, 
         assert out.shape == s.config.obs_shape and np.all(np.abs(out) <= 1.0)
     if cmd == "step":
         assert 0 <= out <= 1000
-    base.restore()
+    # Back to the base state for the next input, unless the command left everything as it was (an
+    # observation, a goto to the current frame): a restore plays cycles on copies to check the save.
+    if _snapshot(s) != before:
+        base.restore()
 
 
 def _valid_methods(a: Any) -> bool:
