@@ -118,6 +118,17 @@ def main(out_path: str) -> int:
                                       stdout=subprocess.DEVNULL, stderr=open(work / "head.log", "w")))
         import ray
 
+        # Ray's start-up is mostly waiting (processes starting, registering with the head): the two local
+        # evaluations, which need no Ray, are played meanwhile, the first while the head starts, the
+        # second while the second node joins.
+        def local_eval(name: str, workers: str) -> None:
+            t = time.perf_counter()
+            rc, err = hybridnav("--workers", workers, reports=work / name)
+            result["timings"][name] = round(time.perf_counter() - t, 2)
+            result[name] = {"rc": rc, "stderr": err[-2000:], "report": report(work / name) if rc == 0 else None}
+
+        local_eval("workers1", "1")
+        waited = time.perf_counter()
         deadline = time.time() + 60
         while True:
             try:
@@ -127,10 +138,14 @@ def main(out_path: str) -> int:
                 if time.time() > deadline or nodes[0].poll() is not None:
                     raise RuntimeError("the head node did not start: see head.log") from None
                 time.sleep(0.2)
+        result["timings"]["head_wait_s"] = round(time.perf_counter() - waited, 2)
         nodes.append(subprocess.Popen([str(BIN / "ray"), "start", "--address", address,
                                        "--node-ip-address", "127.0.0.1", *common], env=env,
                                       start_new_session=True, stdout=subprocess.DEVNULL,
                                       stderr=open(work / "node2.log", "w")))
+        local_eval("workers2", "2")
+        waited = time.perf_counter()
+        deadline = time.time() + 60
         ray.init(address=address, logging_level="ERROR", log_to_driver=False)
         while len([n for n in ray.nodes() if n["Alive"]]) < 2:
             if time.time() > deadline:
@@ -139,15 +154,14 @@ def main(out_path: str) -> int:
         result["nodes"] = [n["NodeManagerAddress"] for n in ray.nodes() if n["Alive"]]
         result["cpus"] = ray.cluster_resources().get("CPU")
         ray.shutdown()
+        result["timings"]["join_wait_s"] = round(time.perf_counter() - waited, 2)
         result["timings"]["cluster_start_s"] = round(time.perf_counter() - t0, 2)
 
-        # The same evaluation four ways.
-        for name, args in (("workers1", ["--workers", "1"]), ("workers2", ["--workers", "2"]),
-                           ("cluster", ["--ray", address, "--chunk", "3"])):
-            t = time.perf_counter()
-            rc, err = hybridnav(*args, reports=work / name)
-            result["timings"][name] = round(time.perf_counter() - t, 2)
-            result[name] = {"rc": rc, "stderr": err[-2000:], "report": report(work / name) if rc == 0 else None}
+        # The same evaluation by the cluster's address (the two local ones are above).
+        t = time.perf_counter()
+        rc, err = hybridnav("--ray", address, "--chunk", "3", reports=work / "cluster")
+        result["timings"]["cluster"] = round(time.perf_counter() - t, 2)
+        result["cluster"] = {"rc": rc, "stderr": err[-2000:], "report": report(work / "cluster") if rc == 0 else None}
 
         # By address again, SIGKILLing the first Ray worker seen playing a chunk.
         killed: dict = {}
@@ -229,7 +243,10 @@ def main(out_path: str) -> int:
                 os.killpg(n.pid, signal.SIGTERM)
             except ProcessLookupError:
                 pass
-        time.sleep(3)
+        # Up to 3 s for the nodes to stop by themselves (they usually take less), then SIGKILL.
+        stop_by = time.monotonic() + 3
+        while time.monotonic() < stop_by and any(n.poll() is None for n in nodes):
+            time.sleep(0.1)
         for pid in [n.pid for n in nodes] + below:
             try:
                 os.kill(pid, signal.SIGKILL)

@@ -5,6 +5,7 @@ loader (hypothesis), in well under a minute.
 """
 
 import json
+import os
 import random
 
 import numpy as np
@@ -16,13 +17,15 @@ from hybridnav.config import ScenarioConfig, field_names, from_mapping, load_tom
 from hybridnav.errors import HybridnavError
 from hybridnav.world import World, new_world
 
-FUZZ = settings(max_examples=10_000, deadline=None, database=None,
+FUZZ = settings(max_examples=int(os.environ.get("HYBRIDNAV_FUZZ_EXAMPLES", "10000")), deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 
 #: 10,000 inputs take minutes (the state-file fuzz ~600 s with an evaluation beside it on the 2 cores);
 #: pytest's 600 s per test is for a hang
 pytestmark = pytest.mark.timeout(1800)
-scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6), st.floats(allow_nan=True),
+#: a TOML table's values (TOML has no null); the same values as filtering None out of a one_of with
+#: st.none(), without drawing and rejecting it (that rejection was a tenth of the test's time)
+scalars = st.one_of(st.booleans(), st.integers(-10**6, 10**6), st.floats(allow_nan=True),
                     st.text(max_size=12), st.lists(st.integers(-5, 5), max_size=3))
 keys = st.one_of(st.sampled_from(field_names()), st.text(max_size=10))
 
@@ -40,7 +43,7 @@ def _toml_value(v):
 
 
 @FUZZ
-@given(table=st.dictionaries(keys, scalars.filter(lambda v: v is not None), max_size=6),
+@given(table=st.dictionaries(keys, scalars, max_size=6),
        garbage=st.one_of(st.just(""), st.text(max_size=20)))
 def test_scenario_toml_fuzz(toml_path, table, garbage):
     lines = [f"{json.dumps(k)} = {_toml_value(v)}" for k, v in table.items()]
@@ -63,6 +66,8 @@ def toml_path(ram_tmp):
 
 _BASE = new_world(ScenarioConfig(n_obstacles=3), 5).to_dict()
 _BASE3 = new_world(ScenarioConfig(dims=3, n_obstacles=3, depth=12), 5).to_dict()
+#: the base snapshots' JSON, serialised once: each input parses a fresh copy to mutate
+_BASE_JSON, _BASE3_JSON = json.dumps(_BASE), json.dumps(_BASE3)
 
 
 def _mutate(doc, rnd: random.Random, depth=0):
@@ -94,7 +99,7 @@ def _mutate(doc, rnd: random.Random, depth=0):
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 4), three_d=st.booleans())
 def test_world_snapshot_fuzz(seed, n, three_d):
     rnd = random.Random(seed)
-    doc = json.loads(json.dumps(_BASE3 if three_d else _BASE))
+    doc = json.loads(_BASE3_JSON if three_d else _BASE_JSON)
     for _ in range(n):
         doc = _mutate(doc, rnd)
     try:

@@ -97,6 +97,21 @@ def _snapshot(s: Session) -> tuple[Any, ...]:
             s.playing, s.seed, s.controller_kind, s.config, tuple(f.seq for f in frames))
 
 
+class Unchanged:
+    """The snapshot an input left its session in, when the test has just proved it is the one the input
+    started from (a refusal, a command that changed nothing): the next input's "before", computed once.
+
+    Taken (and forgotten) at the start of each input, so an input that fails half way leaves none.
+    """
+
+    def __init__(self) -> None:
+        self.snapshot: tuple[Any, ...] | None = None
+
+    def take(self, s: Session) -> tuple[Any, ...]:
+        snap, self.snapshot = self.snapshot, None
+        return snap if snap is not None else _snapshot(s)
+
+
 def _assert_valid_world(s: Session) -> None:
     w = s.world_copy()
     assert w.batch == 1
@@ -224,6 +239,7 @@ class StateBase:
         self.s.save("__base__")
         self.base_saves = set(self.s.saves())
         self.fuzz = tmp / f"fuzz-{scenario}.json"
+        self.unchanged = Unchanged()
 
     def restore(self) -> None:
         self.s.restore("__base__")
@@ -259,13 +275,15 @@ def test_session_state_file_fuzz(state_bases, base_i, kind, n_ops, seed):
     else:
         raw = _bytes_case(base.raw, kind, rnd)
     base.fuzz.write_bytes(raw)
-    before = _snapshot(s)
+    before = base.unchanged.take(s)
     try:
         with Deadline():
             s.load_file(base.fuzz)
     except HybridnavError as e:
         assert str(e), "a refusal must say why"
-        assert _snapshot(s) == before, "a refused load changed the session"
+        after = _snapshot(s)
+        assert after == before, "a refused load changed the session"
+        base.unchanged.snapshot = after
         _outcome("session state files", kind, False)
         return
     _outcome("session state files", kind, True)
@@ -440,6 +458,7 @@ class CommandBase:
         s.save("kept")
         self.s = s
         self.base_saves = set(s.saves())
+        self.unchanged = Unchanged()
 
     def restore(self) -> None:
         s = self.s
@@ -507,13 +526,15 @@ def test_session_command_fuzz(command_bases, base_i, cmd, idx, which, data):
     }[cmd]
     if cmd == "explain_methods" and _valid_methods(a):
         return   # a real explanation takes seconds: only the refusals of explain's arguments are fuzzed
-    before = _snapshot(s)
+    before = base.unchanged.take(s)
     try:
         with Deadline():
             out = call()
     except HybridnavError as e:
         assert str(e)
-        assert _snapshot(s) == before, f"a refused {cmd} changed the session"
+        after = _snapshot(s)
+        assert after == before, f"a refused {cmd} changed the session"
+        base.unchanged.snapshot = after
         _outcome("session commands", cmd, False)
         return
     except TypeError as e:
@@ -533,8 +554,11 @@ def test_session_command_fuzz(command_bases, base_i, cmd, idx, which, data):
         assert 0 <= out <= 1000
     # Back to the base state for the next input, unless the command left everything as it was (an
     # observation, a goto to the current frame): a restore plays cycles on copies to check the save.
-    if _snapshot(s) != before:
+    after = _snapshot(s)
+    if after != before:
         base.restore()
+    else:
+        base.unchanged.snapshot = after
 
 
 def _valid_methods(a: Any) -> bool:

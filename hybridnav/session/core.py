@@ -40,6 +40,7 @@ from hybridnav.session.files import (
 from hybridnav.session.history import Frame, History
 from hybridnav.session.saves import NamedSaves, Save, read_file_saves
 from hybridnav.session.state import (
+    ParsedState,
     build_mission,
     check_kind,
     check_seed,
@@ -534,12 +535,16 @@ class Session:
         p = Path(path)
         doc = read_state_document(p)
         check_file_history(doc, p.name)
+        # The state's own checks before the saves' trial cycles: the cheap refusals come first.
+        state = parse_state(doc, p.name)
         saves = read_file_saves(doc, p.name, self._policy_for)
-        self._install_state(doc, source=p.name, frame_kind="load", note=f"loaded {p.name}", extra_saves=saves)
+        self._install_state(state, source=p.name, frame_kind="load", note=f"loaded {p.name}", extra_saves=saves)
 
     def _install_state(self, state: Any, *, source: str, frame_kind: str, note: str,
                        extra_saves: dict[str, Save] | None = None) -> None:
-        s = parse_state(state, source)
+        """Install a full state (JSON, or already validated by :func:`parse_state`) once its controllers'
+        memories play on (:func:`load_controllers`)."""
+        s = state if isinstance(state, ParsedState) else parse_state(state, source)
         policy = self._policy_for(s.world.config)
         controllers = load_controllers(s.world, s.kind, s.memories, policy, source)
         with self._lock:

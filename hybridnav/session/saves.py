@@ -94,12 +94,16 @@ def read_file_saves(doc: dict[str, Any], source: str,
     saves = doc.get("saves", {})
     if not isinstance(saves, dict):
         raise HybridnavError(f"{source}: 'saves' must be a table of named states")
-    out: dict[str, Save] = {}
+    parsed = []
     for name, st in saves.items():
         if not isinstance(name, str) or not SAVE_NAME.match(name):
             raise HybridnavError(f"{source}: save name {name!r} is not 1 to 64 printable characters")
         where = f"{source} save {name!r}"
-        s = parse_state(st, source=where)
+        parsed.append((name, st, where, parse_state(st, source=where)))
+    # Every save's own checks first, then the trial cycles (the costly part, a few ms a save): a file
+    # with a broken save anywhere is refused without playing the others.
+    out: dict[str, Save] = {}
+    for name, st, where, s in parsed:
         load_controllers(s.world, s.kind, s.memories, policy_for(s.world.config), where)
         out[name] = NamedSaves.as_save(st)
     return out
