@@ -30,6 +30,8 @@ MAX_CELLS = 2**26
 MAX_SCENARIO_BYTES = 1024 * 1024
 #: fields that only mean something in 3D; a 2D scenario file that sets one is refused
 THREE_D_ONLY = ("depth", "margin_z", "obs_levels", "obs_level_step")
+#: fields that only mean something in 2D; a 3D scenario that sets one is refused
+TWO_D_ONLY = ("obs_target_offset",)
 
 
 @dataclass(frozen=True)
@@ -72,6 +74,7 @@ class ScenarioConfig:
     obs_size: int = 20
     obs_levels: int = 3
     obs_level_step: int = 0
+    obs_target_offset: bool = False
     max_cycles: int = 200
     paper: Mapping[str, Any] = field(default_factory=dict, compare=False, hash=False)
 
@@ -85,9 +88,14 @@ class ScenarioConfig:
         return 4 if self.dims == 2 else 6
 
     @property
-    def obs_channels(self) -> int:
-        """1 in 2D; in 3D one channel per altitude level seen (``obs_levels``)."""
+    def obs_level_channels(self) -> int:
+        """The map channels: 1 in 2D; in 3D one per altitude level seen (``obs_levels``)."""
         return 1 if self.dims == 2 else self.obs_levels
+
+    @property
+    def obs_channels(self) -> int:
+        """The map channels, then (2D, ``obs_target_offset``) the two planes of the focus's offset."""
+        return self.obs_level_channels + (2 if self.obs_target_offset else 0)
 
     @property
     def level_step(self) -> int:
@@ -116,6 +124,10 @@ class ScenarioConfig:
         d["paper"] = dict(self.paper)
         if self.dims == 2:
             for key in THREE_D_ONLY:
+                del d[key]
+        # Off (the paper's view) is left out, so every card and record from before the field reads the same.
+        for key in TWO_D_ONLY:
+            if not d[key]:
                 del d[key]
         return d
 
@@ -154,6 +166,9 @@ FIELD_DOCS: dict[str, str] = {
     "obs_levels": "3D: altitude levels seen, one channel each, spaced obs_level_step apart (ours: 3)",
     "obs_level_step": "3D: cells of altitude between observed levels; 0 = move_length, the paper's view (the levels "
                       "an up/down move lands on); 1 shows every altitude a vertical move passes, so its mask is exact",
+    "obs_target_offset": "2D: two more observation planes, each cell the drone's offset to its focus along x and y "
+                         "divided by the world's width and height (clipped to +-0.9): where the target lies beyond "
+                         "the window, which the Manhattan map's quadrant does not say (ours; false = the paper's view)",
     "max_cycles": "episode limit in cycles (paper: 200 for reach)",
     "paper": "the paper's figures for this row (informational, used by the report)",
 }
@@ -223,6 +238,11 @@ def _validate(cfg: ScenarioConfig) -> None:
         raise ConfigError(f"obs_levels {cfg.obs_levels} at obs_level_step {cfg.obs_level_step} do not reach the level "
                           f"an up/down move of {cfg.move_length} cells lands on: use obs_levels >= "
                           f"{2 * (cfg.move_length // cfg.level_step) + 1}")
+    object.__setattr__(cfg, "obs_target_offset",
+                       checks.boolean("obs_target_offset", cfg.obs_target_offset, error=ConfigError))
+    if cfg.dims == 3 and cfg.obs_target_offset:
+        raise ConfigError("obs_target_offset applies to 2D worlds only (3D sees its detours with obs_level_step); "
+                          "set dims = 2 or remove it")
     _check_int(cfg, "max_cycles", 1, 1_000_000)
     if not isinstance(cfg.paper, Mapping):
         raise ConfigError("paper must be a table of the paper's figures")

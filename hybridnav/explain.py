@@ -598,8 +598,11 @@ def _cmap(method: str) -> Any:
     return LinearSegmentedColormap.from_list(f"hybridnav_{method}", [neg, (1.0, 1.0, 1.0), pos])
 
 
-def _level_label(c: int, C: int) -> str:
-    """3D channel c as an altitude level relative to the drone's ("level 0" is its own)."""
+def _level_label(c: int, C: int, n_actions: int = 6) -> str:
+    """3D channel c as an altitude level relative to the drone's ("level 0" is its own); in 2D the map,
+    then the target's offset planes (``obs_target_offset``)."""
+    if n_actions == 4:
+        return ("", "target offset x", "target offset y")[c] if c < 3 else f"channel {c}"
     if C == 1:
         return ""
     d = c - C // 2
@@ -648,7 +651,7 @@ def figure(explanation: Explanation, methods: Sequence[str] | None = None) -> An
                          ha="center", va="bottom", fontsize=9)
             ax.imshow(ex.observation[c].T, origin="lower", cmap="gray", vmin=-1, vmax=1, interpolation="nearest")
             ax.plot([h], [h], marker="o", color="orange", markersize=5)
-            ax.set_title(f"observation {_level_label(c, C)}".strip(), fontsize=8)
+            ax.set_title(f"observation {_level_label(c, C, ex.n_actions)}".strip(), fontsize=8)
             ax.set_ylabel(m.upper(), fontsize=9)
             ax.set_xticks([])
             ax.set_yticks([])

@@ -211,8 +211,8 @@ def test_compiled_kernels_equal_numpy_reference(name):
 
 
 @pytest.mark.skipif(not _kernels.HAVE_NUMBA, reason="numba not installed: only the numpy path exists")
-@pytest.mark.parametrize("name", ["reach2d-obstacles", "reach2d-moving", "reach3d-obstacles-8",
-                                  "search2d-moving-groups-2", "reach2d-obstacles-euclidean"])
+@pytest.mark.parametrize("name", ["reach2d-obstacles", "reach2d-detour-obstacles", "reach2d-moving",
+                                  "reach3d-obstacles-8", "search2d-moving-groups-2", "reach2d-obstacles-euclidean"])
 def test_fused_env_step_equals_numpy_reference(name):
     """The PettingZoo env's one-call step + observe gives the reference's events and views."""
     cfg = load_scenario(name, drone_start="random")

@@ -29,7 +29,8 @@ def default_checkpoint(config: ScenarioConfig) -> Path | None:
 
     A checkpoint named after the scenario wins; otherwise the one of its role — reach 2D without
     obstacles, reach 2D with obstacles, reach 3D in the paper's view, reach 3D in the detour view
-    (``obs_levels`` 5, ``obs_level_step`` 1: every altitude a vertical move passes) — but only for the
+    (``obs_levels`` 5, ``obs_level_step`` 1: every altitude a vertical move passes), reach 2D with obstacles in
+    the 2D detour view (``obs_target_offset``: the target's offset planes) — but only for the
     paper's main reward (T - O - dD, Manhattan): an ablation row must not borrow a model trained on
     another reward.
     """
@@ -45,7 +46,11 @@ def default_checkpoint(config: ScenarioConfig) -> Path | None:
             role = "reach3d-detour" if detour_view else "reach3d"
         else:
             role = "reach2d-obstacles" if config.n_obstacles else "reach2d"
-        candidates.append(CHECKPOINT_DIR / f"{role}.pt")
+            if config.obs_target_offset:
+                # The detour view (the target's offset planes) has its own file; without obstacles none is shipped.
+                role = "reach2d-detour" if config.n_obstacles else ""
+        if role:
+            candidates.append(CHECKPOINT_DIR / f"{role}.pt")
     # Search has no role default: checkpoints/search-local.pt (PPO on waypoints at 1 cell per move)
     # flew the local search no better than the greedy policy — search2d-groups-1 hybrid/sweep 0.754
     # against 0.715, 0.751 against 0.71 among obstacles (docs/results.md, 200 and 40 episodes) — so

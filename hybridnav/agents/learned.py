@@ -193,14 +193,16 @@ def forbidden_move_cells(n_actions: int, move_length: int, in_channels: int, obs
     """
     from hybridnav.world import ACTION_DELTAS
 
-    h, mid, S = obs_size // 2, in_channels // 2, obs_size
+    # The altitude levels come first: in 2D the map is channel 0 alone (the offset planes after it are no cells).
+    levels = 1 if n_actions == 4 else in_channels
+    h, mid, S = obs_size // 2, levels // 2, obs_size
     step = level_step or move_length
     out = []
     for a in range(n_actions):
         dx, dy, dz = (int(v) for v in ACTION_DELTAS[a])
         if dz:
             cs = [mid + dz * (s // step) for s in range(step, move_length + 1, step)]
-            lands = move_length % step == 0 and 0 <= mid + dz * (move_length // step) < in_channels
+            lands = move_length % step == 0 and 0 <= mid + dz * (move_length // step) < levels
             out.append([(c * S + h) * S + h for c in cs] if lands else [])
         else:
             out.append([(mid * S + h + dx * s) * S + h + dy * s for s in range(1, move_length + 1)])
@@ -624,6 +626,14 @@ def check_fits(net: PolicyNet, card: Mapping[str, Any], config: ScenarioConfig, 
     dims = card.get("dims", 2 if net.n_actions == 4 else 3)
     have = f"{dims}D, observation {net.obs_shape}, {net.n_actions} actions, trained on {trained!r}"
     need = f"{config.dims}D, observation {config.obs_shape}, {config.n_actions} actions"
+    if config.dims == 2 and dims == 2:
+        offset = card_target_offset(card)
+        if offset != config.obs_target_offset:
+            def view(on: bool) -> str:
+                return ("with the target's offset planes (obs_target_offset = true)" if on
+                        else "without the target's offset planes (obs_target_offset = false)")
+            raise HybridnavError(f"{source} does not fit scenario {config.name!r}: it was trained "
+                                 f"{view(offset)}; the scenario observes {view(config.obs_target_offset)}")
     if net.n_actions != config.n_actions or net.obs_shape != config.obs_shape or dims != config.dims:
         raise HybridnavError(f"{source} does not fit scenario {config.name!r}: it is {have}; "
                              f"the scenario needs {need}")
@@ -635,6 +645,16 @@ def check_fits(net: PolicyNet, card: Mapping[str, Any], config: ScenarioConfig, 
         if step != config.level_step:
             raise HybridnavError(f"{source} does not fit scenario {config.name!r}: it was trained on 3D levels "
                                  f"{step} cells apart (obs_level_step); the scenario's are {config.level_step} apart")
+
+
+def card_target_offset(card: Mapping[str, Any]) -> bool:
+    """Whether a 2D network was trained with the target's offset planes: its card's ``obs_target_offset``,
+    absent (every card from before the field, and the paper's view) meaning false."""
+    cfg = card.get("config")
+    v = cfg.get("obs_target_offset", False) if isinstance(cfg, Mapping) else False
+    if not isinstance(v, bool):
+        raise HybridnavError(f"model card's config.obs_target_offset must be true or false, got {v!r}")
+    return v
 
 
 def card_level_step(card: Mapping[str, Any]) -> int:
@@ -658,6 +678,6 @@ def load_policy(path: str | Path, config: ScenarioConfig | str | Path) -> TorchP
 
 
 __all__ = ["CHECKPOINT_FORMAT", "ActionMask", "MaskedActorCriticPolicy", "PaperCNN", "PolicyNet", "TorchPolicy",
-           "behaviour_clone", "card_level_step", "card_path", "check_fits", "code_revision", "flatten_dim",
-           "forbidden_move_cells", "imitation_observations", "load_checkpoint", "load_policy", "make_card",
-           "policy_from_sb3", "random_policy_net", "read_card", "save_checkpoint", "sb3_policy_kwargs"]
+           "behaviour_clone", "card_level_step", "card_path", "card_target_offset", "check_fits", "code_revision",
+           "flatten_dim", "forbidden_move_cells", "imitation_observations", "load_checkpoint", "load_policy",
+           "make_card", "policy_from_sb3", "random_policy_net", "read_card", "save_checkpoint", "sb3_policy_kwargs"]

@@ -30,7 +30,10 @@ class GreedyPolicy:
     def values(self, obs: np.ndarray) -> np.ndarray:
         """(M, A) landing value per action, -inf where the move crosses a forbidden cell."""
         obs = np.asarray(obs, dtype=np.float64)
-        M, C = obs.shape[:2]
+        M = obs.shape[0]
+        # The altitude levels: in 2D the map is channel 0 alone (any further planes, e.g. the target's
+        # offset, are not cells); in 3D every channel is a level.
+        C = 1 if self.n_actions == 4 else obs.shape[1]
         h = self.obs_size // 2
         mid = C // 2
         out = np.full((M, self.n_actions), -np.inf)

@@ -35,8 +35,9 @@ def observe_kernel(fb, pad, b_idx, n_idx, pos, focus, fvalid, ovr_focus, ovr_val
 
     ``fb`` is (B, X, Y, Z) bool (Z = 1 in 2D) and ``pad`` its 3 paddings; ``pos``/``focus`` are
     the world's (B, N, D) arrays, or ``ovr_focus`` (M, D) when ``use_ovr``.  Parameters are
-    packed (numba's per-call cost grows with the argument count): ``iparams`` = S, C, L (altitude between levels),
-    capture radius, show targets, manhattan, distance term on; ``fparams`` = scale, limit.
+    packed (numba's per-call cost grows with the argument count): ``iparams`` = S, C (the map channels), L
+    (altitude between levels), capture radius, show targets, manhattan, distance term on, offset planes on;
+    ``fparams`` = scale, limit, 1 / width, 1 / height.  With the offset planes, ``out`` has C + 2 channels.
     """
     D = pos.shape[2]
     col = np.empty(iparams[0])
@@ -63,6 +64,12 @@ def _observe_one(dst, fb, pad, b, x, y, z, valid, fx, fy, fz, targets, tstate, i
     """One drone's (C, S, S) observation into ``dst``; ``col`` is scratch of S floats."""
     S, C, L, r = iparams[0], iparams[1], iparams[2], iparams[3]
     show_targets, manhattan, use_dist = iparams[4] != 0, iparams[5] != 0, iparams[6] != 0
+    if iparams[7] != 0:
+        # The focus's offset, one constant plane per axis (zero without a focus).
+        ox = min(max((fx - x) * fparams[2], -fparams[1]), fparams[1]) if valid else 0.0
+        oy = min(max((fy - y) * fparams[3], -fparams[1]), fparams[1]) if valid else 0.0
+        dst[C, :, :] = ox
+        dst[C + 1, :, :] = oy
     valid = valid and use_dist
     inv = 1.0 / fparams[0]
     limit = fparams[1]
@@ -347,9 +354,9 @@ def step_observe_kernel(fb, pos, alive, targets, t_state, reached_by, fleeing, a
     """
     pad = iparams[0:3]
     step_iparams = iparams[3:15]
-    obs_iparams = iparams[15:22]
+    obs_iparams = iparams[15:23]
     step_fparams = fparams[0:3]
-    obs_fparams = fparams[3:5]
+    obs_fparams = fparams[3:7]
     N = pos.shape[1]
     reward = np.zeros((1, N))
     reached = np.zeros((1, N), dtype=np.int64)

@@ -13,6 +13,12 @@ Values, in priority order:
   drone's focus, clipped to ``[-TERM_LIMIT, TERM_LIMIT]`` so it never reads as a wall or a
   target; 0 when the drone has no focus or the distance reward is switched off (the paper's
   reward = T ablation sees only walls and targets).
+
+With ``obs_target_offset`` (2D, ours) two constant planes follow the map: every cell of plane 1 holds
+the focus's offset along x divided by the world's width, plane 2 along y by its height, clipped to
+``[-TERM_LIMIT, TERM_LIMIT]`` (0 without a focus).  With Manhattan distance the map alone shows only
+the quadrant of a target beyond the window; the planes say how far it lies on each axis, which decides
+on which side of an obstacle the shorter detour goes.
 """
 
 from __future__ import annotations
@@ -67,7 +73,7 @@ def observe_numpy(world: World, b_idx: np.ndarray, n_idx: np.ndarray,
     b_idx = np.asarray(b_idx, dtype=np.int64).reshape(-1)
     n_idx = np.asarray(n_idx, dtype=np.int64).reshape(-1)
     M = b_idx.size
-    S, C, L = cfg.obs_size, cfg.obs_channels, cfg.level_step
+    S, C, L = cfg.obs_size, cfg.obs_level_channels, cfg.level_step
     h = S // 2
     pos = world.pos[b_idx, n_idx]                                        # (M, D)
     offs = np.arange(S) - h                                               # (S,)
@@ -129,6 +135,12 @@ def observe_numpy(world: World, b_idx: np.ndarray, n_idx: np.ndarray,
             for c in levels:
                 obs[m, c, xs, ys] = 1.0
     obs[forb] = -1.0
+    if cfg.obs_target_offset:
+        off = np.zeros((M, 2), dtype=np.float64)
+        rel = (f - pos)[:, :2] * np.array([1.0 / cfg.width, 1.0 / cfg.height])   # as the kernel: times 1/size
+        off[fv] = np.clip(rel[fv], -TERM_LIMIT, TERM_LIMIT)
+        planes = np.broadcast_to(off[:, :, None, None], (M, 2, S, S)).astype(np.float32)
+        obs = np.concatenate([obs, planes], axis=1)
     return obs
 
 

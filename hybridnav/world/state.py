@@ -237,8 +237,9 @@ class KernelArgs:
     source: np.ndarray        # the world's forbidden array these were built from
     fb: np.ndarray            # forbidden map as (B, X, Y, Z): a view, Z = 1 in 2D
     pad: np.ndarray           # (3,) int64
-    obs_iparams: np.ndarray   # S, C, L, capture radius, show targets, manhattan, distance term on
-    obs_fparams: np.ndarray   # distance scale, term limit
+    obs_iparams: np.ndarray   # S, C (map channels), L, capture radius, show targets, manhattan, distance term on,
+    #                           offset planes on
+    obs_fparams: np.ndarray   # distance scale, term limit, 1 / width, 1 / height
     step_iparams: np.ndarray  # see step_kernel
     step_fparams: np.ndarray  # target reward, obstacle penalty, distance scale
     fused_iparams: np.ndarray  # pad, step_iparams, obs_iparams (step_observe_kernel)
@@ -252,9 +253,10 @@ class KernelArgs:
         fb = world.forbidden if cfg.dims == 3 else world.forbidden[..., None]
         pad = np.array(tuple(world.pad) + ((0,) if cfg.dims == 2 else ()), dtype=np.int64)
         # The observation kernel's "L" is the altitude between its levels (move_length in the paper's view).
-        ip = np.array([cfg.obs_size, cfg.obs_channels, cfg.level_step, cfg.capture_radius,
-                       cfg.task == "reach", cfg.distance == "manhattan", cfg.reward_distance], dtype=np.int64)
-        fp = np.array([cfg.distance_scale, TERM_LIMIT], dtype=np.float64)
+        ip = np.array([cfg.obs_size, cfg.obs_level_channels, cfg.level_step, cfg.capture_radius,
+                       cfg.task == "reach", cfg.distance == "manhattan", cfg.reward_distance, cfg.obs_target_offset],
+                      dtype=np.int64)
+        fp = np.array([cfg.distance_scale, TERM_LIMIT, 1.0 / cfg.width, 1.0 / cfg.height], dtype=np.float64)
         sp = np.array([cfg.n_actions, cfg.move_length,
                        cfg.detect_radius if cfg.task == "search" else cfg.capture_radius, cfg.capture_radius,
                        cfg.task == "search", cfg.target_motion == "flee", cfg.flee_period, cfg.margin,
