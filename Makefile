@@ -67,9 +67,10 @@ train: setup
 		--warm-start oracle --action-mask --imitation-rounds 10 --imitation-worlds 40 --eval-episodes 100 \
 		--out checkpoints/reach3d-detour.pt
 	# The 2D detour view (obs_target_offset: two planes with the target's offset beyond the window, which the
-	# Manhattan map alone does not show): DAgger imitation of the oracle with the action mask, no PPO.
-	$(BIN)/hybridnav train reach2d-detour-obstacles --warm-start oracle --action-mask --imitation-rounds 12 \
-		--imitation-worlds 40 --steps 0 --eval-episodes 200 --out checkpoints/reach2d-detour.pt
+	# Manhattan map alone does not show): the same DAgger budget as reach2d-obstacles.pt (10 rounds x 32 worlds,
+	# the action mask), no PPO, so the two files differ by the view alone.
+	$(BIN)/hybridnav train reach2d-detour-obstacles --warm-start oracle --action-mask --imitation-rounds 10 \
+		--imitation-worlds 32 --steps 0 --eval-episodes 200 --out checkpoints/reach2d-detour.pt
 	# The search's local slot: waypoints at 1 cell per move (a training ground, not a paper row).
 	$(BIN)/hybridnav train hybridnav/scenarios/training/search2d-local.toml --steps 300000 \
 		--warm-start checkpoints/reach2d-obstacles.pt --out checkpoints/search-local.pt

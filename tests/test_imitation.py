@@ -289,3 +289,57 @@ def test_a_masked_checkpoint_warm_starts_a_scenario_of_another_move_length(tmp_p
                              batch_size=128, n_epochs=1, eval_every=10_000, eval_episodes=2, warm_start=str(src),
                              overrides={"max_cycles": 20}), progress=False)
     assert "action_mask" not in card["arch"] and card["training"]["warm_start"] == str(src)
+
+
+#: the 2D detour view: two planes with the target's offset after the map
+R2_DETOUR = load_scenario("reach2d-detour-obstacles")
+
+
+def test_the_2d_detour_view_adds_the_targets_offset_and_keeps_the_map():
+    from hybridnav.world import observe
+    from hybridnav.world.observe import TERM_LIMIT, observe_numpy
+
+    assert R2.obs_shape == (1, 20, 20) and R2_DETOUR.obs_shape == (3, 20, 20)
+    w_paper, w = new_world(R2, [5, 6]), new_world(R2_DETOUR, [5, 6])
+    b, n = np.nonzero(w.alive)
+    o, o_paper = observe(w, b, n), observe(w_paper, b, n)
+    np.testing.assert_array_equal(o[:, :1], o_paper)        # the map is the paper's, cell for cell
+    np.testing.assert_array_equal(o, observe_numpy(w, b, n))
+    rel = (w.focus[b, n] - w.pos[b, n]) / [R2.width, R2.height]
+    for k in range(2):                                       # each plane is one constant: the offset on its axis
+        assert (o[:, 1 + k] == o[:, 1 + k, :1, :1]).all()
+        np.testing.assert_allclose(o[:, 1 + k, 0, 0], rel[:, k], atol=1e-6)
+    # A focus farther than 0.9 of the world is clipped (never -1, which reads as a wall), no focus gives 0.
+    w.pos[0, 0], w.focus[0, 0], w.focus_valid[0, 1] = (12, 12), (199, 12), False
+    far = observe(w, np.array([0, 0]), np.array([0, 1]))
+    assert far[0, 1, 0, 0] == np.float32(TERM_LIMIT) and far[0, 2, 0, 0] == 0.0 and (far[1, 1:] == 0).all()
+    np.testing.assert_array_equal(far, observe_numpy(w, np.array([0, 0]), np.array([0, 1])))
+    # Greedy and the action mask read the map alone: the same moves as in the paper's view.
+    np.testing.assert_array_equal(greedy_policy(R2_DETOUR).values(o), greedy_policy(R2).values(o_paper))
+    mask, mask_paper = (random_policy_net(c, seed=0, action_mask=True).mask for c in (R2_DETOUR, R2))
+    np.testing.assert_array_equal(mask(torch.from_numpy(o)), mask_paper(torch.from_numpy(o_paper)))
+
+
+def test_a_checkpoint_of_the_other_2d_view_is_refused_naming_the_field(tmp_path):
+    out = save_checkpoint(tmp_path / "d.pt", random_policy_net(R2_DETOUR, seed=0, action_mask=True),
+                          make_card(R2_DETOUR))
+    assert json.loads((tmp_path / "d.json").read_text())["config"]["obs_target_offset"] is True
+    assert load_policy(out, R2_DETOUR).obs_shape == (3, 20, 20)
+    with pytest.raises(HybridnavError, match=r"trained with the target's offset planes \(obs_target_offset = true"):
+        load_policy(out, R2)
+    paper = save_checkpoint(tmp_path / "p.pt", random_policy_net(R2, seed=0), make_card(R2))
+    assert "obs_target_offset" not in json.loads((tmp_path / "p.json").read_text())["config"]
+    with pytest.raises(HybridnavError, match=r"without the target's offset planes.*observes with"):
+        load_policy(paper, R2_DETOUR)
+
+
+def test_obs_target_offset_is_checked_and_off_by_default():
+    from hybridnav.config import ConfigError, from_mapping
+
+    assert not load_scenario("reach2d-obstacles").obs_target_offset
+    assert "obs_target_offset" not in R2.to_dict() and R2_DETOUR.to_dict()["obs_target_offset"] is True
+    assert from_mapping(R2_DETOUR.to_dict()) == R2_DETOUR
+    with pytest.raises(ConfigError, match="obs_target_offset must be true or false, got 'yes'"):
+        R2.replace(obs_target_offset="yes")
+    with pytest.raises(ConfigError, match="obs_target_offset applies to 2D worlds only"):
+        R3.replace(obs_target_offset=True)
