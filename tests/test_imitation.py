@@ -343,3 +343,17 @@ def test_obs_target_offset_is_checked_and_off_by_default():
         R2.replace(obs_target_offset="yes")
     with pytest.raises(ConfigError, match="obs_target_offset applies to 2D worlds only"):
         R3.replace(obs_target_offset=True)
+
+
+def test_the_2d_detour_view_flies_its_own_shipped_policy():
+    from hybridnav.agents import CHECKPOINT_DIR, default_checkpoint, default_policy
+
+    assert default_checkpoint(R2_DETOUR) == CHECKPOINT_DIR / "reach2d-detour.pt"
+    assert default_checkpoint(R2) == CHECKPOINT_DIR / "reach2d-obstacles.pt"
+    # No 2D detour file without obstacles: the paper view's reach2d.pt does not fit, greedy flies.
+    from hybridnav.agents.policy import GreedyPolicy
+
+    assert isinstance(default_policy(load_scenario("reach2d", obs_target_offset=True)), GreedyPolicy)
+    pol = default_policy(R2_DETOUR)
+    assert pol.obs_shape == (3, 20, 20) and pol.card["config"]["obs_target_offset"] is True
+    assert "+dirty" not in pol.card["code_revision"] and pol.net.mask is not None
