@@ -30,6 +30,8 @@ MAX_CELLS = 2**26
 MAX_SCENARIO_BYTES = 1024 * 1024
 #: fields that only mean something in 3D; a 2D scenario file that sets one is refused
 THREE_D_ONLY = ("depth", "margin_z", "obs_levels", "obs_level_step")
+#: the wind's fields (hybridnav/world/wind.py); all at their defaults, the wind is off
+WIND_FIELDS = ("wind_speed", "wind_direction", "wind_gust_prob", "wind_gust_cells", "wind_gust_spread")
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,11 @@ class ScenarioConfig:
     obs_levels: int = 3
     obs_level_step: int = 0
     max_cycles: int = 200
+    wind_speed: float = 0.0
+    wind_direction: float = 0.0
+    wind_gust_prob: float = 0.0
+    wind_gust_cells: int = 1
+    wind_gust_spread: float = 45.0
     paper: Mapping[str, Any] = field(default_factory=dict, compare=False, hash=False)
 
     def __post_init__(self) -> None:
@@ -117,7 +124,15 @@ class ScenarioConfig:
         if self.dims == 2:
             for key in THREE_D_ONLY:
                 del d[key]
+        if not self.wind_on:
+            for key in WIND_FIELDS:   # a scenario without wind writes what it wrote before wind existed
+                del d[key]
         return d
+
+    @property
+    def wind_on(self) -> bool:
+        """Whether wind moves the drones after their actions (see hybridnav/world/wind.py)."""
+        return self.wind_speed > 0 or self.wind_gust_prob > 0
 
 
 FIELD_DOCS: dict[str, str] = {
@@ -155,6 +170,13 @@ FIELD_DOCS: dict[str, str] = {
     "obs_level_step": "3D: cells of altitude between observed levels; 0 = move_length, the paper's view (the levels "
                       "an up/down move lands on); 1 shows every altitude a vertical move passes, so its mask is exact",
     "max_cycles": "episode limit in cycles (paper: 200 for reach)",
+    "wind_speed": "steady wind in cells per cycle, applied after the drones' actions (0: none; at most 2); "
+                  "a fraction is realised by rounding the wind's total drift, one cell at a time",
+    "wind_direction": "where the wind blows to, degrees counter-clockwise from +x (0: toward +x, 90: toward +y); "
+                      "horizontal in 3D",
+    "wind_gust_prob": "probability per drone per cycle of a gust (seeded by the world's RNG); 0: no gusts",
+    "wind_gust_cells": "a gust's push in cells (1-5), on top of the steady wind",
+    "wind_gust_spread": "a gust blows within this many degrees either side of wind_direction (0-180, ours: 45)",
     "paper": "the paper's figures for this row (informational, used by the report)",
 }
 
@@ -224,6 +246,11 @@ def _validate(cfg: ScenarioConfig) -> None:
                           f"an up/down move of {cfg.move_length} cells lands on: use obs_levels >= "
                           f"{2 * (cfg.move_length // cfg.level_step) + 1}")
     _check_int(cfg, "max_cycles", 1, 1_000_000)
+    _check_float(cfg, "wind_speed", 0.0, 2.0)
+    _check_float(cfg, "wind_direction", 0.0, 360.0)
+    _check_float(cfg, "wind_gust_prob", 0.0, 1.0)
+    _check_int(cfg, "wind_gust_cells", 1, 5)
+    _check_float(cfg, "wind_gust_spread", 0.0, 180.0)
     if not isinstance(cfg.paper, Mapping):
         raise ConfigError("paper must be a table of the paper's figures")
     # Cross-field checks: the free interior must exist and hold the drones.

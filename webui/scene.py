@@ -13,6 +13,7 @@ Node names form a tree (docs/design.md):
                        the hatched border margin, each security zone's edge (a ring in 2D, three
                        great circles in 3D), the free volume's edges (3D)
 /world/obstacles       one batched mesh for every obstacle centre
+/world/wind            the scenario's wind (where it blows, its speed and gusts; webui/wind.py)
 /targets               one batched mesh, coloured by target state
 /drones/d{i}           the drone's transform gizmo (drag it to move the drone)
 /drones/d{i}/body      the drone, a child of the gizmo so that it follows a drag at once
@@ -49,6 +50,7 @@ from hybridnav.palette import (  # the colours' one home, shared with the headle
 from hybridnav.render import target_states as render_target_states
 from hybridnav.session import TRAIL_FRAMES, SessionView
 from webui.belief import BeliefLayer
+from webui.wind import draw_wind
 
 CELLS_PER_UNIT = 10.0
 DRONE_Z = 0.35      # height of 2D drones above the ground, scene units
@@ -404,6 +406,7 @@ class SceneView:
                 k += 1
         if len(view.obstacles):
             self._obstacle_cores(view)
+        draw_wind(self.scene, cfg)   # the scenario's wind, an arrow beside the world (webui/wind.py)
         verts, faces = octahedron_mesh()
         T = len(view.targets)
         self._nodes["targets"] = self.scene.add_batched_meshes_simple(

@@ -50,6 +50,7 @@ from hybridnav.agents.memory import (
 from hybridnav.agents.posterior import MAX_HYPOTHESES, SearchPosterior, TeamSearch, shared_choice
 from hybridnav.agents.rules import Avoider, StuckAvoidance, StuckDetector, SweepRule, free_actions
 from hybridnav.agents.sweep_geometry import SWEEP_PATTERNS, ordered_plans, spiral_offsets
+from hybridnav.agents.wind_estimate import WindEstimate, as_wind, guarded, observed, save_wind
 from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
 from hybridnav.world import World
@@ -170,6 +171,8 @@ class ReachMemory(ControllerMemory):
     cooldown: int = memory_field(0, check=as_int(0))
     #: the real target avoidance was started for (a new one ends avoidance)
     goal_key: list[float] | None = memory_field(None, check=as_point())
+    #: the wind as this drone saw it (agents/wind_estimate.py); None, and not written, without wind
+    wind: WindEstimate | None = memory_field(None, check=as_wind, save=save_wind, missing=None, omit=None)
 
 
 class HybridReachController(ReachMemory):
@@ -199,6 +202,10 @@ class HybridReachController(ReachMemory):
         reset_memory(self, stuck=StuckDetector(window=self.stuck_window), avoider=Avoider(angle=self.angle))
 
     def decide(self, world: World, drone: int, b: int = 0) -> Decision:
+        self.wind = observed(self.wind, world, b, drone)
+        return guarded(self.wind, world, b, drone, self._decide(world, drone, b))
+
+    def _decide(self, world: World, drone: int, b: int) -> Decision:
         pos = world.pos[b, drone]
         if not world.focus_valid[b, drone]:
             a, shielded, p = shielded_action(world, b, drone, self.policy, None)
@@ -283,6 +290,8 @@ class SearchMemory(ControllerMemory):
                                          deferred_to="_flee_saved")
     stuck: StuckDetector = memory_field(**nested(StuckDetector))
     avoider: Avoider = memory_field(**nested(Avoider))
+    #: the wind as this drone saw it (agents/wind_estimate.py); None, and not written, without wind
+    wind: WindEstimate | None = memory_field(None, check=as_wind, save=save_wind, missing=None, omit=None)
 
     def check_memory(self, values: dict[str, Any]) -> None:
         if values["mode"] == "local" and not values["zone"]:
@@ -677,6 +686,10 @@ class HybridSearchController(SearchMemory):
         return zone, sharing.index(drone), len(sharing)
 
     def decide(self, world: World, drone: int, b: int = 0) -> Decision:
+        self.wind = observed(self.wind, world, b, drone)
+        return guarded(self.wind, world, b, drone, self._decide(world, drone, b))
+
+    def _decide(self, world: World, drone: int, b: int) -> Decision:
         cfg = world.config
         if self.flee_applies(cfg):
             return self._flee_decide(world, drone, b)

@@ -149,6 +149,9 @@ class FieldSpec:
     #: pictures): the attribute that holds its checked JSON after a load, while the field itself is
     #: None until the next decision rebuilds the object from it
     deferred_to: str | None = None
+    #: a value not written at all (an optional part of a memory that older memories lack: the wind's
+    #: estimate, absent from a mission without wind); ``missing`` is what reading it back gives
+    omit: Any = REQUIRED
 
 
 def _json_copy(v: Any) -> Any:
@@ -157,11 +160,11 @@ def _json_copy(v: Any) -> Any:
 
 def memory_field(default: Any = dataclasses.MISSING, *, factory: Callable[[], Any] | None = None, check: Conv,
                  save: Callable[[Any], Any] = _json_copy, missing: Any = REQUIRED,
-                 deferred_to: str | None = None) -> Any:
+                 deferred_to: str | None = None, omit: Any = REQUIRED) -> Any:
     """A dataclass field of a memory: its reset value (``default``, or ``factory()`` for a mutable
     one), its load ``check``, its ``save`` (a copy of the plain JSON value unless given), the value
-    an older memory without it meant (``missing``), and ``deferred_to`` (see :class:`FieldSpec`)."""
-    meta = {"memory": FieldSpec(check, save, missing, deferred_to)}
+    an older memory without it meant (``missing``), ``deferred_to`` and ``omit`` (see :class:`FieldSpec`)."""
+    meta = {"memory": FieldSpec(check, save, missing, deferred_to, omit)}
     if factory is not None:
         return dataclasses.field(default_factory=factory, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -176,6 +179,8 @@ def memory_dict(memory: Any) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for f, spec in _specs(memory):
         v = getattr(memory, f.name)
+        if spec.omit is not REQUIRED and v is spec.omit:
+            continue
         out[f.name] = getattr(memory, spec.deferred_to) if spec.deferred_to and v is None else spec.save(v)
     return out
 
