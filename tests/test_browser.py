@@ -150,6 +150,29 @@ def test_belief_heatmap_toggles_on_the_ground(page: Any, session: Session) -> No
 
 
 @pytest.mark.browser
+def test_a_windy_mission_draws_the_wind_arrow_and_the_drone_tab_names_the_estimate(page: Any, session: Session,
+                                                                                  app: App) -> None:
+    """Wind (issue 22): the scenario's wind is an arrow with its label beside the world, and a move the
+    drone's wind estimate changed says so in the Drone tab (seed 0: drone 1's first move)."""
+    shown = "(n) => { const o = window.__viserMutable && window.__viserMutable.nodeRefFromName[n]; " \
+            "return !!(o && o.visible); }"
+    names = "Object.keys(window.__viserMutable.nodeRefFromName)"
+    assert not page.evaluate(shown, "/wind")   # without wind the arrow is there, hidden
+    session.reset("reach2d-obstacles-wind", 0)
+    session.step(1)
+    wait_until(lambda: page_cycle(page) == 1 and "reach2d-obstacles-wind" in page.inner_text("body"), timeout=30,
+               what="the windy mission on the page")
+    wait_until(lambda: page.evaluate(shown, "/wind") and "/wind/label" in page.evaluate(names),
+               timeout=30, what="the wind arrow shown, with its label")
+    app.panels.select(1)
+    page.get_by_role("tab", name="Drone").click()
+    wait_until(lambda: "d1** · mode **avoid**" in app.panels.drone_info.content, what="the Drone tab to show d1")
+    assert "wind: " in app.panels.drone_info.content and "margin" in app.panels.drone_info.content
+    wait_until(lambda: "within the downwind margin" in page.inner_text("body"), what="the reason on the page")
+    app.panels.select(0)
+
+
+@pytest.mark.browser
 def test_pause_stops_the_cycle_counter(page: Any, session: Session) -> None:
     click(page, "Play")
     wait_until(lambda: page_cycle(page) >= 3, timeout=15, what="the cycle counter to run")

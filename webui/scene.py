@@ -13,8 +13,8 @@ Node names form a tree (docs/design.md):
                        the hatched border margin, each security zone's edge (a ring in 2D, three
                        great circles in 3D), the free volume's edges (3D)
 /world/obstacles       one batched mesh for every obstacle centre
-/world/wind            the scenario's wind (where it blows, its speed and gusts; webui/wind.py)
 /targets               one batched mesh, coloured by target state
+/wind, /wind/label     the scenario's wind: an arrow where it blows, its speed and gusts (webui/wind.py)
 /drones/d{i}           the drone's transform gizmo (drag it to move the drone)
 /drones/d{i}/body      the drone, a child of the gizmo so that it follows a drag at once
 /drones/d{i}/label     "d0 · learned"

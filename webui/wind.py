@@ -3,7 +3,7 @@
 Its length grows with the steady speed (a gust-only wind keeps a short arrow); its label gives the
 speed and the gusts.  This is the scenario's true wind, which the supervisor is shown and the
 drones are not: what each drone estimated is in its reason in the Drone tab, when it changed a move.
-Static: drawn once per scenario, under ``/world/wind`` (removed with ``/world`` on a rebuild).
+Static: drawn once per scenario, as ``/wind`` (the arrow) and ``/wind/label``.
 """
 
 from __future__ import annotations
@@ -48,13 +48,14 @@ def arrow_segments(cfg: ScenarioConfig, units_per_cell: float) -> tuple[np.ndarr
 
 
 def draw_wind(scene: viser.SceneApi, cfg: ScenarioConfig) -> None:
-    """Add the arrow and its label when the scenario has wind (nothing otherwise)."""
-    if not cfg.wind_on:
-        return
+    """Add the arrow and its label, shown when the scenario has wind.  Added (hidden) without wind
+    too: a node added under the same name replaces the last scenario's on every client, where a
+    removal needs the handle that added it."""
     from webui.scene import CELLS_PER_UNIT, _batched_of_one, ribbons  # scene.py imports this module
 
     segs, at = arrow_segments(cfg, CELLS_PER_UNIT)
     verts, faces = ribbons(segs, ARROW_WIDTH)
-    _batched_of_one(scene, "/world/wind/arrow", verts, faces, ARROW_COLOR)
-    scene.add_label("/world/wind/label", wind_text(cfg), position=at,
-                    anchor="bottom-left", font_screen_scale=0.8)
+    arrow = _batched_of_one(scene, "/wind", verts, faces, ARROW_COLOR)
+    arrow.visible = cfg.wind_on
+    scene.add_label("/wind/label", wind_text(cfg) if cfg.wind_on else "", position=at, anchor="bottom-left",
+                    font_screen_scale=0.8, visible=cfg.wind_on)

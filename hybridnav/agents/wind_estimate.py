@@ -87,10 +87,13 @@ class WindEstimate:
         return np.maximum(m, 1) if self.seen < WARMUP else m
 
     def describe(self, dims: int) -> str:
-        v = self.drift(dims)
-        m = self.margin(dims)
-        drift = ", ".join(f"{x:+.2f}" for x in v)
-        return f"estimated wind drift ({drift}) cells/cycle over {self.seen} cycles, margin up to {int(m.max())}"
+        """The estimate in words, for a decision's reason."""
+        drift = ", ".join(f"{x:+.2f}" for x in self.drift(dims))
+        if self.seen < WARMUP:
+            return (f"wind not known yet ({self.seen} of {WARMUP} cycles seen, drift so far ({drift})): "
+                    "a margin of 1 cell all round")
+        return (f"estimated wind drift ({drift}) cells/cycle over {self.seen} cycles, "
+                f"downwind margin up to {int(self.margin(dims).max())} cells")
 
     # ----- JSON -------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
