@@ -144,6 +144,16 @@ def forbidden_in_margin(world: World, b: int, cell: np.ndarray, margin: np.ndarr
     return outside + int(box.sum())
 
 
+def clearance(world: World, b: int, cell: np.ndarray, margin: np.ndarray) -> int:
+    """The largest k <= the margin's widest side such that the margin cut to k cells a side holds no
+    forbidden cell round ``cell`` (the margin itself clear: its widest side)."""
+    widest = int(margin.max())
+    for k in range(1, widest + 1):
+        if forbidden_in_margin(world, b, cell, np.minimum(margin, k)):
+            return k - 1
+    return widest
+
+
 def guarded(estimate: WindEstimate | None, world: World, b: int, drone: int, decision: Decision) -> Decision:
     """``decision``, or a move with a clear downwind margin instead (see the module docstring);
     records where the move taken lands.  Without an estimate (no wind) the decision itself."""
@@ -162,10 +172,12 @@ def guarded(estimate: WindEstimate | None, world: World, b: int, drone: int, dec
         free = np.flatnonzero(free_actions(world, b, pos))
         goal = np.asarray(decision.target if decision.target is not None else pos, dtype=np.float64)[:D]
         drift = estimate.drift(D)
-        ranked = sorted((forbidden_in_margin(world, b, landing(int(a)), margin),
-                         float(np.linalg.norm(landing(int(a)) + drift - goal)), int(a)) for a in free)
-        if ranked and ranked[0][2] != decision.action:
-            bad, _, a = ranked[0]
+        # Clear margins first, nearest the goal; else the widest clearance (a small push is likelier than a
+        # large one), then the fewest forbidden cells in the margin.
+        ranked = sorted((-clearance(world, b, landing(int(a)), margin), forbidden_in_margin(world, b, landing(int(a)),
+                         margin), float(np.linalg.norm(landing(int(a)) + drift - goal)), int(a)) for a in free)
+        if ranked and ranked[0][3] != decision.action:
+            bad, a = ranked[0][1], ranked[0][3]
             why = (f"wind: {ACTION_NAMES[decision.action]} would land within the downwind margin of a forbidden "
                    f"cell, {ACTION_NAMES[a]} instead{' (the least close)' if bad else ''}; {estimate.describe(D)}")
             out = Decision(a, "avoid", decision.target, why)
