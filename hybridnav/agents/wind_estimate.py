@@ -9,12 +9,13 @@ per axis and side, the largest push seen.
 :func:`guarded` checks a controller's decision against it: the cell the move lands on must have
 no forbidden cell within the *downwind margin* — per axis and side, one cell more than the
 largest push seen there (a steady push and a gust can come in the same cycle), nothing on a side
-no push has come from.  Until ``WARMUP`` displacements are seen, the margin is one cell on every
-side (the wind is not known yet).  A move whose margin holds a forbidden cell is replaced by the
+no push has come from.  Until ``WARMUP`` displacements are seen, the margin is ``move_length``
+cells on every side (the wind is not known yet: assume it may move the drone as far as a move does).
+A move whose margin holds a forbidden cell is replaced by the
 free move with a clear margin that lands nearest the decision's goal, shifted by the estimated
 drift (the drift the wind adds next cycle is corrected for); when none is clear, the free move
-with the fewest forbidden cells in its margin.  The replaced decision is rule-based (``avoid``)
-and its reason names the estimate.
+with the widest clearance, then the fewest forbidden cells in its margin.  The replaced decision
+is rule-based (``avoid``) and its reason names the estimate.
 
 A controller keeps an estimate only in a world whose scenario has wind (``config.wind_on``): the
 mission's weather is known to be windy, nothing about the wind itself.  Without wind a controller's
@@ -35,7 +36,7 @@ from hybridnav.errors import HybridnavError
 from hybridnav.world import World
 from hybridnav.world.state import ACTION_DELTAS, ACTION_NAMES
 
-#: displacements seen before the margin follows them (until then: one cell on every side)
+#: displacements seen before the margin follows them (until then: move_length cells on every side)
 WARMUP = 8
 #: a displacement larger than this many cells along an axis is no wind's (a supervisor moved the drone)
 MAX_PUSH = 12
@@ -80,18 +81,19 @@ class WindEstimate:
         """(D,) the mean displacement per cycle (the steady wind, gusts averaged in)."""
         return np.asarray(self.total[:dims]) / max(self.seen, 1)
 
-    def margin(self, dims: int) -> np.ndarray:
-        """(D, 2) cells to keep clear of forbidden cells on the (+, -) side of each axis of a landing."""
+    def margin(self, dims: int, prior: int = 1) -> np.ndarray:
+        """(D, 2) cells to keep clear of forbidden cells on the (+, -) side of each axis of a landing;
+        at least ``prior`` on every side until ``WARMUP`` displacements are seen."""
         m = np.array(self.most[: 2 * dims], dtype=np.int64).reshape(dims, 2)
         m = np.where(m > 0, m + 1, 0)
-        return np.maximum(m, 1) if self.seen < WARMUP else m
+        return np.maximum(m, prior) if self.seen < WARMUP else m
 
-    def describe(self, dims: int) -> str:
+    def describe(self, dims: int, prior: int = 1) -> str:
         """The estimate in words, for a decision's reason."""
         drift = ", ".join(f"{x:+.2f}" for x in self.drift(dims))
         if self.seen < WARMUP:
             return (f"wind not known yet ({self.seen} of {WARMUP} cycles seen, drift so far ({drift})): "
-                    "a margin of 1 cell all round")
+                    f"a margin of {int(self.margin(dims, prior).min())} cells all round")
         return (f"estimated wind drift ({drift}) cells/cycle over {self.seen} cycles, "
                 f"downwind margin up to {int(self.margin(dims).max())} cells")
 
@@ -162,7 +164,7 @@ def guarded(estimate: WindEstimate | None, world: World, b: int, drone: int, dec
     cfg = world.config
     D, L = cfg.dims, cfg.move_length
     pos = world.pos[b, drone]
-    margin = estimate.margin(D)
+    margin = estimate.margin(D, L)
 
     def landing(a: int) -> np.ndarray:
         return pos + L * ACTION_DELTAS[a, :D]
@@ -179,7 +181,7 @@ def guarded(estimate: WindEstimate | None, world: World, b: int, drone: int, dec
         if ranked and ranked[0][3] != decision.action:
             bad, a = ranked[0][1], ranked[0][3]
             why = (f"wind: {ACTION_NAMES[decision.action]} would land within the downwind margin of a forbidden "
-                   f"cell, {ACTION_NAMES[a]} instead{' (the least close)' if bad else ''}; {estimate.describe(D)}")
+                   f"cell, {ACTION_NAMES[a]} instead{' (the least close)' if bad else ''}; {estimate.describe(D, L)}")
             out = Decision(a, "avoid", decision.target, why)
     estimate.expect(world, b, drone, out.action)
     return out
