@@ -24,6 +24,13 @@ TASKS = ("reach", "search")
 TARGET_MOTIONS = ("static", "flee")
 DISTANCES = ("manhattan", "euclidean")
 DRONE_STARTS = ("random", "corner")
+#: imperfect sensing (world/sensing.py): what the drones know of the obstacles, how a search target is found
+OBSTACLE_KNOWLEDGE = ("full", "sensed")
+TARGET_DETECTIONS = ("certain", "falloff")
+#: the sensing fields and their "off" values (today's full knowledge); at those values a config's
+#: to_dict leaves them out, so snapshots and state files stay as they were
+SENSING_OFF: dict[str, Any] = {"obstacle_knowledge": "full", "sensing_range": 4, "sensing_prob": 1.0,
+                               "target_detection": "certain"}
 #: at most this many cells in a world (width x height x depth): 2000 x 2000 in 2D, 400 x 400 x 400 in 3D
 MAX_CELLS = 2**26
 #: scenario files larger than this are refused unread (the shipped ones are under 2 KB)
@@ -73,6 +80,10 @@ class ScenarioConfig:
     obs_levels: int = 3
     obs_level_step: int = 0
     max_cycles: int = 200
+    obstacle_knowledge: str = "full"
+    sensing_range: int = 4
+    sensing_prob: float = 1.0
+    target_detection: str = "certain"
     paper: Mapping[str, Any] = field(default_factory=dict, compare=False, hash=False)
 
     def __post_init__(self) -> None:
@@ -117,6 +128,9 @@ class ScenarioConfig:
         if self.dims == 2:
             for key in THREE_D_ONLY:
                 del d[key]
+        for key, off in SENSING_OFF.items():
+            if d[key] == off:
+                del d[key]
         return d
 
 
@@ -155,6 +169,15 @@ FIELD_DOCS: dict[str, str] = {
     "obs_level_step": "3D: cells of altitude between observed levels; 0 = move_length, the paper's view (the levels "
                       "an up/down move lands on); 1 shows every altitude a vertical move passes, so its mask is exact",
     "max_cycles": "episode limit in cycles (paper: 200 for reach)",
+    "obstacle_knowledge": "'full' (every obstacle known from the start, the paper) or 'sensed': an obstacle is known "
+                          "once a drone has sensed it, and the team shares what it sensed (a flight into an unsensed "
+                          "zone is still a hit)",
+    "sensing_range": "sensed knowledge: a drone senses an obstacle whose security zone is within this many cells "
+                     "(Euclidean, from the zone's edge; ours: 4, two moves of reach)",
+    "sensing_prob": "sensed knowledge, the weather: the chance per cycle that a drone senses an obstacle in range "
+                    "(1: clear weather)",
+    "target_detection": "search: 'certain' (found once within detect_radius, the paper) or 'falloff': found per "
+                        "drone and cycle with chance 1 - d / (detect_radius + 1) at Chebyshev distance d",
     "paper": "the paper's figures for this row (informational, used by the report)",
 }
 
@@ -224,6 +247,10 @@ def _validate(cfg: ScenarioConfig) -> None:
                           f"an up/down move of {cfg.move_length} cells lands on: use obs_levels >= "
                           f"{2 * (cfg.move_length // cfg.level_step) + 1}")
     _check_int(cfg, "max_cycles", 1, 1_000_000)
+    _check_choice(cfg, "obstacle_knowledge", OBSTACLE_KNOWLEDGE)
+    _check_int(cfg, "sensing_range", 0, 2000)
+    _check_float(cfg, "sensing_prob", 0.0, 1.0)
+    _check_choice(cfg, "target_detection", TARGET_DETECTIONS)
     if not isinstance(cfg.paper, Mapping):
         raise ConfigError("paper must be a table of the paper's figures")
     # Cross-field checks: the free interior must exist and hold the drones.

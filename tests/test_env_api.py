@@ -14,7 +14,8 @@ from hybridnav.config import scenario_names
 from hybridnav.errors import HybridnavError
 
 # One 2D reach, one 3D, one search scenario: the suite runs on each kind of world.
-SUITE = ["reach2d-obstacles", "reach3d-obstacles-8", "search2d-obstacles-groups-2", "reach2d-moving"]
+SUITE = ["reach2d-obstacles", "reach3d-obstacles-8", "search2d-obstacles-groups-2", "reach2d-moving",
+         "search2d-obstacles-groups-2-sensed"]  # the last: sensed obstacles, targets found by chance
 
 
 @pytest.mark.parametrize("name", SUITE)

@@ -584,7 +584,7 @@ class HybridSearchController(SearchMemory):
             # Within the reach task's capture radius: a learned policy is trained to come that near
             # a point, not onto it (exact arrival left the PPO policy circling its waypoints).
             arrived = bool((rel <= max(L - 1, cfg.capture_radius)).all())
-            seen_forbidden = bool((rel < h).all()) and world.is_forbidden(b, w)
+            seen_forbidden = bool((rel < h).all()) and world.knows_forbidden(b, w)
             if arrived or useless or seen_forbidden:
                 self.wp += 1
                 self.stuck.clear()

@@ -1,7 +1,8 @@
 """The expert rules of the paper (Sections 3.2.1-3.2.2): free moves, stuck detection, avoidance, sweep.
 
 Every rule decides from what one drone may know: its own cell and the forbidden cells of its
-observation window (read straight from the world's forbidden map around it), the geofence
+observation window (read straight from the map the drones know around it, ``World.known``: the
+forbidden map, or under imperfect sensing the team's sensed obstacles), the geofence
 (``width``, ``height``, ``margin``) and security radius, its focus (reach) or its own finds
 (search), and its own memory.  It never reads ``world.obstacles`` or another drone's state.
 
@@ -81,7 +82,7 @@ def window_forbidden(world: World, b: int, pos: np.ndarray) -> np.ndarray:
     sl: tuple[Any, ...] = (b, slice(p[0] - h, p[0] + h), slice(p[1] - h, p[1] + h))
     if cfg.dims == 3:
         sl = (*sl, int(p[2]))
-    return np.asarray(world.forbidden[sl])
+    return np.asarray(world.known[sl])
 
 
 def interior_window(cfg: ScenarioConfig, pos: np.ndarray) -> np.ndarray:
@@ -103,7 +104,7 @@ def move_is_free(world: World, b: int, pos: np.ndarray, action: int) -> bool:
     delta = ACTION_DELTAS[action, : cfg.dims]
     cells = np.asarray(pos, dtype=np.int64)[None, :] + delta[None, :] * np.arange(1, cfg.move_length + 1)[:, None]
     idx = cells + np.asarray(world.pad)
-    return not bool(world.forbidden[(b, *idx.T)].any())
+    return not bool(world.known[(b, *idx.T)].any())
 
 
 def free_actions(world: World, b: int, pos: np.ndarray, horizontal_only: bool = False) -> np.ndarray:
@@ -385,7 +386,7 @@ class Avoider:
         cfg = world.config
         t = self._fictitious(cfg, pos, c, side)
         inside = cfg.margin <= t[0] < cfg.width - cfg.margin and cfg.margin <= t[1] < cfg.height - cfg.margin
-        return bool(inside) and not world.is_forbidden(b, np.rint(t).astype(np.int64))
+        return bool(inside) and not world.knows_forbidden(b, np.rint(t).astype(np.int64))
 
     def stop(self) -> None:
         if self.centre is not None:
@@ -790,7 +791,7 @@ class SweepRule:
         seg = self.segment()
         ax = pass_axis(seg)
         head = pass_heading(seg)
-        if np.abs(goal[:2] - pos[:2]).max() >= h or not world.is_forbidden(b, goal):
+        if np.abs(goal[:2] - pos[:2]).max() >= h or not world.knows_forbidden(b, goal):
             return goal
         lo, hi = cfg.margin, (cfg.width, cfg.height)[ax] - cfg.margin - 1
         point = seg[0] == seg[2] and seg[1] == seg[3]
@@ -812,7 +813,7 @@ class SweepRule:
         step = head if self.leg == "to_lane" else -head
         for _ in range(max(cfg.width, cfg.height)):
             rel = goal[:2] - pos[:2]
-            if np.abs(rel).max() >= h or not world.is_forbidden(b, goal):
+            if np.abs(rel).max() >= h or not world.knows_forbidden(b, goal):
                 break
             goal = goal.copy()
             goal[ax] += step * cfg.move_length
@@ -828,7 +829,7 @@ class SweepRule:
         h = cfg.obs_size // 2
         out = goal.copy()
         while (lo <= int(out[ax]) <= hi and np.abs(out[:2] - pos[:2]).max() < h
-               and world.is_forbidden(b, out)):
+               and world.knows_forbidden(b, out)):
             out[ax] += step * cfg.move_length
         return out if lo <= int(out[ax]) <= hi else None
 

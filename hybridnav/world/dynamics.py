@@ -13,7 +13,7 @@ import numpy as np
 
 from hybridnav.config import ScenarioConfig
 from hybridnav.world import _kernels
-from hybridnav.world.observe import observe_numpy
+from hybridnav.world.observe import observe, observe_numpy
 from hybridnav.world.state import ACTION_DELTAS, ACTIVE, ESCAPED, REACHED, World
 
 
@@ -119,6 +119,8 @@ def _capture(world: World, n: int, movers: np.ndarray) -> np.ndarray:
     radius = cfg.detect_radius if cfg.task == "search" else cfg.capture_radius
     rel = np.abs(world.targets - world.pos[:, n, None, :])          # (B, T, D)
     near = (rel.max(axis=-1) <= radius) & (world.t_state == ACTIVE) & movers[:, None]
+    if world.sensing is not None and cfg.task == "search":
+        near = world.sensing.detect(rel, near)    # target_detection = "falloff": found by chance
     counts = near.sum(axis=1)
     if counts.any():
         world.t_state[near] = REACHED
@@ -142,8 +144,8 @@ def step(world: World, actions: np.ndarray, active: np.ndarray | None = None) ->
     Runs the compiled kernel when numba is present; :func:`step_numpy` is the reference
     implementation the tests hold it to, event for event.
     """
-    if not _kernels.HAVE_NUMBA:
-        return step_numpy(world, actions, active)
+    if not _kernels.HAVE_NUMBA or (world.sensing is not None and world.sensing.chance_targets):
+        return step_numpy(world, actions, active)   # targets found by chance draw from the sensing RNG
     B, N = world.alive.shape
     acts = actions if (isinstance(actions, np.ndarray) and actions.dtype == np.int64 and actions.shape == (B, N)
                        and actions.flags.c_contiguous) else np.ascontiguousarray(actions, dtype=np.int64).reshape(B, N)
@@ -159,6 +161,8 @@ def step(world: World, actions: np.ndarray, active: np.ndarray | None = None) ->
         world.assigned, world.pinned, world.waypoint, world.waypoint_on, world.zone_sum, world.zone_count,
         world.focus, world.focus_valid, world.cycle, acts, act, ACTION_DELTAS, k.step_iparams, k.step_fparams,
         reward, reached, hit, gain, escaped)
+    if world.sensing is not None:
+        world.sensing.sense(world, act)
     return StepEvents(reward=reward, reached=reached, hit=hit, distance_gain=gain, escaped=escaped)
 
 
@@ -173,9 +177,10 @@ def step_observe(world: World, actions: np.ndarray, n_idx: np.ndarray) -> tuple[
     cfg = world.config
     N = world.pos.shape[1]
     obs = np.empty((n_idx.shape[0], *cfg.obs_shape), dtype=np.float32)
-    if not _kernels.HAVE_NUMBA:
-        ev = step_numpy(world, actions)
-        obs[:] = observe_numpy(world, np.zeros_like(n_idx), n_idx)
+    if not _kernels.HAVE_NUMBA or world.sensing is not None:
+        # Imperfect sensing: the observation reads the team's map, which the fused kernel does not know.
+        ev = step(world, actions) if _kernels.HAVE_NUMBA else step_numpy(world, actions)
+        obs[:] = (observe if _kernels.HAVE_NUMBA else observe_numpy)(world, np.zeros_like(n_idx), n_idx)
         rows = [[float(ev.reward[0, n]), float(ev.reached[0, n]), float(ev.hit[0, n]), float(world.alive[0, n])]
                 for n in range(N)]
         rows.append([float((world.t_state[0] == ACTIVE).any()), float(world.cycle[0]), float(ev.escaped[0]), 0.0])
@@ -262,6 +267,8 @@ def step_numpy(world: World, actions: np.ndarray, active: np.ndarray | None = No
     if cfg.target_motion == "flee" and world.fleeing.any():
         refresh_focus(world)
     world.cycle += act
+    if world.sensing is not None:
+        world.sensing.sense(world, act)
     return StepEvents(reward=reward, reached=reached, hit=hit, distance_gain=gain, escaped=escaped)
 
 

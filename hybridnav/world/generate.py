@@ -209,6 +209,8 @@ def new_world(cfg: ScenarioConfig, seeds: list[int | None] | int | None = None, 
     stacked: dict[str, Any] = {k: np.stack([p[k] for p in parts]) for k in parts[0]}
     world = World(config=cfg, rngs=rngs, **stacked)
     for b in range(world.batch):
+        if world.sensing is not None:
+            world.sensing.start(world, b)
         assign_targets(world, b)
     refresh_focus(world)
     return world
@@ -222,6 +224,8 @@ def reset_world(world: World, b: int, seed: int | None = None) -> None:
     for k, v in arrays.items():
         getattr(world, k)[b] = v
     world.forbidden[b] = fb
+    if world.sensing is not None:
+        world.sensing.start(world, b)
     assign_targets(world, b)
     refresh_focus(world, b)
 

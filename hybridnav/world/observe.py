@@ -6,7 +6,8 @@ levels the drone reaches with up/down, and 1 with ``obs_level_step = 1``: every 
 move passes through).
 Values, in priority order:
 
-* ``-1``  forbidden (margin, security zone, outside the world) — entering it kills the drone;
+* ``-1``  forbidden (margin, security zone, outside the world) — entering it kills the drone; with
+  imperfect sensing only what the team has sensed (``World.known``, world/sensing.py);
 * ``+1``  within ``capture_radius`` of an active known target (reach task only: in search the
   targets are unknown until found);
 * otherwise the shaped distance term ``(D(drone) - D(cell)) / distance_scale`` toward the
@@ -51,7 +52,7 @@ def observe(world: World, b_idx: np.ndarray, n_idx: np.ndarray,
         ovr_valid = np.ones(M, dtype=bool) if focus_valid is None else np.asarray(focus_valid, bool).reshape(M)
     k = world.kernel_args()
     out = np.empty((M, cfg.obs_channels, cfg.obs_size, cfg.obs_size), dtype=np.float32)
-    _kernels.observe_kernel(k.fb, k.pad, b_idx, n_idx, world.pos, world.focus, world.focus_valid, ovr, ovr_valid,
+    _kernels.observe_kernel(k.known_fb, k.pad, b_idx, n_idx, world.pos, world.focus, world.focus_valid, ovr, ovr_valid,
                             focus is not None, world.targets, world.t_state, k.obs_iparams, k.obs_fparams, out)
     return out
 
@@ -76,7 +77,7 @@ def observe_numpy(world: World, b_idx: np.ndarray, n_idx: np.ndarray,
 
     # Forbidden cells: one strided window per drone and level.
     start = pos + np.asarray(pad) - np.array([h, h] + ([0] if cfg.dims == 3 else []))
-    win = sliding_window_view(world.forbidden, (S, S), axis=(1, 2))
+    win = sliding_window_view(world.known, (S, S), axis=(1, 2))
     if cfg.dims == 2:
         forb = win[b_idx, start[:, 0], start[:, 1]][:, None]              # (M, 1, S, S)
     else:

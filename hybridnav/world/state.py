@@ -22,6 +22,8 @@ focus           (B, N, D) f64  what the distance term measures to (derived, see 
 focus_valid     (B, N) bool
 obstacles       (B, O, D) i64  obstacle centres
 forbidden       (B, *padded)   bool map of forbidden cells, padded by ``pad`` on every side
+known           (B, *padded)   what the drones know of it: ``forbidden`` itself, or with imperfect sensing
+                               the team's map of sensed obstacles (``sensing``, world/sensing.py)
 cycle           (B,) i64       completed cycles
 =============== ============== ==========================================================
 """
@@ -30,12 +32,15 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from hybridnav.config import ScenarioConfig, from_mapping
 from hybridnav.errors import HybridnavError
+
+if TYPE_CHECKING:
+    from hybridnav.world.sensing import TeamMap
 
 ACTIVE, REACHED, ESCAPED = 0, 1, 2
 TARGET_STATES = ("active", "reached", "escaped")
@@ -83,14 +88,21 @@ class World:
     focus: np.ndarray = field(init=False)
     focus_valid: np.ndarray = field(init=False)
     forbidden: np.ndarray = field(init=False)
+    known: np.ndarray = field(init=False)
+    sensing: "TeamMap | None" = field(init=False)
 
     def __post_init__(self) -> None:
         cfg = self.config
         self.pad = pad_widths(cfg)
         shape = tuple(s + 2 * p for s, p in zip(cfg.shape, self.pad))
         self.forbidden = np.ones((self.batch, *shape), dtype=bool)
+        self.sensing = None
         for b in range(self.batch):
             self.rebuild_forbidden(b)
+        from hybridnav.world.sensing import TeamMap, sensing_on  # here: sensing imports this module
+
+        self.sensing = TeamMap(self) if sensing_on(cfg) else None
+        self.known = self.forbidden if self.sensing is None else self.sensing.known
         self.focus = np.zeros(self.pos.shape, dtype=np.float64)
         self.focus_valid = np.zeros(self.alive.shape, dtype=bool)
         # Imported here: dynamics depends on this module.
@@ -123,6 +135,8 @@ class World:
     def rebuild_forbidden(self, b: int) -> None:
         """Recompute world b's forbidden cells: margins, outside, and obstacle security zones."""
         self.forbidden[b] = forbidden_map(self.config, self.obstacles[b], self.pad)
+        if self.sensing is not None:
+            self.sensing.rebuild(self, b)
 
     def is_forbidden(self, b: int, cell: np.ndarray | tuple[int, ...]) -> bool:
         """Whether a cell (unpadded coordinates) of world b is forbidden; outside the map is."""
@@ -131,6 +145,14 @@ class World:
         if np.any(idx < 0) or np.any(idx >= np.asarray(self.forbidden.shape[1:])):
             return True
         return bool(self.forbidden[(b, *idx)])
+
+    def knows_forbidden(self, b: int, cell: np.ndarray | tuple[int, ...]) -> bool:
+        """Whether the drones of world b know a cell (unpadded) to be forbidden (:attr:`known`); outside the map is."""
+        c = np.asarray(cell, dtype=np.int64)
+        idx = c + np.asarray(self.pad)
+        if np.any(idx < 0) or np.any(idx >= np.asarray(self.known.shape[1:])):
+            return True
+        return bool(self.known[(b, *idx)])
 
     def free_mask(self, b: int) -> np.ndarray:
         """Unpadded boolean map of world b's free cells, shape ``config.shape``."""
@@ -149,12 +171,15 @@ class World:
     # ----- snapshots ------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """Everything needed to continue exactly, as plain JSON types (RNG state included)."""
-        return {
+        out = {
             "format": SNAPSHOT_FORMAT,
             "config": self.config.to_dict(),
             "arrays": {name: getattr(self, name).tolist() for name in _STATE_ARRAYS},
             "rngs": [rng.bit_generator.state for rng in self.rngs],
         }
+        if self.sensing is not None:
+            out["sensing"] = self.sensing.to_dict()
+        return out
 
     @classmethod
     def from_dict(cls, data: Any) -> "World":
@@ -180,6 +205,8 @@ class World:
                 raise HybridnavError("world snapshot RNG state is not a PCG64 state") from None
             rngs.append(rng)
         world = cls(config=cfg, rngs=rngs, **values)
+        if world.sensing is not None:
+            world.sensing.load(data.get("sensing"), world)
         pad = np.asarray(world.pad)
         live = values["pos"][values["alive"]]
         if live.size:
@@ -236,6 +263,7 @@ class KernelArgs:
 
     source: np.ndarray        # the world's forbidden array these were built from
     fb: np.ndarray            # forbidden map as (B, X, Y, Z): a view, Z = 1 in 2D
+    known_fb: np.ndarray      # what the drones know of it (World.known; fb itself under full knowledge), as fb
     pad: np.ndarray           # (3,) int64
     obs_iparams: np.ndarray   # S, C, L, capture radius, show targets, manhattan, distance term on
     obs_fparams: np.ndarray   # distance scale, term limit
@@ -250,6 +278,7 @@ class KernelArgs:
 
         cfg = world.config
         fb = world.forbidden if cfg.dims == 3 else world.forbidden[..., None]
+        known_fb = fb if world.known is world.forbidden else world.known if cfg.dims == 3 else world.known[..., None]
         pad = np.array(tuple(world.pad) + ((0,) if cfg.dims == 2 else ()), dtype=np.int64)
         # The observation kernel's "L" is the altitude between its levels (move_length in the paper's view).
         ip = np.array([cfg.obs_size, cfg.obs_channels, cfg.level_step, cfg.capture_radius,
@@ -261,7 +290,7 @@ class KernelArgs:
                        cfg.distance == "manhattan", cfg.reward_target, cfg.reward_obstacle, cfg.reward_distance],
                       dtype=np.int64)
         sf = np.array([cfg.target_reward, cfg.obstacle_penalty, cfg.distance_scale], dtype=np.float64)
-        return KernelArgs(source=world.forbidden, fb=fb, pad=pad, obs_iparams=ip, obs_fparams=fp,
+        return KernelArgs(source=world.forbidden, fb=fb, known_fb=known_fb, pad=pad, obs_iparams=ip, obs_fparams=fp,
                           step_iparams=sp, step_fparams=sf, fused_iparams=np.concatenate([pad, sp, ip]),
                           fused_fparams=np.concatenate([sf, fp]))
 
