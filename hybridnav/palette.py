@@ -34,6 +34,8 @@ OTHER_MODE_COLOR = (120, 120, 120)
 FORBIDDEN_COLOR = (220, 60, 60)
 #: obstacle centres
 OBSTACLE_COLOR = (70, 70, 80)
+#: imperfect sensing: an obstacle the drones have not sensed yet, its zone and centre (pale: unknown to them)
+UNSENSED_COLOR = (240, 200, 200)
 #: the ground grid, and its darker section lines
 GRID_COLOR, SECTION_COLOR = (215, 215, 215), (150, 150, 150)
 
@@ -50,4 +52,4 @@ def trail_color(i: int) -> tuple[int, int, int]:
 
 
 __all__ = ["DRONE_COLORS", "FORBIDDEN_COLOR", "GRID_COLOR", "MODE_COLORS", "OBSTACLE_COLOR", "OTHER_MODE_COLOR",
-           "SECTION_COLOR", "TARGET_COLORS", "drone_color", "trail_color"]
+           "SECTION_COLOR", "TARGET_COLORS", "UNSENSED_COLOR", "drone_color", "trail_color"]

@@ -404,8 +404,10 @@ class Panels:
         if v.finished:
             state = f"over: {v.finished}"
         learned, rules = v.mode_shares()
+        # Imperfect sensing: how many obstacles the drones know (the pale ones they have not sensed).
+        sensed = "" if v.sensed is None else f"obstacles sensed {int(v.sensed.sum())}/{len(v.sensed)} · "
         return (f"**Cycle {v.cycle}** / {v.config.max_cycles} · targets {v.reached}/{len(v.targets)} · "
-                f"hits {v.hits} · learned {100 * learned:.0f}% · rules {100 * rules:.0f}% · *{state}*")
+                f"hits {v.hits} · {sensed}learned {100 * learned:.0f}% · rules {100 * rules:.0f}% · *{state}*")
 
     @staticmethod
     def _metrics_text(v: SessionView) -> str:

@@ -49,6 +49,7 @@ from hybridnav.palette import (  # the colours' one home, shared with the headle
 from hybridnav.render import target_states as render_target_states
 from hybridnav.session import TRAIL_FRAMES, SessionView
 from webui.belief import BeliefLayer
+from webui.sensing import SensingLayer
 
 CELLS_PER_UNIT = 10.0
 DRONE_Z = 0.35      # height of 2D drones above the ground, scene units
@@ -363,6 +364,7 @@ class SceneView:
         self.selected = 0
         self._cfg: ScenarioConfig | None = None
         self._belief = BeliefLayer(scene)
+        self._sensing = SensingLayer(scene)
 
     # ----- building --------------------------------------------------------------------------------
     def _static_key(self, view: SessionView) -> Any:
@@ -378,6 +380,7 @@ class SceneView:
         self._nodes.clear()
         self._gizmos, self._bodies, self._labels = [], [], []
         self._belief.clear()
+        self._sensing.clear()
         self.dragging.clear()
         cfg = view.config
         self._cfg = cfg
@@ -387,7 +390,8 @@ class SceneView:
         # per pixel than thin quads (benchmarks/ui_rates.py).  Lines on the ground are flat quads;
         # in 3D the zones' circles and the volume's edges are crossed quads, seen from any side.
         parts = [(ground_lines(cfg), False), (margin_lines(cfg), False),
-                 (zone_lines(cfg, view.obstacles), cfg.dims == 3)]
+                 # Under imperfect sensing the zones are drawn sensed or not by webui/sensing.py.
+                 (zone_lines(cfg, view.obstacles if view.sensed is None else view.obstacles[:0]), cfg.dims == 3)]
         if cfg.dims == 3:
             parts.append((volume_lines(cfg), True))
         k = 0
@@ -402,7 +406,7 @@ class SceneView:
                 verts, faces = ribbons(seg[(cols == color).all(axis=1)], LINE_WIDTH, crossed=crossed)
                 _batched_of_one(self.scene, f"/world/lines/{k}", verts, faces, color)
                 k += 1
-        if len(view.obstacles):
+        if len(view.obstacles) and view.sensed is None:
             self._obstacle_cores(view)
         verts, faces = octahedron_mesh()
         T = len(view.targets)
@@ -541,6 +545,7 @@ class SceneView:
         self._draw_markers(view)
         self._draw_lanes(view)
         self._belief.update(view)
+        self._sensing.update(view)
 
     def _draw_trails(self, view: SessionView) -> None:
         # One ribbon mesh per drone (see ribbons()), with room for a whole trail: a trail that grows

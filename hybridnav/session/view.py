@@ -71,6 +71,8 @@ class SessionView:
     belief: np.ndarray | None = None
     #: why there is no belief while one is asked for ("" otherwise)
     belief_note: str = ""
+    #: imperfect sensing: (O,) which obstacles the drones have sensed; None when they know the whole map
+    sensed: np.ndarray | None = None
 
     @property
     def reached(self) -> int:
@@ -95,11 +97,15 @@ class SessionView:
         return learned / total, rules / total
 
 
-def world_arrays(world: World) -> dict[str, np.ndarray]:
+def world_arrays(world: World) -> dict[str, Any]:
     """Copies of the world's arrays a view holds, by their :class:`SessionView` field names."""
-    return {name: getattr(world, name)[0].copy()
-            for name in ("pos", "alive", "targets", "t_state", "reached_by", "assigned", "pinned", "waypoint",
-                         "waypoint_on", "focus", "focus_valid", "obstacles")}
+    out: dict[str, Any] = {
+        name: getattr(world, name)[0].copy()
+        for name in ("pos", "alive", "targets", "t_state", "reached_by", "assigned", "pinned", "waypoint",
+                     "waypoint_on", "focus", "focus_valid", "obstacles")}
+    sensing = world.sensing
+    out["sensed"] = sensing.sensed[0].copy() if sensing is not None and sensing.obstacles_sensed else None
+    return out
 
 
 def trails(recent: Sequence[Frame], n_drones: int, dims: int) -> list[np.ndarray]:
