@@ -29,7 +29,7 @@ OBSTACLE_KNOWLEDGE = ("full", "sensed")
 TARGET_DETECTIONS = ("certain", "falloff")
 #: the sensing fields and their "off" values (today's full knowledge); at those values a config's
 #: to_dict leaves them out, so snapshots and state files stay as they were
-SENSING_OFF: dict[str, Any] = {"obstacle_knowledge": "full", "sensing_range": 4, "sensing_prob": 1.0,
+SENSING_OFF: dict[str, Any] = {"obstacle_knowledge": "full", "sensing_range": 8, "sensing_prob": 1.0,
                                "target_detection": "certain"}
 #: at most this many cells in a world (width x height x depth): 2000 x 2000 in 2D, 400 x 400 x 400 in 3D
 MAX_CELLS = 2**26
@@ -81,7 +81,7 @@ class ScenarioConfig:
     obs_level_step: int = 0
     max_cycles: int = 200
     obstacle_knowledge: str = "full"
-    sensing_range: int = 4
+    sensing_range: int = 8
     sensing_prob: float = 1.0
     target_detection: str = "certain"
     paper: Mapping[str, Any] = field(default_factory=dict, compare=False, hash=False)
@@ -173,7 +173,7 @@ FIELD_DOCS: dict[str, str] = {
                           "once a drone has sensed it, and the team shares what it sensed (a flight into an unsensed "
                           "zone is still a hit)",
     "sensing_range": "sensed knowledge: a drone senses an obstacle whose security zone is within this many cells "
-                     "(Euclidean, from the zone's edge; ours: 4, two moves of reach)",
+                     "(Euclidean, from the zone's edge; ours: 8, 4 moves of 2 cells; 0.8 of the window's half-width)",
     "sensing_prob": "sensed knowledge, the weather: the chance per cycle that a drone senses an obstacle in range "
                     "(1: clear weather)",
     "target_detection": "search: 'certain' (found once within detect_radius, the paper) or 'falloff': found per "
