@@ -168,3 +168,45 @@ def test_a_snapshot_without_its_sensing_state_is_refused():
     bad = {**snap, "sensing": {**snap["sensing"], "rngs": [{"bit_generator": "MT19937"}]}}
     with pytest.raises(HybridnavError, match="not a PCG64 state"):
         World.from_dict(bad)
+
+
+def test_session_state_files_and_history_carry_the_team_map(tmp_path):
+    from hybridnav.session import Session
+
+    s = Session("search2d-obstacles-groups-2-sensed", seed=3, start_thread=False)
+    try:
+        while not s.view().sensed.any():
+            s.step(5)
+        v = s.view()
+        path = s.save_file(tmp_path / "m.json")
+        s.goto(0)
+        assert not s.view().sensed.any()            # the map as it was at the start
+        s.load_file(path)
+        assert np.array_equal(s.view().sensed, v.sensed) and s.view().cycle == v.cycle
+    finally:
+        s.close()
+
+
+def test_supervisor_draws_sensed_and_unsensed_obstacles_apart():
+    viser = pytest.importorskip("viser")
+    from hybridnav.session import Session
+    from webui.scene import SceneView
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    s = Session("search2d-obstacles-groups-2-sensed", seed=3, start_thread=False)
+    try:
+        scene = SceneView(server.scene)
+        scene.update(s.view())
+        assert scene._sensing.drawn == {"known": 0, "unknown": 5}
+        while not s.view().sensed.any():
+            s.step(5)
+        scene.update(s.view())
+        k = int(s.view().sensed.sum())
+        assert scene._sensing.drawn == {"known": k, "unknown": 5 - k}
+        full = Session("search2d-obstacles-groups-2", seed=3, start_thread=False)
+        scene.update(full.view())                   # full knowledge: the scene's own zones, no layer
+        assert full.view().sensed is None and scene._sensing.drawn == {}
+        full.close()
+    finally:
+        s.close()
+        server.stop()

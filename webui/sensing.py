@@ -28,6 +28,8 @@ class SensingLayer:
     def __init__(self, scene: Any) -> None:
         self.scene = scene
         self._key: bytes | None = None
+        #: obstacles drawn per part ("known", "unknown") since the last redraw
+        self.drawn: dict[str, int] = {}
 
     def update(self, view: SessionView) -> None:
         if view.sensed is None:
@@ -42,6 +44,7 @@ class SensingLayer:
                                                    ("unknown", ~view.sensed, UNSENSED_COLOR, UNSENSED_COLOR)):
             if keep.any():
                 self._draw(view, f"{NODE}/{part}", view.obstacles[keep], zone_color, core_color)
+            self.drawn[part] = int(keep.sum())
 
     def _draw(self, view: SessionView, name: str, obstacles: np.ndarray, zone_color: Any, core_color: Any) -> None:
         from webui.scene import (  # here: scene imports this module
@@ -77,3 +80,4 @@ class SensingLayer:
         if self._key is not None:
             self.scene.remove_by_name(NODE)
         self._key = None
+        self.drawn = {}
