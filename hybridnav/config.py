@@ -24,6 +24,13 @@ TASKS = ("reach", "search")
 TARGET_MOTIONS = ("static", "flee")
 DISTANCES = ("manhattan", "euclidean")
 DRONE_STARTS = ("random", "corner")
+#: imperfect sensing (world/sensing.py): what the drones know of the obstacles, how a search target is found
+OBSTACLE_KNOWLEDGE = ("full", "sensed")
+TARGET_DETECTIONS = ("certain", "falloff")
+#: the sensing fields and their "off" values (today's full knowledge); at those values a config's
+#: to_dict leaves them out, so snapshots and state files stay as they were
+SENSING_OFF: dict[str, Any] = {"obstacle_knowledge": "full", "sensing_range": 8, "sensing_prob": 1.0,
+                               "target_detection": "certain"}
 #: at most this many cells in a world (width x height x depth): 2000 x 2000 in 2D, 400 x 400 x 400 in 3D
 MAX_CELLS = 2**26
 #: scenario files larger than this are refused unread (the shipped ones are under 2 KB)
@@ -83,6 +90,10 @@ class ScenarioConfig:
     wind_gust_prob: float = 0.0
     wind_gust_cells: int = 1
     wind_gust_spread: float = 45.0
+    obstacle_knowledge: str = "full"
+    sensing_range: int = 8
+    sensing_prob: float = 1.0
+    target_detection: str = "certain"
     paper: Mapping[str, Any] = field(default_factory=dict, compare=False, hash=False)
 
     def __post_init__(self) -> None:
@@ -139,6 +150,9 @@ class ScenarioConfig:
         if not self.wind_on:
             for key in WIND_FIELDS:   # a scenario without wind writes what it wrote before wind existed
                 del d[key]
+        for key, off in SENSING_OFF.items():
+            if d[key] == off:
+                del d[key]
         return d
 
     @property
@@ -192,6 +206,15 @@ FIELD_DOCS: dict[str, str] = {
     "wind_gust_prob": "probability per drone per cycle of a gust (seeded by the world's RNG); 0: no gusts",
     "wind_gust_cells": "a gust's push in cells (1-5), on top of the steady wind",
     "wind_gust_spread": "a gust blows within this many degrees either side of wind_direction (0-180, ours: 45)",
+    "obstacle_knowledge": "'full' (every obstacle known from the start, the paper) or 'sensed': an obstacle is known "
+                          "once a drone has sensed it, and the team shares what it sensed (a flight into an unsensed "
+                          "zone is still a hit)",
+    "sensing_range": "sensed knowledge: a drone senses an obstacle whose security zone is within this many cells "
+                     "(Euclidean, from the zone's edge; ours: 8, 4 moves of 2 cells; 0.8 of the window's half-width)",
+    "sensing_prob": "sensed knowledge, the weather: the chance per cycle that a drone senses an obstacle in range "
+                    "(1: clear weather)",
+    "target_detection": "search: 'certain' (found once within detect_radius, the paper) or 'falloff': found per "
+                        "drone and cycle with chance 1 - d / (detect_radius + 1) at Chebyshev distance d",
     "paper": "the paper's figures for this row (informational, used by the report)",
 }
 
@@ -271,6 +294,10 @@ def _validate(cfg: ScenarioConfig) -> None:
     _check_float(cfg, "wind_gust_prob", 0.0, 1.0)
     _check_int(cfg, "wind_gust_cells", 1, 5)
     _check_float(cfg, "wind_gust_spread", 0.0, 180.0)
+    _check_choice(cfg, "obstacle_knowledge", OBSTACLE_KNOWLEDGE)
+    _check_int(cfg, "sensing_range", 0, 2000)
+    _check_float(cfg, "sensing_prob", 0.0, 1.0)
+    _check_choice(cfg, "target_detection", TARGET_DETECTIONS)
     if not isinstance(cfg.paper, Mapping):
         raise ConfigError("paper must be a table of the paper's figures")
     # Cross-field checks: the free interior must exist and hold the drones.

@@ -50,6 +50,7 @@ from hybridnav.palette import (  # the colours' one home, shared with the headle
 from hybridnav.render import target_states as render_target_states
 from hybridnav.session import TRAIL_FRAMES, SessionView
 from webui.belief import BeliefLayer
+from webui.sensing import SensingLayer
 from webui.wind import draw_wind
 
 CELLS_PER_UNIT = 10.0
@@ -365,6 +366,7 @@ class SceneView:
         self.selected = 0
         self._cfg: ScenarioConfig | None = None
         self._belief = BeliefLayer(scene)
+        self._sensing = SensingLayer(scene)
 
     # ----- building --------------------------------------------------------------------------------
     def _static_key(self, view: SessionView) -> Any:
@@ -380,6 +382,7 @@ class SceneView:
         self._nodes.clear()
         self._gizmos, self._bodies, self._labels = [], [], []
         self._belief.clear()
+        self._sensing.clear()
         self.dragging.clear()
         cfg = view.config
         self._cfg = cfg
@@ -389,7 +392,8 @@ class SceneView:
         # per pixel than thin quads (benchmarks/ui_rates.py).  Lines on the ground are flat quads;
         # in 3D the zones' circles and the volume's edges are crossed quads, seen from any side.
         parts = [(ground_lines(cfg), False), (margin_lines(cfg), False),
-                 (zone_lines(cfg, view.obstacles), cfg.dims == 3)]
+                 # Under imperfect sensing the zones are drawn sensed or not by webui/sensing.py.
+                 (zone_lines(cfg, view.obstacles if view.sensed is None else view.obstacles[:0]), cfg.dims == 3)]
         if cfg.dims == 3:
             parts.append((volume_lines(cfg), True))
         k = 0
@@ -404,7 +408,7 @@ class SceneView:
                 verts, faces = ribbons(seg[(cols == color).all(axis=1)], LINE_WIDTH, crossed=crossed)
                 _batched_of_one(self.scene, f"/world/lines/{k}", verts, faces, color)
                 k += 1
-        if len(view.obstacles):
+        if len(view.obstacles) and view.sensed is None:
             self._obstacle_cores(view)
         draw_wind(self.scene, cfg)   # the scenario's wind, an arrow beside the world (webui/wind.py)
         verts, faces = octahedron_mesh()
@@ -544,6 +548,7 @@ class SceneView:
         self._draw_markers(view)
         self._draw_lanes(view)
         self._belief.update(view)
+        self._sensing.update(view)
 
     def _draw_trails(self, view: SessionView) -> None:
         # One ribbon mesh per drone (see ribbons()), with room for a whole trail: a trail that grows
