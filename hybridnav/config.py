@@ -20,7 +20,7 @@ from hybridnav.errors import ConfigError
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
-TASKS = ("reach", "search")
+TASKS = ("reach", "search", "cross")
 TARGET_MOTIONS = ("static", "flee")
 DISTANCES = ("manhattan", "euclidean")
 DRONE_STARTS = ("random", "corner")
@@ -123,7 +123,9 @@ class ScenarioConfig:
 FIELD_DOCS: dict[str, str] = {
     "name": "scenario name (the TOML file's stem for shipped scenarios)",
     "description": "one line shown by `hybridnav scenarios`",
-    "task": "'reach' (targets known) or 'search' (targets unknown, found within detect_radius)",
+    "task": "'reach' (targets known) or 'search' (targets unknown, found within detect_radius); 'cross': every "
+            "drone starts on the bottom edge and must reach the top one, the targets' capture cells being forbidden "
+            "(hybridnav/world/cross.py)",
     "dims": "2 or 3",
     "width": "cells along x (paper: 200)",
     "height": "cells along y (paper: 200)",
@@ -248,6 +250,35 @@ def _validate(cfg: ScenarioConfig) -> None:
         raise ConfigError(f"n_drones {cfg.n_drones} is more than the {free} free cells of the world")
     if cfg.task == "search" and cfg.n_groups > cfg.n_targets:
         raise ConfigError(f"n_groups {cfg.n_groups} must be <= n_targets {cfg.n_targets}")
+    if cfg.task == "cross":
+        _check_crossing(cfg)
+
+
+def crossing_rows(cfg: ScenarioConfig) -> tuple[int, int, int, int]:
+    """The crossing task's rows along y: ``(start, goal, obstacle_lo, obstacle_hi)``.  Drones start on row
+    ``start`` (the first free row); a drone has crossed once it is on a row >= ``goal`` (the last
+    ``move_length`` free rows, so a forward move never jumps over them); obstacle centres lie in
+    ``[obstacle_lo, obstacle_hi]``, so that no security zone touches the start row or the goal rows."""
+    start, goal = cfg.margin, cfg.height - cfg.margin - cfg.move_length
+    ri = int(cfg.obstacle_radius)
+    return start, goal, start + ri + 1, goal - ri - 1
+
+
+def _check_crossing(cfg: ScenarioConfig) -> None:
+    """A crossing that can be posed: a start row below the goal rows, room on it for every drone, and
+    room for obstacles whose zones leave both edges free (what a random world could still block is
+    the middle: the oracle's success shows it)."""
+    start, goal, lo, hi = crossing_rows(cfg)
+    if goal <= start:
+        raise ConfigError(f"task 'cross' needs a start row below the goal rows: height {cfg.height} less "
+                          f"2 x margin {cfg.margin} must be more than move_length {cfg.move_length}")
+    if cfg.n_drones > cfg.width - 2 * cfg.margin:
+        raise ConfigError(f"task 'cross': n_drones {cfg.n_drones} do not fit on the start edge's "
+                          f"{cfg.width - 2 * cfg.margin} free cells (width less 2 x margin)")
+    if cfg.n_obstacles and lo > hi:
+        raise ConfigError(f"task 'cross': obstacle_radius {cfg.obstacle_radius} leaves no free edge: a security "
+                          f"zone between the start row {start} and the goal rows from {goal} would cover one of "
+                          "them; use a smaller obstacle_radius or margin, or a larger height")
 
 
 def from_mapping(data: Mapping[str, Any], *, source: str = "scenario") -> ScenarioConfig:

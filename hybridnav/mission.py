@@ -73,6 +73,8 @@ class EpisodeResult:
     modes: Counter = field(default_factory=Counter)
     phase_cycles: dict[str, int] = field(default_factory=lambda: dict.fromkeys(PHASES, 0))
     path_length: int = 0
+    #: cross task: drones that reached the far edge
+    crossed: int = 0
 
     def summary(self) -> str:
         total = sum(self.modes.values()) or 1
@@ -108,5 +110,5 @@ def run_episode(world: World, controllers: Sequence[Controller], seed: int | Non
                 phases["posterior_sweep"] += 1
     return EpisodeResult(seed=seed, cycles=int(world.cycle[0]), success=bool(world.success()[0]),
                          reached=int((world.t_state[0] == REACHED).sum()), targets=cfg.n_targets,
-                         dead=int((~world.alive[0]).sum()), drones=cfg.n_drones, modes=modes,
-                         phase_cycles=phases, path_length=path)
+                         dead=int((~world.alive[0] & ~world.crossed[0]).sum()), drones=cfg.n_drones, modes=modes,
+                         phase_cycles=phases, path_length=path, crossed=int(world.crossed[0].sum()))

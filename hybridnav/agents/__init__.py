@@ -39,7 +39,8 @@ def default_checkpoint(config: ScenarioConfig) -> Path | None:
     candidates = [CHECKPOINT_DIR / f"{config.name}.pt"] if plain else []
     main_reward = (config.reward_target and config.reward_distance and config.distance == "manhattan"
                    and (config.reward_obstacle or config.n_obstacles == 0))
-    if config.task == "reach" and main_reward:
+    # The crossing flies the reach policy to its goal on the far edge (the targets are forbidden cells there).
+    if config.task in ("reach", "cross") and main_reward:
         if config.dims == 3:
             detour_view = config.obs_levels == 5 and config.level_step == 1
             role = "reach3d-detour" if detour_view else "reach3d"
@@ -93,6 +94,10 @@ def make_controllers(config: ScenarioConfig, kind: str = "hybrid", policy: Polic
 
     if kind not in CONTROLLER_KINDS:
         raise HybridnavError(f"controller must be one of {', '.join(CONTROLLER_KINDS)}, got {kind!r}")
+    if kind == "oracle" and config.task == "cross":
+        from hybridnav.agents.cross import make_cross_controllers
+
+        return make_cross_controllers(config, kind, greedy_policy(config))
     if kind == "oracle":
         return list(make_oracle_controllers(config))
     if kind == "sweep":
@@ -103,6 +108,10 @@ def make_controllers(config: ScenarioConfig, kind: str = "hybrid", policy: Polic
     pol = policy if policy is not None else default_policy(config)
     if kind == "learned":
         return [PolicyController(pol) for _ in range(config.n_drones)]
+    if config.task == "cross":
+        from hybridnav.agents.cross import make_cross_controllers
+
+        return make_cross_controllers(config, kind, pol)
     if config.task == "search":
         return [HybridSearchController(pol) for _ in range(config.n_drones)]
     return [HybridReachController(pol) for _ in range(config.n_drones)]

@@ -89,9 +89,12 @@ def play_episode(config: ScenarioConfig, controller: str, seed: int, policy: Pol
     controllers = make_controllers(config, controller, policy=policy)
     world = new_world(config, seed)
     r = run_episode(world, controllers, seed=seed)
-    return {"seed": seed, "success": r.success, "cycles": r.cycles, "reached": r.reached, "targets": r.targets,
-            "dead": r.dead, "drones": r.drones, "modes": dict(r.modes), "phases": dict(r.phase_cycles),
-            "path_length": r.path_length}
+    record = {"seed": seed, "success": r.success, "cycles": r.cycles, "reached": r.reached, "targets": r.targets,
+              "dead": r.dead, "drones": r.drones, "modes": dict(r.modes), "phases": dict(r.phase_cycles),
+              "path_length": r.path_length}
+    if config.task == "cross":
+        record["crossed"] = r.crossed  # success is every drone crossed; dead counts the drones hit
+    return record
 
 
 _WORKER: dict[str, Any] = {}

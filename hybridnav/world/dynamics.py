@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybridnav.config import ScenarioConfig
-from hybridnav.world import _kernels
-from hybridnav.world.observe import observe_numpy
+from hybridnav.world import _kernels, cross
+from hybridnav.world.observe import observe, observe_numpy
 from hybridnav.world.state import ACTION_DELTAS, ACTIVE, ESCAPED, REACHED, World
 
 
@@ -159,7 +159,10 @@ def step(world: World, actions: np.ndarray, active: np.ndarray | None = None) ->
         world.assigned, world.pinned, world.waypoint, world.waypoint_on, world.zone_sum, world.zone_count,
         world.focus, world.focus_valid, world.cycle, acts, act, ACTION_DELTAS, k.step_iparams, k.step_fparams,
         reward, reached, hit, gain, escaped)
-    return StepEvents(reward=reward, reached=reached, hit=hit, distance_gain=gain, escaped=escaped)
+    events = StepEvents(reward=reward, reached=reached, hit=hit, distance_gain=gain, escaped=escaped)
+    if world.config.task == "cross":
+        cross.after_step(world, events, active)
+    return events
 
 
 def step_observe(world: World, actions: np.ndarray, n_idx: np.ndarray) -> tuple[np.ndarray, list[list[float]]]:
@@ -173,6 +176,17 @@ def step_observe(world: World, actions: np.ndarray, n_idx: np.ndarray) -> tuple[
     cfg = world.config
     N = world.pos.shape[1]
     obs = np.empty((n_idx.shape[0], *cfg.obs_shape), dtype=np.float32)
+    if not _kernels.HAVE_NUMBA or cfg.task == "cross":
+        # A crossing cycle ends outside the fused kernel (world/cross.py); "any target active" reads
+        # "any drone flying" there.
+        ev = step(world, actions) if cfg.task == "cross" else step_numpy(world, actions)
+        obs[:] = observe(world, np.zeros_like(n_idx), n_idx) if cfg.task == "cross" else \
+            observe_numpy(world, np.zeros_like(n_idx), n_idx)
+        rows = [[float(ev.reward[0, n]), float(ev.reached[0, n]), float(ev.hit[0, n]), float(world.alive[0, n])]
+                for n in range(N)]
+        going = world.alive[0].any() if cfg.task == "cross" else (world.t_state[0] == ACTIVE).any()
+        rows.append([float(going), float(world.cycle[0]), float(ev.escaped[0]), 0.0])
+        return obs, rows
     if not _kernels.HAVE_NUMBA:
         ev = step_numpy(world, actions)
         obs[:] = observe_numpy(world, np.zeros_like(n_idx), n_idx)
@@ -262,7 +276,10 @@ def step_numpy(world: World, actions: np.ndarray, active: np.ndarray | None = No
     if cfg.target_motion == "flee" and world.fleeing.any():
         refresh_focus(world)
     world.cycle += act
-    return StepEvents(reward=reward, reached=reached, hit=hit, distance_gain=gain, escaped=escaped)
+    events = StepEvents(reward=reward, reached=reached, hit=hit, distance_gain=gain, escaped=escaped)
+    if cfg.task == "cross":
+        cross.after_step(world, events, active)
+    return events
 
 
 def _flee(world: World, act: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -158,6 +158,10 @@ def _generate(cfg: ScenarioConfig, rng: np.random.Generator) -> tuple[dict[str, 
     Targets may fall inside a security zone, as in the paper: such an episode cannot be solved by
     any navigator and bounds the success rate (the oracle's success shows the ceiling).
     """
+    if cfg.task == "cross":
+        from hybridnav.world.cross import generate_arrays as crossing_arrays  # here: it imports this module
+
+        return crossing_arrays(cfg, rng)
     lo, hi = _interior_bounds(cfg)
     pad = pad_widths(cfg)
     obstacles = _uniform_cells(rng, lo, hi, cfg.n_obstacles)

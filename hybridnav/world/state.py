@@ -23,6 +23,7 @@ focus_valid     (B, N) bool
 obstacles       (B, O, D) i64  obstacle centres
 forbidden       (B, *padded)   bool map of forbidden cells, padded by ``pad`` on every side
 cycle           (B,) i64       completed cycles
+crossed         (B, N) bool    cross task: the drone reached the goal rows and left the scene (see world/cross.py)
 =============== ============== ==========================================================
 """
 
@@ -80,12 +81,15 @@ class World:
     obstacles: np.ndarray
     cycle: np.ndarray
     rngs: list[np.random.Generator]
+    crossed: np.ndarray = None  # type: ignore[assignment]  # (B, N) bool; None: none yet (zeros)
     focus: np.ndarray = field(init=False)
     focus_valid: np.ndarray = field(init=False)
     forbidden: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
         cfg = self.config
+        if self.crossed is None:
+            self.crossed = np.zeros(self.alive.shape, dtype=bool)
         self.pad = pad_widths(cfg)
         shape = tuple(s + 2 * p for s, p in zip(cfg.shape, self.pad))
         self.forbidden = np.ones((self.batch, *shape), dtype=bool)
@@ -122,6 +126,12 @@ class World:
     # ----- the forbidden map ----------------------------------------------------------------
     def rebuild_forbidden(self, b: int) -> None:
         """Recompute world b's forbidden cells: margins, outside, and obstacle security zones."""
+        if self.config.task == "cross":
+            from hybridnav.world.cross import crossing_forbidden  # the crossing's targets are walls too
+
+            self.forbidden[b] = crossing_forbidden(self.config, self.obstacles[b], self.targets[b], self.t_state[b],
+                                                   self.pad)
+            return
         self.forbidden[b] = forbidden_map(self.config, self.obstacles[b], self.pad)
 
     def is_forbidden(self, b: int, cell: np.ndarray | tuple[int, ...]) -> bool:
@@ -139,11 +149,19 @@ class World:
 
     # ----- state queries --------------------------------------------------------------------
     def done(self) -> np.ndarray:
-        """(B,) episode over: no active target, or no live drone."""
+        """(B,) episode over: no active target, or no live drone (cross: no live drone)."""
+        if self.config.task == "cross":
+            from hybridnav.world.cross import done
+
+            return done(self)
         return ~(self.t_state == ACTIVE).any(axis=1) | ~self.alive.any(axis=1)
 
     def success(self) -> np.ndarray:
-        """(B,) every target reached (found)."""
+        """(B,) every target reached (found); cross: every drone crossed."""
+        if self.config.task == "cross":
+            from hybridnav.world.cross import success
+
+            return success(self)
         return (self.t_state == REACHED).all(axis=1)
 
     # ----- snapshots ------------------------------------------------------------------------
@@ -203,6 +221,8 @@ def check_state_arrays(arrays: dict[str, Any], cfg: ScenarioConfig) -> dict[str,
     such as live drones on free cells, need its forbidden map: :meth:`World.from_dict`)."""
     values: dict[str, np.ndarray] = {}
     for name, (dtype, _tail) in _STATE_ARRAYS.items():
+        if name in _NEWER_ARRAYS and name not in arrays:
+            continue  # a snapshot from before the array: filled below, once B is known
         if name not in arrays:
             raise HybridnavError(f"world snapshot lacks array {name!r}")
         try:
@@ -213,6 +233,10 @@ def check_state_arrays(arrays: dict[str, Any], cfg: ScenarioConfig) -> dict[str,
     B = values["cycle"].shape[0] if values["cycle"].ndim == 1 else -1
     N, T, O, D = cfg.n_drones, cfg.n_targets, cfg.n_obstacles, cfg.dims
     sizes = {"B": B, "N": N, "T": T, "O": O, "D": D}
+    for name, fill in _NEWER_ARRAYS.items():
+        if name not in values:
+            values[name] = np.full(tuple(max(sizes[t], 0) for t in _STATE_ARRAYS[name][1]), fill,
+                                   dtype=_STATE_ARRAYS[name][0])
     for name, (_dtype, tail) in _STATE_ARRAYS.items():
         want = tuple(sizes[t] for t in tail)
         if values[name].size == 0 and B >= 1 and 0 in want:
@@ -257,7 +281,8 @@ class KernelArgs:
         fp = np.array([cfg.distance_scale, TERM_LIMIT], dtype=np.float64)
         sp = np.array([cfg.n_actions, cfg.move_length,
                        cfg.detect_radius if cfg.task == "search" else cfg.capture_radius, cfg.capture_radius,
-                       cfg.task == "search", cfg.target_motion == "flee", cfg.flee_period, cfg.margin,
+                       # "search" tells the kernel not to assign targets: a crossing drone flies to its goal
+                       cfg.task != "reach", cfg.target_motion == "flee", cfg.flee_period, cfg.margin,
                        cfg.distance == "manhattan", cfg.reward_target, cfg.reward_obstacle, cfg.reward_distance],
                       dtype=np.int64)
         sf = np.array([cfg.target_reward, cfg.obstacle_penalty, cfg.distance_scale], dtype=np.float64)
@@ -282,7 +307,10 @@ _STATE_ARRAYS: dict[str, tuple[Any, tuple[str, ...]]] = {
     "zone_count": (np.int64, ("B", "N")),
     "obstacles": (np.int64, ("B", "O", "D")),
     "cycle": (np.int64, ("B",)),
+    "crossed": (bool, ("B", "N")),
 }
+#: arrays added after snapshots were first written, and the value an older snapshot without one meant
+_NEWER_ARRAYS: dict[str, Any] = {"crossed": False}
 
 
 @functools.lru_cache(maxsize=32)
