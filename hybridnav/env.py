@@ -19,7 +19,9 @@ adds up (+z) and down (-z).  Each action moves ``move_length`` cells.
 
 ## Termination
 A drone terminates when it dies; all terminate when no target is left active (all reached or
-escaped).  All are truncated after ``max_cycles`` cycles.
+escaped).  All are truncated after ``max_cycles`` cycles.  Crossing task (``task = "cross"``): a
+drone terminates when it reaches the far edge (``+T``, info ``crossed``) or is hit; the targets'
+capture cells are forbidden cells there.
 """
 
 from __future__ import annotations
@@ -156,6 +158,8 @@ class HybridNavParallelEnv(ParallelEnv):
             terms[a] = term
             truncs[a] = truncated and not term
             infos[a] = {"reached": int(reached), "hit": hit != 0.0, "cycle": cycle}
+            if self.config.task == "cross":
+                infos[a]["crossed"] = bool(self.world.crossed[0, index[a]])
         obs = dict(zip(agents, obs_arr))
         if any_end:
             self.agents = [a for a in agents if not (terms[a] or truncs[a])]

@@ -34,6 +34,8 @@ OTHER_MODE_COLOR = (120, 120, 120)
 FORBIDDEN_COLOR = (220, 60, 60)
 #: obstacle centres
 OBSTACLE_COLOR = (70, 70, 80)
+#: cross task: the start line and the goal line
+CROSS_START_COLOR, CROSS_GOAL_COLOR = (40, 170, 90), (235, 165, 0)
 #: the ground grid, and its darker section lines
 GRID_COLOR, SECTION_COLOR = (215, 215, 215), (150, 150, 150)
 

@@ -13,8 +13,8 @@ from hybridnav import env as env_module
 from hybridnav.config import scenario_names
 from hybridnav.errors import HybridnavError
 
-# One 2D reach, one 3D, one search scenario: the suite runs on each kind of world.
-SUITE = ["reach2d-obstacles", "reach3d-obstacles-8", "search2d-obstacles-groups-2", "reach2d-moving"]
+# One 2D reach, one 3D, one search, one moving reach and one crossing scenario: the suite runs on each kind of world.
+SUITE = ["reach2d-obstacles", "reach3d-obstacles-8", "search2d-obstacles-groups-2", "reach2d-moving", "cross2d-moving"]
 
 
 @pytest.mark.parametrize("name", SUITE)

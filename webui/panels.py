@@ -24,6 +24,7 @@ from hybridnav.errors import HybridnavError
 from hybridnav.session import MAX_SPEED, Session, SessionView
 from hybridnav.world import ACTIVE
 from webui.belief import belief_text
+from webui.cross import drone_text, status_counts
 from webui.scene import MODE_COLORS, TARGET_COLORS, drone_target
 
 log = logging.getLogger(__name__)
@@ -404,7 +405,7 @@ class Panels:
         if v.finished:
             state = f"over: {v.finished}"
         learned, rules = v.mode_shares()
-        return (f"**Cycle {v.cycle}** / {v.config.max_cycles} · targets {v.reached}/{len(v.targets)} · "
+        return (f"**Cycle {v.cycle}** / {v.config.max_cycles} · {status_counts(v)} · "
                 f"hits {v.hits} · learned {100 * learned:.0f}% · rules {100 * rules:.0f}% · *{state}*")
 
     @staticmethod
@@ -419,6 +420,9 @@ class Panels:
 
     @staticmethod
     def _drone_text(v: SessionView, i: int) -> str:
+        crossing = drone_text(v, i)
+        if crossing is not None and not v.alive[i]:
+            return crossing
         if not v.alive[i]:
             return f"**d{i}** hit an obstacle and left the scene."
         d = v.latest.get(i)
@@ -426,7 +430,8 @@ class Panels:
         where = "—" if tgt is None else "(" + ", ".join(f"{x:.0f}" for x in tgt) + ")"
         assigned = f"T{int(v.assigned[i])}" if v.assigned[i] >= 0 else "none"
         reason = d.reason if d is not None else ""
-        return (f"**d{i}** · mode **{mode if d is not None else '—'}** · heading to {where} · "
+        head = "" if crossing is None else crossing + "\n\n"
+        return (f"{head}**d{i}** · mode **{mode if d is not None else '—'}** · heading to {where} · "
                 f"assigned {assigned}\n\n{reason}")
 
     @staticmethod

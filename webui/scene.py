@@ -49,6 +49,7 @@ from hybridnav.palette import (  # the colours' one home, shared with the headle
 from hybridnav.render import target_states as render_target_states
 from hybridnav.session import TRAIL_FRAMES, SessionView
 from webui.belief import BeliefLayer
+from webui.cross import crossing_lines, is_goal_waypoint
 
 CELLS_PER_UNIT = 10.0
 DRONE_Z = 0.35      # height of 2D drones above the ground, scene units
@@ -390,6 +391,8 @@ class SceneView:
                  (zone_lines(cfg, view.obstacles), cfg.dims == 3)]
         if cfg.dims == 3:
             parts.append((volume_lines(cfg), True))
+        if cfg.task == "cross":
+            parts.append((crossing_lines(cfg, to_scene), cfg.dims == 3))
         k = 0
         for crossed in (False, True):
             segs = [p[0] for p, c in parts if c == crossed and len(p[0])]
@@ -623,6 +626,8 @@ class SceneView:
             if view.alive[i] and d is not None and d.mode == "avoid" and d.target is not None:
                 fict[i], on_f[i] = d.target, True
         on_w = view.alive & view.waypoint_on
+        if cfg.task == "cross":
+            on_w &= ~is_goal_waypoint(cfg, view.waypoint)  # the goal line shows it
         for name, pts, on in (("/fictitious", fict, on_f), ("/waypoints", view.waypoint, on_w)):
             arr = to_scene(cfg, np.asarray(pts, dtype=np.float64).reshape(n, cfg.dims), TARGET_Z).astype(np.float32)
             arr[~on] = 0.0

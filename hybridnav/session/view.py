@@ -71,6 +71,8 @@ class SessionView:
     belief: np.ndarray | None = None
     #: why there is no belief while one is asked for ("" otherwise)
     belief_note: str = ""
+    #: cross task: drones that reached the far edge and left the scene (None: a view without it)
+    crossed: np.ndarray | None = None
 
     @property
     def reached(self) -> int:
@@ -79,7 +81,8 @@ class SessionView:
     @property
     def hits(self) -> int:
         """Drones that entered a forbidden cell (each hit destroys the drone)."""
-        return int((~self.alive).sum())
+        gone = ~self.alive if self.crossed is None else ~self.alive & ~self.crossed
+        return int(gone.sum())
 
     def mode(self, drone: int) -> str | None:
         d = self.latest.get(drone)
@@ -99,7 +102,7 @@ def world_arrays(world: World) -> dict[str, np.ndarray]:
     """Copies of the world's arrays a view holds, by their :class:`SessionView` field names."""
     return {name: getattr(world, name)[0].copy()
             for name in ("pos", "alive", "targets", "t_state", "reached_by", "assigned", "pinned", "waypoint",
-                         "waypoint_on", "focus", "focus_valid", "obstacles")}
+                         "waypoint_on", "focus", "focus_valid", "obstacles", "crossed")}
 
 
 def trails(recent: Sequence[Frame], n_drones: int, dims: int) -> list[np.ndarray]:

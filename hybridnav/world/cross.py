@@ -178,12 +178,12 @@ def move_targets(world: World, b: int) -> int:
 
 def done(world: World) -> np.ndarray:
     """(B,) a crossing is over when no drone is left flying (each crossed or was hit)."""
-    return ~world.alive.any(axis=1)
+    return np.asarray(~world.alive.any(axis=1))
 
 
 def success(world: World) -> np.ndarray:
     """(B,) every drone crossed."""
-    return world.crossed.all(axis=1)
+    return np.asarray(world.crossed.all(axis=1))
 
 
 def describe(world: World, b: int = 0) -> dict[str, Any]:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from hybridnav.config import crossing_rows
 from hybridnav.world import _kernels
 from hybridnav.world.state import ACTIVE, World
 
@@ -53,6 +54,8 @@ def observe(world: World, b_idx: np.ndarray, n_idx: np.ndarray,
     out = np.empty((M, cfg.obs_channels, cfg.obs_size, cfg.obs_size), dtype=np.float32)
     _kernels.observe_kernel(k.fb, k.pad, b_idx, n_idx, world.pos, world.focus, world.focus_valid, ovr, ovr_valid,
                             focus is not None, world.targets, world.t_state, k.obs_iparams, k.obs_fparams, out)
+    if cfg.task == "cross":
+        mark_goal_rows(world, b_idx, n_idx, out)
     return out
 
 
@@ -129,7 +132,21 @@ def observe_numpy(world: World, b_idx: np.ndarray, n_idx: np.ndarray,
             for c in levels:
                 obs[m, c, xs, ys] = 1.0
     obs[forb] = -1.0
+    if cfg.task == "cross":
+        mark_goal_rows(world, b_idx, n_idx, obs)
     return obs
+
+
+def mark_goal_rows(world: World, b_idx: np.ndarray, n_idx: np.ndarray, obs: np.ndarray) -> None:
+    """Cross task: the free cells of the goal rows in view read +1, the reward of crossing (as a reach
+    target's capture cells do), in place."""
+    cfg = world.config
+    goal = crossing_rows(cfg)[1]
+    ys = world.pos[b_idx, n_idx, 1][:, None] + np.arange(cfg.obs_size)[None, :] - cfg.obs_size // 2  # (M, S)
+    rows = (ys >= goal) & (ys < cfg.height - cfg.margin)
+    if rows.any():
+        sel = np.broadcast_to(rows[:, None, None, :], obs.shape) & (obs > -1.0)
+        obs[sel] = 1.0
 
 
 def observe_all(world: World) -> np.ndarray:
