@@ -170,3 +170,22 @@ def test_learned_alone_and_greedy_run_on_a_crossing():
     assert (w.t_state[0] != ACTIVE).sum() == 0  # static targets are never "reached" in a crossing
     with pytest.raises(hybridnav.HybridnavError, match="sweep"):
         make_controllers(cfg, "sweep")
+
+
+def test_supervisor_draws_the_lines_and_says_a_drone_is_crossing():
+    from hybridnav.palette import CROSS_GOAL_COLOR, CROSS_START_COLOR
+    from hybridnav.session import Session
+    from webui.cross import crossing_lines, drone_text, is_goal_waypoint, status_counts
+    from webui.scene import to_scene
+
+    cfg = small()
+    segs, cols = crossing_lines(cfg, to_scene)
+    assert segs.shape == (2, 2, 3) and {tuple(c) for c in cols} == {CROSS_START_COLOR, CROSS_GOAL_COLOR}
+    segs3, _ = crossing_lines(small(dims=3, depth=12, margin_z=2, obstacle_radius=3.0), to_scene)
+    assert segs3.shape == (8, 2, 3)
+    s = Session(cfg, seed=0, start_thread=False)
+    s.step(3)
+    v = s.view()
+    assert "is **crossing**" in drone_text(v, 0) and status_counts(v) == "crossed 0/2"
+    assert is_goal_waypoint(cfg, v.waypoint).all()
+    assert drone_text(Session("reach2d", seed=0, start_thread=False).view(), 0) is None
