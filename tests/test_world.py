@@ -203,11 +203,14 @@ def test_compiled_kernels_equal_numpy_reference(name):
         for f in ("reward", "reached", "hit", "distance_gain", "escaped"):
             np.testing.assert_allclose(getattr(e1, f), getattr(e2, f), err_msg=f"{name} t={t} {f}")
         for f in ("pos", "alive", "targets", "t_state", "reached_by", "fleeing", "assigned", "zone_sum",
-                  "zone_count", "cycle", "focus", "focus_valid", "waypoint_on"):
+                  "zone_count", "cycle", "focus", "focus_valid", "waypoint_on", "crossed", "forbidden"):
             np.testing.assert_array_equal(getattr(w1, f), getattr(w2, f), err_msg=f"{name} t={t} {f}")
         b, n = np.nonzero(w1.alive)
         np.testing.assert_array_equal(observe(w1, b, n), observe_numpy(w2, b, n))
-    assert (w1.t_state != ACTIVE).any(), "the drive should reach some targets"
+    if cfg.task == "cross":  # a crossing's targets are never reached: a drone driven at one is hit
+        assert (~w1.alive & ~w1.crossed).any(), "the drive should send some drones into targets"
+    else:
+        assert (w1.t_state != ACTIVE).any(), "the drive should reach some targets"
 
 
 @pytest.mark.skipif(not _kernels.HAVE_NUMBA, reason="numba not installed: only the numpy path exists")
