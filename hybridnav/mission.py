@@ -75,10 +75,14 @@ class EpisodeResult:
     path_length: int = 0
     #: cross task: drones that reached the far edge
     crossed: int = 0
+    crossing: bool = False
 
     def summary(self) -> str:
         total = sum(self.modes.values()) or 1
         mix = ", ".join(f"{m} {100 * c / total:.0f}%" for m, c in self.modes.most_common())
+        if self.crossing:
+            return (f"{'SUCCESS' if self.success else 'FAILED'}: {self.crossed}/{self.drones} drones crossed in "
+                    f"{self.cycles} cycles, {self.dead} hit; decisions: {mix}")
         return (f"{'SUCCESS' if self.success else 'FAILED'}: {self.reached}/{self.targets} targets "
                 f"in {self.cycles} cycles, {self.dead}/{self.drones} drones lost; decisions: {mix}")
 
@@ -111,4 +115,5 @@ def run_episode(world: World, controllers: Sequence[Controller], seed: int | Non
     return EpisodeResult(seed=seed, cycles=int(world.cycle[0]), success=bool(world.success()[0]),
                          reached=int((world.t_state[0] == REACHED).sum()), targets=cfg.n_targets,
                          dead=int((~world.alive[0] & ~world.crossed[0]).sum()), drones=cfg.n_drones, modes=modes,
-                         phase_cycles=phases, path_length=path, crossed=int(world.crossed[0].sum()))
+                         phase_cycles=phases, path_length=path, crossed=int(world.crossed[0].sum()),
+                         crossing=cfg.task == "cross")
