@@ -146,8 +146,10 @@ def test_snapshots_carry_crossed_and_old_ones_load():
     assert env.world.crossed.any() or not env.world.alive.any()
     # A snapshot from before the array (no "crossed") loads with no drone crossed.
     old = new_world(load_scenario("reach2d"), 1).to_dict()
-    del old["arrays"]["crossed"]
+    assert "crossed" not in old["arrays"]   # other tasks' snapshots are what they were
     assert not World.from_dict(old).crossed.any()
+    del snap["world"]["arrays"]["crossed"]
+    assert not World.from_dict(snap["world"]).crossed.any()
 
 
 def test_env_reports_crossing_and_terminates_every_drone():

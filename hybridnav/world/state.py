@@ -170,7 +170,9 @@ class World:
         return {
             "format": SNAPSHOT_FORMAT,
             "config": self.config.to_dict(),
-            "arrays": {name: getattr(self, name).tolist() for name in _STATE_ARRAYS},
+            # "crossed" only where it can be set: other snapshots stay byte for byte what they were.
+            "arrays": {name: getattr(self, name).tolist() for name in _STATE_ARRAYS
+                       if name != "crossed" or self.config.task == "cross"},
             "rngs": [rng.bit_generator.state for rng in self.rngs],
         }
 
