@@ -36,6 +36,8 @@ FORBIDDEN_COLOR = (220, 60, 60)
 OBSTACLE_COLOR = (70, 70, 80)
 #: imperfect sensing: an obstacle the drones have not sensed yet, its zone and centre (pale: unknown to them)
 UNSENSED_COLOR = (240, 200, 200)
+#: cross task: the start line and the goal line
+CROSS_START_COLOR, CROSS_GOAL_COLOR = (40, 170, 90), (235, 165, 0)
 #: the ground grid, and its darker section lines
 GRID_COLOR, SECTION_COLOR = (215, 215, 215), (150, 150, 150)
 

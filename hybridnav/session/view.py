@@ -73,6 +73,8 @@ class SessionView:
     belief_note: str = ""
     #: imperfect sensing: (O,) which obstacles the drones have sensed; None when they know the whole map
     sensed: np.ndarray | None = None
+    #: cross task: drones that reached the far edge and left the scene (None: a view without it)
+    crossed: np.ndarray | None = None
 
     @property
     def reached(self) -> int:
@@ -81,7 +83,8 @@ class SessionView:
     @property
     def hits(self) -> int:
         """Drones that entered a forbidden cell (each hit destroys the drone)."""
-        return int((~self.alive).sum())
+        gone = ~self.alive if self.crossed is None else ~self.alive & ~self.crossed
+        return int(gone.sum())
 
     def mode(self, drone: int) -> str | None:
         d = self.latest.get(drone)
@@ -102,7 +105,7 @@ def world_arrays(world: World) -> dict[str, Any]:
     out: dict[str, Any] = {
         name: getattr(world, name)[0].copy()
         for name in ("pos", "alive", "targets", "t_state", "reached_by", "assigned", "pinned", "waypoint",
-                     "waypoint_on", "focus", "focus_valid", "obstacles")}
+                     "waypoint_on", "focus", "focus_valid", "obstacles", "crossed")}
     sensing = world.sensing
     out["sensed"] = sensing.sensed[0].copy() if sensing is not None and sensing.obstacles_sensed else None
     return out

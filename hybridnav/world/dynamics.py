@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybridnav.config import ScenarioConfig
-from hybridnav.world import _kernels, wind
+from hybridnav.world import _kernels, cross, wind
 from hybridnav.world.observe import observe, observe_numpy
 from hybridnav.world.state import ACTION_DELTAS, ACTIVE, ESCAPED, REACHED, World
 
@@ -164,7 +164,9 @@ def step(world: World, actions: np.ndarray, active: np.ndarray | None = None) ->
     events = StepEvents(reward=reward, reached=reached, hit=hit, distance_gain=gain, escaped=escaped)
     if world.config.wind_on:
         wind.blow(world, events, act)
-    if world.sensing is not None:   # after the wind: a drone senses from where it ends the cycle
+    if world.config.task == "cross":   # after the wind: a drone blown onto the far edge has crossed
+        cross.after_step(world, events, active)
+    if world.sensing is not None:   # last: a drone senses from where it ends the cycle
         world.sensing.sense(world, act)
     return events
 
@@ -180,13 +182,16 @@ def step_observe(world: World, actions: np.ndarray, n_idx: np.ndarray) -> tuple[
     cfg = world.config
     N = world.pos.shape[1]
     obs = np.empty((n_idx.shape[0], *cfg.obs_shape), dtype=np.float32)
-    if not _kernels.HAVE_NUMBA or cfg.wind_on or world.sensing is not None:
-        # The fused kernel has neither wind nor the team's sensed map: step, then observe.
+    if not _kernels.HAVE_NUMBA or cfg.wind_on or world.sensing is not None or cfg.task == "cross":
+        # The fused kernel has neither wind, nor the team's sensed map, nor a crossing's end of cycle
+        # (world/cross.py): step, then observe.
         ev = step(world, actions) if _kernels.HAVE_NUMBA else step_numpy(world, actions)
         obs[:] = (observe if _kernels.HAVE_NUMBA else observe_numpy)(world, np.zeros_like(n_idx), n_idx)
         rows = [[float(ev.reward[0, n]), float(ev.reached[0, n]), float(ev.hit[0, n]), float(world.alive[0, n])]
                 for n in range(N)]
-        rows.append([float((world.t_state[0] == ACTIVE).any()), float(world.cycle[0]), float(ev.escaped[0]), 0.0])
+        # "any target active" reads "any drone still flying" in a crossing.
+        going = world.alive[0].any() if cfg.task == "cross" else (world.t_state[0] == ACTIVE).any()
+        rows.append([float(going), float(world.cycle[0]), float(ev.escaped[0]), 0.0])
         return obs, rows
     events = np.empty((N + 1, 4))
     k = world.kernel_args()
@@ -273,7 +278,9 @@ def step_numpy(world: World, actions: np.ndarray, active: np.ndarray | None = No
     events = StepEvents(reward=reward, reached=reached, hit=hit, distance_gain=gain, escaped=escaped)
     if cfg.wind_on:
         wind.blow(world, events, act)
-    if world.sensing is not None:   # after the wind: a drone senses from where it ends the cycle
+    if cfg.task == "cross":   # after the wind: a drone blown onto the far edge has crossed
+        cross.after_step(world, events, active)
+    if world.sensing is not None:   # last: a drone senses from where it ends the cycle
         world.sensing.sense(world, act)
     return events
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from hybridnav.config import crossing_rows
 from hybridnav.world import _kernels
 from hybridnav.world.state import ACTIVE, World
 
@@ -60,6 +61,8 @@ def observe(world: World, b_idx: np.ndarray, n_idx: np.ndarray,
     out = np.empty((M, cfg.obs_channels, cfg.obs_size, cfg.obs_size), dtype=np.float32)
     _kernels.observe_kernel(k.known_fb, k.pad, b_idx, n_idx, world.pos, world.focus, world.focus_valid, ovr, ovr_valid,
                             focus is not None, world.targets, world.t_state, k.obs_iparams, k.obs_fparams, out)
+    if cfg.task == "cross":
+        mark_goal_rows(world, b_idx, n_idx, out)
     return out
 
 
@@ -136,6 +139,8 @@ def observe_numpy(world: World, b_idx: np.ndarray, n_idx: np.ndarray,
             for c in levels:
                 obs[m, c, xs, ys] = 1.0
     obs[forb] = -1.0
+    if cfg.task == "cross":
+        mark_goal_rows(world, b_idx, n_idx, obs)
     if cfg.obs_target_offset:
         off = np.zeros((M, 2), dtype=np.float64)
         rel = (f - pos)[:, :2] * np.array([1.0 / cfg.width, 1.0 / cfg.height])   # as the kernel: times 1/size
@@ -143,6 +148,19 @@ def observe_numpy(world: World, b_idx: np.ndarray, n_idx: np.ndarray,
         planes = np.broadcast_to(off[:, :, None, None], (M, 2, S, S)).astype(np.float32)
         obs = np.concatenate([obs, planes], axis=1)
     return obs
+
+
+def mark_goal_rows(world: World, b_idx: np.ndarray, n_idx: np.ndarray, obs: np.ndarray) -> None:
+    """Cross task: the free cells of the goal rows in view read +1, the reward of crossing (as a reach
+    target's capture cells do), in place."""
+    cfg = world.config
+    goal = crossing_rows(cfg)[1]
+    ys = world.pos[b_idx, n_idx, 1][:, None] + np.arange(cfg.obs_size)[None, :] - cfg.obs_size // 2  # (M, S)
+    rows = (ys >= goal) & (ys < cfg.height - cfg.margin)
+    if rows.any():
+        maps = obs[:, :cfg.obs_level_channels]   # the map's channels only (not a view's extra planes)
+        sel = np.broadcast_to(rows[:, None, None, :], maps.shape) & (maps > -1.0)
+        maps[sel] = 1.0
 
 
 def observe_all(world: World) -> np.ndarray:
