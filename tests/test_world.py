@@ -1,5 +1,7 @@
 """World dynamics on hand-built situations, and the compiled kernels against the numpy reference."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -169,14 +171,18 @@ def _drive(world, rng, t):
 
 @pytest.mark.skipif(not _kernels.HAVE_NUMBA, reason="numba not installed: only the numpy path exists")
 def _kernel_cases() -> list[str]:
-    """Every scenario, but of a family that differs only in counts (the fleets, the detour view's
-    obstacle counts) its largest member: the kernels take the same paths for its smaller ones."""
+    """Every scenario, but of a family that differs only in counts (the fleets, the 3D obstacle rows in
+    either view, with or without sensing) its largest member: the kernels take the same paths for its
+    smaller ones.  The wind is not in the kernels (both paths call world/wind.py after the move), so
+    one windy scenario stands for all."""
     names = scenario_names()
     keep = []
     for n in names:
         if "-fleet-" in n and not n.endswith("-16"):
             continue
-        if n.startswith("reach3d-detour-obstacles-") and not n.endswith("-20"):
+        if re.fullmatch(r"reach3d-(detour-)?obstacles-\d+(-sensed)?", n) and "-20" not in n:
+            continue
+        if n.startswith("reach3d-") and n.endswith("-wind"):
             continue
         keep.append(n)
     return keep
