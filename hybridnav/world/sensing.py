@@ -139,17 +139,9 @@ class TeamMap:
             sensed = sensed.reshape(B, 0)
         if sensed.shape != (B, O) or not all(isinstance(v, bool) for v in sensed.ravel()):
             raise HybridnavError(f"world snapshot 'sensing.sensed' must be {B} lists of {O} true/false values")
-        states = data.get("rngs")
-        if not isinstance(states, list) or len(states) != B:
-            raise HybridnavError("world snapshot 'sensing.rngs' needs one RNG state per world")
-        rngs = []
-        for st in states:
-            rng = np.random.default_rng()
-            try:
-                rng.bit_generator.state = st
-            except (TypeError, ValueError, KeyError, OverflowError):
-                raise HybridnavError("world snapshot 'sensing.rngs' holds a state that is not a PCG64 state") from None
-            rngs.append(rng)
+        from hybridnav.world.state import rngs_from_states  # here: state imports this module
+
+        rngs = rngs_from_states(data.get("rngs"), B, "world snapshot 'sensing.rngs'")
         self.sensed[...] = sensed.astype(bool)
         self.rngs = rngs
         for b in range(B):

@@ -213,17 +213,7 @@ class World:
         values = check_state_arrays(arrays, cfg)
         B = values["cycle"].shape[0]
         N = cfg.n_drones
-        rng_states = data.get("rngs")
-        if not isinstance(rng_states, list) or len(rng_states) != B:
-            raise HybridnavError("world snapshot needs one RNG state per world")
-        rngs = []
-        for st in rng_states:
-            rng = np.random.default_rng()
-            try:
-                rng.bit_generator.state = st
-            except (TypeError, ValueError, KeyError, OverflowError):
-                raise HybridnavError("world snapshot RNG state is not a PCG64 state") from None
-            rngs.append(rng)
+        rngs = rngs_from_states(data.get("rngs"), B, "world snapshot")
         world = cls(config=cfg, rngs=rngs, **values)
         if world.sensing is not None:
             world.sensing.load(data.get("sensing"), world)
@@ -355,6 +345,22 @@ def _zone_stamp(r: float, dims: int) -> np.ndarray:
     zone = np.asarray(sum(g * g for g in grids) <= r * r)
     zone.flags.writeable = False
     return zone
+
+
+def rngs_from_states(states: Any, B: int, where: str) -> list[np.random.Generator]:
+    """One generator per world from the PCG64 states a snapshot holds; anything else is refused,
+    naming ``where`` (e.g. "world snapshot", "world snapshot 'sensing.rngs'")."""
+    if not isinstance(states, list) or len(states) != B:
+        raise HybridnavError(f"{where} needs one RNG state per world")
+    rngs = []
+    for st in states:
+        rng = np.random.default_rng()
+        try:
+            rng.bit_generator.state = st
+        except (TypeError, ValueError, KeyError, OverflowError):
+            raise HybridnavError(f"{where} holds an RNG state that is not a PCG64 state") from None
+        rngs.append(rng)
+    return rngs
 
 
 def forbidden_map(cfg: ScenarioConfig, obstacles: np.ndarray, pad: tuple[int, ...]) -> np.ndarray:
