@@ -5,7 +5,9 @@ the border margin (hatched) and every security zone (filled, with its edge) exac
 drone dies in, the obstacle centres, each drone's trail (its last cycles) and a line from it to
 where it heads (coloured by the mode that decided), the targets by state (unseen, assigned,
 reached, escaped, detected), the drones (a lost drone is a cross where it was lost), and the
-cycle number in the top-left corner.  Forward (+y) is up and right (+x) is right.
+cycle number in the top-left corner.  Forward (+y) is up and right (+x) is right.  Under imperfect
+sensing (``obstacle_knowledge = "sensed"``) a zone the drones have not sensed yet is drawn pale, as
+the supervisor draws it: the frame shows what the drones know beside what they do not.
 
 3D worlds get the top-down view (x, y; a zone column is shaded by how much of its free height is
 forbidden) with a side view (x, z) below it, z stretched :data:`Z_STRETCH` times so that the
@@ -35,6 +37,7 @@ from hybridnav.palette import (
     OTHER_MODE_COLOR,
     SECTION_COLOR,
     TARGET_COLORS,
+    UNSENSED_COLOR,
     drone_color,
     trail_color,
 )
@@ -87,6 +90,8 @@ class Picture:
     modes: tuple[str, ...]
     trails: tuple[np.ndarray, ...]
     highlight: int | None = None
+    #: imperfect sensing: (O,) which obstacles the drones have sensed; None when they know the whole map
+    sensed: np.ndarray | None = None
 
 
 def target_states(task: str, t_state: np.ndarray, assigned: np.ndarray, alive: np.ndarray) -> tuple[str, ...]:
@@ -131,6 +136,8 @@ def picture_of(world: World, b: int = 0, *, trails: Sequence[np.ndarray] | None 
     alive = world.alive[b].copy()
     if heading is None:
         heading = np.where((world.focus_valid[b] & alive)[:, None], world.focus[b], np.nan)
+    team = world.sensing
+    sensed = team.sensed[b].copy() if team is not None and team.obstacles_sensed else None
     return Picture(
         config=cfg, cycle=int(world.cycle[b]), obstacles=world.obstacles[b].copy(), pos=world.pos[b].copy(),
         alive=alive, targets=world.targets[b].copy(),
@@ -138,7 +145,7 @@ def picture_of(world: World, b: int = 0, *, trails: Sequence[np.ndarray] | None 
         heading=np.asarray(heading, dtype=np.float64).reshape(n, cfg.dims),
         modes=tuple(modes) if modes is not None else ("learned",) * n,
         trails=tuple(trails) if trails is not None else tuple(world.pos[b, i:i + 1] for i in range(n)),
-        highlight=highlight)
+        highlight=highlight, sensed=sensed)
 
 
 # ----- pixel stamps --------------------------------------------------------------------------------
@@ -244,57 +251,84 @@ class FrameRenderer:
         self._squares = {w: (np.repeat(k[:w], w), np.tile(k[:w], w)) for w in range(1, len(k))}
 
     # ----- the static part ----------------------------------------------------------------------
-    def background(self, obstacles: np.ndarray) -> np.ndarray:
-        """Grid, margin, security zones and obstacle centres for this obstacle layout (cached)."""
-        key = np.asarray(obstacles, dtype=np.int64).tobytes()
+    def background(self, obstacles: np.ndarray, sensed: np.ndarray | None = None) -> np.ndarray:
+        """Grid, margin, security zones and obstacle centres for this obstacle layout and, under
+        imperfect sensing, this set of sensed obstacles (cached: it changes a few times a mission)."""
+        obstacles = np.asarray(obstacles, dtype=np.int64).reshape(-1, self.config.dims)
+        if sensed is not None:
+            sensed = np.asarray(sensed, dtype=bool).reshape(-1)
+            if sensed.shape != (len(obstacles),):
+                raise HybridnavError(f"a picture's sensed flags cover {sensed.size} obstacles, "
+                                     f"its world has {len(obstacles)}")
+        key = obstacles.tobytes() + (b"" if sensed is None else b"|" + sensed.tobytes())
         bg = self._backgrounds.get(key)
         if bg is None:
-            bg = self._draw_background(np.asarray(obstacles, dtype=np.int64).reshape(-1, self.config.dims))
+            bg = self._draw_background(obstacles, sensed)
             if len(self._backgrounds) >= 8:
                 self._backgrounds.pop(next(iter(self._backgrounds)))
             self._backgrounds[key] = bg
             bg.flags.writeable = False
         return bg
 
-    def _draw_background(self, obstacles: np.ndarray) -> np.ndarray:
+    def _draw_background(self, obstacles: np.ndarray, sensed: np.ndarray | None) -> np.ndarray:
         cfg = self.config
         if self._bases is None:
             self._bases = [self._panel_base(p) for p in self.panels]
             self._blank = np.tile(np.asarray(GAP_COLOR, dtype=np.uint8), (self.shape[0], self.shape[1], 1))
         img = self._blank.copy()
         # The exact forbidden cells (margins and zones), unpadded: what kills a drone is what is shaded.
+        # Under imperfect sensing the unsensed zones are a pale layer of their own, under the known map.
         pad = pad_widths(cfg)
-        fb = forbidden_map(cfg, obstacles, pad)[tuple(slice(p, p + n) for p, n in zip(pad, cfg.shape))]
-        if cfg.dims == 2:
-            shares = [fb.astype(np.float32)]
-        else:
-            # Share of each column's free height (y-depth for the side view) that is forbidden.
-            z_free = slice(cfg.margin_z, cfg.depth - cfg.margin_z)
-            y_free = slice(cfg.margin, cfg.height - cfg.margin)
-            top = fb[:, :, z_free].mean(axis=2) if z_free.stop > z_free.start else np.ones(fb.shape[:2])
-            side = fb[:, y_free, :].mean(axis=1) if y_free.stop > y_free.start else np.ones((fb.shape[0], fb.shape[2]))
-            shares = [top.astype(np.float32), side.astype(np.float32)]
-        forb = np.asarray(FORBIDDEN_COLOR, dtype=np.float32)
-        for p, share, (base, hatch, cu, cv) in zip(self.panels, shares, self._bases):
-            # Flat pixel indices: boolean-mask writes to (H, W, 3) cost far more (docs/drawing-costs.md).
-            flat = base.reshape(-1, 3).copy()
-            a = share.take(cu, axis=0).take(cv, axis=1).T.ravel()     # forbidden share under each pixel
-            f = a > 0
-            idx = np.flatnonzero(f)
-            alpha = hatch.ravel()[idx] + np.float32(0.14) * a[idx]
-            px = flat[idx].astype(np.float32)
-            flat[idx] = np.round(px + alpha[:, None] * (forb - px)).astype(np.uint8)
-            # The region's edge: a pixel whose cell differs from its right or lower neighbour's.
-            f2 = f.reshape(p.height, p.width)
-            edge = np.zeros_like(f2)
-            edge[:, :-1] |= f2[:, :-1] != f2[:, 1:]
-            edge[:-1, :] |= f2[:-1, :] != f2[1:, :]
-            flat[np.flatnonzero(edge)] = FORBIDDEN_COLOR
+        inner = tuple(slice(p, p + n) for p, n in zip(pad, cfg.shape))
+        known = obstacles if sensed is None else obstacles[sensed]
+        fb = forbidden_map(cfg, known, pad)[inner]
+        layers = []
+        if sensed is not None and not sensed.all():
+            layers.append((forbidden_map(cfg, obstacles[~sensed], pad)[inner] & ~fb, UNSENSED_COLOR))
+        layers.append((fb, FORBIDDEN_COLOR))
+        flats = [base.reshape(-1, 3).copy() for base, _, _, _ in self._bases]
+        for cells, color in layers:
+            for p, share, flat, (_, hatch, cu, cv) in zip(self.panels, self._shares(cells), flats, self._bases):
+                self._tint(flat, p, share.take(cu, axis=0).take(cv, axis=1).T.ravel(), hatch, color)
+        for p, flat in zip(self.panels, flats):
             img[p.row0:p.row0 + p.height, :p.width] = flat.reshape(p.height, p.width, 3)
         for p in self.panels:
-            if len(obstacles):
-                self._stamp(img, p, p.to_px(obstacles), self._core, OBSTACLE_COLOR)
+            if len(known):
+                self._stamp(img, p, p.to_px(known), self._core, OBSTACLE_COLOR)
+            if sensed is not None and not sensed.all():
+                self._stamp(img, p, p.to_px(obstacles[~sensed]), self._core, UNSENSED_COLOR)
         return img
+
+    def _shares(self, cells: np.ndarray) -> list[np.ndarray]:
+        """Per panel, the share of each drawn cell that ``cells`` (a boolean map of the world) covers: the
+        cell itself in 2D; in 3D the share of each column's free height (top-down view) and of each
+        free y-depth (side view)."""
+        cfg = self.config
+        if cfg.dims == 2:
+            return [cells.astype(np.float32)]
+        z_free = slice(cfg.margin_z, cfg.depth - cfg.margin_z)
+        y_free = slice(cfg.margin, cfg.height - cfg.margin)
+        top = cells[:, :, z_free].mean(axis=2) if z_free.stop > z_free.start else np.ones(cells.shape[:2])
+        side = (cells[:, y_free, :].mean(axis=1) if y_free.stop > y_free.start
+                else np.ones((cells.shape[0], cells.shape[2])))
+        return [top.astype(np.float32), side.astype(np.float32)]
+
+    @staticmethod
+    def _tint(flat: np.ndarray, p: _Panel, a: np.ndarray, hatch: np.ndarray, color: Any) -> None:
+        """Shade, in place, the pixels of ``flat`` (a panel's (H*W, 3) pixels) whose cell has a share
+        ``a > 0``: the hatch over a wash in ``color``, and the region's edge solid."""
+        # Flat pixel indices: boolean-mask writes to (H, W, 3) cost far more (docs/drawing-costs.md).
+        f = a > 0
+        idx = np.flatnonzero(f)
+        alpha = hatch.ravel()[idx] + np.float32(0.14) * a[idx]
+        px = flat[idx].astype(np.float32)
+        flat[idx] = np.round(px + alpha[:, None] * (np.asarray(color, dtype=np.float32) - px)).astype(np.uint8)
+        # The region's edge: a pixel whose cell differs from its right or lower neighbour's.
+        f2 = f.reshape(p.height, p.width)
+        edge = np.zeros_like(f2)
+        edge[:, :-1] |= f2[:, :-1] != f2[:, 1:]
+        edge[:-1, :] |= f2[:-1, :] != f2[1:, :]
+        flat[np.flatnonzero(edge)] = color
 
     def _panel_base(self, p: _Panel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """What every layout shares in a view: the grid on white, the hatch pattern, and the cell
@@ -322,7 +356,7 @@ class FrameRenderer:
         cfg = self.config
         if pic.config.shape != cfg.shape or pic.config.dims != cfg.dims:
             raise HybridnavError(f"a picture of a {pic.config.shape} world given to a renderer of {cfg.shape}")
-        img = self.background(pic.obstacles).copy()
+        img = self.background(pic.obstacles, pic.sensed).copy()
         jump = cfg.move_length + 1
         n = len(pic.pos)
         # Everything of a kind in one call (a numpy call costs microseconds whatever its size).

@@ -5,6 +5,7 @@ Frames are small (64-128 px) to keep these cheap; the speed is measured in bench
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -18,7 +19,7 @@ from stable_baselines3.common.vec_env import VecVideoRecorder
 import hybridnav
 from hybridnav.cli import main
 from hybridnav.errors import HybridnavError
-from hybridnav.palette import DRONE_COLORS, FORBIDDEN_COLOR, TARGET_COLORS
+from hybridnav.palette import DRONE_COLORS, FORBIDDEN_COLOR, OBSTACLE_COLOR, TARGET_COLORS, UNSENSED_COLOR
 from hybridnav.render import FrameRenderer, picture_of
 from hybridnav.session import Session
 from hybridnav.vecenv import make_vec_env
@@ -75,6 +76,30 @@ def test_same_state_renders_the_same_pixels() -> None:
     a, b = FrameRenderer(w.config, SMALL).render(pic), FrameRenderer(w.config, SMALL).render(pic)
     assert np.array_equal(a, b)
     assert not np.array_equal(a, FrameRenderer(w.config, SMALL).render(picture_of(new_world(w.config, 6))))
+
+
+def test_unsensed_zones_are_drawn_pale_until_the_drones_sense_them() -> None:
+    # Imperfect sensing: the frame shows what the drones know (zones in red) apart from what they do not (pale),
+    # as the supervisor does; once everything is sensed it is the full-knowledge frame, pixel for pixel.
+    sensed_cfg = hybridnav.load_scenario("reach2d-obstacles-sensed")
+    w = new_world(sensed_cfg, 4)
+    team = w.sensing
+    assert team is not None and team.obstacles_sensed
+    team.sensed[0] = False
+    renderer = FrameRenderer(sensed_cfg, 200)
+    blind = renderer.render(picture_of(w))
+    colours = {tuple(c) for c in blind.reshape(-1, 3)}
+    assert UNSENSED_COLOR in colours and OBSTACLE_COLOR not in colours
+    team.sensed[0, 0] = True
+    one = renderer.render(picture_of(w))
+    assert OBSTACLE_COLOR in {tuple(c) for c in one.reshape(-1, 3)} and not np.array_equal(one, blind)
+    team.sensed[0] = True
+    full = new_world(hybridnav.load_scenario("reach2d-obstacles"), 4)
+    assert np.array_equal(w.obstacles, full.obstacles)      # sensing draws nothing from the world's stream
+    assert np.array_equal(renderer.render(picture_of(w)), FrameRenderer(full.config, 200).render(picture_of(full)))
+    bad = picture_of(w)
+    with pytest.raises(HybridnavError, match="sensed flags cover 2 obstacles, its world has 4"):
+        renderer.render(dataclasses.replace(bad, sensed=bad.sensed[:2]))
 
 
 @pytest.mark.parametrize("bad, match", [
