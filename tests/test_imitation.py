@@ -357,3 +357,21 @@ def test_the_2d_detour_view_flies_its_own_shipped_policy():
     pol = default_policy(R2_DETOUR)
     assert pol.obs_shape == (3, 20, 20) and pol.card["config"]["obs_target_offset"] is True
     assert "+dirty" not in pol.card["code_revision"] and pol.net.mask is not None
+
+
+def test_the_supervisor_says_what_each_image_of_an_observation_is():
+    # The Explain tab draws an observation's channels side by side; the caption names them, left to right.
+    from hybridnav.world import observe
+    from webui.panels import CELL_PX, observation_image, observation_parts
+
+    for name, images, words in (("reach2d-obstacles", 1, None),
+                                ("reach2d-detour-obstacles", 3, "offset beyond the window along x, then along y"),
+                                ("reach3d-obstacles-4", 3, "z-2, z (its own), z+2"),
+                                ("reach3d-detour-obstacles-4", 5, "z-2, z-1, z (its own), z+1, z+2")):
+        cfg = load_scenario(name)
+        w = new_world(cfg, 0)
+        obs = observe(w, np.array([0]), np.array([0]))[0]
+        img = observation_image(obs)
+        assert img.shape[1] == images * cfg.obs_size * CELL_PX + (images - 1) * 4, name
+        caption = observation_parts(cfg, obs.shape[0])
+        assert (caption == "") if words is None else (words in caption), (name, caption)

@@ -156,7 +156,7 @@ class App:
             obs = self.session.observation(i) if view.alive[i] else None
         except HybridnavError:   # lost since the view was taken (or the mission changed)
             obs = None
-        self.panels.show_observation(i, view.cycle, obs)
+        self.panels.show_observation(i, view.cycle, obs, view.config)
 
     # ----- clients and notifications -------------------------------------------------------------------
     def _on_connect(self, client: viser.ClientHandle) -> None:

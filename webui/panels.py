@@ -86,6 +86,19 @@ def observation_image(obs: np.ndarray) -> np.ndarray:
     return _side_by_side(levels)
 
 
+def observation_parts(config: Any, channels: int) -> str:
+    """What the images of an observation are, left to right, when there are several: the altitude
+    levels in 3D; in 2D the map, then the target's offset planes of the detour view (``obs_target_offset``)."""
+    if config is None or channels == 1:
+        return ""
+    if config.dims == 3:
+        step, h = config.level_step, channels // 2
+        levels = ", ".join(f"z{(k - h) * step:+d}" if k != h else "z (its own)" for k in range(channels))
+        return f"; one image per altitude level, left to right: {levels}"
+    return ("; left, the map; then the target's offset beyond the window along x, then along y "
+            "(each a constant plane: orange toward +, blue toward −)")
+
+
 #: colours of contributions: (for, against), as in the paper's Figures 12 (LIME) and 13 (SHAP)
 CONTRIB_COLORS = {"lime": ((40, 170, 60), (215, 40, 40)), "shap": ((255, 0, 128), (0, 138, 255))}
 
@@ -451,13 +464,14 @@ class Panels:
         return "\n".join(rows)
 
     # ----- the Explain tab ------------------------------------------------------------------------------------
-    def show_observation(self, drone: int, cycle: int, obs: np.ndarray | None) -> None:
+    def show_observation(self, drone: int, cycle: int, obs: np.ndarray | None, config: Any = None) -> None:
         if obs is None:
             self._set("explain_info", self.explain_info, "content", f"**d{drone}** has left the scene.")
             return
         self._set("explain_info", self.explain_info, "content",
                   f"**d{drone}**, cycle {cycle}: what the drone sees, a {obs.shape[-1]}×{obs.shape[-1]} window "
-                  "(dark red forbidden, green target, orange closer to its goal, blue farther).")
+                  "(dark red forbidden, green target, orange closer to its goal, blue farther)"
+                  + observation_parts(config, obs.shape[0]) + ".")
         self.obs_image.image = observation_image(obs)
 
     def explain_started(self, methods: tuple[str, ...], drone: int, cycle: int) -> None:
