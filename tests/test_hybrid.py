@@ -272,3 +272,34 @@ def test_endgame_sends_each_drone_to_the_zone_it_reaches_first():
     # One zone: both drones go (the nearer walks it inside out); one drone, two zones: the nearer zone.
     assert _assign_zones(w, 0, [0, 1], zones[:1]) == [0, 0]
     assert _assign_zones(w, 0, [1], zones) == [0]
+
+
+@pytest.mark.parametrize("n_actions,move_length,level_step,levels", [
+    (4, 1, None, 1), (4, 2, None, 1), (6, 2, None, 3), (6, 2, 1, 5), (6, 2, 3, 3), (6, 3, 1, 1)])
+def test_greedy_reads_every_cell_a_move_passes(n_actions, move_length, level_step, levels):
+    """GreedyPolicy.values (all actions in one gather) against the move read step by step: a wall
+    anywhere along the move rules it out, else the landing cell's value; a vertical move reads only
+    the observed levels it lands on (none: value 0), and off the levels it is ruled out."""
+    pol = GreedyPolicy(n_actions, move_length, obs_size=20, level_step=level_step)
+    step = level_step or move_length
+    rng = np.random.default_rng(7)
+    obs = rng.choice(np.array([-1.0, 1.0, 0.25, -0.5], dtype=np.float32), size=(64, levels, 20, 20))
+    got = pol.values(obs)
+    deltas = [(0, 1, 0), (0, -1, 0), (-1, 0, 0), (1, 0, 0), (0, 0, 1), (0, 0, -1)]
+    mid, h = levels // 2, 10
+    for m in range(len(obs)):
+        for a in range(n_actions):
+            dx, dy, dz = deltas[a]
+            value, ok = 0.0, True
+            for s in range(1, move_length + 1):
+                if dz and s % step:
+                    continue
+                c = mid + dz * (s // step) if dz else mid
+                if not 0 <= c < levels:
+                    ok = False
+                    break
+                cell = float(obs[m, c, h + dx * s, h + dy * s])
+                ok = ok and cell > -1.0
+                value = cell
+            assert got[m, a] == (value if ok else -np.inf), (m, a)
+    assert (pol.probs(obs).argmax(axis=1) == got.argmax(axis=1)).all()

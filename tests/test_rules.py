@@ -12,6 +12,8 @@ from hybridnav.agents.rules import (
     Avoider,
     StuckDetector,
     SweepRule,
+    _components,
+    _components_python,
     free_actions,
     local_obstacle,
     move_is_free,
@@ -385,3 +387,17 @@ def test_a_pass_the_sweep_cannot_get_past_is_cut_not_dropped():
     rule = SweepRule(plan=[[26, 160, 26, 15]], cursor=0, leg="lane", reach=150, started=True)
     rule._give_up_leg(cfg, np.array([24, 170]))
     assert rule.plan[0] == [26, 150 - cfg.obs_size, 26, 15]
+
+
+def test_compiled_window_components_equal_the_python_search():
+    """The obstacle groups of a window (local_obstacle's): the compiled labelling gives every mask
+    the same labels as the breadth-first search in Python, a lone cell, touching corners (two
+    groups: 4-connected) and a full window included."""
+    rng = np.random.default_rng(11)
+    masks = [rng.random((20, 20)) < rng.random() for _ in range(300)]
+    diag = np.zeros((20, 20), dtype=bool)
+    diag[[3, 4], [3, 4]] = True
+    masks += [np.zeros((20, 20), dtype=bool), np.ones((20, 20), dtype=bool), diag]
+    for m in masks:
+        assert np.array_equal(_components(m), _components_python(m))
+    assert _components(diag).max() == 2 and _components(np.ones((20, 20), dtype=bool)).max() == 1

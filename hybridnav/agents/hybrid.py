@@ -24,6 +24,7 @@ rule-based (``avoid``).  Each controller's memory (what a snapshot carries) is a
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -68,6 +69,18 @@ REDECIDE_EVERY = 100
 IDLE_REDECIDE = 20
 #: avoidance during local search: the reach task's, toward the waypoint, which moves on when it gives up
 LOCAL_AVOIDANCE = StuckAvoidance(rest=None, keep_window=True)
+
+
+@functools.lru_cache(maxsize=64)
+def _rings(step: int, rings: int) -> tuple[tuple[int, int], ...]:
+    """:func:`spiral_offsets`, built once per (step, rings): a local search asks for them every decision."""
+    return tuple(spiral_offsets(step, rings))
+
+
+def _close(a: Any, b: Any) -> bool:
+    """``np.allclose(a, b)`` for two points of equal length, in plain floats (the same test:
+    ``|a - b| <= 1e-8 + 1e-5 |b|`` per coordinate), without numpy's per-call cost."""
+    return all(abs(float(x) - float(y)) <= 1e-8 + 1e-5 * abs(float(y)) for x, y in zip(a, b, strict=True))
 
 
 def _tuple(v: np.ndarray) -> tuple[float, ...]:
@@ -358,6 +371,9 @@ class HybridSearchController(SearchMemory):
         self.redecide_every = redecide_every
         self._posterior: SearchPosterior | None = None
         self._applies: tuple[ScenarioConfig, bool] | None = None
+        #: derived, never saved: a zone's side per scenario; the last clustering of the finds and its input
+        self._side_of: tuple[ScenarioConfig, np.ndarray] | None = None
+        self._clustered: tuple[tuple[int, ...], tuple[bytes, ...], list[list[list[float]]]] | None = None
         self.policy = policy
         self.min_group_size = min_group_size
         self.local_timeout = local_timeout
@@ -530,7 +546,14 @@ class HybridSearchController(SearchMemory):
 
     # -- the local zone ----------------------------------------------------------------------
     def _side(self, world: World) -> np.ndarray:
-        return group_side(world.config).astype(np.float64)
+        """(2,) float: a group zone's side, read-only; kept per scenario (it was asked a few times a
+        decision, and recomputing it cost a tenth of a 16-drone search's time)."""
+        cfg = world.config
+        if self._side_of is None or (self._side_of[0] is not cfg and self._side_of[0] != cfg):
+            side = group_side(cfg).astype(np.float64)
+            side.setflags(write=False)
+            self._side_of = (cfg, side)
+        return self._side_of[1]
 
     def _drift(self, world: World, b: int) -> float:
         cfg = world.config
@@ -541,25 +564,28 @@ class HybridSearchController(SearchMemory):
     def _box(self, world: World, b: int) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi) inclusive x, y bounds of where the rest of the group can be."""
         cfg = world.config
-        pts = np.asarray(self.zone, dtype=np.float64)[:, :2]
         side = self._side(world)
-        lo = pts.max(axis=0) - side + 1
-        hi = pts.min(axis=0) + side - 1
-        lo[1] -= self._drift(world, b)
-        hi[1] -= self._drift(world, b)
-        lo = np.maximum(lo, [cfg.margin, cfg.margin])
-        hi = np.minimum(hi, [cfg.width - cfg.margin - 1, cfg.height - cfg.margin - 1])
-        return np.floor(lo), np.ceil(hi)
+        drift = self._drift(world, b)
+        # Per axis in plain floats, the same operations in the same order as on arrays (asked every
+        # decision of a local search, numpy's per-call cost was most of it).
+        xs = [float(p[0]) for p in self.zone]
+        ys = [float(p[1]) for p in self.zone]
+        lo = (max(xs) - float(side[0]) + 1, (max(ys) - float(side[1]) + 1) - drift)
+        hi = (min(xs) + float(side[0]) - 1, (min(ys) + float(side[1]) - 1) - drift)
+        lo = (max(lo[0], cfg.margin), max(lo[1], cfg.margin))
+        hi = (min(hi[0], cfg.width - cfg.margin - 1), min(hi[1], cfg.height - cfg.margin - 1))
+        return (np.array([math.floor(lo[0]), math.floor(lo[1])], dtype=np.float64),
+                np.array([math.ceil(hi[0]), math.ceil(hi[1])], dtype=np.float64))
 
     def _group_size(self, world: World) -> int:
         cfg = world.config
         return -(-cfg.n_targets // cfg.n_groups)
 
-    def _spiral(self, world: World) -> list[tuple[int, int]]:
+    def _spiral(self, world: World) -> tuple[tuple[int, int], ...]:
         cfg = world.config
         step = 2 * cfg.detect_radius + 1
         rings = self.rings if self.rings is not None else max(1, math.ceil(float(self._side(world).max()) / step))
-        return spiral_offsets(step, rings)
+        return _rings(step, rings)
 
     def _waypoint(self, world: World, b: int, pos: np.ndarray) -> np.ndarray | None:
         """The current local-search waypoint (D,); None when the rings are used up."""
@@ -567,33 +593,37 @@ class HybridSearchController(SearchMemory):
         offs = self._spiral(world)
         # Centred on the zone's first find, so that later finds only prune the rings (the box shrinks)
         # and no ring is walked twice.
-        c = np.asarray(self.zone[0], dtype=np.float64).copy()
-        c[1] -= self._drift(world, b)
+        cx, cy = float(self.zone[0][0]), float(self.zone[0][1]) - self._drift(world, b)
         lo, hi = self._box(world, b)
+        lox, loy, hix, hiy = float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
         L = cfg.move_length
         r = cfg.detect_radius
         h = cfg.obs_size // 2
+        near = max(L - 1, cfg.capture_radius)
+        px, py = int(pos[0]), int(pos[1])
+        xmin, xmax, ymin, ymax = cfg.margin, cfg.width - cfg.margin - 1, cfg.margin, cfg.height - cfg.margin - 1
         moving = cfg.target_motion == "flee"
         # A helper (rank > 0) walks the rings from the outside in, the drone nearest the zone from
         # the inside out: each target is found by whichever reaches it first, with no coordination.
         outside_in = self.share[0] > 0
+        # In plain Python numbers (the same roundings: half to even, as numpy's), a waypoint at a time:
+        # numpy's per-call cost made this loop a tenth of a 16-drone search's time.
         while self.wp < len(offs):
             off = offs[len(offs) - 1 - self.wp] if outside_in else offs[self.wp]
-            w = np.array(pos, dtype=np.int64).copy()
-            w[0] = int(round(c[0] + off[0]))
-            w[1] = int(round(c[1] + off[1]))
-            w[0] = min(max(w[0], cfg.margin), cfg.width - cfg.margin - 1)
-            w[1] = min(max(w[1], cfg.margin), cfg.height - cfg.margin - 1)
+            wx = min(max(round(cx + off[0]), xmin), xmax)
+            wy = min(max(round(cy + off[1]), ymin), ymax)
             # On the drone's lattice: moves of L cells keep each coordinate mod L.
-            w[:2] = pos[:2] + np.round((w[:2] - pos[:2]) / L).astype(np.int64) * L
-            rel = np.abs(w[:2] - pos[:2])
-            wlo = np.maximum(w[:2] - r, lo)
-            whi = np.minimum(w[:2] + r, hi)
-            useless = bool((wlo > whi).any()) or (not moving and self.sweep.swept(cfg, wlo, whi))
+            wx = px + round((wx - px) / L) * L
+            wy = py + round((wy - py) / L) * L
+            rx, ry = abs(wx - px), abs(wy - py)
+            wlo = (max(wx - r, lox), max(wy - r, loy))
+            whi = (min(wx + r, hix), min(wy + r, hiy))
+            useless = wlo[0] > whi[0] or wlo[1] > whi[1] or (not moving and self.sweep.swept(cfg, wlo, whi))
             # Within the reach task's capture radius: a learned policy is trained to come that near
             # a point, not onto it (exact arrival left the PPO policy circling its waypoints).
-            arrived = bool((rel <= max(L - 1, cfg.capture_radius)).all())
-            seen_forbidden = bool((rel < h).all()) and world.knows_forbidden(b, w)
+            arrived = rx <= near and ry <= near
+            w = np.array([wx, wy, *pos[2:]], dtype=np.int64)
+            seen_forbidden = rx < h and ry < h and world.knows_forbidden(b, w)
             if arrived or useless or seen_forbidden:
                 self.wp += 1
                 self.stuck.clear()
@@ -625,8 +655,16 @@ class HybridSearchController(SearchMemory):
         if any(t >= T for t in self.known):
             raise HybridnavError(f"controller memory {self.kind}.known names target {max(self.known)}; "
                                  f"this world has {T} targets")
+        reached = np.flatnonzero(world.t_state[b] == REACHED)
+        # The same finds at the same cells cluster alike: asked by every drone every cycle, the
+        # clustering is redone only when a find is added (it was a sixth of a 16-drone search's time).
+        # After the last clustering every reached target was known: the same known list and the same
+        # reached ones add none.
+        key = (tuple(self.known), (reached.tobytes(), world.targets[b].tobytes(), side.tobytes()))
+        if self._clustered is not None and self._clustered[:2] == key:
+            return self._clustered[2]
         seen = set(self.known)
-        self.known += [int(t) for t in np.flatnonzero(world.t_state[b] == REACHED) if int(t) not in seen]
+        self.known += [int(t) for t in reached if int(t) not in seen]
         found = world.targets[b, self.known].astype(np.float64).reshape(-1, world.targets.shape[2])
         # Which pairs of finds are within one zone side, all at once: pair by pair it cost a numpy
         # call per (find, member) every decision, half of a 16-drone search's time (docs/fleets.md).
@@ -641,7 +679,9 @@ class HybridSearchController(SearchMemory):
                     break
             else:
                 members.append([i])
-        return [[[float(v) for v in found[j]] for j in c] for c in members]
+        clusters = [[[float(v) for v in found[j]] for j in c] for c in members]
+        self._clustered = (tuple(self.known), key[1], clusters)
+        return clusters
 
     def _endgame(self, world: World, drone: int, b: int) -> tuple[list[list[float]], int, int] | None:
         """(zone, rank, helpers) when every group has been located and some surely incomplete.
@@ -665,7 +705,7 @@ class HybridSearchController(SearchMemory):
         # 2, 1, 1 — a zone of one may be complete, and searching it in vain costs more than sweeping).
         smallest = cfg.n_targets // cfg.n_groups
         open_zones = [c for c in clusters if len(c) < smallest
-                      and not any(np.allclose(c[0], d) for d in self.done_zones)]
+                      and not any(_close(c[0], d) for d in self.done_zones)]
         if not open_zones:
             return None
         live = [int(n) for n in np.flatnonzero(world.alive[b])]
@@ -681,8 +721,10 @@ class HybridSearchController(SearchMemory):
         zi = self.eg_assign[k]
         zone = open_zones[zi]
         sharing = [n for j, n in enumerate(live) if self.eg_assign[j] == zi]
-        centre = np.asarray(zone[0][:2])
-        sharing.sort(key=lambda n: (float(np.abs(world.pos[b, n, :2] - centre).sum()), n))
+        # Manhattan distance to the zone's centre in floats, as the arrays summed it (x then y).
+        cx, cy = float(zone[0][0]), float(zone[0][1])
+        xy = world.pos[b, :, :2].tolist()
+        sharing.sort(key=lambda n: (abs(xy[n][0] - cx) + abs(xy[n][1] - cy), n))
         return zone, sharing.index(drone), len(sharing)
 
     def decide(self, world: World, drone: int, b: int = 0) -> Decision:
@@ -700,7 +742,7 @@ class HybridSearchController(SearchMemory):
             self._team_step(world, drone, b)
         if end is not None:
             zone, rank, helpers = end
-            if self.mode != "local" or not self.zone or not np.allclose(self.zone[0], zone[0]):
+            if self.mode != "local" or not self.zone or not _close(self.zone[0], zone[0]):
                 if self.mode == "sweep":
                     self.sweep.resume()
                 self.wp = 0

@@ -51,6 +51,7 @@ class MoveGraph:
         self.free = ~forbidden.reshape(-1)
         strides = np.array([int(np.prod(self.shape[i + 1:])) for i in range(len(self.shape))], dtype=np.int64)
         self.strides = strides
+        self._strides = tuple(int(v) for v in strides)
         self.L = cfg.move_length
         self.offsets = np.array([int(ACTION_DELTAS[a, : cfg.dims] @ strides) for a in range(cfg.n_actions)])
         self.valid = []
@@ -72,6 +73,16 @@ class MoveGraph:
     def flat(self, cells: np.ndarray, pad: Sequence[int]) -> np.ndarray:
         """Flat indices of unpadded cells (K, D)."""
         return (np.asarray(cells, dtype=np.int64).reshape(-1, len(self.shape)) + np.asarray(pad)) @ self.strides
+
+    def flat_one(self, cell: np.ndarray, pad: Sequence[int]) -> int:
+        """:meth:`flat` of one cell, in plain integers (asked for every move weighed, every cycle)."""
+        c = cell.tolist() if isinstance(cell, np.ndarray) else list(cell)
+        if len(c) != len(self._strides):
+            raise ValueError(f"a cell of {len(c)} coordinates in a {len(self._strides)}-dimensional map")
+        i = 0
+        for x, p, st in zip(c, pad, self._strides):
+            i += (int(x) + int(p)) * st
+        return i
 
     def bfs(self, sources: np.ndarray) -> np.ndarray:
         """Moves from every cell to the nearest source (flat int32 array; -1 where unreachable)."""
@@ -120,6 +131,13 @@ class Field:
             self.expand()
         return self.dist[idx]
 
+    def lookup_one(self, i: int) -> int:
+        """:meth:`lookup` of one flat cell (expanded just as far), without numpy's per-call cost."""
+        if self.graph.free[i]:
+            while not self.done and self.dist[i] < 0:
+                self.expand()
+        return int(self.dist[i])
+
 
 def capture_cells(cfg: ScenarioConfig, target: np.ndarray) -> np.ndarray:
     """(K, D) cells from which a drone takes ``target``: within the capture (reach) or detect (search) radius."""
@@ -152,7 +170,7 @@ class OraclePlanner:
 
     def _field(self, world: World, target: np.ndarray) -> Field:
         """Moves to take ``target`` from every cell; cached per target cell."""
-        k = tuple(int(v) for v in target)
+        k = tuple(np.asarray(target, dtype=np.int64).tolist())
         f = self._fields.get(k)
         if f is None:
             assert self._graph is not None
@@ -189,7 +207,7 @@ class OraclePlanner:
         if not self._analytic():
             f = self._field(world, target)
             assert self._graph is not None
-            v = int(f.lookup(self._graph.flat(pos, world.pad))[0])
+            v = f.lookup_one(self._graph.flat_one(pos, world.pad))
             return INF if v < 0 else float(v)
         r = cfg.detect_radius if cfg.task == "search" else cfg.capture_radius
         L = cfg.move_length
@@ -345,11 +363,18 @@ class OraclePlanner:
                        ) -> dict[int, int]:
         left = list(targets)
         out = {}
+        graph = self._graph if not self._analytic() else None
         for n in drones:
             if not left:
                 out[n] = -1
                 continue
-            ks = [self.moves_to(world, b, world.pos[b, n], j, now) for j in left]
+            if graph is not None:
+                # moves_to's field lookups, the drone's cell found once for all its targets
+                here = graph.flat_one(world.pos[b, n], world.pad)
+                ks = [INF if (v := self._field(world, world.targets[b, j]).lookup_one(here)) < 0 else float(v)
+                      for j in left]
+            else:
+                ks = [self.moves_to(world, b, world.pos[b, n], j, now) for j in left]
             j = left[int(np.argmin(ks))]
             out[n] = j
             if len(left) > len(drones) - 1:
@@ -363,7 +388,7 @@ class OraclePlanner:
         j = self.plan(world, b).get(drone, -1)
         pos = world.pos[b, drone]
         assert self._graph is not None
-        pflat = int(self._graph.flat(pos, world.pad)[0])
+        pflat = self._graph.flat_one(pos, world.pad)
         valid = [a for a in range(cfg.n_actions) if self._graph.valid[a][pflat]]
         if not valid:
             return 0, j, INF
@@ -372,11 +397,12 @@ class OraclePlanner:
             return valid[0], j, INF
         now = int(world.cycle[b])
         best_a, best_k = valid[0], INF
+        r = cfg.detect_radius if cfg.task == "search" else cfg.capture_radius
+        taken_at = self._where_taken(world, b, pos, j, now, 1.0)
         for a in valid:
             nxt = pos + cfg.move_length * ACTION_DELTAS[a, : cfg.dims]
             # A move that lands within reach takes the target now.
-            r = cfg.detect_radius if cfg.task == "search" else cfg.capture_radius
-            if np.abs(self._where_taken(world, b, pos, j, now, 1.0) - nxt).max() <= r:
+            if np.abs(taken_at - nxt).max() <= r:
                 return a, j, 1.0
             k = self.moves_to(world, b, nxt, j, now + 1)
             if k < best_k:

@@ -449,7 +449,9 @@ class Belief:
             for key in parts:
                 if key not in curves:
                     if key[0] >= 2 and order is None:
-                        o = np.argsort(ut, kind="stable")
+                        # A stable sort's order is unique: on 16-bit keys numpy's is a radix sort,
+                        # about 3 times as fast here as on int64 (the times are below the horizon).
+                        o = np.argsort(ut.astype(np.uint16) if horizon <= 1 << 16 else ut, kind="stable")
                         order = (self.ux[o], self.uy[o], ut[o])
                     curves[key] = self._curve(key, ut, order, horizon)  # type: ignore[arg-type]
                 prod = prod * curves[key]

@@ -21,11 +21,13 @@ of :func:`hybridnav.agents.memory.memory_field` s: plain JSON, checked on load.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
+import numba as nb
 import numpy as np
 
 from hybridnav.agents.memory import (
@@ -95,23 +97,34 @@ def interior_window(cfg: ScenarioConfig, pos: np.ndarray) -> np.ndarray:
     return inx[:, None] & iny[None, :]
 
 
+@functools.lru_cache(maxsize=64)
+def _move_offsets(dims: int, move_length: int, pad: tuple[int, ...]) -> np.ndarray:
+    """(D, A, L) read-only: the padded-map coordinates, less the drone's, of every cell each action's
+    move passes, in order (coordinate first: a lookup takes them as they are)."""
+    steps = np.arange(1, move_length + 1)
+    offs = ACTION_DELTAS[:, None, :dims] * steps[None, :, None] + np.asarray(pad, dtype=np.int64)
+    offs = np.ascontiguousarray(np.moveaxis(offs, -1, 0))
+    offs.setflags(write=False)
+    return offs
+
+
 def move_is_free(world: World, b: int, pos: np.ndarray, action: int) -> bool:
     """Whether ``action`` from ``pos`` crosses no forbidden cell (the world's own cell-by-cell check).
 
     The cells checked are within ``move_length`` of the drone, inside its window.
     """
     cfg = world.config
-    delta = ACTION_DELTAS[action, : cfg.dims]
-    cells = np.asarray(pos, dtype=np.int64)[None, :] + delta[None, :] * np.arange(1, cfg.move_length + 1)[:, None]
-    idx = cells + np.asarray(world.pad)
-    return not bool(world.known[(b, *idx.T)].any())
+    offs = _move_offsets(cfg.dims, cfg.move_length, tuple(world.pad))[:, action]
+    return not bool(world.known[(b, *(np.asarray(pos, dtype=np.int64)[:, None] + offs))].any())
 
 
 def free_actions(world: World, b: int, pos: np.ndarray, horizontal_only: bool = False) -> np.ndarray:
-    """(A,) bool: the actions whose move crosses no forbidden cell."""
+    """(A,) bool: the actions whose move crosses no forbidden cell (:func:`move_is_free` of each,
+    in one lookup: asked for every decision, action by action it was a tenth of a search's time)."""
     cfg = world.config
     n = 4 if horizontal_only else cfg.n_actions
-    return np.array([move_is_free(world, b, pos, a) for a in range(n)], dtype=bool)
+    offs = _move_offsets(cfg.dims, cfg.move_length, tuple(world.pad))[:, :n]
+    return ~world.known[(b, *(np.asarray(pos, dtype=np.int64)[:, None, None] + offs))].any(axis=1)
 
 
 def rule_move(world: World, b: int, pos: np.ndarray, point: np.ndarray, forbid: int | None = None,
@@ -198,8 +211,41 @@ def _dilate(mask: np.ndarray, r: int) -> np.ndarray:
     return out
 
 
+@nb.njit(cache=True)
 def _components(mask: np.ndarray) -> np.ndarray:
-    """4-connected component labels of a small 2D bool mask (0 = background, 1.. = components)."""
+    """4-connected component labels of a small 2D bool mask (0 = background, 1.. = components), each
+    component numbered in the raster order of its first cell and filled breadth first.
+
+    Compiled: in Python the search cost a third of a 16-drone sweep (:func:`_components_python`
+    is the reference the tests hold it equal to)."""
+    H, W = mask.shape
+    labels = np.zeros((H, W), np.int32)
+    qi = np.empty(H * W, np.int64)
+    qj = np.empty(H * W, np.int64)
+    nxt = 0
+    for i in range(H):
+        for j in range(W):
+            if not mask[i, j] or labels[i, j]:
+                continue
+            nxt += 1
+            labels[i, j] = nxt
+            qi[0], qj[0] = i, j
+            head, tail = 0, 1
+            while head < tail:
+                a, c = qi[head], qj[head]
+                head += 1
+                for k in range(4):
+                    u = a + (1 if k == 0 else -1 if k == 1 else 0)
+                    w = c + (1 if k == 2 else -1 if k == 3 else 0)
+                    if 0 <= u < H and 0 <= w < W and mask[u, w] and not labels[u, w]:
+                        labels[u, w] = nxt
+                        qi[tail], qj[tail] = u, w
+                        tail += 1
+    return labels
+
+
+def _components_python(mask: np.ndarray) -> np.ndarray:
+    """:func:`_components` in plain Python (the reference)."""
     labels = np.zeros(mask.shape, dtype=np.int32)
     nxt = 0
     H, W = mask.shape
@@ -644,7 +690,8 @@ class SweepRule:
                 return
         self._next_leg(cfg, pos)
 
-    def swept(self, cfg: ScenarioConfig, lo: np.ndarray, hi: np.ndarray) -> bool:
+    def swept(self, cfg: ScenarioConfig, lo: np.ndarray | tuple[float, float], hi: np.ndarray | tuple[float, float]
+              ) -> bool:
         """Whether this drone's own sweep has already seen every cell of the box [lo, hi] (x, y).
 
         Seen: the band of ``detect_radius`` round each pass it finished, and round the current
