@@ -58,10 +58,17 @@ train: setup
 	$(BIN)/hybridnav train reach2d-obstacles --warm-start oracle --action-mask --imitation-rounds 10 \
 		--imitation-worlds 32 --steps 200000 --teacher-kl 1.0 --teacher-kl-steps 200000 --eval-every 50000 \
 		--eval-episodes 200 --out checkpoints/reach2d-obstacles.pt
-	$(BIN)/hybridnav train reach3d-obstacles-4 --steps 1000000 --out checkpoints/reach3d.pt
+	# The paper-view 3D role (3 levels, the paper's rows): the same DAgger over the five obstacle counts as
+	# reach3d-detour.pt, in the paper's view.  It replaced a PPO policy trained on 4 obstacles alone (1e6 steps),
+	# which lost to greedy on every 3D row of docs/learning.md; this one beats greedy alone on 200 development
+	# episodes per row (README).  The mask is not exact here: a vertical move passes an altitude no level shows.
+	$(BIN)/hybridnav train reach3d-obstacles-4 \
+		--mix reach3d-obstacles-8,reach3d-obstacles-12,reach3d-obstacles-16,reach3d-obstacles-20 --steps 0 \
+		--warm-start oracle --action-mask --imitation-rounds 10 --imitation-worlds 40 --eval-episodes 100 \
+		--out checkpoints/reach3d.pt
 	# One 3D policy for 4-20 obstacles with the detour view (every altitude a vertical move passes is a level, so
-	# the mask is exact): DAgger over the five obstacle counts at once.  Not a role default yet: the paper rows
-	# keep the paper's view (3 levels), which this file does not fit.
+	# the mask is exact): DAgger over the five obstacle counts at once; the default of the reach3d-detour-obstacles-N
+	# rows (the paper rows keep the paper's view, which this file does not fit).
 	$(BIN)/hybridnav train reach3d-obstacles-4 --set obs_levels=5 --set obs_level_step=1 \
 		--mix reach3d-obstacles-8,reach3d-obstacles-12,reach3d-obstacles-16,reach3d-obstacles-20 --steps 0 \
 		--warm-start oracle --action-mask --imitation-rounds 10 --imitation-worlds 40 --eval-episodes 100 \

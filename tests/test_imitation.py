@@ -357,3 +357,26 @@ def test_the_2d_detour_view_flies_its_own_shipped_policy():
     pol = default_policy(R2_DETOUR)
     assert pol.obs_shape == (3, 20, 20) and pol.card["config"]["obs_target_offset"] is True
     assert "+dirty" not in pol.card["code_revision"] and pol.net.mask is not None
+
+
+def test_the_3d_paper_view_flies_the_shipped_imitation_over_every_obstacle_count():
+    """The paper's 3D rows (3 levels) get checkpoints/reach3d.pt, the DAgger imitation over 4-20 obstacles with
+    the mask, from committed code; the detour-view rows keep their own file."""
+    from hybridnav.agents import CHECKPOINT_DIR, default_checkpoint, default_policy
+
+    rows = [f"reach3d-obstacles-{n}" for n in (4, 8, 12, 16, 20)]
+    for name in rows:
+        assert default_checkpoint(load_scenario(name)) == CHECKPOINT_DIR / "reach3d.pt", name
+    assert default_checkpoint(load_scenario("reach3d-detour-obstacles-20")) == CHECKPOINT_DIR / "reach3d-detour.pt"
+    pol = default_policy(R3)
+    card = pol.card
+    assert pol.obs_shape == (3, 20, 20) and pol.net.mask is not None
+    assert card["steps"] == 0 and card["training"]["warm_start"].startswith("oracle imitation")
+    assert [card["scenario"], *card["training"]["mix_scenarios"]] == rows
+    assert "overrides" not in card["training"] or not card["training"]["overrides"]
+    assert "+dirty" not in card["code_revision"] and card["wall_time_s"] <= 3600
+    # The mask is on: no probability on a move greedy's check forbids, on real observations among obstacles.
+    obs = imitation_observations(R3, n_worlds=8, rounds=8, seed=3)
+    forbidden = greedy_policy(R3).values(obs) == -np.inf
+    forbidden &= ~forbidden.all(axis=1, keepdims=True)   # every move forbidden: the mask lets all through
+    assert forbidden.any() and np.all(pol.probs(obs)[forbidden] == 0)

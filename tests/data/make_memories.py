@@ -7,6 +7,11 @@ the code of commit 6de1fba, before the memories were declared field by field::
 
     git worktree add /tmp/old 6de1fba && cd /tmp/old && PYTHONPATH=$PWD python \
         <this checkout>/tests/data/make_memories.py <this checkout>/tests/data/memories-6de1fba.json
+
+The controllers fly the default policies, so the old checkout must hold this checkout's shipped
+weights: the file was last written with today's checkpoints/reach3d.pt (the DAgger imitation) copied
+into the 6de1fba tree (``cp checkpoints/reach3d.* /tmp/old/checkpoints/``); every other case came out
+byte for byte as before.
 """
 import json
 import sys
