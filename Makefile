@@ -51,7 +51,10 @@ soak: setup
 
 # Each model is 15-25 minutes on one quiet core; training writes beside the shipped file's name.
 train: setup
-	$(BIN)/hybridnav train reach2d --steps 1000000 --out checkpoints/reach2d.pt
+	# reach2d (no obstacles): the oracle imitation with the mask, no PPO.  It replaced a PPO file (1e6 steps) whose
+	# card was +dirty; greedy equals the oracle there, so the bar is non-inferiority (README).
+	$(BIN)/hybridnav train reach2d --warm-start oracle --action-mask --imitation-rounds 10 --imitation-worlds 32 \
+		--steps 0 --eval-episodes 200 --out checkpoints/reach2d.pt
 	# Imitation of the oracle (DAgger with soft labels, 10 rounds, the action mask built in), then PPO kickstarted by
 	# a decaying teacher-KL term.  The shipped file is this command's, stopped by hand after its 50k-step evaluation
 	# (held-out success 88.0 % against the imitation's 89.5 %): it holds the imitation's weights, kept at 0 PPO steps.

@@ -380,3 +380,15 @@ def test_the_3d_paper_view_flies_the_shipped_imitation_over_every_obstacle_count
     forbidden = greedy_policy(R3).values(obs) == -np.inf
     forbidden &= ~forbidden.all(axis=1, keepdims=True)   # every move forbidden: the mask lets all through
     assert forbidden.any() and np.all(pol.probs(obs)[forbidden] == 0)
+
+
+def test_reach2d_flies_the_shipped_imitation_from_committed_code():
+    from hybridnav.agents import CHECKPOINT_DIR, default_checkpoint, default_policy
+
+    for name in ("reach2d", "reach2d-moving"):
+        assert default_checkpoint(load_scenario(name)) == CHECKPOINT_DIR / "reach2d.pt", name
+    pol = default_policy(load_scenario("reach2d"))
+    card = pol.card
+    assert pol.obs_shape == (1, 20, 20) and pol.net.mask is not None
+    assert card["steps"] == 0 and card["training"]["warm_start"].startswith("oracle imitation")
+    assert "+dirty" not in card["code_revision"] and card["wall_time_s"] <= 3600
