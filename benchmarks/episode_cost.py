@@ -7,9 +7,11 @@ What ``hybridnav eval S --controller C --workers 1`` spends per episode, once wi
 ``--base`` (exported with ``git archive`` into a temporary folder) and once with this working tree
 (uncommitted changes included), each in its own Python process, one after the other.  Each run
 plays the evaluation seeds ``1,000,000 + seed + i`` through ``hybridnav.evaluation.play_episode``
-(the call ``hybridnav eval`` makes in each worker), after one short untimed episode of the same
-scenario (at most 30 cycles, world seed 999,999) that loads the compiled kernels and fills the
-process's caches as an evaluation's first episode does.  Times are the process's CPU time
+(the call ``hybridnav eval`` makes in each worker), after one untimed episode of the same run
+(world seed 999,999) that compiles or loads the numba kernels and fills the process's caches, as an
+evaluation's first episode does: the base tree is a fresh export whose kernels are not compiled yet,
+and a kernel first called after a find (the search posterior's) would otherwise be compiled inside a
+timed episode.  Times are the process's CPU time
 (``time.process_time``) per episode, so other jobs on a loaded machine count little; the ratio
 here / base is the figure to read.  The records of the two trees are compared too: a speed-up must
 leave every one of them as it was (``benchmarks/same_records.py`` compares whole trajectories).
@@ -48,7 +50,7 @@ RUNS: list[tuple[str, tuple[str, ...]]] = [
 #: run inside each tree: argv[1] the runs (JSON), argv[2] the seeds (JSON), argv[3] greedy (0/1),
 #: argv[4] the output file.  Only names that exist in every revision compared.
 CHILD = r"""
-import dataclasses, json, sys, time
+import json, sys, time
 from hybridnav.config import load_scenario
 from hybridnav.evaluation import PolicySource, play_episode
 
@@ -58,7 +60,7 @@ for scenario, controller in runs:
     cfg = load_scenario(scenario)
     source = PolicySource(greedy=True) if greedy else PolicySource()
     policy = source.build(cfg) if controller in ("hybrid", "learned") else None
-    play_episode(dataclasses.replace(cfg, max_cycles=min(30, cfg.max_cycles)), controller, 999_999, policy)
+    play_episode(cfg, controller, 999_999, policy)
     times, records = [], []
     for seed in seeds:
         t = time.process_time()
