@@ -1,7 +1,7 @@
 """CPU time of whole evaluation episodes: this tree against a base revision, side by side, same episodes.
 
     .venv/bin/python benchmarks/episode_cost.py [--base main] [--episodes 2] [--seed 0]
-        [--runs SCENARIO:CONTROLLER[,CONTROLLER...] ...] [--greedy]
+        [--runs SCENARIO:CONTROLLER[,CONTROLLER...] ... | --tables sensing fleets ...] [--greedy]
 
 What ``hybridnav eval S --controller C --workers 1`` spends per episode, once with the code of
 ``--base`` (exported with ``git archive`` into a temporary folder) and once with this working tree
@@ -18,7 +18,9 @@ leave every one of them as it was (``benchmarks/same_records.py`` compares whole
 
 The default runs are the costly ones of docs/beyond.md's ``sensing`` and ``fleets`` sections (each
 row plays the oracle, the hybrid and the sweep or the policy alone on 200 episodes).  ``--greedy``
-fills the learned slot with the hand-written greedy policy (the rows' greedy columns).
+fills the learned slot with the hand-written greedy policy (the rows' greedy columns).  ``--tables``
+plays every run of those sections of docs/beyond.md instead (``hybridnav.evaluation.beyond.row_requests``:
+each row's oracle, hybrid, sweep or policy alone, and its baseline's hybrid; greedy runs use the greedy policy).
 Prints one line per run and tree: episodes, cycles, mean CPU seconds per episode, the ratio, and
 whether the records are the same; then the total over the runs.
 """
@@ -47,16 +49,16 @@ RUNS: list[tuple[str, tuple[str, ...]]] = [
     ("reach3d-detour-obstacles-20", ("hybrid", "oracle")),
 ]
 
-#: run inside each tree: argv[1] the runs (JSON), argv[2] the seeds (JSON), argv[3] greedy (0/1),
-#: argv[4] the output file.  Only names that exist in every revision compared.
+#: run inside each tree: argv[1] the runs (JSON: scenario, controller, greedy), argv[2] the seeds (JSON),
+#: argv[3] the output file.  Only names that exist in every revision compared.
 CHILD = r"""
 import json, sys, time
 from hybridnav.config import load_scenario
 from hybridnav.evaluation import PolicySource, play_episode
 
-runs, seeds, greedy, out = json.loads(sys.argv[1]), json.loads(sys.argv[2]), sys.argv[3] == "1", sys.argv[4]
+runs, seeds, out = json.loads(sys.argv[1]), json.loads(sys.argv[2]), sys.argv[3]
 result = {}
-for scenario, controller in runs:
+for scenario, controller, greedy in runs:
     cfg = load_scenario(scenario)
     source = PolicySource(greedy=True) if greedy else PolicySource()
     policy = source.build(cfg) if controller in ("hybrid", "learned") else None
@@ -66,20 +68,21 @@ for scenario, controller in runs:
         t = time.process_time()
         records.append(play_episode(cfg, controller, seed, policy))
         times.append(time.process_time() - t)
-    result[f"{scenario} [{controller}]"] = {"seconds": times, "records": records}
-    print(f"  {scenario} [{controller}]: {sum(times) / len(times):.2f} s per episode", file=sys.stderr, flush=True)
+    name = f"{scenario} [{controller}{', greedy' if greedy else ''}]"
+    result[name] = {"seconds": times, "records": records}
+    print(f"  {name}: {sum(times) / len(times):.2f} s per episode", file=sys.stderr, flush=True)
 with open(out, "w", encoding="utf-8") as f:
     json.dump(result, f)
 """
 
 
-def time_in(tree: Path, runs: list[tuple[str, str]], seeds: list[int], greedy: bool) -> dict[str, Any]:
+def time_in(tree: Path, runs: list[tuple[str, str, bool]], seeds: list[int]) -> dict[str, Any]:
     """The episode times and records of ``runs`` played by the code of ``tree`` (a fresh process)."""
     env = dict(os.environ, PYTHONPATH=str(tree))
     with tempfile.TemporaryDirectory(prefix="episode-cost-") as tmp:
         out = Path(tmp) / "times.json"
-        proc = subprocess.run([sys.executable, "-c", CHILD, json.dumps(runs), json.dumps(seeds),
-                               "1" if greedy else "0", str(out)], cwd=tree, env=env)
+        proc = subprocess.run([sys.executable, "-c", CHILD, json.dumps(runs), json.dumps(seeds), str(out)],
+                              cwd=tree, env=env)
         if proc.returncode:
             raise SystemExit(f"episode_cost: timing in {tree} failed (exit {proc.returncode})")
         return json.loads(out.read_text(encoding="utf-8"))
@@ -110,6 +113,24 @@ def parse_runs(ap: argparse.ArgumentParser, spec: str) -> list[tuple[str, tuple[
     return [(scenario, controllers)]
 
 
+def table_runs(ap: argparse.ArgumentParser, tables: list[str]) -> list[tuple[str, str, bool]]:
+    """Every run the sections ``tables`` of docs/beyond.md play (this tree's row_requests), each once."""
+    sys.path.insert(0, str(ROOT))
+    from hybridnav.errors import HybridnavError
+    from hybridnav.evaluation.beyond import beyond_rows, beyond_table_keys, row_requests
+
+    try:
+        keys = beyond_table_keys(tables)
+    except HybridnavError as e:
+        ap.error(f"--tables: {e}")
+    runs: dict[tuple[str, str, bool], None] = {}
+    for r in beyond_rows(None):
+        if r.table in keys:
+            for q in row_requests(r):
+                runs.setdefault((q.scenario, q.controller, bool(q.greedy)), None)
+    return list(runs)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--base", default="main", help="the revision to compare with (default main)")
@@ -117,7 +138,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="world seeds 1,000,000 + SEED + i (default 0)")
     ap.add_argument("--runs", nargs="+", metavar="SCENARIO:CONTROLLERS",
                     help="runs instead of the default list, e.g. search2d-fleet-4:hybrid,sweep")
-    ap.add_argument("--greedy", action="store_true", help="the greedy policy in the learned slot")
+    ap.add_argument("--tables", nargs="+", metavar="TABLE",
+                    help="every run of these sections of docs/beyond.md (sensing, fleets, ...) instead")
+    ap.add_argument("--greedy", action="store_true", help="the greedy policy in the learned slot (with --runs "
+                    "or the default list)")
     args = ap.parse_args(argv)
     if args.episodes < 1 or args.seed < 0:
         ap.error("--episodes must be >= 1 and --seed >= 0")
@@ -126,18 +150,23 @@ def main(argv: list[str] | None = None) -> int:
     if rev.returncode:
         ap.error(f"--base {args.base!r} is not a revision of {ROOT}")
     commit = rev.stdout.strip()
-    chosen = RUNS if not args.runs else [r for spec in args.runs for r in parse_runs(ap, spec)]
-    runs = [(s, c) for s, cs in chosen for c in cs]
+    if args.runs and args.tables:
+        ap.error("give --runs or --tables, not both")
+    if args.tables:
+        runs = table_runs(ap, args.tables)
+    else:
+        chosen = RUNS if not args.runs else [r for spec in args.runs for r in parse_runs(ap, spec)]
+        runs = [(s, c, bool(args.greedy)) for s, cs in chosen for c in cs]
     seeds = [1_000_000 + args.seed + i for i in range(args.episodes)]
     with tempfile.TemporaryDirectory(prefix="episode-cost-base-") as tmp:
         export(commit, Path(tmp))
         print(f"base {args.base} ({commit[:10]})", file=sys.stderr)
-        base = time_in(Path(tmp) / "tree", runs, seeds, args.greedy)
+        base = time_in(Path(tmp) / "tree", runs, seeds)
     print(f"here: {ROOT}", file=sys.stderr)
-    here = time_in(ROOT, runs, seeds, args.greedy)
-    print(f"world seeds {seeds[0]}-{seeds[-1]}, {args.episodes} episode(s) per run"
-          f"{', greedy policy' if args.greedy else ''}; CPU seconds per episode; ratio here / base")
-    print(f"{'run':46s} {'cycles':>7} {'base s':>8} {'here s':>8} {'ratio':>6}  same records")
+    here = time_in(ROOT, runs, seeds)
+    print(f"world seeds {seeds[0]}-{seeds[-1]}, {args.episodes} episode(s) per run; CPU seconds per episode; "
+          f"ratio here / base")
+    print(f"{'run':54s} {'cycles':>7} {'base s':>8} {'here s':>8} {'ratio':>6}  same records")
     totals = [0.0, 0.0]
     for key in base:
         b, h = base[key], here[key]
@@ -146,8 +175,8 @@ def main(argv: list[str] | None = None) -> int:
         totals[1] += th
         cycles = sum(r["cycles"] for r in b["records"]) / len(b["records"])
         same = "yes" if b["records"] == h["records"] else "NO"
-        print(f"{key:46s} {cycles:7.0f} {tb:8.2f} {th:8.2f} {th / tb:6.3f}  {same}")
-    print(f"{'all runs, one episode each':46s} {'':7} {totals[0]:8.2f} {totals[1]:8.2f} {totals[1] / totals[0]:6.3f}")
+        print(f"{key:54s} {cycles:7.0f} {tb:8.2f} {th:8.2f} {th / tb:6.3f}  {same}")
+    print(f"{'all runs, one episode each':54s} {'':7} {totals[0]:8.2f} {totals[1]:8.2f} {totals[1] / totals[0]:6.3f}")
     return 0 if all(base[k]["records"] == here[k]["records"] for k in base) else 1
 
 

@@ -127,3 +127,24 @@ def test_search_oracle_takes_hidden_targets_within_detection():
     assert r.dead == 0
     sweep = run_episode(new_world(cfg, 2_000_001), make_controllers(cfg, "sweep"))
     assert r.cycles <= sweep.cycles
+
+
+@pytest.mark.parametrize("cfg", [
+    ScenarioConfig(width=60, height=50, margin=4, n_obstacles=3, obstacle_radius=5.0),
+    ScenarioConfig(dims=3, width=40, height=40, depth=12, margin=3, n_obstacles=4, obstacle_radius=4.0,
+                   move_length=2)], ids=["2d", "3d"])
+def test_compiled_rings_label_the_cells_the_numpy_rings_do(cfg):
+    """Field.expand (the compiled ring) against Field.expand_numpy: after every ring the same cells
+    carry the same distances, the frontier holds the same cells, and both end on the same ring."""
+    w = new_world(cfg, 2)
+    g = MoveGraph(w.forbidden[0], cfg)
+    goal = g.flat(capture_cells(cfg, w.targets[0, 0]), w.pad)
+    fast, ref = Field(g, goal), Field(g, goal)
+    rings = 0
+    while not ref.done:
+        fast.expand()
+        ref.expand_numpy()
+        rings += 1
+        assert np.array_equal(fast.dist, ref.dist) and fast.done == ref.done
+        assert np.array_equal(np.sort(fast.frontier), np.sort(ref.frontier))
+    assert fast.done and rings > 10 and (fast.dist > 0).sum() > 1000

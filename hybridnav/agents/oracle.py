@@ -27,6 +27,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+import numba as nb
 import numpy as np
 
 from hybridnav.agents.base import Decision
@@ -54,11 +55,15 @@ class MoveGraph:
         self._strides = tuple(int(v) for v in strides)
         self.L = cfg.move_length
         self.offsets = np.array([int(ACTION_DELTAS[a, : cfg.dims] @ strides) for a in range(cfg.n_actions)])
-        self.valid = []
         n = self.free.size
         self._scratch = np.zeros(n, dtype=np.int64)
-        for off in self.offsets:
-            v = self.free.copy()
+        #: (A, cells) the moves' validity, one row per action (``valid[a]`` is a row: a view)
+        self.valid_rows = np.zeros((len(self.offsets), n), dtype=bool)
+        #: the flat index change of each action's move
+        self.steps = self.offsets.astype(np.int64) * self.L
+        for k, off in enumerate(self.offsets):
+            v = self.valid_rows[k]
+            v[:] = self.free
             for s in range(1, self.L + 1):
                 shift = int(off) * s
                 # Cells whose move would leave the array are all forbidden padding: mark them invalid.
@@ -68,7 +73,7 @@ class MoveGraph:
                 else:
                     moved[-shift:] = self.free[:shift]
                 v &= moved
-            self.valid.append(v)
+        self.valid = list(self.valid_rows)
 
     def flat(self, cells: np.ndarray, pad: Sequence[int]) -> np.ndarray:
         """Flat indices of unpadded cells (K, D)."""
@@ -109,7 +114,15 @@ class Field:
         self.done = src.size == 0
 
     def expand(self) -> None:
-        """Label the next ring of cells."""
+        """Label the next ring of cells (compiled: in numpy the rings were most of a 3D oracle's time)."""
+        g = self.graph
+        self.d += 1
+        n = _expand_ring(self.frontier, g.valid_rows, g.steps, self.dist, self.d, g._scratch)
+        self.frontier = g._scratch[:n].copy()
+        self.done = n == 0
+
+    def expand_numpy(self) -> None:
+        """:meth:`expand` in numpy (the reference: the same cells get the same distances, in another order)."""
         g = self.graph
         self.d += 1
         nxt = [self.frontier[g.valid[a][self.frontier]] + int(off) * g.L for a, off in enumerate(g.offsets)]
@@ -137,6 +150,26 @@ class Field:
             while not self.done and self.dist[i] < 0:
                 self.expand()
         return int(self.dist[i])
+
+
+@nb.njit(cache=True)
+def _expand_ring(frontier: np.ndarray, valid: np.ndarray, steps: np.ndarray, dist: np.ndarray, d: int,
+                 out: np.ndarray) -> int:
+    """The kernel of :meth:`Field.expand`: every cell one valid move from the frontier and not yet
+    labelled gets distance ``d`` and goes to ``out``; returns how many did."""
+    n = 0
+    for a in range(valid.shape[0]):
+        va = valid[a]
+        s = steps[a]
+        for k in range(frontier.size):
+            c = frontier[k]
+            if va[c]:
+                m = c + s
+                if dist[m] < 0:
+                    dist[m] = d
+                    out[n] = m
+                    n += 1
+    return n
 
 
 def capture_cells(cfg: ScenarioConfig, target: np.ndarray) -> np.ndarray:
