@@ -198,3 +198,20 @@ def test_prior_greedy_does_not_apply_where_its_model_does_not():
     assert cv.prior_greedy_plans(big) is None
     cube = ScenarioConfig(task="search", dims=3, width=40, height=40, depth=10, margin=4, drone_start="corner")
     assert cv.prior_greedy_plans(cube) is None
+
+
+def test_flown_path_is_the_cells_flown_one_by_one():
+    """flown_path (a leg at a time) against flown_cells (a cell per cycle): the same cells in the
+    same order, for random plans of passes along x and y, single-cell passes and a plan of none."""
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        start = [int(v) for v in rng.integers(0, 60, 2)]
+        plan = []
+        for _ in range(int(rng.integers(0, 6))):
+            x, y = (int(v) for v in rng.integers(0, 60, 2))
+            end = int(rng.integers(0, 60))
+            kind = int(rng.integers(0, 3))
+            plan.append([x, y, end, y] if kind == 0 else [x, y, x, end] if kind == 1 else [x, y, x, y])
+        want = np.array(list(cv.flown_cells(start, plan)), dtype=np.int64).reshape(-1, 2)
+        got = cv.flown_path(start, plan)
+        assert got.dtype == np.int64 and np.array_equal(got, want)

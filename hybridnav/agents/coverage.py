@@ -87,6 +87,31 @@ def flown_cells(start: Sequence[int], plan: Sequence[Segment]) -> Iterator[tuple
                 yield x, y
 
 
+def flown_path(start: Sequence[int], plan: Sequence[Segment]) -> np.ndarray:
+    """(n, 2) int64: the cells of :func:`flown_cells`, start first, built a leg at a time (the search
+    posterior turns every candidate plan into its cells; cell by cell in Python it was a tenth of a
+    choice's time)."""
+    x, y = int(start[0]), int(start[1])
+    parts = [np.array([[x, y]], dtype=np.int64)]
+    for x0, y0, x1, y1 in plan:
+        along_x = y0 == y1 and x0 != x1
+        legs = [(None, y0), (x0, None)] if along_x else [(x0, None), (None, y0)]
+        legs += [(x1, None), (None, y1)]
+        for gx, gy in legs:
+            # One leg moves one coordinate, the other held (flown_cells's x loop or its y loop).
+            if gx is not None and x != int(gx):
+                g = int(gx)
+                xs = np.arange(x + 1, g + 1) if g > x else np.arange(x - 1, g - 1, -1)
+                parts.append(np.stack([xs, np.full(len(xs), y)], axis=1))
+                x = g
+            if gy is not None and y != int(gy):
+                g = int(gy)
+                ys = np.arange(y + 1, g + 1) if g > y else np.arange(y - 1, g - 1, -1)
+                parts.append(np.stack([np.full(len(ys), x), ys], axis=1))
+                y = g
+    return np.concatenate(parts).astype(np.int64, copy=False)
+
+
 def flight_passes(start: Sequence[int], seg: Segment) -> list[Segment]:
     """The flight of :func:`flown_cells` to and along ``seg`` from ``start``, as explicit passes.
 

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybridnav.agents.coverage import Segment, flown_cells, greedy_tasks, task_plans
+from hybridnav.agents.coverage import Segment, flown_path, greedy_tasks, task_plans
 from hybridnav.agents.memory import as_int, as_list, as_segment, load_fields
 from hybridnav.config import ScenarioConfig
 from hybridnav.errors import HybridnavError
@@ -690,7 +690,7 @@ def choose_flights(cfg: ScenarioConfig, post: SearchPosterior, finds: Sequence[S
         here = np.array([positions[d] for d in drones], dtype=np.int64)
         for alpha, ties in itertools.product(REPLAN_ALPHAS, REPLAN_TIES):
             plans = task_plans(here, greedy_tasks(cfg, here, density, alpha, ties, unseen=possible))
-            paths = {d: np.asarray(list(flown_cells(positions[d], plan))[1:], dtype=np.int64).reshape(-1, 2)
+            paths = {d: flown_path(positions[d], plan)[1:]
                      for d, plan in zip(drones, plans)}
             v = value({d: seen_by(p) for d, p in paths.items()})
             if v < best[0]:
@@ -752,7 +752,7 @@ class TeamSearch:
         """(n, 2) the cells of drone d's flight (its start first)."""
         c = self._cells[d]
         if c is None:
-            c = np.asarray(list(flown_cells(self.starts[d], self.plans[d])), dtype=np.int64).reshape(-1, 2)
+            c = flown_path(self.starts[d], self.plans[d])
             self._cells[d] = c
         return c
 
