@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/search_flee.py [--episodes 50] [--seed 1000000] [--groups 2 3 4]
         [--urgency 1600 ...] [--alpha 1.0] [--true-period 16] [--assumed-period 16] [--workers 1]
-        [--no-estimate] [--no-lost] [--lookahead 0]
+        [--no-estimate] [--no-lost] [--lookahead 0] [--no-opening]
 
 World seeds are ``1,000,000 + seed + i`` for episode i, as ``hybridnav eval --seed`` plays them.
 For each group count and each planner setting (``--urgency`` values: the planner's knob): the
@@ -11,8 +11,9 @@ sweep on the same worlds (``--true-period``: the flee period the world runs; ``-
 the one the planner is told, default the world's).  ``--no-estimate``: the planner keeps the period
 it is told (no estimate from what the drones see); ``--no-lost``: after an escape it weighs mass as
 before one; ``--lookahead N``: its N best passes are weighed with the pass after them
-(hybridnav.agents.flee's PERIOD_RATIOS, LOST and LOOKAHEAD).  Each row also gives the mean targets
-found per episode, the planner's and the sweep's.
+(hybridnav.agents.flee's PERIOD_RATIOS, LOST and LOOKAHEAD); ``--no-opening``: before the first find the
+planner's own passes instead of the static prior-ordered sweep (``HybridSearchController(flee_opening=False)``).
+Each row also gives the mean targets found per episode, the planner's and the sweep's.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def episode(args: tuple) -> tuple[int, bool, int, float]:
     """(cycles, every target found, targets found, wall seconds) of one episode."""
-    groups, kind, seed, true_period, assumed, urgency, alpha, design = args
+    groups, kind, seed, true_period, assumed, urgency, alpha, design, opening = args
     from hybridnav.agents import default_policy, flee, make_controllers
     from hybridnav.agents.hybrid import HybridSearchController
     from hybridnav.config import load_scenario
@@ -45,8 +46,8 @@ def episode(args: tuple) -> tuple[int, bool, int, float]:
         ctrls = make_controllers(cfg, "sweep")
     else:
         pol = default_policy(cfg)
-        ctrls = [HybridSearchController(pol, flee_period=assumed, urgency=urgency, flee_alpha=alpha)
-                 for _ in range(cfg.n_drones)]
+        ctrls = [HybridSearchController(pol, flee_period=assumed, urgency=urgency, flee_alpha=alpha,
+                                        flee_opening=opening) for _ in range(cfg.n_drones)]
     t0 = time.perf_counter()
     r = run_episode(new_world(cfg, seed), ctrls, seed=seed)
     return r.cycles, r.success, r.reached, time.perf_counter() - t0
@@ -65,6 +66,7 @@ def main() -> None:
     ap.add_argument("--no-estimate", action="store_true")
     ap.add_argument("--no-lost", action="store_true")
     ap.add_argument("--lookahead", type=int, default=None)
+    ap.add_argument("--no-opening", action="store_true")
     args = ap.parse_args()
     from hybridnav.agents import flee
     design = ((1.0,) if args.no_estimate else flee.PERIOD_RATIOS, flee.LOST and not args.no_lost,
@@ -72,18 +74,18 @@ def main() -> None:
     seeds = [1_000_000 + args.seed + i for i in range(args.episodes)]
     print(f"{args.episodes} episodes, world seeds {seeds[0]}+, true period {args.true_period or 'scenario'}, "
           f"assumed {args.assumed_period or 'true'}, alpha {args.alpha}, periods x{design[0]}, lost {design[1]}, "
-          f"lookahead {design[2]}")
+          f"lookahead {design[2]}, opening {'planner' if args.no_opening else 'prior-ordered sweep'}")
     print(f"{'groups':>6} {'planner':>14} {'found %':>8} {'cycles':>8} {'ratio':>6} {'targets':>7} {'s/ep':>6}")
     pool = mp.Pool(args.workers) if args.workers > 1 else None
     run = pool.map if pool else (lambda f, xs: list(map(f, xs)))
     for g in args.groups:
-        sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0, design) for s in seeds])
+        sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0, design, False) for s in seeds])
         sc = np.array([r[0] for r in sweep], float)
         print(f"{g:>6} {'lane sweep':>14} {100 * np.mean([r[1] for r in sweep]):8.1f} {sc.mean():8.1f} "
               f"{1.0:6.3f} {np.mean([r[2] for r in sweep]):7.2f} {np.mean([r[3] for r in sweep]):6.2f}", flush=True)
         for u in args.urgency:
-            rows = run(episode, [(g, "hybrid", s, args.true_period, args.assumed_period, u, args.alpha, design)
-                                 for s in seeds])
+            rows = run(episode, [(g, "hybrid", s, args.true_period, args.assumed_period, u, args.alpha, design,
+                                  not args.no_opening) for s in seeds])
             hc = np.array([r[0] for r in rows], float)
             print(f"{g:>6} {'S=' + format(u, 'g'):>14} {100 * np.mean([r[1] for r in rows]):8.1f} {hc.mean():8.1f} "
                   f"{hc.sum() / sc.sum():6.3f} {np.mean([r[2] for r in rows]):7.2f} "

@@ -597,7 +597,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--table", nargs="+", default=None, metavar="NAME",
                    help="with --paper: run only these tables' rows (table1, table2, figure17, table3, table4, "
                         "table5) and rewrite only their sections of docs/results.md, the others kept as they are; "
-                        "with --beyond: wind, sensing, fleets, cross, detour_view (docs/beyond.md)")
+                        "with --beyond: wind, sensing, fleets, cross, detour_view, flee_period (docs/beyond.md)")
     s.add_argument("--learning", action="store_true",
                    help="every reach row with its shipped checkpoint and with --greedy, alone and in the hybrid, "
                         "beside what training cost; rewrite docs/learning.md")

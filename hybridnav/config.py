@@ -69,6 +69,7 @@ class ScenarioConfig:
     detect_radius: int = 5
     target_motion: str = "static"
     flee_period: int = 2
+    flee_period_told: int = 0
     n_groups: int = 1
     group_frac: float = 0.2
     drone_start: str = "random"
@@ -153,6 +154,8 @@ class ScenarioConfig:
         for key, off in SENSING_OFF.items():
             if d[key] == off:
                 del d[key]
+        if not self.flee_period_told:   # the true period told, as before the field existed
+            del d["flee_period_told"]
         return d
 
     @property
@@ -182,6 +185,8 @@ FIELD_DOCS: dict[str, str] = {
     "detect_radius": "search: a target is found when within this Chebyshev distance (ours: 5)",
     "target_motion": "'static' or 'flee' (toward y = 0; a target entering the bottom margin escapes)",
     "flee_period": "a fleeing target moves one cell every this many cycles (ours: 2)",
+    "flee_period_told": "the flee period the drones' planner is told (0: the true flee_period); robustness rows "
+                        "tell it another one than the world's",
     "n_groups": "search: groups of targets, each in a square zone of group_frac of the world (paper: 1-4)",
     "group_frac": "search: side of a group zone as a fraction of width/height (paper: 0.2)",
     "drone_start": "'random' free cells, or 'corner': a row at the bottom-left of the free area",
@@ -261,6 +266,7 @@ def _validate(cfg: ScenarioConfig) -> None:
     _check_int(cfg, "detect_radius", 0, 100)
     _check_choice(cfg, "target_motion", TARGET_MOTIONS)
     _check_int(cfg, "flee_period", 1, 1000)
+    _check_int(cfg, "flee_period_told", 0, 1000)
     _check_int(cfg, "n_groups", 1, 64)
     _check_float(cfg, "group_frac", 0.0, 1.0, open_lo=True)
     _check_choice(cfg, "drone_start", DRONE_STARTS)

@@ -130,6 +130,61 @@ def test_controller_memory_round_trips_mid_flee() -> None:
     assert "flee planner" in reason and "in expectation" in reason
 
 
+def test_until_the_first_find_the_drones_fly_the_static_prior_ordered_plan() -> None:
+    """Fleeing targets are static until the first find: the hybrid flies exactly the cells the static
+    search's prior-ordered sweep flies (the same plan, Tables 3 and 5), and its memory saved during
+    that opening, loaded into fresh controllers, flies on identically through the first find."""
+    cfg = load_scenario("search2d-moving-groups-4")
+    pol = greedy_policy(cfg)
+    seed = 2_000_004     # first find after a few hundred cycles
+    a = [HybridSearchController(pol) for _ in range(cfg.n_drones)]
+    w = new_world(cfg, seed)
+    static = [HybridSearchController(pol) for _ in range(cfg.n_drones)]
+    ws = new_world(cfg.replace(target_motion="static"), seed)
+    for _ in range(120):
+        ra = play_cycle(w, a)
+        play_cycle(ws, static)
+        assert np.array_equal(w.pos, ws.pos)
+    assert not (w.t_state[0] == REACHED).any() and a[0].opening is not None
+    assert "prior-ordered sweep" in ra.decisions[0].reason
+    assert a[0].flee is not None and a[0].flee.seen.any()      # the picture saw what the opening flew
+    b = [HybridSearchController(pol) for _ in range(cfg.n_drones)]
+    for src, dst in zip(a, b):
+        dst.load_state_dict(json.loads(json.dumps(src.state_dict())))
+    w2 = World.from_dict(json.loads(json.dumps(w.to_dict())))
+    while not (w.t_state[0] == REACHED).any():
+        assert int(w.cycle[0]) < 1500
+        play_cycle(w, a)
+        play_cycle(w2, b)
+        assert np.array_equal(w.pos, w2.pos)
+    for _ in range(20):
+        ra, rb = play_cycle(w, a), play_cycle(w2, b)
+        assert {n: d.action for n, d in ra.decisions.items()} == {n: d.action for n, d in rb.decisions.items()}
+    assert "in expectation" in ra.decisions[0].reason
+    # without the opening, the planner's own passes (bands by urgency) fly elsewhere
+    c = [HybridSearchController(pol, flee_opening=False) for _ in range(cfg.n_drones)]
+    w3 = new_world(cfg, seed)
+    for _ in range(120):
+        play_cycle(w3, c)
+    assert c[0].opening is None and "opening" not in c[0].state_dict()
+    assert not np.array_equal(w3.pos, ws.pos)
+
+
+def test_the_planner_starts_from_the_period_the_scenario_tells() -> None:
+    """A robustness row's world flees every 8 cycles while its drones are told 16: the planner starts
+    from 16 (re-estimating from what it sees); Table 4's rows tell the true period (the field is off)."""
+    cfg = load_scenario("search2d-moving-groups-3-period8")
+    assert (cfg.flee_period, cfg.flee_period_told) == (8, 16)
+    c = HybridSearchController(greedy_policy(cfg))
+    team = c.flee_team(cfg)
+    assert team.period == team.assumed == 16 and 8 in team.alts
+    table4 = load_scenario("search2d-moving-groups-3")
+    assert table4.flee_period_told == 0 and "flee_period_told" not in table4.to_dict()
+    assert HybridSearchController(greedy_policy(table4)).flee_team(table4).period == 16
+    with pytest.raises(HybridnavError, match="flee_period_told must be an integer in"):
+        cfg.replace(flee_period_told=-1)
+
+
 def test_flee_parameters_are_checked() -> None:
     with pytest.raises(HybridnavError, match="flee_period"):
         HybridSearchController(greedy_policy(load_scenario("search2d-moving-groups-2")), flee_period=0)

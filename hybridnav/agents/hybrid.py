@@ -33,7 +33,7 @@ import numpy as np
 
 from hybridnav import checks
 from hybridnav.agents.base import Decision, Policy, drone_observation
-from hybridnav.agents.coverage import start_cells
+from hybridnav.agents.coverage import plan_applies, start_cells
 from hybridnav.agents.flee import ALPHA, URGENCY, FleeTeam, Task, choose_passes
 from hybridnav.agents.memory import (
     ControllerMemory,
@@ -288,6 +288,11 @@ class SearchMemory(ControllerMemory):
     #: deferred as ``team``; saved before the flee planner: its picture starts afresh
     flee: FleeTeam | None = memory_field(None, check=as_object_or_none, save=FleeTeam.to_dict, missing=None,
                                          deferred_to="_flee_saved")
+    #: fleeing targets, before the first find: the prior-ordered sweep the drone flies while the targets are
+    #: still static (None, and not written: not flown, or saved before it existed)
+    opening: SweepRule | None = memory_field(None, check=lambda v, w: None if v is None else SweepRule.from_dict(v),
+                                             save=lambda v: None if v is None else v.to_dict(), missing=None,
+                                             omit=None)
     stuck: StuckDetector = memory_field(**nested(StuckDetector))
     avoider: Avoider = memory_field(**nested(Avoider))
     #: the wind as this drone saw it (agents/wind_estimate.py); None, and not written, without wind
@@ -327,7 +332,11 @@ class HybridSearchController(SearchMemory):
         detours, redecide_every: posterior choices on or off, and the cycles between two choices with
             no new find (0: only on finds).
         flee_planner, flee_period, urgency, flee_alpha: the flee planner on or off, the flee period it
-            assumes (None: the scenario's), its urgency scale and cycle exponent.
+            assumes (None: the one the scenario tells, ``flee_period_told``, else its ``flee_period``),
+            its urgency scale and cycle exponent.
+        flee_opening: fleeing targets, until the first find (they are static until then): fly the
+            static search's prior-ordered sweep (``prior-greedy``, the tuned plan of Tables 3 and 5)
+            instead of the flee planner's own passes.
     """
 
     kind = "hybrid-search"
@@ -340,7 +349,7 @@ class HybridSearchController(SearchMemory):
                  angle_deg: float = AVOID_ANGLE_DEG, min_group_size: float = 3.0,
                  sweep_pattern: str = "auto", detours: bool = True, redecide_every: int = REDECIDE_EVERY,
                  flee_planner: bool = True, flee_period: int | None = None, urgency: float = URGENCY,
-                 flee_alpha: float = ALPHA) -> None:
+                 flee_alpha: float = ALPHA, flee_opening: bool = True) -> None:
         if flee_period is not None:
             flee_period = checks.integer("flee_period (None: the scenario's)", flee_period, 1, 1000)
         urgency = checks.number("urgency (cycles)", urgency, 0.0, open_lo=True)
@@ -351,6 +360,7 @@ class HybridSearchController(SearchMemory):
         self.flee_period = flee_period
         self.urgency = float(urgency)
         self.flee_alpha = float(flee_alpha)
+        self.flee_opening = bool(flee_opening)
         checks.choice("local_steer", local_steer, ("spiral", "reference"))
         self.sweep_pattern = checks.choice("sweep_pattern", sweep_pattern, SWEEP_PATTERNS)
         redecide_every = checks.integer("redecide_every (0: only on finds)", redecide_every, 0)
@@ -379,13 +389,18 @@ class HybridSearchController(SearchMemory):
                 and cfg.move_length == 1 and cfg.n_obstacles == 0
                 and cfg.n_targets / max(cfg.n_groups, 1) < self.min_group_size)
 
+    def _opening_applies(self, cfg: ScenarioConfig) -> bool:
+        """The prior-ordered opening is flown: ``flee_opening``, and a world a prior-greedy plan is built for."""
+        return self.flee_opening and plan_applies(cfg)
+
     def flee_team(self, cfg: ScenarioConfig) -> FleeTeam:
         """The moving belief (loaded from saved memory at the first decision after a load)."""
         if self.flee is None and self._flee_saved is not None:
             self.flee = FleeTeam.from_dict(cfg, self._flee_saved, f"{self.kind}.flee")
             self._flee_saved = None
         if self.flee is None:
-            self.flee = FleeTeam(cfg, self.flee_period if self.flee_period is not None else cfg.flee_period)
+            told = cfg.flee_period_told or cfg.flee_period     # what the scenario tells the drones
+            self.flee = FleeTeam(cfg, self.flee_period if self.flee_period is not None else told)
         return self.flee
 
     def belief_density(self, world: World, b: int = 0) -> np.ndarray | None:
@@ -429,8 +444,9 @@ class HybridSearchController(SearchMemory):
             for n, t in team.tasks.items():
                 if n in positions and positions[n] == (t.seg[0], t.seg[1]):
                     t.on_pass = True
+            opening = team.t0 is None and self._opening_applies(cfg)
             due = new or any(n not in team.tasks or team.tasks[n].done(positions[n]) for n in live)
-            if due and (st == ACTIVE).any():
+            if due and not opening and (st == ACTIVE).any():
                 team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha)
                 if not team.tasks or team.stalled(team.tasks):
                     # Nothing left where the picture says targets can be (or passes of one cell
@@ -439,6 +455,15 @@ class HybridSearchController(SearchMemory):
                     team.forget(cycle)
                     team.stall = 0
                     team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha)
+        if team.t0 is None and self._opening_applies(cfg):
+            # Still static: the prior-ordered sweep finds them soonest; the planner takes over at the
+            # first find (the picture above has seen every cell the opening flew).
+            if self.opening is None:
+                self.opening = SweepRule(pattern="prior-greedy")
+            a, why = self.opening.decide(world, drone, b)
+            return Decision(a, "sweep", _tuple(self.opening.goal(cfg, world.pos[b, drone])),
+                            f"flee planner: targets still static, so the prior-ordered sweep ({why}); "
+                            f"the first find starts the flee and the planner's passes")
         task = team.tasks.get(drone)
         pos = positions.get(drone, (int(world.pos[b, drone, 0]), int(world.pos[b, drone, 1])))
         if task is None or task.done(pos):

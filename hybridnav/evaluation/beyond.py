@@ -76,9 +76,17 @@ BEYOND_TABLES: dict[str, dict[str, str]] = {
                 "default policy) under an observation that shows every cell a move passes. The learned slot holds "
                 "the role's default checkpoint; greedy fills it in the columns so named.",
     },
+    "beyond_flee_period": {
+        "title": "Flee period unknown — the targets flee every 8 or 32 cycles, the drones are told 16 (issue 20)",
+        "source": "issue 20: the flee planner assumes the scenario's period; how it degrades when it is wrong",
+        "note": "Table 4's worlds with another flee period than the one the drones are told (`flee_period_told` = 16, "
+                "Table 4's). The hybrid's flee planner starts from the period told and re-estimates it from where "
+                "and when targets are found or escape (docs/search.md); the sweep uses no period. The must-show "
+                "line: the hybrid finds every target at least as often as the sweep on the same episodes.",
+    },
 }
 
-#: the short names of the tables (``--table``): wind, sensing, fleets, cross, detour_view
+#: the short names of the tables (``--table``): wind, sensing, fleets, cross, detour_view, flee_period
 BEYOND_NAMES = {key.removeprefix("beyond_"): key for key in BEYOND_TABLES}
 
 

@@ -398,7 +398,8 @@ def scenario_settings(cfg: ScenarioConfig) -> str:
     if cfg.n_obstacles:
         parts.append(f"{cfg.n_obstacles} obstacles of radius {cfg.obstacle_radius:g}")
     if cfg.target_motion == "flee":
-        parts.append(f"targets flee 1 cell every {cfg.flee_period} cycles")
+        parts.append(f"targets flee 1 cell every {cfg.flee_period} cycles"
+                     + (f" (the drones are told {cfg.flee_period_told})" if cfg.flee_period_told else ""))
     if cfg.task == "search":
         parts.append(f"detection within {cfg.detect_radius} cells")
     parts.append(f"{cfg.distance} distance")
