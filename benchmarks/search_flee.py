@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/search_flee.py [--episodes 50] [--seed 1000000] [--groups 2 3 4]
         [--urgency 1600 ...] [--alpha 1.0] [--true-period 16] [--assumed-period 16] [--workers 1]
-        [--no-estimate] [--no-lost] [--lookahead 0] [--no-opening]
+        [--no-estimate] [--no-lost] [--lookahead 0] [--opening]
 
 World seeds are ``1,000,000 + seed + i`` for episode i, as ``hybridnav eval --seed`` plays them.
 For each group count and each planner setting (``--urgency`` values: the planner's knob): the
@@ -11,9 +11,10 @@ sweep on the same worlds (``--true-period``: the flee period the world runs; ``-
 the one the planner is told, default the world's).  ``--no-estimate``: the planner keeps the period
 it is told (no estimate from what the drones see); ``--no-lost``: after an escape it weighs mass as
 before one; ``--lookahead N``: its N best passes are weighed with the pass after them
-(hybridnav.agents.flee's PERIOD_RATIOS, LOST and LOOKAHEAD); ``--no-opening``: before the first find the
-planner's own passes instead of the static prior-ordered sweep (``HybridSearchController(flee_opening=False)``).
-Each row also gives the mean targets found per episode, the planner's and the sweep's.
+(hybridnav.agents.flee's PERIOD_RATIOS, LOST and LOOKAHEAD); ``--opening``: before the first find the static
+prior-ordered sweep instead of the planner's own passes (``HybridSearchController(flee_opening=True)``).
+Each row also gives the mean targets found per episode, the planner's and the sweep's, and the cycle
+ratio over the episodes both controllers solved (``both``: where the savings are not rescues).
 """
 
 from __future__ import annotations
@@ -66,7 +67,7 @@ def main() -> None:
     ap.add_argument("--no-estimate", action="store_true")
     ap.add_argument("--no-lost", action="store_true")
     ap.add_argument("--lookahead", type=int, default=None)
-    ap.add_argument("--no-opening", action="store_true")
+    ap.add_argument("--opening", action="store_true")
     args = ap.parse_args()
     from hybridnav.agents import flee
     design = ((1.0,) if args.no_estimate else flee.PERIOD_RATIOS, flee.LOST and not args.no_lost,
@@ -74,8 +75,9 @@ def main() -> None:
     seeds = [1_000_000 + args.seed + i for i in range(args.episodes)]
     print(f"{args.episodes} episodes, world seeds {seeds[0]}+, true period {args.true_period or 'scenario'}, "
           f"assumed {args.assumed_period or 'true'}, alpha {args.alpha}, periods x{design[0]}, lost {design[1]}, "
-          f"lookahead {design[2]}, opening {'planner' if args.no_opening else 'prior-ordered sweep'}")
-    print(f"{'groups':>6} {'planner':>14} {'found %':>8} {'cycles':>8} {'ratio':>6} {'targets':>7} {'s/ep':>6}")
+          f"lookahead {design[2]}, opening {'prior-ordered sweep' if args.opening else 'planner'}")
+    print(f"{'groups':>6} {'planner':>14} {'found %':>8} {'cycles':>8} {'ratio':>6} {'targets':>7} {'s/ep':>6} "
+          f"{'both':>9}")
     pool = mp.Pool(args.workers) if args.workers > 1 else None
     run = pool.map if pool else (lambda f, xs: list(map(f, xs)))
     for g in args.groups:
@@ -85,11 +87,13 @@ def main() -> None:
               f"{1.0:6.3f} {np.mean([r[2] for r in sweep]):7.2f} {np.mean([r[3] for r in sweep]):6.2f}", flush=True)
         for u in args.urgency:
             rows = run(episode, [(g, "hybrid", s, args.true_period, args.assumed_period, u, args.alpha, design,
-                                  not args.no_opening) for s in seeds])
+                                  args.opening) for s in seeds])
             hc = np.array([r[0] for r in rows], float)
+            both = np.array([r[1] and s[1] for r, s in zip(rows, sweep)], bool)
+            both_ratio = f"{hc[both].sum() / sc[both].sum():.3f} ({int(both.sum())})" if both.any() else "-"
             print(f"{g:>6} {'S=' + format(u, 'g'):>14} {100 * np.mean([r[1] for r in rows]):8.1f} {hc.mean():8.1f} "
                   f"{hc.sum() / sc.sum():6.3f} {np.mean([r[2] for r in rows]):7.2f} "
-                  f"{np.mean([r[3] for r in rows]):6.2f}", flush=True)
+                  f"{np.mean([r[3] for r in rows]):6.2f} {both_ratio:>9}", flush=True)
     if pool:
         pool.close()
 

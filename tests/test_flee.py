@@ -137,7 +137,7 @@ def test_until_the_first_find_the_drones_fly_the_static_prior_ordered_plan() -> 
     cfg = load_scenario("search2d-moving-groups-4")
     pol = greedy_policy(cfg)
     seed = 2_000_004     # first find after a few hundred cycles
-    a = [HybridSearchController(pol) for _ in range(cfg.n_drones)]
+    a = [HybridSearchController(pol, flee_opening=True) for _ in range(cfg.n_drones)]
     w = new_world(cfg, seed)
     static = [HybridSearchController(pol) for _ in range(cfg.n_drones)]
     ws = new_world(cfg.replace(target_motion="static"), seed)
@@ -148,7 +148,7 @@ def test_until_the_first_find_the_drones_fly_the_static_prior_ordered_plan() -> 
     assert not (w.t_state[0] == REACHED).any() and a[0].opening is not None
     assert "prior-ordered sweep" in ra.decisions[0].reason
     assert a[0].flee is not None and a[0].flee.seen.any()      # the picture saw what the opening flew
-    b = [HybridSearchController(pol) for _ in range(cfg.n_drones)]
+    b = [HybridSearchController(pol, flee_opening=True) for _ in range(cfg.n_drones)]
     for src, dst in zip(a, b):
         dst.load_state_dict(json.loads(json.dumps(src.state_dict())))
     w2 = World.from_dict(json.loads(json.dumps(w.to_dict())))
@@ -161,8 +161,8 @@ def test_until_the_first_find_the_drones_fly_the_static_prior_ordered_plan() -> 
         ra, rb = play_cycle(w, a), play_cycle(w2, b)
         assert {n: d.action for n, d in ra.decisions.items()} == {n: d.action for n, d in rb.decisions.items()}
     assert "in expectation" in ra.decisions[0].reason
-    # without the opening, the planner's own passes (bands by urgency) fly elsewhere
-    c = [HybridSearchController(pol, flee_opening=False) for _ in range(cfg.n_drones)]
+    # without the opening (the default), the planner's own passes (bands by urgency) fly elsewhere
+    c = [HybridSearchController(pol) for _ in range(cfg.n_drones)]
     w3 = new_world(cfg, seed)
     for _ in range(120):
         play_cycle(w3, c)

@@ -49,7 +49,10 @@ escapes; docs/search.md measures both ways).
 With :data:`LOOKAHEAD` the best few passes by that value are each weighed together with the best
 pass after them (flown from where the first ends, the flee gone on meanwhile): a short pass that
 leaves the drone far from everything else loses to one that leads on.
-Drones choose in index order; a strip another drone takes is not offered again.  The candidate
+Drones choose in index order; a strip another drone takes is not offered again.  With
+``flee_opening`` (:class:`hybridnav.agents.hybrid.HybridSearchController`) the search controller
+asks for passes only once the flee has started and flies the static search's prior-ordered sweep
+before; off by default, as it lost more episodes than it saved cycles (docs/search.md).  The candidate
 passes of every strip and band are worked out together (:func:`_options`, numpy over all of them):
 a lookahead replan costs a few passes' worth of numpy calls, not hundreds.
 Every controller keeps the same picture and makes the same choice, so the drones agree without

@@ -336,7 +336,9 @@ class HybridSearchController(SearchMemory):
             its urgency scale and cycle exponent.
         flee_opening: fleeing targets, until the first find (they are static until then): fly the
             static search's prior-ordered sweep (``prior-greedy``, the tuned plan of Tables 3 and 5)
-            instead of the flee planner's own passes.
+            instead of the flee planner's own passes.  Off by default: it saves cycles only by losing
+            episodes (3 groups, 200 held-out episodes: 80.0 % found at 0.954 of the sweep's cycles,
+            against 91.0 % at 0.973 without; docs/search.md).
     """
 
     kind = "hybrid-search"
@@ -349,7 +351,7 @@ class HybridSearchController(SearchMemory):
                  angle_deg: float = AVOID_ANGLE_DEG, min_group_size: float = 3.0,
                  sweep_pattern: str = "auto", detours: bool = True, redecide_every: int = REDECIDE_EVERY,
                  flee_planner: bool = True, flee_period: int | None = None, urgency: float = URGENCY,
-                 flee_alpha: float = ALPHA, flee_opening: bool = True) -> None:
+                 flee_alpha: float = ALPHA, flee_opening: bool = False) -> None:
         if flee_period is not None:
             flee_period = checks.integer("flee_period (None: the scenario's)", flee_period, 1, 1000)
         urgency = checks.number("urgency (cycles)", urgency, 0.0, open_lo=True)
