@@ -183,6 +183,12 @@ def test_the_planner_starts_from_the_period_the_scenario_tells() -> None:
     assert HybridSearchController(greedy_policy(table4)).flee_team(table4).period == 16
     with pytest.raises(HybridnavError, match="flee_period_told must be an integer in"):
         cfg.replace(flee_period_told=-1)
+    # the four robustness rows are docs/beyond.md's flee-period table, each beside the sweep
+    from hybridnav.evaluation import beyond
+
+    rows = [r for r in beyond.beyond_rows() if r.table == "beyond_flee_period"]
+    assert [r.row for r in rows] == [f"{g} groups, period {p}" for g in (3, 4) for p in (8, 32)]
+    assert all("sweep" in {q.controller for q in beyond.row_requests(r)} for r in rows)
 
 
 def test_flee_parameters_are_checked() -> None:
