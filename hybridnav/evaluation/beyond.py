@@ -209,6 +209,11 @@ def beyond_report(episodes: int = 200, seed: int = 0, workers: int = 2, out: Pat
 
 
 # ----- rendering -------------------------------------------------------------------------------------
+def _source(source: str) -> str:
+    """Where a table's rows come from: a section of the paper, or ours (an issue, a finding)."""
+    return f"the paper's {source}" if source.startswith("section") else source
+
+
 def _pct_interval(d: tuple[float, float, float]) -> str:
     return f"{100 * d[0]:+.1f} ({100 * d[1]:+.1f} to {100 * d[2]:+.1f})"
 
@@ -229,7 +234,7 @@ def render_beyond_section(table: str, trows: Sequence[BeyondRow], runs: dict[tup
     out = [marker_line(stamp), f"## {spec['title']}", "",
            f"Made by `{stamp['command']}` at code revision {stamp['revision']}: {stamp['episodes']} episodes per row "
            f"on world seeds {a}–{b}; {stamp['minutes']:.1f} min of runs{stamp['provenance']}.", "",
-           f"From the paper's {spec['source']}.", "", spec["note"], ""]
+           f"From {_source(spec['source'])}.", "", spec["note"], ""]
     cfgs = {r.scenario: load_scenario(r.scenario) for r in trows}
     slots: dict[str, list[str]] = {}
     for r in trows:
