@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/search_flee.py [--episodes 50] [--seed 1000000] [--groups 2 3 4]
         [--urgency 1600 ...] [--alpha 1.0] [--true-period 16] [--assumed-period 16] [--workers 1]
-        [--no-estimate] [--no-lost] [--lookahead 0] [--opening]
+        [--no-estimate] [--no-lost] [--lookahead 0] [--opening] [--split]
 
 World seeds are ``1,000,000 + seed + i`` for episode i, as ``hybridnav eval --seed`` plays them.
 For each group count and each planner setting (``--urgency`` values: the planner's knob): the
@@ -12,7 +12,8 @@ the one the planner is told, default the world's).  ``--no-estimate``: the plann
 it is told (no estimate from what the drones see); ``--no-lost``: after an escape it weighs mass as
 before one; ``--lookahead N``: its N best passes are weighed with the pass after them
 (hybridnav.agents.flee's PERIOD_RATIOS, LOST and LOOKAHEAD); ``--opening``: before the first find the static
-prior-ordered sweep instead of the planner's own passes (``HybridSearchController(flee_opening=True)``).
+prior-ordered sweep instead of the planner's own passes (``HybridSearchController(flee_opening=True)``);
+``--split``: after the first find every other drone sweeps by plain mass rate (``flee_split=True``).
 Each row also gives the mean targets found per episode, the planner's and the sweep's, and the cycle
 ratio over the episodes both controllers solved (``both``: where the savings are not rescues).
 """
@@ -32,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def episode(args: tuple) -> tuple[int, bool, int, float]:
     """(cycles, every target found, targets found, wall seconds) of one episode."""
-    groups, kind, seed, true_period, assumed, urgency, alpha, design, opening = args
+    groups, kind, seed, true_period, assumed, urgency, alpha, design, opening, split = args
     from hybridnav.agents import default_policy, flee, make_controllers
     from hybridnav.agents.hybrid import HybridSearchController
     from hybridnav.config import load_scenario
@@ -48,7 +49,7 @@ def episode(args: tuple) -> tuple[int, bool, int, float]:
     else:
         pol = default_policy(cfg)
         ctrls = [HybridSearchController(pol, flee_period=assumed, urgency=urgency, flee_alpha=alpha,
-                                        flee_opening=opening) for _ in range(cfg.n_drones)]
+                                        flee_opening=opening, flee_split=split) for _ in range(cfg.n_drones)]
     t0 = time.perf_counter()
     r = run_episode(new_world(cfg, seed), ctrls, seed=seed)
     return r.cycles, r.success, r.reached, time.perf_counter() - t0
@@ -68,6 +69,7 @@ def main() -> None:
     ap.add_argument("--no-lost", action="store_true")
     ap.add_argument("--lookahead", type=int, default=None)
     ap.add_argument("--opening", action="store_true")
+    ap.add_argument("--split", action="store_true")
     args = ap.parse_args()
     from hybridnav.agents import flee
     design = ((1.0,) if args.no_estimate else flee.PERIOD_RATIOS, flee.LOST and not args.no_lost,
@@ -75,19 +77,19 @@ def main() -> None:
     seeds = [1_000_000 + args.seed + i for i in range(args.episodes)]
     print(f"{args.episodes} episodes, world seeds {seeds[0]}+, true period {args.true_period or 'scenario'}, "
           f"assumed {args.assumed_period or 'true'}, alpha {args.alpha}, periods x{design[0]}, lost {design[1]}, "
-          f"lookahead {design[2]}, opening {'prior-ordered sweep' if args.opening else 'planner'}")
+          f"lookahead {design[2]}, opening {'prior-ordered sweep' if args.opening else 'planner'}, split {args.split}")
     print(f"{'groups':>6} {'planner':>14} {'found %':>8} {'cycles':>8} {'ratio':>6} {'targets':>7} {'s/ep':>6} "
           f"{'both':>9}")
     pool = mp.Pool(args.workers) if args.workers > 1 else None
     run = pool.map if pool else (lambda f, xs: list(map(f, xs)))
     for g in args.groups:
-        sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0, design, False) for s in seeds])
+        sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0, design, False, False) for s in seeds])
         sc = np.array([r[0] for r in sweep], float)
         print(f"{g:>6} {'lane sweep':>14} {100 * np.mean([r[1] for r in sweep]):8.1f} {sc.mean():8.1f} "
               f"{1.0:6.3f} {np.mean([r[2] for r in sweep]):7.2f} {np.mean([r[3] for r in sweep]):6.2f}", flush=True)
         for u in args.urgency:
             rows = run(episode, [(g, "hybrid", s, args.true_period, args.assumed_period, u, args.alpha, design,
-                                  args.opening) for s in seeds])
+                                  args.opening, args.split) for s in seeds])
             hc = np.array([r[0] for r in rows], float)
             both = np.array([r[1] and s[1] for r, s in zip(rows, sweep)], bool)
             both_ratio = f"{hc[both].sum() / sc[both].sum():.3f} ({int(both.sum())})" if both.any() else "-"

@@ -381,3 +381,31 @@ def test_passes_for_all_strips_at_once_match_each_pass_worked_out_alone(fleeing:
             assert got.mass[n] == pytest.approx(p[0], rel=1e-12) and got.got[n] == pytest.approx(p[4], rel=1e-12)
         compared += len(want)
     assert compared > 200
+
+
+def test_split_drones_one_weighs_urgency_the_other_plain_mass_rate() -> None:
+    """``split``: once the flee has started the first drone chooses as without it; the second takes,
+    among the passes left to it, the one with the most mass per cycle under a flat weight."""
+    cfg = load_scenario("search2d-moving-groups-3")
+    ctrls = [HybridSearchController(greedy_policy(cfg)) for _ in range(cfg.n_drones)]
+    w = new_world(cfg, 2_000_007)
+    while not (w.t_state[0] == REACHED).any() and int(w.cycle[0]) < 1500:
+        play_cycle(w, ctrls)
+    for _ in range(61):      # a picture where the second drone's choice changes with the split
+        play_cycle(w, ctrls)
+    team, cycle = ctrls[0].flee, int(w.cycle[0])
+    assert team is not None and team.t0 is not None
+    positions = {n: (int(w.pos[0, n, 0]), int(w.pos[0, n, 1])) for n in range(cfg.n_drones)}
+    plain = flee.choose_passes(cfg, team, positions, cycle)
+    split = flee.choose_passes(cfg, team, positions, cycle, split=True)
+    assert split[0].seg == plain[0].seg and split[1].seg != plain[1].seg
+    xs, cols = flee.strip_columns(cfg)
+    d0 = team.start_density(cycle)
+    runs = flee._strip_runs(cfg, np.stack([d0[a:b].sum(axis=0) for a, b in cols]))
+    opts = flee._options(cfg, runs, None, positions[1], team.k(cycle), True, team.period, flee.SPLIT_SCALE,
+                         flee.LOST and bool(team.escapes), {(0, xs.index(split[0].seg[0]))})
+    assert split[1].seg == [int(c) for c in opts.seg[int(np.argmax(opts.mass / opts.cycles))]]
+    # before the flee the split changes nothing
+    static = FleeTeam(cfg, 16)
+    assert ({d: t.seg for d, t in flee.choose_passes(cfg, static, positions, 0, split=True).items()}
+            == {d: t.seg for d, t in flee.choose_passes(cfg, static, positions, 0).items()})

@@ -108,6 +108,11 @@ LOST = True
 #: decision budget since the candidates are worked out together, but did not pay on seeds 2,000,000+ (120
 #: episodes: 3 groups 85.8 vs 89.2 % found, 4 groups 83.3 % either way, same cycles; docs/search.md)
 LOOKAHEAD = 0
+#: ``split``: the urgency scale of every other drone once the flee has started -- so long that its weight is
+#: flat, so that drone sweeps by plain mass rate while the first takes the mass about to escape.  Development
+#: seeds only (2,000,000+, 120 episodes, docs/search.md): 3 groups 89.2 % found at 0.931 of the sweep's cycles
+#: against 89.1 % at 0.953 without; 4 groups 80.8 % at 0.958 against 83.3 % at 0.996.  Not played held out.
+SPLIT_SCALE = 1e5
 #: the flee periods the picture also keeps, as multiples of the one assumed (ratios of sqrt 2 within
 #: a factor 4): at every find or escape it takes the period that explains what was seen best
 PERIOD_RATIOS = (0.25, 0.354, 0.5, 0.707, 1.0, 1.414, 2.0, 2.828, 4.0)
@@ -587,15 +592,18 @@ def _options(cfg: ScenarioConfig, runs: tuple[np.ndarray, np.ndarray], bands: np
 
 
 def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
-                  urgency: float = URGENCY, alpha: float = ALPHA) -> dict[int, Task]:
-    """Every live drone's next pass (see the module doc); a drone with nothing worth flying gets none."""
+                  urgency: float = URGENCY, alpha: float = ALPHA, split: bool = False) -> dict[int, Task]:
+    """Every live drone's next pass (see the module doc); a drone with nothing worth flying gets none.
+
+    ``split``: once the flee has started, every other live drone (the 2nd, 4th, ... by index) weighs
+    mass on :data:`SPLIT_SCALE` instead of ``urgency`` -- drones split by deadline."""
     key = ("passes", *team._key(cycle), tuple(sorted(positions.items())), bool(team.escapes), float(urgency),
-           float(alpha), LOST, LOOKAHEAD)
-    return copy.deepcopy(_shared(key, lambda: _choose_passes(cfg, team, positions, cycle, urgency, alpha)))
+           float(alpha), LOST, LOOKAHEAD, bool(split))
+    return copy.deepcopy(_shared(key, lambda: _choose_passes(cfg, team, positions, cycle, urgency, alpha, split)))
 
 
 def _choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
-                   urgency: float, alpha: float) -> dict[int, Task]:
+                   urgency: float, alpha: float, split: bool = False) -> dict[int, Task]:
     d0 = team.start_density(cycle)
     if d0 is None:
         return {}
@@ -611,8 +619,9 @@ def _choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tup
     bands = None if fleeing else np.stack([d0[:, max(y - r, 0): y + r + 1].sum(axis=1) for y in bands_y])
     taken: set[tuple[int, int]] = set()
     out: dict[int, Task] = {}
-    for d in sorted(positions):
-        opts = _options(cfg, runs, bands, positions[d], k_now, fleeing, period, urgency, lost, taken)
+    for rank, d in enumerate(sorted(positions)):
+        scale = SPLIT_SCALE if split and fleeing and rank % 2 else urgency
+        opts = _options(cfg, runs, bands, positions[d], k_now, fleeing, period, scale, lost, taken)
         if not len(opts.mass):
             continue
         score = opts.mass / opts.cycles ** alpha
@@ -625,7 +634,7 @@ def _choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tup
                 m1, c1 = opts.mass[i], opts.cycles[i]
                 k2 = k_now + (c1 / period if fleeing else 0.0)
                 end = (int(opts.seg[i, 2]), int(opts.seg[i, 3]))
-                nxt = _options(cfg, runs, bands, end, k2, fleeing, period, urgency, lost,
+                nxt = _options(cfg, runs, bands, end, k2, fleeing, period, scale, lost,
                                taken | {(int(opts.kind[i]), int(opts.index[i]))})
                 v2 = float(((m1 + nxt.mass) / (c1 + nxt.cycles) ** alpha).max()) if len(nxt.mass) else m1 / c1 ** alpha
                 two.append((v2, -int(i)))

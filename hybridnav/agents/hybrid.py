@@ -339,6 +339,9 @@ class HybridSearchController(SearchMemory):
             instead of the flee planner's own passes.  Off by default: it saves cycles only by losing
             episodes (3 groups, 200 held-out episodes: 80.0 % found at 0.954 of the sweep's cycles,
             against 91.0 % at 0.973 without; docs/search.md).
+        flee_split: once the flee has started, every other drone sweeps by plain mass rate while the
+            first weighs urgency (:func:`hybridnav.agents.flee.choose_passes`' ``split``); off by default,
+            measured on development seeds only.
     """
 
     kind = "hybrid-search"
@@ -351,7 +354,7 @@ class HybridSearchController(SearchMemory):
                  angle_deg: float = AVOID_ANGLE_DEG, min_group_size: float = 3.0,
                  sweep_pattern: str = "auto", detours: bool = True, redecide_every: int = REDECIDE_EVERY,
                  flee_planner: bool = True, flee_period: int | None = None, urgency: float = URGENCY,
-                 flee_alpha: float = ALPHA, flee_opening: bool = False) -> None:
+                 flee_alpha: float = ALPHA, flee_opening: bool = False, flee_split: bool = False) -> None:
         if flee_period is not None:
             flee_period = checks.integer("flee_period (None: the scenario's)", flee_period, 1, 1000)
         urgency = checks.number("urgency (cycles)", urgency, 0.0, open_lo=True)
@@ -363,6 +366,7 @@ class HybridSearchController(SearchMemory):
         self.urgency = float(urgency)
         self.flee_alpha = float(flee_alpha)
         self.flee_opening = bool(flee_opening)
+        self.flee_split = bool(flee_split)
         checks.choice("local_steer", local_steer, ("spiral", "reference"))
         self.sweep_pattern = checks.choice("sweep_pattern", sweep_pattern, SWEEP_PATTERNS)
         redecide_every = checks.integer("redecide_every (0: only on finds)", redecide_every, 0)
@@ -449,14 +453,16 @@ class HybridSearchController(SearchMemory):
             opening = team.t0 is None and self._opening_applies(cfg)
             due = new or any(n not in team.tasks or team.tasks[n].done(positions[n]) for n in live)
             if due and not opening and (st == ACTIVE).any():
-                team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha)
+                team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha,
+                                              self.flee_split)
                 if not team.tasks or team.stalled(team.tasks):
                     # Nothing left where the picture says targets can be (or passes of one cell
                     # there, again and again), yet some are out: the period assumed is not the
                     # world's.  Search again from the finds alone.
                     team.forget(cycle)
                     team.stall = 0
-                    team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha)
+                    team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha,
+                                              self.flee_split)
         if team.t0 is None and self._opening_applies(cfg):
             # Still static: the prior-ordered sweep finds them soonest; the planner takes over at the
             # first find (the picture above has seen every cell the opening flew).
