@@ -168,6 +168,10 @@ def test_until_the_first_find_the_drones_fly_the_static_prior_ordered_plan() -> 
         play_cycle(w3, c)
     assert c[0].opening is None and "opening" not in c[0].state_dict()
     assert not np.array_equal(w3.pos, ws.pos)
+    state = a[0].state_dict()
+    state["opening"] = 5
+    with pytest.raises(HybridnavError, match="opening"):
+        HybridSearchController(pol, flee_opening=True).load_state_dict(state)
 
 
 def test_the_planner_starts_from_the_period_the_scenario_tells() -> None:

@@ -70,6 +70,16 @@ IDLE_REDECIDE = 20
 LOCAL_AVOIDANCE = StuckAvoidance(rest=None, keep_window=True)
 
 
+def _as_opening(v: Any, where: str) -> SweepRule | None:
+    """A saved flee opening (a sweep rule's memory), refused under its own name."""
+    if v is None:
+        return None
+    try:
+        return SweepRule.from_dict(v)
+    except HybridnavError as e:
+        raise HybridnavError(f"{where} (the flee opening): {e}") from None
+
+
 def _tuple(v: np.ndarray) -> tuple[float, ...]:
     return tuple(float(x) for x in v)
 
@@ -290,7 +300,7 @@ class SearchMemory(ControllerMemory):
                                          deferred_to="_flee_saved")
     #: fleeing targets, before the first find: the prior-ordered sweep the drone flies while the targets are
     #: still static (None, and not written: not flown, or saved before it existed)
-    opening: SweepRule | None = memory_field(None, check=lambda v, w: None if v is None else SweepRule.from_dict(v),
+    opening: SweepRule | None = memory_field(None, check=lambda v, w: _as_opening(v, w),
                                              save=lambda v: None if v is None else v.to_dict(), missing=None,
                                              omit=None)
     stuck: StuckDetector = memory_field(**nested(StuckDetector))
