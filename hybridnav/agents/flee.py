@@ -111,7 +111,8 @@ LOOKAHEAD = 0
 #: ``split``: the urgency scale of every other drone once the flee has started -- so long that its weight is
 #: flat, so that drone sweeps by plain mass rate while the first takes the mass about to escape.  Development
 #: seeds only (2,000,000+, 120 episodes, docs/search.md): 3 groups 89.2 % found at 0.931 of the sweep's cycles
-#: against 89.1 % at 0.953 without; 4 groups 80.8 % at 0.958 against 83.3 % at 0.996.  Not played held out.
+#: against 89.1 % at 0.953 without; 4 groups 80.8 % at 0.958 against 83.3 % at 0.996.  Held out (200 episodes):
+#: 87.0 / 75.0 % at 0.942 / 0.935, against 91.0 / 80.0 % at 0.973 / 0.981: found % for cycles, so off by default
 SPLIT_SCALE = 1e5
 #: the flee periods the picture also keeps, as multiples of the one assumed (ratios of sqrt 2 within
 #: a factor 4): at every find or escape it takes the period that explains what was seen best

@@ -350,8 +350,9 @@ class HybridSearchController(SearchMemory):
             episodes (3 groups, 200 held-out episodes: 80.0 % found at 0.954 of the sweep's cycles,
             against 91.0 % at 0.973 without; docs/search.md).
         flee_split: once the flee has started, every other drone sweeps by plain mass rate while the
-            first weighs urgency (:func:`hybridnav.agents.flee.choose_passes`' ``split``); off by default,
-            measured on development seeds only.
+            first weighs urgency (:func:`hybridnav.agents.flee.choose_passes`' ``split``); off by default:
+            on the held-out episodes 87.0 / 75.0 % found (3 / 4 groups) at 0.942 / 0.935 of the sweep's
+            cycles, against Table 4's 91.0 / 80.0 % at 0.973 / 0.981 (docs/search.md).
     """
 
     kind = "hybrid-search"
