@@ -130,6 +130,71 @@ def test_controller_memory_round_trips_mid_flee() -> None:
     assert "flee planner" in reason and "in expectation" in reason
 
 
+def test_until_the_first_find_the_drones_fly_the_static_prior_ordered_plan() -> None:
+    """Fleeing targets are static until the first find: the hybrid flies exactly the cells the static
+    search's prior-ordered sweep flies (the same plan, Tables 3 and 5), and its memory saved during
+    that opening, loaded into fresh controllers, flies on identically through the first find."""
+    cfg = load_scenario("search2d-moving-groups-4")
+    pol = greedy_policy(cfg)
+    seed = 2_000_004     # first find after a few hundred cycles
+    a = [HybridSearchController(pol, flee_opening=True) for _ in range(cfg.n_drones)]
+    w = new_world(cfg, seed)
+    static = [HybridSearchController(pol) for _ in range(cfg.n_drones)]
+    ws = new_world(cfg.replace(target_motion="static"), seed)
+    for _ in range(120):
+        ra = play_cycle(w, a)
+        play_cycle(ws, static)
+        assert np.array_equal(w.pos, ws.pos)
+    assert not (w.t_state[0] == REACHED).any() and a[0].opening is not None
+    assert "prior-ordered sweep" in ra.decisions[0].reason
+    assert a[0].flee is not None and a[0].flee.seen.any()      # the picture saw what the opening flew
+    b = [HybridSearchController(pol, flee_opening=True) for _ in range(cfg.n_drones)]
+    for src, dst in zip(a, b):
+        dst.load_state_dict(json.loads(json.dumps(src.state_dict())))
+    w2 = World.from_dict(json.loads(json.dumps(w.to_dict())))
+    while not (w.t_state[0] == REACHED).any():
+        assert int(w.cycle[0]) < 1500
+        play_cycle(w, a)
+        play_cycle(w2, b)
+        assert np.array_equal(w.pos, w2.pos)
+    for _ in range(20):
+        ra, rb = play_cycle(w, a), play_cycle(w2, b)
+        assert {n: d.action for n, d in ra.decisions.items()} == {n: d.action for n, d in rb.decisions.items()}
+    assert "in expectation" in ra.decisions[0].reason
+    # without the opening (the default), the planner's own passes (bands by urgency) fly elsewhere
+    c = [HybridSearchController(pol) for _ in range(cfg.n_drones)]
+    w3 = new_world(cfg, seed)
+    for _ in range(120):
+        play_cycle(w3, c)
+    assert c[0].opening is None and "opening" not in c[0].state_dict()
+    assert not np.array_equal(w3.pos, ws.pos)
+    state = a[0].state_dict()
+    state["opening"] = 5
+    with pytest.raises(HybridnavError, match="opening"):
+        HybridSearchController(pol, flee_opening=True).load_state_dict(state)
+
+
+def test_the_planner_starts_from_the_period_the_scenario_tells() -> None:
+    """A robustness row's world flees every 8 cycles while its drones are told 16: the planner starts
+    from 16 (re-estimating from what it sees); Table 4's rows tell the true period (the field is off)."""
+    cfg = load_scenario("search2d-moving-groups-3-period8")
+    assert (cfg.flee_period, cfg.flee_period_told) == (8, 16)
+    c = HybridSearchController(greedy_policy(cfg))
+    team = c.flee_team(cfg)
+    assert team.period == team.assumed == 16 and 8 in team.alts
+    table4 = load_scenario("search2d-moving-groups-3")
+    assert table4.flee_period_told == 0 and "flee_period_told" not in table4.to_dict()
+    assert HybridSearchController(greedy_policy(table4)).flee_team(table4).period == 16
+    with pytest.raises(HybridnavError, match="flee_period_told must be an integer in"):
+        cfg.replace(flee_period_told=-1)
+    # the four robustness rows are docs/beyond.md's flee-period table, each beside the sweep
+    from hybridnav.evaluation import beyond
+
+    rows = [r for r in beyond.beyond_rows() if r.table == "beyond_flee_period"]
+    assert [r.row for r in rows] == [f"{g} groups, period {p}" for g in (3, 4) for p in (8, 32)]
+    assert all("sweep" in {q.controller for q in beyond.row_requests(r)} for r in rows)
+
+
 def test_flee_parameters_are_checked() -> None:
     with pytest.raises(HybridnavError, match="flee_period"):
         HybridSearchController(greedy_policy(load_scenario("search2d-moving-groups-2")), flee_period=0)
@@ -320,3 +385,31 @@ def test_passes_for_all_strips_at_once_match_each_pass_worked_out_alone(fleeing:
             assert got.mass[n] == pytest.approx(p[0], rel=1e-12) and got.got[n] == pytest.approx(p[4], rel=1e-12)
         compared += len(want)
     assert compared > 200
+
+
+def test_split_drones_one_weighs_urgency_the_other_plain_mass_rate() -> None:
+    """``split``: once the flee has started the first drone chooses as without it; the second takes,
+    among the passes left to it, the one with the most mass per cycle under a flat weight."""
+    cfg = load_scenario("search2d-moving-groups-3")
+    ctrls = [HybridSearchController(greedy_policy(cfg)) for _ in range(cfg.n_drones)]
+    w = new_world(cfg, 2_000_007)
+    while not (w.t_state[0] == REACHED).any() and int(w.cycle[0]) < 1500:
+        play_cycle(w, ctrls)
+    for _ in range(61):      # a picture where the second drone's choice changes with the split
+        play_cycle(w, ctrls)
+    team, cycle = ctrls[0].flee, int(w.cycle[0])
+    assert team is not None and team.t0 is not None
+    positions = {n: (int(w.pos[0, n, 0]), int(w.pos[0, n, 1])) for n in range(cfg.n_drones)}
+    plain = flee.choose_passes(cfg, team, positions, cycle)
+    split = flee.choose_passes(cfg, team, positions, cycle, split=True)
+    assert split[0].seg == plain[0].seg and split[1].seg != plain[1].seg
+    xs, cols = flee.strip_columns(cfg)
+    d0 = team.start_density(cycle)
+    runs = flee._strip_runs(cfg, np.stack([d0[a:b].sum(axis=0) for a, b in cols]))
+    opts = flee._options(cfg, runs, None, positions[1], team.k(cycle), True, team.period, flee.SPLIT_SCALE,
+                         flee.LOST and bool(team.escapes), {(0, xs.index(split[0].seg[0]))})
+    assert split[1].seg == [int(c) for c in opts.seg[int(np.argmax(opts.mass / opts.cycles))]]
+    # before the flee the split changes nothing
+    static = FleeTeam(cfg, 16)
+    assert ({d: t.seg for d, t in flee.choose_passes(cfg, static, positions, 0, split=True).items()}
+            == {d: t.seg for d, t in flee.choose_passes(cfg, static, positions, 0).items()})

@@ -76,9 +76,17 @@ BEYOND_TABLES: dict[str, dict[str, str]] = {
                 "default policy) under an observation that shows every cell a move passes. The learned slot holds "
                 "the role's default checkpoint; greedy fills it in the columns so named.",
     },
+    "beyond_flee_period": {
+        "title": "Flee period unknown — the targets flee every 8 or 32 cycles, the drones are told 16 (issue 20)",
+        "source": "issue 20: the flee planner assumes the scenario's period; how it degrades when it is wrong",
+        "note": "Table 4's worlds with another flee period than the one the drones are told (`flee_period_told` = 16, "
+                "Table 4's). The hybrid's flee planner starts from the period told and re-estimates it from where "
+                "and when targets are found or escape (docs/search.md); the sweep uses no period. The must-show "
+                "line: the hybrid finds every target at least as often as the sweep on the same episodes.",
+    },
 }
 
-#: the short names of the tables (``--table``): wind, sensing, fleets, cross, detour_view
+#: the short names of the tables (``--table``): wind, sensing, fleets, cross, detour_view, flee_period
 BEYOND_NAMES = {key.removeprefix("beyond_"): key for key in BEYOND_TABLES}
 
 
@@ -201,6 +209,11 @@ def beyond_report(episodes: int = 200, seed: int = 0, workers: int = 2, out: Pat
 
 
 # ----- rendering -------------------------------------------------------------------------------------
+def _source(source: str) -> str:
+    """Where a table's rows come from: a section of the paper, or ours (an issue, a finding)."""
+    return f"the paper's {source}" if source.startswith("section") else source
+
+
 def _pct_interval(d: tuple[float, float, float]) -> str:
     return f"{100 * d[0]:+.1f} ({100 * d[1]:+.1f} to {100 * d[2]:+.1f})"
 
@@ -221,7 +234,7 @@ def render_beyond_section(table: str, trows: Sequence[BeyondRow], runs: dict[tup
     out = [marker_line(stamp), f"## {spec['title']}", "",
            f"Made by `{stamp['command']}` at code revision {stamp['revision']}: {stamp['episodes']} episodes per row "
            f"on world seeds {a}–{b}; {stamp['minutes']:.1f} min of runs{stamp['provenance']}.", "",
-           f"From the paper's {spec['source']}.", "", spec["note"], ""]
+           f"From {_source(spec['source'])}.", "", spec["note"], ""]
     cfgs = {r.scenario: load_scenario(r.scenario) for r in trows}
     slots: dict[str, list[str]] = {}
     for r in trows:
