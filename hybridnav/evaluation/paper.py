@@ -233,6 +233,18 @@ def _cmd(ev: Evaluation) -> str:
     return f"`{ev.command}`"
 
 
+def how_trained(path: Path) -> str:
+    """How a shipped checkpoint was trained, in a few words, from its model card."""
+    from hybridnav.agents.learned import read_card
+
+    card = read_card(path)
+    warm = str((card.get("training") or {}).get("warm_start") or "")
+    steps = card.get("steps") or 0
+    if warm.startswith("oracle imitation"):
+        return "imitation of the oracle, DAgger with soft labels" + (f", then {steps:,} PPO steps" if steps else "")
+    return "PPO" + (f" warm-started from {warm}" if warm else " from scratch") + ", on its own reward"
+
+
 def learned_slot_note(rows: Sequence[PaperRow], policies: Sequence[str]) -> str:
     """The sentence of docs/results.md on what fills the learned slot, from the checkpoints present."""
     from hybridnav.agents import default_checkpoint
@@ -240,9 +252,13 @@ def learned_slot_note(rows: Sequence[PaperRow], policies: Sequence[str]) -> str:
     bare = sorted({r.scenario for r in rows if r.controller in ("hybrid", "learned")
                    and default_checkpoint(load_scenario(r.scenario)) is None})
     text = "Learned slot: " + "; ".join(policies) + ".  "
+    shipped = sorted({p for r in rows if r.controller in ("hybrid", "learned")
+                      and (p := default_checkpoint(load_scenario(r.scenario))) is not None})
+    if shipped:
+        text += ("The shipped checkpoints these rows fly, by their model cards: "
+                 + "; ".join(f"`{p.name}` ({how_trained(p)})" for p in shipped) + ".  ")
     if not bare:
-        return text + ("Every hybrid and learned row flies a shipped PPO checkpoint (an ablation row its own, "
-                       "trained from scratch on its reward).")
+        return text.rstrip()
     search = [n for n in bare if load_scenario(n).task == "search"]
     other = [n for n in bare if n not in search]
     parts = []
