@@ -32,12 +32,11 @@ import json
 import os
 import subprocess
 import sys
-import tarfile
 import tempfile
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
+from base_tree import ROOT, export, parse_runs
 
 #: (scenario, controllers): the sensing and fleet rows whose episodes cost most (docs/beyond.md)
 RUNS: list[tuple[str, tuple[str, ...]]] = [
@@ -86,31 +85,6 @@ def time_in(tree: Path, runs: list[tuple[str, str, bool]], seeds: list[int]) -> 
         if proc.returncode:
             raise SystemExit(f"episode_cost: timing in {tree} failed (exit {proc.returncode})")
         return json.loads(out.read_text(encoding="utf-8"))
-
-
-def export(commit: str, into: Path) -> None:
-    """The files of ``commit`` under ``into`` (``git archive``; the repository is not touched)."""
-    tar = into / "tree.tar"
-    with open(tar, "wb") as f:
-        subprocess.run(["git", "archive", "--format=tar", commit], cwd=ROOT, stdout=f, check=True)
-    with tarfile.open(tar) as t:
-        t.extractall(into / "tree", filter="data")
-    tar.unlink()
-
-
-def parse_runs(ap: argparse.ArgumentParser, spec: str) -> list[tuple[str, tuple[str, ...]]]:
-    """A ``--runs`` entry, ``SCENARIO:CONTROLLER[,CONTROLLER...]``, checked against this tree's
-    shipped scenarios and controller kinds."""
-    sys.path.insert(0, str(ROOT))   # this tree's names (the children put their own tree first)
-    from hybridnav.agents import CONTROLLER_KINDS
-    from hybridnav.config import scenario_names
-
-    scenario, _, kinds = spec.partition(":")
-    controllers = tuple(k for k in kinds.split(",") if k)
-    if scenario not in scenario_names() or not controllers or any(k not in CONTROLLER_KINDS for k in controllers):
-        ap.error(f"--runs {spec!r}: expected SCENARIO:CONTROLLER[,CONTROLLER...] with a shipped scenario and "
-                 f"controllers among {', '.join(CONTROLLER_KINDS)}")
-    return [(scenario, controllers)]
 
 
 def table_runs(ap: argparse.ArgumentParser, tables: list[str]) -> list[tuple[str, str, bool]]:

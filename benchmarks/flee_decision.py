@@ -29,12 +29,11 @@ import json
 import os
 import subprocess
 import sys
-import tarfile
 import tempfile
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
+from base_tree import ROOT, export
 
 #: run inside each tree: argv[1] the settings (JSON: groups, seeds, lookaheads), argv[2] the output file
 CHILD = r"""
@@ -117,16 +116,6 @@ def time_in(tree: Path, spec: dict[str, Any]) -> dict[str, Any]:
         if proc.returncode:
             raise SystemExit(f"flee_decision: timing in {tree} failed (exit {proc.returncode})")
         return json.loads(out.read_text(encoding="utf-8"))
-
-
-def export(commit: str, into: Path) -> None:
-    """The files of ``commit`` under ``into`` (``git archive``; the repository is not touched)."""
-    tar = into / "tree.tar"
-    with open(tar, "wb") as f:
-        subprocess.run(["git", "archive", "--format=tar", commit], cwd=ROOT, stdout=f, check=True)
-    with tarfile.open(tar) as t:
-        t.extractall(into / "tree", filter="data")
-    tar.unlink()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -33,7 +33,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
+from base_tree import ROOT, parse_runs
 
 #: (scenario, controllers): one scenario per task kind, the controllers that apply to it
 RUNS: list[tuple[str, tuple[str, ...]]] = [
@@ -125,23 +125,6 @@ def first_difference(a: dict[str, Any], b: dict[str, Any]) -> str | None:
     return None
 
 
-def parse_runs(ap: argparse.ArgumentParser, spec: str) -> list[tuple[str, tuple[str, ...]]]:
-    """``--runs`` entries: ``costly``, or ``SCENARIO:CONTROLLER[,CONTROLLER...]`` (checked against the
-    shipped scenarios and the controller kinds of this tree)."""
-    sys.path.insert(0, str(ROOT))   # this tree's names (the children put their own tree first)
-    from hybridnav.agents import CONTROLLER_KINDS
-    from hybridnav.config import scenario_names
-
-    if spec == "costly":
-        return COSTLY_RUNS
-    scenario, _, kinds = spec.partition(":")
-    controllers = tuple(k for k in kinds.split(",") if k)
-    if scenario not in scenario_names() or not controllers or any(k not in CONTROLLER_KINDS for k in controllers):
-        ap.error(f"--runs {spec!r}: expected SCENARIO:CONTROLLER[,CONTROLLER...] with a shipped scenario and "
-                 f"controllers among {', '.join(CONTROLLER_KINDS)}, or 'costly'")
-    return [(scenario, controllers)]
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--base", required=True, help="the revision to compare with (a commit, branch or tag)")
@@ -156,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.episodes < 1 or args.seed < 0 or args.cycles < 0:
         ap.error("--episodes must be >= 1, --seed and --cycles >= 0")
-    chosen = RUNS if not args.runs else [r for spec in args.runs for r in parse_runs(ap, spec)]
+    chosen = RUNS if not args.runs else [r for spec in args.runs for r in parse_runs(ap, spec, {"costly": COSTLY_RUNS})]
     rev = subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{args.base}^{{commit}}"], cwd=ROOT,
                          capture_output=True, text=True)
     if rev.returncode:
