@@ -16,6 +16,15 @@ ROOT = Path(__file__).resolve().parents[1]
 Runs = list[tuple[str, tuple[str, ...]]]
 
 
+def base_commit(ap: argparse.ArgumentParser, base: str) -> str:
+    """The full commit id that ``--base`` names (refused through ``ap`` when it names none)."""
+    rev = subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{base}^{{commit}}"], cwd=ROOT,
+                         capture_output=True, text=True)
+    if rev.returncode:
+        ap.error(f"--base {base!r} is not a revision of {ROOT}")
+    return rev.stdout.strip()
+
+
 def export(commit: str, into: Path) -> None:
     """The files of ``commit`` under ``into / "tree"`` (``git archive``; the repository is not touched)."""
     tar = into / "tree.tar"

@@ -36,7 +36,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from base_tree import ROOT, export, parse_runs
+from base_tree import ROOT, base_commit, export, parse_runs
 
 #: (scenario, controllers): the sensing and fleet rows whose episodes cost most (docs/beyond.md)
 RUNS: list[tuple[str, tuple[str, ...]]] = [
@@ -119,11 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.episodes < 1 or args.seed < 0:
         ap.error("--episodes must be >= 1 and --seed >= 0")
-    rev = subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{args.base}^{{commit}}"], cwd=ROOT,
-                         capture_output=True, text=True)
-    if rev.returncode:
-        ap.error(f"--base {args.base!r} is not a revision of {ROOT}")
-    commit = rev.stdout.strip()
+    commit = base_commit(ap, args.base)
     if args.runs and args.tables:
         ap.error("give --runs or --tables, not both")
     if args.tables:

@@ -33,7 +33,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from base_tree import ROOT, export
+from base_tree import ROOT, base_commit, export
 
 #: run inside each tree: argv[1] the settings (JSON: groups, seeds, lookaheads), argv[2] the output file
 CHILD = r"""
@@ -128,11 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.episodes < 1 or args.seed < 0 or min(args.lookahead) < 0:
         ap.error("--episodes must be >= 1, --seed and --lookahead >= 0")
-    rev = subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{args.base}^{{commit}}"], cwd=ROOT,
-                         capture_output=True, text=True)
-    if rev.returncode:
-        ap.error(f"--base {args.base!r} is not a revision of {ROOT}")
-    commit = rev.stdout.strip()
+    commit = base_commit(ap, args.base)
     spec = {"groups": args.groups, "lookaheads": args.lookahead,
             "seeds": [1_000_000 + args.seed + i for i in range(args.episodes)]}
     with tempfile.TemporaryDirectory(prefix="flee-decision-base-") as tmp:
