@@ -33,7 +33,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from base_tree import ROOT, parse_runs
+from base_tree import ROOT, base_commit, parse_runs
 
 #: (scenario, controllers): one scenario per task kind, the controllers that apply to it
 RUNS: list[tuple[str, tuple[str, ...]]] = [
@@ -140,11 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1 or args.seed < 0 or args.cycles < 0:
         ap.error("--episodes must be >= 1, --seed and --cycles >= 0")
     chosen = RUNS if not args.runs else [r for spec in args.runs for r in parse_runs(ap, spec, {"costly": COSTLY_RUNS})]
-    rev = subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{args.base}^{{commit}}"], cwd=ROOT,
-                         capture_output=True, text=True)
-    if rev.returncode:
-        ap.error(f"--base {args.base!r} is not a revision of {ROOT}")
-    commit = rev.stdout.strip()
+    commit = base_commit(ap, args.base)
     runs = [(s, c) for s, cs in chosen for c in cs]
     seeds = list(range(args.seed, args.seed + args.episodes))
     base_tree = Path(tempfile.mkdtemp(prefix="same-records-base-")) / "tree"
