@@ -1,10 +1,12 @@
-"""What the shipped PPO policies cost to train, and what they buy over the hand-written greedy
+"""What the shipped checkpoints cost to train, and what they buy over the hand-written greedy
 policy: ``docs/learning.md`` (``hybridnav eval --learning``).
 
 Every reach scenario of the paper's Tables 1, 2 and Figure 17 is played four times on the same
 evaluation episodes: the learned slot holding the scenario's shipped checkpoint, then the
 hand-written :class:`~hybridnav.agents.GreedyPolicy` (``--greedy``), each alone (``learned``) and
 inside the hybrid.  Beside them stands what each checkpoint's training cost, from its model card.
+A checkpoint is named by what its card says it is (PPO, or an imitation of the oracle:
+:func:`hybridnav.evaluation.paper.how_trained`), never assumed to be PPO.
 The runs are kept under ``reports/learning/`` and resumed like ``--paper``'s
 (:class:`~hybridnav.evaluation.RunStore`).
 """
@@ -57,30 +59,30 @@ def _hits(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
 
 @dataclass(frozen=True)
 class Comparison:
-    """One reach row flown by PPO and by the greedy policy on the same episodes."""
+    """One reach row flown by its shipped checkpoint and by the greedy policy on the same episodes."""
 
     scenario: str
     controller: str
     checkpoint: str
-    ppo: Evaluation
+    mine: Evaluation
     greedy: Evaluation
 
     @property
     def success(self) -> Interval:
-        """PPO's success rate minus the greedy policy's, with its paired interval."""
-        return paired_difference_interval(self.ppo.records, self.greedy.records, "success")
+        """The checkpoint's success rate minus the greedy policy's, with its paired interval."""
+        return paired_difference_interval(self.mine.records, self.greedy.records, "success")
 
     @property
     def hits(self) -> Interval:
-        return paired_difference_interval(_hits(self.ppo.records), _hits(self.greedy.records), "hit")
+        return paired_difference_interval(_hits(self.mine.records), _hits(self.greedy.records), "hit")
 
     @property
     def cycles(self) -> Interval:
-        return paired_difference_interval(self.ppo.records, self.greedy.records, "cycles")
+        return paired_difference_interval(self.mine.records, self.greedy.records, "cycles")
 
     @property
-    def ppo_better(self) -> bool:
-        return self.verdict.startswith("PPO")
+    def checkpoint_better(self) -> bool:
+        return self.verdict.startswith("checkpoint")
 
     @property
     def verdict(self) -> str:
@@ -88,15 +90,15 @@ class Comparison:
         paired interval leaves out 0 decides; none of them may."""
         s, h, c = self.success, self.hits, self.cycles
         if s[1] > 0:
-            return "PPO: more successes"
+            return "checkpoint: more successes"
         if s[2] < 0:
             return "greedy: more successes"
         if h[2] < 0:
-            return "PPO: as many successes, fewer hits"
+            return "checkpoint: as many successes, fewer hits"
         if h[1] > 0:
             return "greedy: as many successes, fewer hits"
         if c[2] < 0:
-            return "PPO: as many successes, fewer cycles"
+            return "checkpoint: as many successes, fewer cycles"
         if c[1] > 0:
             return "greedy: as many successes, fewer cycles"
         return "no difference these episodes can tell"
@@ -136,7 +138,7 @@ def learning_report(episodes: int = 200, seed: int = 0, workers: int = 2, out: P
     diagnostics = [diagnose_row(c, oracles[c.scenario], episodes, seed) for c in comparisons
                    if c.controller == "learned"]
     runs = 2 * len(comparisons) + len(diagnostics)
-    wall = sum(float(e.metrics["wall_seconds"]) for c in comparisons for e in (c.ppo, c.greedy))
+    wall = sum(float(e.metrics["wall_seconds"]) for c in comparisons for e in (c.mine, c.greedy))
     wall += sum(float(d["oracle"].metrics["wall_seconds"]) for d in diagnostics)
     text = render_learning(comparisons, training_rows(), episodes, seed, wall, store.provenance(runs), bare,
                            diagnostics)
@@ -155,9 +157,9 @@ def diagnose_row(c: Comparison, oracle: Evaluation, episodes: int, seed: int) ->
     cfg = load_scenario(c.scenario)
     seed0 = episode_seeds(seed, episodes)[0]
     return {"scenario": c.scenario, "checkpoint": c.checkpoint, "oracle": oracle,
-            "ppo": move_diagnostics(cfg, default_policy(cfg), episodes, seed0),
+            "mine": move_diagnostics(cfg, default_policy(cfg), episodes, seed0),
             "greedy": move_diagnostics(cfg, greedy_policy(cfg), episodes, seed0),
-            "ppo_success": c.ppo.metrics["success_rate"], "greedy_success": c.greedy.metrics["success_rate"]}
+            "mine_success": c.mine.metrics["success_rate"], "greedy_success": c.greedy.metrics["success_rate"]}
 
 
 # ----- training cost, from the model cards ------------------------------------------------------------
@@ -175,6 +177,7 @@ def training_rows(checkpoint_dir: Path | None = None) -> list[dict[str, Any]]:
     """One row per shipped checkpoint: what it was trained on and what that cost."""
     from hybridnav.agents import CHECKPOINT_DIR
     from hybridnav.agents.learned import read_card
+    from hybridnav.evaluation.paper import how_trained
 
     rows = []
     for weights in sorted((checkpoint_dir or CHECKPOINT_DIR).glob("*.pt")):
@@ -192,7 +195,8 @@ def training_rows(checkpoint_dir: Path | None = None) -> list[dict[str, Any]]:
             # Cards from before the warm start was timed with the run keep its seconds apart.
             wall = float(wall) + float(training.get("imitation_seconds") or training.get("bc_seconds") or 0.0)
         rows.append({
-            "checkpoint": weights.name, "scenario": card.get("scenario", "?"), "reward": _reward_label(card),
+            "checkpoint": weights.name, "method": how_trained(weights), "scenario": card.get("scenario", "?"),
+            "reward": _reward_label(card),
             "paper_cycles": paper_training_cycles(table, paper.get("row")), "steps": card.get("steps"),
             "budget": training.get("steps"), "drones": cfg.get("n_drones", 1),
             "wall_s": wall, "warm_start": training.get("warm_start"),
@@ -249,40 +253,44 @@ def render_learning(comparisons: Sequence[Comparison], training: Sequence[dict[s
             f"{t['warm_start'] or 'none'} | {percent(t['success'])} ({t['episodes'] or '—'}) | {t['revision']} |")
     out += ["", "![Learning curves: held-out success against agent-steps](learning_curves.png)", ""]
     out += [
-        "## PPO against the hand-written greedy policy, on the same episodes",
+        "## The shipped checkpoints against the hand-written greedy policy, on the same episodes",
         "",
         "The greedy policy (`hybridnav.agents.GreedyPolicy`, `--greedy`) reads the same 20×20 observation "
         "and takes the move whose landing cell reads highest, never one across a forbidden cell: the "
         "baseline a trained network has to beat.  *learned* flies the policy alone, *hybrid* inside the "
-        "rule engine's state machine (obstacle avoidance by fictitious targets).  Each difference is PPO's "
-        "minus the greedy policy's over the same episodes, with a 95% paired bootstrap interval "
+        "rule engine's state machine (obstacle avoidance by fictitious targets).  Each row's checkpoint is the "
+        "scenario's shipped default, named with how its model card says it was trained; each difference is "
+        "the checkpoint's minus the greedy policy's over the same episodes, with a 95% paired bootstrap interval "
         "(`hybridnav.evaluation.paired_difference_interval`); the verdict goes to the first of success, "
         "episodes with a hit, and cycles whose interval leaves out 0.",
         "",
     ]
-    better = [c for c in comparisons if c.ppo_better]
-    others = [c for c in comparisons if not c.ppo_better]
-    summary = f"PPO beats the greedy policy in {len(better)} of {len(comparisons)} runs."
+    better = [c for c in comparisons if c.checkpoint_better]
+    others = [c for c in comparisons if not c.checkpoint_better]
+    summary = f"The shipped checkpoint beats the greedy policy in {len(better)} of {len(comparisons)} runs."
     if others:
         summary += "  **Learning does not beat the hand-written baseline in:** " + "; ".join(
             f"{c.scenario} [{c.controller}] ({c.verdict}; success "
-            f"{_pair(c.ppo.metrics['success_rate'], c.greedy.metrics['success_rate'])} %)" for c in others) + "."
+            f"{_pair(c.mine.metrics['success_rate'], c.greedy.metrics['success_rate'])} %)" for c in others) + "."
     out += [summary, ""]
     if bare:
         out += ["No shipped checkpoint fits " + ", ".join(bare) + ": they fly the greedy policy already.", ""]
     out += [
-        "| scenario [controller] | PPO weights | success % PPO / greedy | success, points (95% interval) | "
-        "any hit % PPO / greedy | any hit, points | mean cycles PPO / greedy | cycles (95% interval) | verdict | "
-        "commands (PPO; greedy) |",
+        "| scenario [controller] | checkpoint (how trained) | success % checkpoint / greedy | success, points "
+        "(95% interval) | any hit % checkpoint / greedy | any hit, points | mean cycles checkpoint / greedy | "
+        "cycles (95% interval) | verdict | commands (checkpoint; greedy) |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
+    # How each checkpoint was trained, from its model card (the training table's rows).
+    methods = {t["checkpoint"]: t.get("method") or "method not on its card" for t in training}
     for c in comparisons:
-        p, g = c.ppo.metrics, c.greedy.metrics
+        p, g = c.mine.metrics, c.greedy.metrics
         out.append(
-            f"| {c.scenario} [{c.controller}] | `{c.checkpoint}` | {_pair(p['success_rate'], g['success_rate'])} | "
+            f"| {c.scenario} [{c.controller}] | `{c.checkpoint}` ({methods.get(c.checkpoint, 'no model card')}) | "
+            f"{_pair(p['success_rate'], g['success_rate'])} | "
             f"{_diff(c.success)} | {_pair(p['any_hit_rate'], g['any_hit_rate'])} | {_diff(c.hits)} | "
             f"{_pair(p['mean_cycles'], g['mean_cycles'], decimal)} | {_diff(c.cycles, 1.0)} | {c.verdict} | "
-            f"`{c.ppo.command}`; `{c.greedy.command}` |")
+            f"`{c.mine.command}`; `{c.greedy.command}` |")
     out.append("")
     if diagnostics:
         out += render_diagnostics(diagnostics, episodes, seed)
@@ -309,7 +317,7 @@ def render_diagnostics(diagnostics: Sequence[dict[str, Any]], episodes: int, see
     ]
     for d in diagnostics:
         o = float(d["oracle"].metrics["success_rate"])
-        for name, key, succ in ((f"`{d['checkpoint']}`", "ppo", d["ppo_success"]),
+        for name, key, succ in ((f"`{d['checkpoint']}`", "mine", d["mine_success"]),
                                 ("greedy", "greedy", d["greedy_success"])):
             m = d[key]
             out.append(f"| {d['scenario']} | {name} | {percent(succ)} | {100 * (o - float(succ)):+.1f} | "
