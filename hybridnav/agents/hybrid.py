@@ -49,6 +49,7 @@ from hybridnav.agents.memory import (
     reset_memory,
 )
 from hybridnav.agents.posterior import MAX_HYPOTHESES, SearchPosterior, TeamSearch, shared_choice
+from hybridnav.agents.reach_plan import plan_targets
 from hybridnav.agents.rules import Avoider, StuckAvoidance, StuckDetector, SweepRule, free_actions
 from hybridnav.agents.sweep_geometry import SWEEP_PATTERNS, ordered_plans, spiral_offsets
 from hybridnav.agents.wind_estimate import WindEstimate, as_wind, guarded, observed, save_wind
@@ -196,6 +197,28 @@ class ReachMemory(ControllerMemory):
     goal_key: list[float] | None = memory_field(None, check=as_point())
     #: the wind as this drone saw it (agents/wind_estimate.py); None, and not written, without wind
     wind: WindEstimate | None = memory_field(None, check=as_wind, save=save_wind, missing=None, omit=None)
+    #: the joint target plan this drone flies (``plan=True``, agents/reach_plan.py): [its first target
+    #: (-1: the world's assignment), then the active targets, -1, and the live drones it was made for];
+    #: None, and not written: no plan made (the option off, or saved before it existed)
+    plan: list[int] | None = memory_field(None, check=lambda v, w: as_plan(v, w), missing=None, omit=None)
+
+
+def as_plan(v: Any, where: str) -> list[int] | None:
+    """Validator for the reach controller's ``plan`` memory field."""
+    if v is None:
+        return None
+    ok = (isinstance(v, list) and len(v) >= 2 and all(isinstance(x, int) and not isinstance(x, bool) for x in v)
+          and v[0] >= -1 and v[1:].count(-1) == 1 and all(x >= -1 for x in v[1:]))
+    if not ok:
+        raise HybridnavError(f"controller memory {where} must be null or [first target (-1: none), active targets..., "
+                             f"-1, live drones...] of integers, got {v!r:.60}")
+    return [int(x) for x in v]
+
+
+def _plan_for(world: World, b: int) -> list[int]:
+    """What a reach plan is made for: the active targets, -1, the live drones (a change: plan again)."""
+    return ([int(j) for j in np.flatnonzero(world.t_state[b] == ACTIVE)] + [-1]
+            + [int(n) for n in np.flatnonzero(world.alive[b])])
 
 
 class HybridReachController(ReachMemory):
@@ -206,13 +229,20 @@ class HybridReachController(ReachMemory):
     long, or both sides were blocked) the stuck detector rests ``cooldown`` cycles; ``steer`` is
     who flies to the fictitious target: ``"rules"`` (the free move nearest to it) or ``"policy"``
     (the policy, its observation measuring distance to the fictitious target).
+
+    ``plan`` (off by default): each drone flies to its first target under the joint plan of
+    :func:`hybridnav.agents.reach_plan.plan_targets` (every split and order of the targets, the
+    latest capture first, from what the drones know), made again whenever a target is taken or a
+    drone lost, instead of the world's closest-first assignment; the policy's observation measures
+    distance to that target.  A human's waypoint or pinned target still comes first.
     """
 
     kind = "hybrid-reach"
 
     def __init__(self, policy: Policy, stuck_window: int = STUCK_WINDOW, angle_deg: float = AVOID_ANGLE_DEG,
-                 cooldown: int = GIVE_UP_COOLDOWN, steer: str = "rules") -> None:
+                 cooldown: int = GIVE_UP_COOLDOWN, steer: str = "rules", plan: bool = False) -> None:
         checks.choice("steer", steer, ("rules", "policy"))
+        self.joint_plan = checks.boolean("plan", plan)
         self.policy = policy
         self.stuck_window = stuck_window
         self.angle = math.radians(angle_deg)
@@ -228,17 +258,30 @@ class HybridReachController(ReachMemory):
         self.wind = observed(self.wind, world, b, drone)
         return guarded(self.wind, world, b, drone, self._decide(world, drone, b))
 
+    def _planned(self, world: World, drone: int, b: int) -> np.ndarray | None:
+        """This drone's first target under the joint plan (``plan``), None where the world's focus
+        stands: the option off, a human's waypoint or pinned target, no plan for this drone."""
+        if not self.joint_plan or world.waypoint_on[b, drone] or world.pinned[b, drone]:
+            return None
+        made_for = _plan_for(world, b)
+        if self.plan is None or self.plan[1:] != made_for:
+            first = plan_targets(world, b)
+            self.plan = [-1 if first is None else first.get(drone, -1), *made_for]
+        j = self.plan[0]
+        return None if j < 0 else world.targets[b, j].astype(np.float64)
+
     def _decide(self, world: World, drone: int, b: int) -> Decision:
         pos = world.pos[b, drone]
-        if not world.focus_valid[b, drone]:
+        planned = self._planned(world, drone, b)
+        if planned is None and not world.focus_valid[b, drone]:
             a, shielded, p = shielded_action(world, b, drone, self.policy, None)
             return Decision(a, "avoid" if shielded else "learned", None, "no target: policy")
-        goal = world.focus[b, drone]
+        goal = world.focus[b, drone] if planned is None else planned
         avoid, self.cooldown, self.goal_key = self.avoidance.update(world, b, pos, goal, self.stuck, self.avoider,
                                                                     self.cooldown, self.goal_key)
         if avoid:
             return self._avoid(world, drone, b, pos, goal)
-        a, shielded, p = shielded_action(world, b, drone, self.policy, None)
+        a, shielded, p = shielded_action(world, b, drone, self.policy, planned)
         if shielded:
             return Decision(a, "avoid", _tuple(goal), "shield: the policy's move enters a forbidden cell")
         return Decision(a, "learned", _tuple(goal), f"policy p={p:.2f}")

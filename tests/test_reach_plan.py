@@ -1,0 +1,103 @@
+"""The reach hybrid's joint target plan (hybridnav/agents/reach_plan.py, HybridReachController(plan=True))."""
+
+import json
+
+import numpy as np
+import pytest
+
+from hybridnav.agents import greedy_policy, make_controllers
+from hybridnav.agents.hybrid import HybridReachController
+from hybridnav.agents.reach_plan import can_take, leg_moves, plan_targets
+from hybridnav.config import load_scenario
+from hybridnav.errors import HybridnavError
+from hybridnav.mission import play_cycle, run_episode
+from hybridnav.world import World, assign_targets, new_world
+
+
+def _world(name, drones, targets, **overrides):
+    """A world of ``name`` with the drones and targets put where a test wants them."""
+    cfg = load_scenario(name, **overrides)
+    w = new_world(cfg, 1)
+    w.pos[0] = np.asarray(drones)
+    w.targets[0] = np.asarray(targets)
+    w.assigned[0] = -1
+    return w
+
+
+def test_a_far_target_is_sent_a_drone_first_where_closest_first_leaves_it_to_the_end():
+    # Three targets to the east in a row, one far to the west: closest-first gives both drones an eastern one
+    # and the western one to whoever finishes first (about 14 + 95 moves); the plan sends drone 0 west at
+    # at once (80 cells) while drone 1 takes the row (19).
+    w = _world("reach2d", [[100, 100], [101, 100]], [[110, 100], [115, 100], [120, 100], [20, 100]], n_obstacles=0)
+    assert plan_targets(w, 0) == {0: 3, 1: 0}
+    assign_targets(w, 0)
+    assert w.assigned[0].tolist() == [0, 1]
+    # 80 cells, the last within the capture radius (1), 2 cells a move.
+    assert (w.config.capture_radius, w.config.move_length) == (1, 2)
+    assert leg_moves(w.config, w.pos[0, 0], w.targets[0, 3]) == 40
+
+
+def test_a_target_off_a_drones_lattice_goes_to_a_drone_that_can_take_it():
+    # Moves of 2 cells keep a drone on its lattice: drone 0 (even x) stands next to target 0, but every cell on
+    # its lattice within the capture radius is made forbidden; drone 1 (odd x) can take it.
+    w = _world("reach3d-obstacles-4", [[100, 100, 10], [141, 100, 10]], [[103, 100, 10], [140, 120, 10]],
+               n_targets=2)
+    w.obstacles[0] = -1000.0  # no ball anywhere near: only the cells set below are forbidden
+    w.known[0] = False
+    t = w.targets[0, 0]
+    pad = np.asarray(w.pad)
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            for dz in (-1, 0, 1):
+                if (t[0] + dx) % 2 == 0:
+                    w.known[(0, *(t + [dx, dy, dz] + pad))] = True
+    assert not can_take(w, 0, w.pos[0, 0], t) and can_take(w, 0, w.pos[0, 1], t)
+    assign_targets(w, 0)
+    assert w.assigned[0, 0] == 0          # closest-first: drone 0, which can never take it
+    # Drone 1 takes it (19 moves) and drone 0 the other target (30 moves): the latest capture is soonest so.
+    assert plan_targets(w, 0) == {0: 1, 1: 0}
+
+
+@pytest.mark.parametrize("scenario,seed,cycles", [
+    ("reach3d-obstacles-20", 2_000_181, 110),   # the far target in a corner, left to the end by closest-first
+    ("reach3d-obstacles-16", 2_000_173, 118),   # a target off the lattice of the drone closest-first gives it
+])
+def test_the_plan_wins_episodes_closest_first_loses(scenario, seed, cycles):
+    """Development worlds the oracle wins and today's hybrid loses: flown by the same (greedy) policy, the
+    plan takes every target in time, every decision the policy's own."""
+    cfg = load_scenario(scenario)
+    pol = greedy_policy(cfg)
+    off = run_episode(new_world(cfg, seed), [HybridReachController(pol) for _ in range(cfg.n_drones)])
+    on = run_episode(new_world(cfg, seed), [HybridReachController(pol, plan=True) for _ in range(cfg.n_drones)])
+    assert not off.success and off.cycles == cfg.max_cycles and off.reached == 3
+    assert on.success and on.cycles == cycles and on.dead == 0
+    assert set(on.modes) == {"learned"}
+
+
+def test_the_plan_travels_in_the_memory_and_the_option_off_writes_nothing_new():
+    cfg = load_scenario("reach3d-obstacles-20")
+    pol = greedy_policy(cfg)
+    assert not HybridReachController(pol).joint_plan
+    w = new_world(cfg, 2_000_181)
+    off = make_controllers(cfg, "hybrid", policy=pol)
+    play_cycle(w, off)
+    assert all("plan" not in c.state_dict() for c in off)
+    w = new_world(cfg, 2_000_181)
+    ctrls = [HybridReachController(pol, plan=True) for _ in range(cfg.n_drones)]
+    for _ in range(40):               # past the first capture (cycle 34): planned again for targets 1-3
+        play_cycle(w, ctrls)
+    snapshot = json.loads(json.dumps(w.to_dict()))
+    saved = [json.loads(json.dumps(c.state_dict())) for c in ctrls]
+    assert [m["plan"][1:] for m in saved] == [[1, 2, 3, -1, 0, 1]] * 2
+    want = [play_cycle(w, ctrls).decisions for _ in range(30)]
+    # A snapshot goes on with the same decisions (through the next capture, cycle 44: planned again).
+    w2 = World.from_dict(snapshot)
+    back = [HybridReachController(pol, plan=True) for _ in range(cfg.n_drones)]
+    for c, m in zip(back, saved, strict=True):
+        c.load_state_dict(m)
+    assert [c.state_dict() for c in back] == saved
+    assert [play_cycle(w2, back).decisions for _ in range(30)] == want
+    assert [c.state_dict() for c in back] == [c.state_dict() for c in ctrls]
+    for bad in ([5], [0, 1, 2], [-2, 1, -1, 0], "x", [0, True, -1, 0]):
+        with pytest.raises(HybridnavError, match="controller memory hybrid-reach.plan must be"):
+            HybridReachController(pol, plan=True).load_state_dict({**saved[0], "plan": bad})
