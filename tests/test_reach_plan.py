@@ -7,11 +7,12 @@ import pytest
 
 from hybridnav.agents import greedy_policy, make_controllers
 from hybridnav.agents.hybrid import HybridReachController
-from hybridnav.agents.reach_plan import can_take, leg_moves, plan_targets
+from hybridnav.agents.reach_plan import KnownMapDetour, can_take, leg_moves, plan_targets
+from hybridnav.agents.rules import move_is_free
 from hybridnav.config import load_scenario
 from hybridnav.errors import HybridnavError
 from hybridnav.mission import play_cycle, run_episode
-from hybridnav.world import World, assign_targets, new_world
+from hybridnav.world import ACTION_DELTAS, World, assign_targets, new_world
 
 
 def _world(name, drones, targets, **overrides):
@@ -41,9 +42,7 @@ def test_a_target_off_a_drones_lattice_goes_to_a_drone_that_can_take_it():
     # Moves of 2 cells keep a drone on its lattice: drone 0 (even x) stands next to target 0, but every cell on
     # its lattice within the capture radius is made forbidden; drone 1 (odd x) can take it.
     w = _world("reach3d-obstacles-4", [[100, 100, 10], [141, 100, 10]], [[103, 100, 10], [140, 120, 10]],
-               n_targets=2)
-    w.obstacles[0] = -1000.0  # no ball anywhere near: only the cells set below are forbidden
-    w.known[0] = False
+               n_targets=2, n_obstacles=0)   # no ball: only the geofence and the cells set below are forbidden
     t = w.targets[0, 0]
     pad = np.asarray(w.pad)
     for dx in (-1, 0, 1):
@@ -101,3 +100,28 @@ def test_the_plan_travels_in_the_memory_and_the_option_off_writes_nothing_new():
     for bad in ([5], [0, 1, 2], [-2, 1, -1, 0], "x", [0, True, -1, 0]):
         with pytest.raises(HybridnavError, match="controller memory hybrid-reach.plan must be"):
             HybridReachController(pol, plan=True).load_state_dict({**saved[0], "plan": bad})
+
+
+def test_the_detour_on_the_known_map_goes_round_a_roof_the_circle_cannot():
+    # A roof of forbidden cells between a drone and the target straight below it: the obstacle-free way is
+    # 8 moves down; the way the drones know goes round the roof's edge, and following the detour's moves takes
+    # the target in exactly that many moves, never across a known forbidden cell.
+    w = _world("reach3d-obstacles-4", [[100, 100, 20], [40, 40, 20]], [[100, 100, 4], [40, 160, 20], [160, 40, 20],
+                                                                       [160, 160, 20]], n_obstacles=0)
+    pad = np.asarray(w.pad)
+    w.known[0, 90 + pad[0]:111 + pad[0], 90 + pad[1]:111 + pad[1], 10 + pad[2]:13 + pad[2]] = True
+    cfg, goal = w.config, w.targets[0, 0].astype(np.float64)
+    det = KnownMapDetour()
+    pos = w.pos[0, 0].copy()
+    assert leg_moves(cfg, pos, goal) == 8 and not det.straight(w, 0, pos, goal)
+    left = det.moves_left(w, 0, pos, goal)
+    assert left > 8
+    for k in range(int(left)):
+        a, after = det.move(w, 0, pos, goal)
+        assert after == left - k - 1
+        assert move_is_free(w, 0, pos, a)
+        pos = pos + cfg.move_length * ACTION_DELTAS[a, :3]
+    assert np.abs(pos - goal).max() <= cfg.capture_radius
+    # Past the roof's edge the way left is straight again: the policy may fly it.
+    side = np.array([112, 100, 12])
+    assert det.straight(w, 0, side, goal) and det.moves_left(w, 0, side, goal) == leg_moves(cfg, side, goal)

@@ -49,8 +49,8 @@ from hybridnav.agents.memory import (
     reset_memory,
 )
 from hybridnav.agents.posterior import MAX_HYPOTHESES, SearchPosterior, TeamSearch, shared_choice
-from hybridnav.agents.reach_plan import plan_targets
-from hybridnav.agents.rules import Avoider, StuckAvoidance, StuckDetector, SweepRule, free_actions
+from hybridnav.agents.reach_plan import KnownMapDetour, plan_targets
+from hybridnav.agents.rules import Avoider, StuckAvoidance, StuckDetector, SweepRule, free_actions, real_distance
 from hybridnav.agents.sweep_geometry import SWEEP_PATTERNS, ordered_plans, spiral_offsets
 from hybridnav.agents.wind_estimate import WindEstimate, as_wind, guarded, observed, save_wind
 from hybridnav.config import ScenarioConfig
@@ -235,20 +235,33 @@ class HybridReachController(ReachMemory):
     latest capture first, from what the drones know), made again whenever a target is taken or a
     drone lost, instead of the world's closest-first assignment; the policy's observation measures
     distance to that target.  A human's waypoint or pinned target still comes first.
+
+    ``detour`` is how a stuck drone goes round: ``"circle"`` (the paper's fictitious targets on a
+    circle at the drone's altitude, :class:`~hybridnav.agents.rules.Avoider`, the default) or
+    ``"map"``: the move that most shortens the way on the map of forbidden cells the drones know
+    (:class:`~hybridnav.agents.reach_plan.KnownMapDetour`), handing back to the policy as soon as
+    it has brought the drone ``stuck_window`` moves nearer than where it got stuck and the way left
+    is straight (:meth:`_handback`; the paper's exit, nearer with a free straight path, handed back
+    to a policy that went straight back into its loop); the circle still where the known map has
+    no way to the goal.
     """
 
     kind = "hybrid-reach"
 
     def __init__(self, policy: Policy, stuck_window: int = STUCK_WINDOW, angle_deg: float = AVOID_ANGLE_DEG,
-                 cooldown: int = GIVE_UP_COOLDOWN, steer: str = "rules", plan: bool = False) -> None:
+                 cooldown: int = GIVE_UP_COOLDOWN, steer: str = "rules", plan: bool = False,
+                 detour: str = "circle") -> None:
         checks.choice("steer", steer, ("rules", "policy"))
         self.joint_plan = checks.boolean("plan", plan)
+        self.detour_kind = checks.choice("detour", detour, ("circle", "map"))
+        #: derived, never saved: the known map's distances (detour "map")
+        self._map_detour = KnownMapDetour() if detour == "map" else None
         self.policy = policy
         self.stuck_window = stuck_window
         self.angle = math.radians(angle_deg)
         self.cooldown_cycles = cooldown
         self.steer = steer
-        self.avoidance = StuckAvoidance(rest=cooldown)
+        self.avoidance = StuckAvoidance(rest=cooldown, clear_exit=detour == "circle")
         self.reset()
 
     def reset(self) -> None:
@@ -279,6 +292,10 @@ class HybridReachController(ReachMemory):
         goal = world.focus[b, drone] if planned is None else planned
         avoid, self.cooldown, self.goal_key = self.avoidance.update(world, b, pos, goal, self.stuck, self.avoider,
                                                                     self.cooldown, self.goal_key)
+        if avoid and self._map_detour is not None and self._handback(world, b, pos, goal):
+            self.avoider.stop()
+            self.stuck.clear()
+            avoid = False
         if avoid:
             return self._avoid(world, drone, b, pos, goal)
         a, shielded, p = shielded_action(world, b, drone, self.policy, planned)
@@ -286,10 +303,24 @@ class HybridReachController(ReachMemory):
             return Decision(a, "avoid", _tuple(goal), "shield: the policy's move enters a forbidden cell")
         return Decision(a, "learned", _tuple(goal), f"policy p={p:.2f}")
 
+    def _handback(self, world: World, b: int, pos: np.ndarray, goal: np.ndarray) -> bool:
+        """Detour "map": the policy flies again once the detour has brought the drone ``stuck_window``
+        moves nearer the goal than where it got stuck and nothing the drones know of lies in the way
+        left (handed back sooner, the policy went back to the loop it was stuck in)."""
+        assert self._map_detour is not None
+        cfg = world.config
+        nearer = real_distance(cfg, pos, goal) <= self.avoider.entry_dist - self.stuck_window * cfg.move_length
+        return nearer and self._map_detour.straight(world, b, pos, goal)
+
     def _avoid(self, world: World, drone: int, b: int, pos: np.ndarray, goal: np.ndarray) -> Decision:
         a, fict, why = self.avoider.step(world, b, pos, goal)
         if self.steer == "policy":
             a, _, _ = shielded_action(world, b, drone, self.policy, fict)
+        if self._map_detour is not None:
+            way = self._map_detour.move(world, b, pos, goal)
+            if way is not None:
+                return Decision(way[0], "avoid", _tuple(goal),
+                                f"stuck: the way on the known map, {way[1]:.0f} moves left")
         return Decision(a, "avoid", _tuple(fict), f"stuck: {why}")
 
 

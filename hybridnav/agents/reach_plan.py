@@ -30,8 +30,9 @@ import math
 
 import numpy as np
 
+from hybridnav.agents.oracle import Field, MoveGraph, capture_cells
 from hybridnav.config import ScenarioConfig
-from hybridnav.world import ACTIVE, World
+from hybridnav.world import ACTION_DELTAS, ACTIVE, World
 
 #: above this many (split, order) plans the world's closest-first assignment stands (the paper's
 #: missions have 2 drones and 4 targets: 120 plans)
@@ -104,3 +105,68 @@ def plan_targets(world: World, b: int) -> dict[int, int] | None:
     if best is None or not math.isfinite(best[0]):
         return None
     return first
+
+
+class KnownMapDetour:
+    """The stuck drone's way round, planned on the map of forbidden cells the drones know.
+
+    The avoid rule of the paper goes round an obstacle on a circle at the drone's own altitude
+    (:class:`~hybridnav.agents.rules.Avoider`).  In 3D a target under or over a ball, or in a
+    pocket between balls, is not reached that way: the drone circles at its altitude until the
+    mission's cycles run out (``docs/design.md``, "reach plan").  This rule instead takes the move
+    that most shortens the breadth-first way to the goal over ``World.known`` (the forbidden map
+    under full knowledge, the sensed cells under imperfect sensing), moves of ``move_length`` cells
+    checked cell by cell as the world checks them, and says when the way left is straight: when it
+    is no longer than the obstacle-free count :func:`leg_moves`, the policy can fly it again.
+
+    Derived state only (the map the search runs on, its distances to each goal asked): a snapshot
+    rebuilds it from the world.
+    """
+
+    def __init__(self) -> None:
+        self._key: tuple[object, ...] | None = None
+        self._graph: MoveGraph | None = None
+        self._fields: dict[tuple[int, ...], Field] = {}
+
+    def _field(self, world: World, b: int, goal: np.ndarray) -> tuple[MoveGraph, Field]:
+        cfg = world.config
+        # Under full knowledge the known map is the forbidden map, fixed by the obstacles; a sensed map grows.
+        known = world.obstacles[b].tobytes() if world.known is world.forbidden else world.known[b].tobytes()
+        key = (id(world), b, known)
+        if key != self._key or self._graph is None:
+            self._key, self._graph, self._fields = key, MoveGraph(world.known[b], cfg), {}
+        cell = tuple(int(round(float(v))) for v in goal[: cfg.dims])
+        f = self._fields.get(cell)
+        if f is None:
+            idx = self._graph.flat(capture_cells(cfg, np.asarray(cell)), world.pad)
+            f = self._fields[cell] = Field(self._graph, idx[(idx >= 0) & (idx < self._graph.free.size)])
+        return self._graph, f
+
+    def moves_left(self, world: World, b: int, pos: np.ndarray, goal: np.ndarray) -> float:
+        """Moves from ``pos`` to take ``goal`` on the known map (inf: no way there)."""
+        g, f = self._field(world, b, goal)
+        k = f.lookup_one(g.flat_one(pos, world.pad))
+        return math.inf if k < 0 else float(k)
+
+    def straight(self, world: World, b: int, pos: np.ndarray, goal: np.ndarray) -> bool:
+        """Whether the known map adds nothing to the obstacle-free way from ``pos`` to ``goal``."""
+        return self.moves_left(world, b, pos, goal) <= leg_moves(world.config, pos, goal)
+
+    def move(self, world: World, b: int, pos: np.ndarray, goal: np.ndarray) -> tuple[int, float] | None:
+        """(action, moves left after it) of the free move that most shortens the way to ``goal``
+        (the first in action order on ties); None where the known map has no way there."""
+        cfg = world.config
+        g, f = self._field(world, b, goal)
+        here = g.flat_one(pos, world.pad)
+        r = cfg.capture_radius
+        best: tuple[int, float] | None = None
+        for a in range(cfg.n_actions):
+            if not g.valid[a][here]:
+                continue
+            nxt = np.asarray(pos, dtype=np.int64) + cfg.move_length * ACTION_DELTAS[a, : cfg.dims]
+            if np.abs(np.asarray(goal[: cfg.dims]) - nxt).max() <= r:
+                return a, 0.0
+            k = f.lookup_one(g.flat_one(nxt, world.pad))
+            if k >= 0 and (best is None or k < best[1]):
+                best = (a, float(k))
+        return best

@@ -535,10 +535,14 @@ class StuckAvoidance:
         keep_window: the detector's window names the goal avoided (it is not cleared when avoidance
             starts) and watches again in the cycle avoidance ends (local search); otherwise the goal
             avoided is kept by the caller and watching resumes at the next cycle (reach).
+        clear_exit: avoidance ends when the drone is nearer than at the start with a free straight
+            path (the paper's rule); False: only the caller ends it (the reach hybrid's detour on the
+            known map has a rule of its own), or a goal change, or giving up.
     """
 
     rest: int | None = None
     keep_window: bool = False
+    clear_exit: bool = True
 
     def update(self, world: World, b: int, pos: np.ndarray, goal: np.ndarray, stuck: StuckDetector,
                avoider: Avoider, resting: int = 0, avoided: list[float] | None = None
@@ -559,7 +563,7 @@ class StuckAvoidance:
                 if self.rest is not None:
                     return False, self.rest, avoided
                 stuck.clear()
-            elif d < avoider.entry_dist and segment_is_free(world, b, pos, goal):
+            elif self.clear_exit and d < avoider.entry_dist and segment_is_free(world, b, pos, goal):
                 avoider.stop()
                 stuck.clear()
                 if not self.keep_window:
