@@ -125,3 +125,20 @@ def test_the_detour_on_the_known_map_goes_round_a_roof_the_circle_cannot():
     # Past the roof's edge the way left is straight again: the policy may fly it.
     side = np.array([112, 100, 12])
     assert det.straight(w, 0, side, goal) and det.moves_left(w, 0, side, goal) == leg_moves(cfg, side, goal)
+
+
+def test_the_map_detour_wins_an_episode_the_circle_loses_and_hands_back_to_the_policy():
+    """A development world the oracle wins (20 obstacles): the paper's circle keeps a stuck drone going
+    round at its altitude until the cycles run out; the detour on the known map takes it round in a
+    few moves and the policy flies the rest."""
+    cfg = load_scenario("reach3d-obstacles-20")
+    pol = greedy_policy(cfg)
+    seed = 2_000_698
+    circle = run_episode(new_world(cfg, seed), [HybridReachController(pol, plan=True) for _ in range(cfg.n_drones)])
+    mapped = run_episode(new_world(cfg, seed), [HybridReachController(pol, plan=True, detour="map")
+                                                for _ in range(cfg.n_drones)])
+    assert not circle.success and circle.modes["avoid"] > 100
+    assert mapped.success and mapped.cycles == 105 and mapped.dead == 0
+    assert 0 < mapped.modes["avoid"] <= 10 and mapped.modes["learned"] > 190
+    with pytest.raises(HybridnavError, match="detour"):
+        HybridReachController(pol, detour="bfs")
