@@ -142,3 +142,19 @@ def test_the_map_detour_wins_an_episode_the_circle_loses_and_hands_back_to_the_p
     assert 0 < mapped.modes["avoid"] <= 10 and mapped.modes["learned"] > 190
     with pytest.raises(HybridnavError, match="detour"):
         HybridReachController(pol, detour="bfs")
+
+
+def test_in_wind_the_detour_stays_the_circle():
+    """The wind guard refuses the known map's moves along the zones' edges: with wind the map detour is not
+    flown, and the avoid decisions are the circle's (the same episode, move for move)."""
+    cfg = load_scenario("reach3d-obstacles-8-wind")
+    pol = greedy_policy(cfg)
+
+    def reasons(detour):
+        w = new_world(cfg, 2_000_008)    # 129 cycles, 15 of the avoid decisions the circle's
+        ctrls = [HybridReachController(pol, plan=True, detour=detour) for _ in range(cfg.n_drones)]
+        return [{n: (d.action, d.reason) for n, d in play_cycle(w, ctrls).decisions.items()} for _ in range(129)]
+
+    circle = reasons("circle")
+    assert any("stuck: round obstacle" in r for c in circle for _, r in c.values())
+    assert reasons("map") == circle

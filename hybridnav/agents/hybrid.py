@@ -243,7 +243,7 @@ class HybridReachController(ReachMemory):
     it has brought the drone ``stuck_window`` moves nearer than where it got stuck and the way left
     is straight (:meth:`_handback`; the paper's exit, nearer with a free straight path, handed back
     to a policy that went straight back into its loop); the circle still where the known map has
-    no way to the goal.
+    no way to the goal, and in a scenario with wind.
     """
 
     kind = "hybrid-reach"
@@ -261,7 +261,9 @@ class HybridReachController(ReachMemory):
         self.angle = math.radians(angle_deg)
         self.cooldown_cycles = cooldown
         self.steer = steer
-        self.avoidance = StuckAvoidance(rest=cooldown, clear_exit=detour == "circle")
+        self.avoidance = StuckAvoidance(rest=cooldown)
+        #: detour "map": the avoid rule without the paper's exit (:meth:`_handback` ends it)
+        self._map_avoidance = StuckAvoidance(rest=cooldown, clear_exit=False)
         self.reset()
 
     def reset(self) -> None:
@@ -290,9 +292,11 @@ class HybridReachController(ReachMemory):
             a, shielded, p = shielded_action(world, b, drone, self.policy, None)
             return Decision(a, "avoid" if shielded else "learned", None, "no target: policy")
         goal = world.focus[b, drone] if planned is None else planned
-        avoid, self.cooldown, self.goal_key = self.avoidance.update(world, b, pos, goal, self.stuck, self.avoider,
-                                                                    self.cooldown, self.goal_key)
-        if avoid and self._map_detour is not None and self._handback(world, b, pos, goal):
+        by_map = self._map_applies(world)
+        avoidance = self._map_avoidance if by_map else self.avoidance
+        avoid, self.cooldown, self.goal_key = avoidance.update(world, b, pos, goal, self.stuck, self.avoider,
+                                                               self.cooldown, self.goal_key)
+        if avoid and by_map and self._handback(world, b, pos, goal):
             self.avoider.stop()
             self.stuck.clear()
             avoid = False
@@ -302,6 +306,12 @@ class HybridReachController(ReachMemory):
         if shielded:
             return Decision(a, "avoid", _tuple(goal), "shield: the policy's move enters a forbidden cell")
         return Decision(a, "learned", _tuple(goal), f"policy p={p:.2f}")
+
+    def _map_applies(self, world: World) -> bool:
+        """Detour "map", in a scenario without wind: the guard (agents/wind_estimate.py) refuses the
+        way's moves along the zones' edges and the drone stalls, where the circle keeps its distance
+        (reach3d-obstacles-8-wind, development world 2,000,003: lost with the way, taken with the circle)."""
+        return self._map_detour is not None and not world.config.wind_on
 
     def _handback(self, world: World, b: int, pos: np.ndarray, goal: np.ndarray) -> bool:
         """Detour "map": the policy flies again once the detour has brought the drone ``stuck_window``
@@ -316,7 +326,7 @@ class HybridReachController(ReachMemory):
         a, fict, why = self.avoider.step(world, b, pos, goal)
         if self.steer == "policy":
             a, _, _ = shielded_action(world, b, drone, self.policy, fict)
-        if self._map_detour is not None:
+        if self._map_detour is not None and self._map_applies(world):
             way = self._map_detour.move(world, b, pos, goal)
             if way is not None:
                 return Decision(way[0], "avoid", _tuple(goal),

@@ -48,9 +48,12 @@ def leg_moves(cfg: ScenarioConfig, a: np.ndarray, b: np.ndarray) -> float:
 
 def can_take(world: World, b: int, pos: np.ndarray, target: np.ndarray) -> bool:
     """Whether some cell within the capture radius of ``target``, on the lattice of a drone at
-    ``pos`` (each coordinate congruent modulo ``move_length``), is free on the known map."""
+    ``pos`` (each coordinate congruent modulo ``move_length``; any cell in a scenario with wind, whose
+    gusts move drones off their lattice), is free on the known map."""
     cfg = world.config
-    r, L = cfg.capture_radius, cfg.move_length
+    r = cfg.capture_radius
+    # The wind pushes a drone by single cells (gusts): it keeps no lattice then, every capture cell counts.
+    L = 1 if cfg.wind_on else cfg.move_length
     axes = [[c for c in range(int(t) - r, int(t) + r + 1) if (c - int(p)) % L == 0] for t, p in zip(target, pos)]
     return any(not world.knows_forbidden(b, cell) for cell in itertools.product(*axes))
 
