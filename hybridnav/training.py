@@ -471,7 +471,7 @@ def plot_learning_curves(checkpoint_dir: str | Path, out_png: str | Path) -> lis
     ax.set_ylim(0, 101)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title("PPO learning curves (quick evaluation during training)")
+    ax.set_title("Learning curves of the checkpoints (quick evaluation during training: PPO or imitation)")
     fig.tight_layout()
     Path(out_png).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_png)
