@@ -49,7 +49,8 @@ from hybridnav.agents.memory import (
     reset_memory,
 )
 from hybridnav.agents.posterior import MAX_HYPOTHESES, SearchPosterior, TeamSearch, shared_choice
-from hybridnav.agents.rules import Avoider, StuckAvoidance, StuckDetector, SweepRule, free_actions
+from hybridnav.agents.reach_plan import KnownMapDetour, plan_targets
+from hybridnav.agents.rules import Avoider, StuckAvoidance, StuckDetector, SweepRule, free_actions, real_distance
 from hybridnav.agents.sweep_geometry import SWEEP_PATTERNS, ordered_plans, spiral_offsets
 from hybridnav.agents.wind_estimate import WindEstimate, as_wind, guarded, observed, save_wind
 from hybridnav.config import ScenarioConfig
@@ -196,6 +197,28 @@ class ReachMemory(ControllerMemory):
     goal_key: list[float] | None = memory_field(None, check=as_point())
     #: the wind as this drone saw it (agents/wind_estimate.py); None, and not written, without wind
     wind: WindEstimate | None = memory_field(None, check=as_wind, save=save_wind, missing=None, omit=None)
+    #: the joint target plan this drone flies (``plan=True``, agents/reach_plan.py): [its first target
+    #: (-1: the world's assignment), then the active targets, -1, and the live drones it was made for];
+    #: None, and not written: no plan made (the option off, or saved before it existed)
+    plan: list[int] | None = memory_field(None, check=lambda v, w: as_plan(v, w), missing=None, omit=None)
+
+
+def as_plan(v: Any, where: str) -> list[int] | None:
+    """Validator for the reach controller's ``plan`` memory field."""
+    if v is None:
+        return None
+    ok = (isinstance(v, list) and len(v) >= 2 and all(isinstance(x, int) and not isinstance(x, bool) for x in v)
+          and v[0] >= -1 and v[1:].count(-1) == 1 and all(x >= -1 for x in v[1:]))
+    if not ok:
+        raise HybridnavError(f"controller memory {where} must be null or [first target (-1: none), active targets..., "
+                             f"-1, live drones...] of integers, got {v!r:.60}")
+    return [int(x) for x in v]
+
+
+def _plan_for(world: World, b: int) -> list[int]:
+    """What a reach plan is made for: the active targets, -1, the live drones (a change: plan again)."""
+    return ([int(j) for j in np.flatnonzero(world.t_state[b] == ACTIVE)] + [-1]
+            + [int(n) for n in np.flatnonzero(world.alive[b])])
 
 
 class HybridReachController(ReachMemory):
@@ -206,19 +229,41 @@ class HybridReachController(ReachMemory):
     long, or both sides were blocked) the stuck detector rests ``cooldown`` cycles; ``steer`` is
     who flies to the fictitious target: ``"rules"`` (the free move nearest to it) or ``"policy"``
     (the policy, its observation measuring distance to the fictitious target).
+
+    ``plan`` (off by default): each drone flies to its first target under the joint plan of
+    :func:`hybridnav.agents.reach_plan.plan_targets` (every split and order of the targets, the
+    latest capture first, from what the drones know), made again whenever a target is taken or a
+    drone lost, instead of the world's closest-first assignment; the policy's observation measures
+    distance to that target.  A human's waypoint or pinned target still comes first.
+
+    ``detour`` is how a stuck drone goes round: ``"circle"`` (the paper's fictitious targets on a
+    circle at the drone's altitude, :class:`~hybridnav.agents.rules.Avoider`, the default) or
+    ``"map"``: the move that most shortens the way on the map of forbidden cells the drones know
+    (:class:`~hybridnav.agents.reach_plan.KnownMapDetour`), handing back to the policy as soon as
+    it has brought the drone ``stuck_window`` moves nearer than where it got stuck and the way left
+    is straight (:meth:`_handback`; the paper's exit, nearer with a free straight path, handed back
+    to a policy that went straight back into its loop); the circle still where the known map has
+    no way to the goal, and in a scenario with wind.
     """
 
     kind = "hybrid-reach"
 
     def __init__(self, policy: Policy, stuck_window: int = STUCK_WINDOW, angle_deg: float = AVOID_ANGLE_DEG,
-                 cooldown: int = GIVE_UP_COOLDOWN, steer: str = "rules") -> None:
+                 cooldown: int = GIVE_UP_COOLDOWN, steer: str = "rules", plan: bool = False,
+                 detour: str = "circle") -> None:
         checks.choice("steer", steer, ("rules", "policy"))
+        self.joint_plan = checks.boolean("plan", plan)
+        self.detour_kind = checks.choice("detour", detour, ("circle", "map"))
+        #: derived, never saved: the known map's distances (detour "map")
+        self._map_detour = KnownMapDetour() if detour == "map" else None
         self.policy = policy
         self.stuck_window = stuck_window
         self.angle = math.radians(angle_deg)
         self.cooldown_cycles = cooldown
         self.steer = steer
         self.avoidance = StuckAvoidance(rest=cooldown)
+        #: detour "map": the avoid rule without the paper's exit (:meth:`_handback` ends it)
+        self._map_avoidance = StuckAvoidance(rest=cooldown, clear_exit=False)
         self.reset()
 
     def reset(self) -> None:
@@ -228,25 +273,64 @@ class HybridReachController(ReachMemory):
         self.wind = observed(self.wind, world, b, drone)
         return guarded(self.wind, world, b, drone, self._decide(world, drone, b))
 
+    def _planned(self, world: World, drone: int, b: int) -> np.ndarray | None:
+        """This drone's first target under the joint plan (``plan``), None where the world's focus
+        stands: the option off, a human's waypoint or pinned target, no plan for this drone."""
+        if not self.joint_plan or world.waypoint_on[b, drone] or world.pinned[b, drone]:
+            return None
+        made_for = _plan_for(world, b)
+        if self.plan is None or self.plan[1:] != made_for:
+            first = plan_targets(world, b)
+            self.plan = [-1 if first is None else first.get(drone, -1), *made_for]
+        j = self.plan[0]
+        return None if j < 0 else world.targets[b, j].astype(np.float64)
+
     def _decide(self, world: World, drone: int, b: int) -> Decision:
         pos = world.pos[b, drone]
-        if not world.focus_valid[b, drone]:
+        planned = self._planned(world, drone, b)
+        if planned is None and not world.focus_valid[b, drone]:
             a, shielded, p = shielded_action(world, b, drone, self.policy, None)
             return Decision(a, "avoid" if shielded else "learned", None, "no target: policy")
-        goal = world.focus[b, drone]
-        avoid, self.cooldown, self.goal_key = self.avoidance.update(world, b, pos, goal, self.stuck, self.avoider,
-                                                                    self.cooldown, self.goal_key)
+        goal = world.focus[b, drone] if planned is None else planned
+        by_map = self._map_applies(world)
+        avoidance = self._map_avoidance if by_map else self.avoidance
+        avoid, self.cooldown, self.goal_key = avoidance.update(world, b, pos, goal, self.stuck, self.avoider,
+                                                               self.cooldown, self.goal_key)
+        if avoid and by_map and self._handback(world, b, pos, goal):
+            self.avoider.stop()
+            self.stuck.clear()
+            avoid = False
         if avoid:
             return self._avoid(world, drone, b, pos, goal)
-        a, shielded, p = shielded_action(world, b, drone, self.policy, None)
+        a, shielded, p = shielded_action(world, b, drone, self.policy, planned)
         if shielded:
             return Decision(a, "avoid", _tuple(goal), "shield: the policy's move enters a forbidden cell")
         return Decision(a, "learned", _tuple(goal), f"policy p={p:.2f}")
+
+    def _map_applies(self, world: World) -> bool:
+        """Detour "map", in a scenario without wind: the guard (agents/wind_estimate.py) refuses the
+        way's moves along the zones' edges and the drone stalls, where the circle keeps its distance
+        (reach3d-obstacles-8-wind, development world 2,000,003: lost with the way, taken with the circle)."""
+        return self._map_detour is not None and not world.config.wind_on
+
+    def _handback(self, world: World, b: int, pos: np.ndarray, goal: np.ndarray) -> bool:
+        """Detour "map": the policy flies again once the detour has brought the drone ``stuck_window``
+        moves nearer the goal than where it got stuck and nothing the drones know of lies in the way
+        left (handed back sooner, the policy went back to the loop it was stuck in)."""
+        assert self._map_detour is not None
+        cfg = world.config
+        nearer = real_distance(cfg, pos, goal) <= self.avoider.entry_dist - self.stuck_window * cfg.move_length
+        return nearer and self._map_detour.straight(world, b, pos, goal)
 
     def _avoid(self, world: World, drone: int, b: int, pos: np.ndarray, goal: np.ndarray) -> Decision:
         a, fict, why = self.avoider.step(world, b, pos, goal)
         if self.steer == "policy":
             a, _, _ = shielded_action(world, b, drone, self.policy, fict)
+        if self._map_detour is not None and self._map_applies(world):
+            way = self._map_detour.move(world, b, pos, goal)
+            if way is not None:
+                return Decision(way[0], "avoid", _tuple(goal),
+                                f"stuck: the way on the known map, {way[1]:.0f} moves left")
         return Decision(a, "avoid", _tuple(fict), f"stuck: {why}")
 
 

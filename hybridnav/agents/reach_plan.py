@@ -1,0 +1,175 @@
+"""The reach hybrid's joint target plan: which drone takes which target, in which order (an expert rule).
+
+The world assigns reach targets closest-first (:func:`hybridnav.world.assign_targets`): each drone
+takes the nearest active target no other drone holds, and keeps it until it is taken.  Two kinds of
+episode the oracle wins are lost to that rule alone, however well the drones fly
+(``docs/design.md``, "reach plan"):
+
+* **a far target left to the end**: both drones start on the near targets and the last one, in a
+  far corner, is more than the cycles left away for either; a plan that sends one drone there
+  early takes every target in time;
+* **a target a drone cannot take**: moves of ``move_length`` cells keep each coordinate of a drone
+  modulo ``move_length``, so a drone only ever stands on its own lattice.  A target whose security
+  zone covers every cell of that lattice within the capture radius can never be taken by that
+  drone, though another drone (another lattice) may take it; closest-first still gives it to the
+  nearer one, which flies at it until the mission's cycles run out.
+
+:func:`plan_targets` plans like the oracle's assignment (every split of the active targets among
+the live drones and every visiting order, the latest capture first, then the total), but only from
+what the drones know: their cells, the targets' cells and the map of forbidden cells they know
+(``World.known``).  A leg's length is the obstacle-free count of moves that brings every axis
+within the capture radius; a drone cannot take a target none of whose capture cells on its lattice
+is free on the known map.  The obstacles' detours are left to whoever flies the plan (the learned
+policy, the avoid rule).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+
+from hybridnav.agents.oracle import Field, MoveGraph, capture_cells
+from hybridnav.config import ScenarioConfig
+from hybridnav.world import ACTION_DELTAS, ACTIVE, World
+
+#: above this many (split, order) plans the world's closest-first assignment stands (the paper's
+#: missions have 2 drones and 4 targets: 120 plans)
+MAX_PLANS = 50_000
+
+
+def leg_moves(cfg: ScenarioConfig, a: np.ndarray, b: np.ndarray) -> float:
+    """Moves of ``move_length`` cells, one axis a move, that bring cell ``a`` within the capture
+    radius of ``b`` on every axis, with no obstacle on the way."""
+    r, L = cfg.capture_radius, cfg.move_length
+    return float(sum(max(0, math.ceil((abs(int(x) - int(y)) - r) / L)) for x, y in zip(a, b, strict=True)))
+
+
+def can_take(world: World, b: int, pos: np.ndarray, target: np.ndarray) -> bool:
+    """Whether some cell within the capture radius of ``target``, on the lattice of a drone at
+    ``pos`` (each coordinate congruent modulo ``move_length``; any cell in a scenario with wind, whose
+    gusts move drones off their lattice), is free on the known map."""
+    cfg = world.config
+    r = cfg.capture_radius
+    # The wind pushes a drone by single cells (gusts): it keeps no lattice then, every capture cell counts.
+    L = 1 if cfg.wind_on else cfg.move_length
+    axes = [[c for c in range(int(t) - r, int(t) + r + 1) if (c - int(p)) % L == 0] for t, p in zip(target, pos)]
+    return any(not world.knows_forbidden(b, cell) for cell in itertools.product(*axes))
+
+
+def plan_count(drones: int, targets: int) -> int:
+    """How many (split, order) plans :func:`plan_targets` weighs."""
+    if drones == 0 or targets == 0:
+        return 0
+    return math.factorial(targets) * math.comb(targets + drones - 1, drones - 1)
+
+
+def plan_targets(world: World, b: int) -> dict[int, int] | None:
+    """Each live drone's first target under the best joint plan (drone -> target index, -1: none
+    for it), or None where the plan does not apply (no active target, too many plans, no target
+    any drone can take): the world's assignment stands there.
+
+    Targets no live drone can take are left out of the plan; a drone is never planned onto a
+    target it cannot take.  Ties go to the first plan in the order :func:`itertools.permutations`
+    and the drones' order give, so every drone's controller computes the same plan from the same
+    world, without talking.
+    """
+    cfg = world.config
+    drones = [int(n) for n in np.flatnonzero(world.alive[b])]
+    active = [int(j) for j in np.flatnonzero(world.t_state[b] == ACTIVE)]
+    if not drones or not active or plan_count(len(drones), len(active)) > MAX_PLANS:
+        return None
+    pos = world.pos[b]
+    tgt = world.targets[b]
+    able = {(n, j): can_take(world, b, pos[n], tgt[j]) for n in drones for j in active}
+    targets = [j for j in active if any(able[n, j] for n in drones)]
+    if not targets:
+        return None
+    start = {(n, j): leg_moves(cfg, pos[n], tgt[j]) if able[n, j] else math.inf for n in drones for j in targets}
+    between = {(i, j): leg_moves(cfg, tgt[i], tgt[j]) for i in targets for j in targets if i != j}
+    best: tuple[float, float] | None = None
+    first: dict[int, int] = {}
+    M = len(drones)
+    for order in itertools.permutations(targets):
+        for cuts in itertools.combinations_with_replacement(range(len(order) + 1), M - 1):
+            bounds = (0, *cuts, len(order))
+            finish = total = 0.0
+            heads = {}
+            for m, n in enumerate(drones):
+                seq = order[bounds[m]:bounds[m + 1]]
+                t = 0.0
+                for k, j in enumerate(seq):
+                    t += start[n, j] if k == 0 else (between[seq[k - 1], j] if able[n, j] else math.inf)
+                heads[n] = seq[0] if seq else -1
+                finish, total = max(finish, t), total + t
+            if best is None or (finish, total) < best:
+                best, first = (finish, total), heads
+    if best is None or not math.isfinite(best[0]):
+        return None
+    return first
+
+
+class KnownMapDetour:
+    """The stuck drone's way round, planned on the map of forbidden cells the drones know.
+
+    The avoid rule of the paper goes round an obstacle on a circle at the drone's own altitude
+    (:class:`~hybridnav.agents.rules.Avoider`).  In 3D a target under or over a ball, or in a
+    pocket between balls, is not reached that way: the drone circles at its altitude until the
+    mission's cycles run out (``docs/design.md``, "reach plan").  This rule instead takes the move
+    that most shortens the breadth-first way to the goal over ``World.known`` (the forbidden map
+    under full knowledge, the sensed cells under imperfect sensing), moves of ``move_length`` cells
+    checked cell by cell as the world checks them, and says when the way left is straight: when it
+    is no longer than the obstacle-free count :func:`leg_moves`, the policy can fly it again.
+
+    Derived state only (the map the search runs on, its distances to each goal asked): a snapshot
+    rebuilds it from the world.
+    """
+
+    def __init__(self) -> None:
+        self._key: tuple[object, ...] | None = None
+        self._graph: MoveGraph | None = None
+        self._fields: dict[tuple[int, ...], Field] = {}
+
+    def _field(self, world: World, b: int, goal: np.ndarray) -> tuple[MoveGraph, Field]:
+        cfg = world.config
+        # Under full knowledge the known map is the forbidden map, fixed by the obstacles; a sensed map grows.
+        known = world.obstacles[b].tobytes() if world.known is world.forbidden else world.known[b].tobytes()
+        key = (id(world), b, known)
+        if key != self._key or self._graph is None:
+            self._key, self._graph, self._fields = key, MoveGraph(world.known[b], cfg), {}
+        cell = tuple(int(round(float(v))) for v in goal[: cfg.dims])
+        f = self._fields.get(cell)
+        if f is None:
+            idx = self._graph.flat(capture_cells(cfg, np.asarray(cell)), world.pad)
+            f = self._fields[cell] = Field(self._graph, idx[(idx >= 0) & (idx < self._graph.free.size)])
+        return self._graph, f
+
+    def moves_left(self, world: World, b: int, pos: np.ndarray, goal: np.ndarray) -> float:
+        """Moves from ``pos`` to take ``goal`` on the known map (inf: no way there)."""
+        g, f = self._field(world, b, goal)
+        k = f.lookup_one(g.flat_one(pos, world.pad))
+        return math.inf if k < 0 else float(k)
+
+    def straight(self, world: World, b: int, pos: np.ndarray, goal: np.ndarray) -> bool:
+        """Whether the known map adds nothing to the obstacle-free way from ``pos`` to ``goal``."""
+        return self.moves_left(world, b, pos, goal) <= leg_moves(world.config, pos, goal)
+
+    def move(self, world: World, b: int, pos: np.ndarray, goal: np.ndarray) -> tuple[int, float] | None:
+        """(action, moves left after it) of the free move that most shortens the way to ``goal``
+        (the first in action order on ties); None where the known map has no way there."""
+        cfg = world.config
+        g, f = self._field(world, b, goal)
+        here = g.flat_one(pos, world.pad)
+        r = cfg.capture_radius
+        best: tuple[int, float] | None = None
+        for a in range(cfg.n_actions):
+            if not g.valid[a][here]:
+                continue
+            nxt = np.asarray(pos, dtype=np.int64) + cfg.move_length * ACTION_DELTAS[a, : cfg.dims]
+            if np.abs(np.asarray(goal[: cfg.dims]) - nxt).max() <= r:
+                return a, 0.0
+            k = f.lookup_one(g.flat_one(nxt, world.pad))
+            if k >= 0 and (best is None or k < best[1]):
+                best = (a, float(k))
+        return best

@@ -1,0 +1,160 @@
+"""The reach hybrid's joint target plan (hybridnav/agents/reach_plan.py, HybridReachController(plan=True))."""
+
+import json
+
+import numpy as np
+import pytest
+
+from hybridnav.agents import greedy_policy, make_controllers
+from hybridnav.agents.hybrid import HybridReachController
+from hybridnav.agents.reach_plan import KnownMapDetour, can_take, leg_moves, plan_targets
+from hybridnav.agents.rules import move_is_free
+from hybridnav.config import load_scenario
+from hybridnav.errors import HybridnavError
+from hybridnav.mission import play_cycle, run_episode
+from hybridnav.world import ACTION_DELTAS, World, assign_targets, new_world
+
+
+def _world(name, drones, targets, **overrides):
+    """A world of ``name`` with the drones and targets put where a test wants them."""
+    cfg = load_scenario(name, **overrides)
+    w = new_world(cfg, 1)
+    w.pos[0] = np.asarray(drones)
+    w.targets[0] = np.asarray(targets)
+    w.assigned[0] = -1
+    return w
+
+
+def test_a_far_target_is_sent_a_drone_first_where_closest_first_leaves_it_to_the_end():
+    # Three targets to the east in a row, one far to the west: closest-first gives both drones an eastern one
+    # and the western one to whoever finishes first (about 14 + 95 moves); the plan sends drone 0 west at
+    # at once (80 cells) while drone 1 takes the row (19).
+    w = _world("reach2d", [[100, 100], [101, 100]], [[110, 100], [115, 100], [120, 100], [20, 100]], n_obstacles=0)
+    assert plan_targets(w, 0) == {0: 3, 1: 0}
+    assign_targets(w, 0)
+    assert w.assigned[0].tolist() == [0, 1]
+    # 80 cells, the last within the capture radius (1), 2 cells a move.
+    assert (w.config.capture_radius, w.config.move_length) == (1, 2)
+    assert leg_moves(w.config, w.pos[0, 0], w.targets[0, 3]) == 40
+
+
+def test_a_target_off_a_drones_lattice_goes_to_a_drone_that_can_take_it():
+    # Moves of 2 cells keep a drone on its lattice: drone 0 (even x) stands next to target 0, but every cell on
+    # its lattice within the capture radius is made forbidden; drone 1 (odd x) can take it.
+    w = _world("reach3d-obstacles-4", [[100, 100, 10], [141, 100, 10]], [[103, 100, 10], [140, 120, 10]],
+               n_targets=2, n_obstacles=0)   # no ball: only the geofence and the cells set below are forbidden
+    t = w.targets[0, 0]
+    pad = np.asarray(w.pad)
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            for dz in (-1, 0, 1):
+                if (t[0] + dx) % 2 == 0:
+                    w.known[(0, *(t + [dx, dy, dz] + pad))] = True
+    assert not can_take(w, 0, w.pos[0, 0], t) and can_take(w, 0, w.pos[0, 1], t)
+    assign_targets(w, 0)
+    assert w.assigned[0, 0] == 0          # closest-first: drone 0, which can never take it
+    # Drone 1 takes it (19 moves) and drone 0 the other target (30 moves): the latest capture is soonest so.
+    assert plan_targets(w, 0) == {0: 1, 1: 0}
+
+
+@pytest.mark.parametrize("scenario,seed,cycles", [
+    ("reach3d-obstacles-20", 2_000_181, 110),   # the far target in a corner, left to the end by closest-first
+    ("reach3d-obstacles-16", 2_000_173, 118),   # a target off the lattice of the drone closest-first gives it
+])
+def test_the_plan_wins_episodes_closest_first_loses(scenario, seed, cycles):
+    """Development worlds the oracle wins and today's hybrid loses: flown by the same (greedy) policy, the
+    plan takes every target in time, every decision the policy's own."""
+    cfg = load_scenario(scenario)
+    pol = greedy_policy(cfg)
+    off = run_episode(new_world(cfg, seed), [HybridReachController(pol) for _ in range(cfg.n_drones)])
+    on = run_episode(new_world(cfg, seed), [HybridReachController(pol, plan=True) for _ in range(cfg.n_drones)])
+    assert not off.success and off.cycles == cfg.max_cycles and off.reached == 3
+    assert on.success and on.cycles == cycles and on.dead == 0
+    assert set(on.modes) == {"learned"}
+
+
+def test_the_plan_travels_in_the_memory_and_the_option_off_writes_nothing_new():
+    cfg = load_scenario("reach3d-obstacles-20")
+    pol = greedy_policy(cfg)
+    assert not HybridReachController(pol).joint_plan
+    w = new_world(cfg, 2_000_181)
+    off = make_controllers(cfg, "hybrid", policy=pol)
+    play_cycle(w, off)
+    assert all("plan" not in c.state_dict() for c in off)
+    w = new_world(cfg, 2_000_181)
+    ctrls = [HybridReachController(pol, plan=True) for _ in range(cfg.n_drones)]
+    for _ in range(40):               # past the first capture (cycle 34): planned again for targets 1-3
+        play_cycle(w, ctrls)
+    snapshot = json.loads(json.dumps(w.to_dict()))
+    saved = [json.loads(json.dumps(c.state_dict())) for c in ctrls]
+    assert [m["plan"][1:] for m in saved] == [[1, 2, 3, -1, 0, 1]] * 2
+    want = [play_cycle(w, ctrls).decisions for _ in range(30)]
+    # A snapshot goes on with the same decisions (through the next capture, cycle 44: planned again).
+    w2 = World.from_dict(snapshot)
+    back = [HybridReachController(pol, plan=True) for _ in range(cfg.n_drones)]
+    for c, m in zip(back, saved, strict=True):
+        c.load_state_dict(m)
+    assert [c.state_dict() for c in back] == saved
+    assert [play_cycle(w2, back).decisions for _ in range(30)] == want
+    assert [c.state_dict() for c in back] == [c.state_dict() for c in ctrls]
+    for bad in ([5], [0, 1, 2], [-2, 1, -1, 0], "x", [0, True, -1, 0]):
+        with pytest.raises(HybridnavError, match="controller memory hybrid-reach.plan must be"):
+            HybridReachController(pol, plan=True).load_state_dict({**saved[0], "plan": bad})
+
+
+def test_the_detour_on_the_known_map_goes_round_a_roof_the_circle_cannot():
+    # A roof of forbidden cells between a drone and the target straight below it: the obstacle-free way is
+    # 8 moves down; the way the drones know goes round the roof's edge, and following the detour's moves takes
+    # the target in exactly that many moves, never across a known forbidden cell.
+    w = _world("reach3d-obstacles-4", [[100, 100, 20], [40, 40, 20]], [[100, 100, 4], [40, 160, 20], [160, 40, 20],
+                                                                       [160, 160, 20]], n_obstacles=0)
+    pad = np.asarray(w.pad)
+    w.known[0, 90 + pad[0]:111 + pad[0], 90 + pad[1]:111 + pad[1], 10 + pad[2]:13 + pad[2]] = True
+    cfg, goal = w.config, w.targets[0, 0].astype(np.float64)
+    det = KnownMapDetour()
+    pos = w.pos[0, 0].copy()
+    assert leg_moves(cfg, pos, goal) == 8 and not det.straight(w, 0, pos, goal)
+    left = det.moves_left(w, 0, pos, goal)
+    assert left > 8
+    for k in range(int(left)):
+        a, after = det.move(w, 0, pos, goal)
+        assert after == left - k - 1
+        assert move_is_free(w, 0, pos, a)
+        pos = pos + cfg.move_length * ACTION_DELTAS[a, :3]
+    assert np.abs(pos - goal).max() <= cfg.capture_radius
+    # Past the roof's edge the way left is straight again: the policy may fly it.
+    side = np.array([112, 100, 12])
+    assert det.straight(w, 0, side, goal) and det.moves_left(w, 0, side, goal) == leg_moves(cfg, side, goal)
+
+
+def test_the_map_detour_wins_an_episode_the_circle_loses_and_hands_back_to_the_policy():
+    """A development world the oracle wins (20 obstacles): the paper's circle keeps a stuck drone going
+    round at its altitude until the cycles run out; the detour on the known map takes it round in a
+    few moves and the policy flies the rest."""
+    cfg = load_scenario("reach3d-obstacles-20")
+    pol = greedy_policy(cfg)
+    seed = 2_000_698
+    circle = run_episode(new_world(cfg, seed), [HybridReachController(pol, plan=True) for _ in range(cfg.n_drones)])
+    mapped = run_episode(new_world(cfg, seed), [HybridReachController(pol, plan=True, detour="map")
+                                                for _ in range(cfg.n_drones)])
+    assert not circle.success and circle.modes["avoid"] > 100
+    assert mapped.success and mapped.cycles == 105 and mapped.dead == 0
+    assert 0 < mapped.modes["avoid"] <= 10 and mapped.modes["learned"] > 190
+    with pytest.raises(HybridnavError, match="detour"):
+        HybridReachController(pol, detour="bfs")
+
+
+def test_in_wind_the_detour_stays_the_circle():
+    """The wind guard refuses the known map's moves along the zones' edges: with wind the map detour is not
+    flown, and the avoid decisions are the circle's (the same episode, move for move)."""
+    cfg = load_scenario("reach3d-obstacles-8-wind")
+    pol = greedy_policy(cfg)
+
+    def reasons(detour):
+        w = new_world(cfg, 2_000_008)    # 129 cycles, 15 of the avoid decisions the circle's
+        ctrls = [HybridReachController(pol, plan=True, detour=detour) for _ in range(cfg.n_drones)]
+        return [{n: (d.action, d.reason) for n, d in play_cycle(w, ctrls).decisions.items()} for _ in range(129)]
+
+    circle = reasons("circle")
+    assert any("stuck: round obstacle" in r for c in circle for _, r in c.values())
+    assert reasons("map") == circle
