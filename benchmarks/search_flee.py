@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/search_flee.py [--episodes 50] [--seed 1000000] [--groups 2 3 4]
         [--urgency 1600 ...] [--alpha 1.0] [--true-period 16] [--assumed-period 16] [--workers 1]
-        [--no-estimate] [--no-lost] [--lookahead 0] [--opening] [--split]
+        [--no-estimate] [--no-lost] [--lookahead 0] [--opening] [--split] [--route 0 ...]
 
 World seeds are ``1,000,000 + seed + i`` for episode i, as ``hybridnav eval --seed`` plays them.
 For each group count and each planner setting (``--urgency`` values: the planner's knob): the
@@ -13,7 +13,10 @@ it is told (no estimate from what the drones see); ``--no-lost``: after an escap
 before one; ``--lookahead N``: its N best passes are weighed with the pass after them
 (hybridnav.agents.flee's PERIOD_RATIOS, LOST and LOOKAHEAD); ``--opening``: before the first find the static
 prior-ordered sweep instead of the planner's own passes (``HybridSearchController(flee_opening=True)``);
-``--split``: after the first find every other drone sweeps by plain mass rate (``flee_split=True``).
+``--split``: after the first find every other drone sweeps by plain mass rate (``flee_split=True``);
+``--route R ...``: after the first find (until an escape) each drone flies the first pass of a route
+over a block of strips, an escape costing R cycles (``flee_route=R``; 0: the greedy planner), one
+row per (urgency, R) pair.
 Each row also gives the mean targets found per episode, the planner's and the sweep's, and the cycle
 ratio over the episodes both controllers solved (``both``: where the savings are not rescues).
 """
@@ -33,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def episode(args: tuple) -> tuple[int, bool, int, float]:
     """(cycles, every target found, targets found, wall seconds) of one episode."""
-    groups, kind, seed, true_period, assumed, urgency, alpha, design, opening, split = args
+    groups, kind, seed, true_period, assumed, urgency, alpha, design, opening, split, route = args
     from hybridnav.agents import default_policy, flee, make_controllers
     from hybridnav.agents.hybrid import HybridSearchController
     from hybridnav.config import load_scenario
@@ -49,7 +52,8 @@ def episode(args: tuple) -> tuple[int, bool, int, float]:
     else:
         pol = default_policy(cfg)
         ctrls = [HybridSearchController(pol, flee_period=assumed, urgency=urgency, flee_alpha=alpha,
-                                        flee_opening=opening, flee_split=split) for _ in range(cfg.n_drones)]
+                                        flee_opening=opening, flee_split=split,
+                                        flee_route=route) for _ in range(cfg.n_drones)]
     t0 = time.perf_counter()
     r = run_episode(new_world(cfg, seed), ctrls, seed=seed)
     return r.cycles, r.success, r.reached, time.perf_counter() - t0
@@ -70,6 +74,7 @@ def main() -> None:
     ap.add_argument("--lookahead", type=int, default=None)
     ap.add_argument("--opening", action="store_true")
     ap.add_argument("--split", action="store_true")
+    ap.add_argument("--route", type=float, nargs="+", default=[0.0])
     args = ap.parse_args()
     from hybridnav.agents import flee
     design = ((1.0,) if args.no_estimate else flee.PERIOD_RATIOS, flee.LOST and not args.no_lost,
@@ -83,17 +88,19 @@ def main() -> None:
     pool = mp.Pool(args.workers) if args.workers > 1 else None
     run = pool.map if pool else (lambda f, xs: list(map(f, xs)))
     for g in args.groups:
-        sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0, design, False, False) for s in seeds])
+        sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0, design, False, False, 0.0)
+                              for s in seeds])
         sc = np.array([r[0] for r in sweep], float)
         print(f"{g:>6} {'lane sweep':>14} {100 * np.mean([r[1] for r in sweep]):8.1f} {sc.mean():8.1f} "
               f"{1.0:6.3f} {np.mean([r[2] for r in sweep]):7.2f} {np.mean([r[3] for r in sweep]):6.2f}", flush=True)
-        for u in args.urgency:
+        for u, route in [(u, route) for u in args.urgency for route in args.route]:
             rows = run(episode, [(g, "hybrid", s, args.true_period, args.assumed_period, u, args.alpha, design,
-                                  args.opening, args.split) for s in seeds])
+                                  args.opening, args.split, route) for s in seeds])
             hc = np.array([r[0] for r in rows], float)
             both = np.array([r[1] and s[1] for r, s in zip(rows, sweep)], bool)
             both_ratio = f"{hc[both].sum() / sc[both].sum():.3f} ({int(both.sum())})" if both.any() else "-"
-            print(f"{g:>6} {'S=' + format(u, 'g'):>14} {100 * np.mean([r[1] for r in rows]):8.1f} {hc.mean():8.1f} "
+            name = f"S={u:g}" + (f" R={route:g}" if route else "")
+            print(f"{g:>6} {name:>14} {100 * np.mean([r[1] for r in rows]):8.1f} {hc.mean():8.1f} "
                   f"{hc.sum() / sc.sum():6.3f} {np.mean([r[2] for r in rows]):7.2f} "
                   f"{np.mean([r[3] for r in rows]):6.2f} {both_ratio:>9}", flush=True)
     if pool:

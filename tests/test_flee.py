@@ -107,18 +107,20 @@ def test_moving_belief_matches_enumeration() -> None:
     assert team.k(9) >= 2 and sum(1 for e in story if e) >= 2
 
 
-def test_controller_memory_round_trips_mid_flee() -> None:
-    """A controller saved mid-flee and loaded into a fresh one flies on exactly as the original."""
+@pytest.mark.parametrize("route", [0.0, 3000.0])
+def test_controller_memory_round_trips_mid_flee(route: float) -> None:
+    """A controller saved mid-flee and loaded into a fresh one flies on exactly as the original (the
+    greedy planner, and the route planner whose passes the panel names as a route's)."""
     cfg = load_scenario("search2d-moving-groups-3")
     pol = greedy_policy(cfg)
-    a = [HybridSearchController(pol) for _ in range(cfg.n_drones)]
+    a = [HybridSearchController(pol, flee_route=route) for _ in range(cfg.n_drones)]
     w = new_world(cfg, 2_000_007)
     while not (w.t_state[0] == REACHED).any() and int(w.cycle[0]) < 1500:
         play_cycle(w, a)
     for _ in range(40):
         play_cycle(w, a)
     assert a[0].flee is not None and a[0].flee.t0 is not None
-    b = [HybridSearchController(pol) for _ in range(cfg.n_drones)]
+    b = [HybridSearchController(pol, flee_route=route) for _ in range(cfg.n_drones)]
     for src, dst in zip(a, b):
         dst.load_state_dict(json.loads(json.dumps(src.state_dict())))
     w2 = World.from_dict(json.loads(json.dumps(w.to_dict())))
@@ -128,6 +130,7 @@ def test_controller_memory_round_trips_mid_flee() -> None:
         assert {n: d.action for n, d in ra.decisions.items()} == {n: d.action for n, d in rb.decisions.items()}
     reason = ra.decisions[0].reason
     assert "flee planner" in reason and "in expectation" in reason
+    assert ("route over its block of strips" in reason) == bool(route)
 
 
 def test_until_the_first_find_the_drones_fly_the_static_prior_ordered_plan() -> None:
@@ -200,6 +203,8 @@ def test_flee_parameters_are_checked() -> None:
         HybridSearchController(greedy_policy(load_scenario("search2d-moving-groups-2")), flee_period=0)
     with pytest.raises(HybridnavError, match="urgency"):
         HybridSearchController(greedy_policy(load_scenario("search2d-moving-groups-2")), urgency=-1.0)
+    with pytest.raises(HybridnavError, match="flee_route"):
+        HybridSearchController(greedy_policy(load_scenario("search2d-moving-groups-2")), flee_route=-5.0)
     c = HybridSearchController(greedy_policy(load_scenario("search2d-moving-groups-2")))
     state = c.state_dict()
     state["flee"] = {"period": 16, "seen": "", "t0": None, "cycle": 0, "stall": 0, "known": [], "tasks": [[0, 1, 2]]}
@@ -413,3 +418,60 @@ def test_split_drones_one_weighs_urgency_the_other_plain_mass_rate() -> None:
     static = FleeTeam(cfg, 16)
     assert ({d: t.seg for d, t in flee.choose_passes(cfg, static, positions, 0, split=True).items()}
             == {d: t.seg for d, t in flee.choose_passes(cfg, static, positions, 0).items()})
+
+
+def _one_route(cfg: ScenarioConfig, strips: np.ndarray, order: list[int], pos: tuple[int, int], k_now: float,
+               period: int, penalty: float) -> tuple[float, list[int] | None]:
+    """A drone's route over the strips ``order``, one pass after the other, each flown up or down as
+    the route planner says (the cheaper for this strip and all after it): (its cost, its first pass)."""
+    xs, _ = flee.strip_columns(cfg)
+    t, cost, first = 0.0, 0.0, None
+    for j, i in enumerate(order):
+        rest = sum(float(strips[q].sum()) for q in order[j + 1:])
+        best = None
+        for up in (True, False):
+            p = _one_strip_pass(cfg, strips[i], pos, xs[i], k_now + t / period, True, period, 1.0, up, False)
+            got, cyc, travel = (p[4], p[1], p[3]) if p is not None else (0.0, 0.0, 0.0)
+            here = got * (t + travel + (cyc - travel) / 2) + penalty * (float(strips[i].sum()) - got)
+            if best is None or here + cyc * rest < best[0]:
+                best = (here + cyc * rest, here, cyc, p)
+        _, here, cyc, p = best
+        cost, t = cost + here, t + cyc
+        if p is not None:
+            pos = (p[2][2], p[2][3])
+            first = p[2] if first is None else first
+    return cost, first
+
+
+def test_route_planner_takes_the_cheapest_pair_of_block_routes() -> None:
+    """``route``: the strips with mass split into a left and a right block, one per drone, each flown
+    from one end to the other; every route's cost worked out alone (pass by pass) must match the
+    planner's, and the passes it gives are the first of the cheapest pair."""
+    cfg = load_scenario("search2d-moving-groups-3")
+    xs, cols = flee.strip_columns(cfg)
+    rng = np.random.default_rng(11)
+    for _trial in range(4):
+        d0 = rng.random((cfg.width, cfg.height)) ** 8 * (rng.random((cfg.width, 1)) < 0.3)
+        d0[:, : cfg.margin + 20] = 0.0
+        strips = np.stack([d0[a:b].sum(axis=0) for a, b in cols])
+        live = [i for i in range(len(xs)) if strips[i].sum() > flee.EPS]
+        positions = {d: (int(rng.integers(cfg.margin, cfg.width - cfg.margin)),
+                         int(rng.integers(cfg.margin, cfg.height - cfg.margin))) for d in (0, 1)}
+        k_now, period, penalty = float(rng.integers(0, 30)), int(rng.choice([8, 16])), float(rng.choice([1e3, 6e3]))
+        n = len(live)
+        assert n >= 3
+        tables = {d: flee._block_routes(cfg, strips, live, positions[d], k_now, period, penalty)[0] for d in (0, 1)}
+        want = None
+        for left, right in ((0, 1), (1, 0)):
+            for s in range(1, n):
+                for li, lo in enumerate((live[:s], live[:s][::-1])):
+                    a = _one_route(cfg, strips, lo, positions[left], k_now, period, penalty)
+                    assert tables[left][li, s] == pytest.approx(a[0], rel=1e-9)
+                    for ri, ro in enumerate((live[s:], live[s:][::-1])):
+                        b = _one_route(cfg, strips, ro, positions[right], k_now, period, penalty)
+                        assert tables[right][2 + ri, s] == pytest.approx(b[0], rel=1e-9)
+                        if want is None or a[0] + b[0] < want[0] - 1e-9:
+                            want = (a[0] + b[0], {left: a[1], right: b[1]})
+        got = flee.route_choice(cfg, strips, positions, k_now, period, penalty)
+        assert want is not None and {d: t.seg for d, t in got.items()} == want[1]
+        assert {xs.index(t.seg[0]) for t in got.values()} <= set(live) and len(got) == 2

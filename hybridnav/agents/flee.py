@@ -148,7 +148,8 @@ def flee_steps(cycle: int, t0: int | None, period: int) -> int:
 
 @dataclass
 class Task:
-    """One drone's pass: fly to (x0, y0), then along to (x1, y1); the value it was chosen for."""
+    """One drone's pass: fly to (x0, y0), then along to (x1, y1); the value it was chosen for; its kind
+    (a strip's or a band's pass, or the first strip pass of a route, :func:`route_choice`)."""
 
     seg: list[int]
     on_pass: bool = False
@@ -361,7 +362,7 @@ class FleeTeam:
             return None if v is None else as_int(0)(v, w)
 
         def as_task(v: object, w: str) -> list:
-            if (not isinstance(v, list) or len(v) != 8 or v[7] not in ("strip", "band")
+            if (not isinstance(v, list) or len(v) != 8 or v[7] not in ("strip", "band", "route")
                     or isinstance(v[6], bool) or not isinstance(v[6], (int, float)) or not math.isfinite(v[6])):
                 raise HybridnavError(f"controller memory {w} must be [drone, x0, y0, x1, y1, on pass, saves, kind]")
             ints = [as_int(0, 1_000_000)(c, f"{w}[{i}]") for i, c in enumerate(v[:6])]
@@ -456,7 +457,7 @@ def _strip_runs(cfg: ScenarioConfig, strips: np.ndarray) -> tuple[np.ndarray, np
     return np.stack(runs), np.asarray(owner, dtype=np.int64)
 
 
-def _strip_passes(cfg: ScenarioConfig, rows: np.ndarray, xs: np.ndarray, pos: tuple[int, int], k_now: float,
+def _strip_passes(cfg: ScenarioConfig, rows: np.ndarray, xs: np.ndarray, pos: tuple, k_now: float | np.ndarray,
                   fleeing: bool, period: int, scale: float, up: bool, lost: bool = False) -> dict[str, np.ndarray]:
     """Vertical passes over many runs at once, all flown up or all down: ``rows`` (N, H) each run's
     unfound mass per *start* row, ``xs`` (N,) its strip's centre.  Returns arrays (N,): ``ok`` (there
@@ -464,7 +465,8 @@ def _strip_passes(cfg: ScenarioConfig, rows: np.ndarray, xs: np.ndarray, pos: tu
     ``seg`` (N, 4) [x0, y0, x1, y1], ``travel`` and ``got`` (mass caught).
 
     A pass covers the rows that can hold a target on arrival, flown up from the lowest or down from
-    the highest; the flee goes on while the drone travels to it.
+    the highest; the flee goes on while the drone travels to it.  ``pos`` and ``k_now`` may also be
+    given per run (arrays (N,)): each run's pass then starts from its own drone position and flee step.
     """
     m, r, H = cfg.margin, cfg.detect_radius, cfg.height
     n = len(rows)
@@ -477,7 +479,8 @@ def _strip_passes(cfg: ScenarioConfig, rows: np.ndarray, xs: np.ndarray, pos: tu
     guess = np.minimum(np.maximum(guess, m), H - m - 1)
     travel = np.abs(px - xs) + np.abs(py - guess)
     drift = travel / period if fleeing else np.zeros(n)
-    y_start = (np.arange(H, dtype=np.float64)[None, :] - k_now) - drift[:, None]   # each row's targets on arrival
+    k_col = k_now[:, None] if isinstance(k_now, np.ndarray) else k_now
+    y_start = (np.arange(H, dtype=np.float64)[None, :] - k_col) - drift[:, None]   # each row's targets on arrival
     h = y_start - m
     alive = has & (h >= 0)
     ok = alive.any(axis=1)
@@ -593,13 +596,21 @@ def _options(cfg: ScenarioConfig, runs: tuple[np.ndarray, np.ndarray], bands: np
 
 
 def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
-                  urgency: float = URGENCY, alpha: float = ALPHA, split: bool = False) -> dict[int, Task]:
+                  urgency: float = URGENCY, alpha: float = ALPHA, split: bool = False,
+                  route: float = 0.0) -> dict[int, Task]:
     """Every live drone's next pass (see the module doc); a drone with nothing worth flying gets none.
 
     ``split``: once the flee has started, every other live drone (the 2nd, 4th, ... by index) weighs
-    mass on :data:`SPLIT_SCALE` instead of ``urgency`` -- drones split by deadline."""
+    mass on :data:`SPLIT_SCALE` instead of ``urgency`` -- drones split by deadline.
+
+    ``route`` (> 0): once the flee has started and while no target has escaped, with one or two live
+    drones, each drone's pass is the first of a whole route (:func:`_route_passes`), an escaped
+    target costing ``route`` cycles; otherwise (and with 0) the greedy choice."""
+    routed = route > 0 and team.t0 is not None and not team.escapes and 1 <= len(positions) <= 2
     key = ("passes", *team._key(cycle), tuple(sorted(positions.items())), bool(team.escapes), float(urgency),
-           float(alpha), LOST, LOOKAHEAD, bool(split))
+           float(alpha), LOST, LOOKAHEAD, bool(split), float(route) if routed else 0.0)
+    if routed:
+        return copy.deepcopy(_shared(key, lambda: _route_passes(cfg, team, positions, cycle, route)))
     return copy.deepcopy(_shared(key, lambda: _choose_passes(cfg, team, positions, cycle, urgency, alpha, split)))
 
 
@@ -643,3 +654,126 @@ def _choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tup
         out[d] = opts.task(best)
         taken.add((int(opts.kind[best]), int(opts.index[best])))
     return out
+
+
+# -- routes: several passes per drone -----------------------------------------------------------
+def _block_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], pos: tuple[int, int], k_now: float,
+                  period: int, penalty: float) -> tuple[np.ndarray, list[Task | None]]:
+    """One drone at ``pos`` flying every route over a block of the strips with mass (``live``, left to
+    right): each prefix ``live[:s]`` and each suffix ``live[s:]``, from either end, strip after strip
+    (each pass flown up or down, whichever costs less, the flee going on meanwhile).
+
+    Returns the cost of every route, (4, n + 1): rows prefix left-to-right, prefix right-to-left, suffix
+    left-to-right, suffix right-to-left, column ``s`` the block's split (an empty block costs 0), and the
+    route's first pass per entry (row-major; None for an empty block).  A route's cost is the expected
+    cycles from now at which each target it catches is caught (mid-pass), summed, plus ``penalty`` per
+    expected target that escapes before its strip's pass reaches it.
+    """
+    xs, _ = strip_columns(cfg)
+    n = len(live)
+    seqs: list[list[int]] = []
+    where: list[tuple[int, int]] = []
+    for s in range(1, n + 1):
+        seqs += [live[:s], live[:s][::-1]]
+        where += [(0, s), (1, s)]
+    for s in range(n):
+        seqs += [live[s:], live[s:][::-1]]
+        where += [(2, s), (3, s)]
+    C = len(seqs)
+    lengths = np.array([len(q) for q in seqs])
+    seq = np.full((C, n), -1, dtype=np.int64)
+    for c, q in enumerate(seqs):
+        seq[c, :len(q)] = q
+    total = strips.sum(axis=1)
+    # the mass of each route's strips after the j-th: every cycle spent on the j-th delays it
+    mass_seq = np.where(seq >= 0, total[np.maximum(seq, 0)], 0.0)
+    rest = mass_seq[:, ::-1].cumsum(axis=1)[:, ::-1] - mass_seq
+    t = np.zeros(C)
+    px, py = np.full(C, pos[0], dtype=np.int64), np.full(C, pos[1], dtype=np.int64)
+    cost = np.zeros(C)
+    first: list[Task | None] = [None] * C
+    cx_all = np.asarray(xs, dtype=np.int64)
+    for j in range(n):
+        act = np.flatnonzero(lengths > j)
+        idx = seq[act, j]
+        rows, cx, k = strips[idx], cx_all[idx], k_now + t[act] / period
+        dirs = []
+        for up in (True, False):
+            p = _strip_passes(cfg, rows, cx, (px[act], py[act]), k, True, period, 1.0, up)
+            got = np.where(p["ok"], p["got"], 0.0)
+            cyc = np.where(p["ok"], p["cycles"], 0.0)
+            here = got * (t[act] + p["travel"] + (cyc - p["travel"]) / 2.0) + penalty * (total[idx] - got)
+            dirs.append((here + cyc * rest[act, j], here, cyc, got, p))
+        take = dirs[1][0] < dirs[0][0]          # down costs less than up
+        here, cyc, got = (np.where(take, dn, u) for u, dn in zip(dirs[0][1:4], dirs[1][1:4]))
+        p = {name: np.where(take[:, None] if v.ndim == 2 else take, dirs[1][4][name], v)
+             for name, v in dirs[0][4].items()}
+        cost[act] += here
+        t[act] += cyc
+        moved = p["ok"]
+        px[act] = np.where(moved, p["seg"][:, 2], px[act])
+        py[act] = np.where(moved, p["seg"][:, 3], py[act])
+        for i, route in enumerate(act):
+            if first[route] is None and moved[i]:
+                first[route] = Task(seg=[int(v) for v in p["seg"][i]], on_pass=bool(p["travel"][i] == 0),
+                                    saves=float(got[i]), kind="route")
+    table = np.zeros((4, n + 1))
+    tasks: list[Task | None] = [None] * (4 * (n + 1))
+    for c, (row, s) in enumerate(where):
+        table[row, s] = cost[c]
+        tasks[row * (n + 1) + s] = first[c]
+    return table, tasks
+
+
+def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
+                  penalty: float) -> dict[int, Task]:
+    """Each drone's next pass as the first of a route over several strips (fleeing, no escape yet).
+
+    The strips that can still hold a target are split into two blocks, left and right, one per drone
+    (either way round), each flown strip after strip from either end -- a boustrophedon that flies
+    no strip twice and skips the empty ones.  Of every split, assignment and pair of directions the
+    planner takes the one with the least cost (:func:`_block_routes`: the expected cycles at which the
+    targets are caught, plus ``penalty`` cycles per expected escape).  Replanned at every find and
+    every pass's end, the route's continuation is among the choices, so the drones keep to it unless
+    what was learnt changes it.
+    """
+    d0 = team.start_density(cycle)
+    if d0 is None:
+        return {}
+    _, cols = strip_columns(cfg)
+    strips = np.stack([d0[a:b].sum(axis=0) for a, b in cols])
+    return route_choice(cfg, strips, positions, team.k(cycle), team.period, penalty)
+
+
+def route_choice(cfg: ScenarioConfig, strips: np.ndarray, positions: dict[int, tuple[int, int]], k_now: float,
+                 period: int, penalty: float) -> dict[int, Task]:
+    """:func:`_route_passes` on the unfound mass per strip and start row ``strips`` (strips, H), the
+    flee ``k_now`` steps on: one or two drones' first passes of the least costly pair of block routes."""
+    live = [i for i in range(len(strips)) if strips[i].sum() > EPS]
+    if not live:
+        return {}
+    n = len(live)
+    drones = sorted(positions)
+    routes = {d: _block_routes(cfg, strips, live, positions[d], k_now, period, penalty) for d in drones}
+    if len(drones) == 1:
+        (d,) = drones
+        table, tasks = routes[d]
+        row = int(np.argmin(table[:2, n]))
+        task = tasks[row * (n + 1) + n]
+        return {d: task} if task is not None else {}
+    a, b = drones
+    best: tuple[float, dict[int, Task | None]] | None = None
+    for left, right in ((a, b), (b, a)):
+        lt, ltasks = routes[left]
+        rt, rtasks = routes[right]
+        for s in range(n + 1):
+            if n >= 2 and s in (0, n):
+                continue              # both drones fly while two strips are left
+            for lo in (0, 1):
+                for ro in (2, 3):
+                    c = (lt[lo, s] if s > 0 else 0.0) + (rt[ro, s] if s < n else 0.0)
+                    if best is None or c < best[0] - 1e-9:
+                        best = (c, {left: ltasks[lo * (n + 1) + s] if s > 0 else None,
+                                    right: rtasks[ro * (n + 1) + s] if s < n else None})
+    assert best is not None
+    return {d: task for d, task in best[1].items() if task is not None}

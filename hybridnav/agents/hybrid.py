@@ -378,11 +378,13 @@ class HybridSearchController(SearchMemory):
                  angle_deg: float = AVOID_ANGLE_DEG, min_group_size: float = 3.0,
                  sweep_pattern: str = "auto", detours: bool = True, redecide_every: int = REDECIDE_EVERY,
                  flee_planner: bool = True, flee_period: int | None = None, urgency: float = URGENCY,
-                 flee_alpha: float = ALPHA, flee_opening: bool = False, flee_split: bool = False) -> None:
+                 flee_alpha: float = ALPHA, flee_opening: bool = False, flee_split: bool = False,
+                 flee_route: float = 0.0) -> None:
         if flee_period is not None:
             flee_period = checks.integer("flee_period (None: the scenario's)", flee_period, 1, 1000)
         urgency = checks.number("urgency (cycles)", urgency, 0.0, open_lo=True)
         flee_alpha = checks.number("flee_alpha", flee_alpha, 0.0, 4.0)
+        flee_route = checks.number("flee_route (cycles an escape costs; 0: off)", flee_route, 0.0, 1e6)
         #: the flee planner (hybridnav.agents.flee): on or off, the flee period it assumes (None: the
         #: scenario's), its urgency scale and cycle exponent
         self.flee_planner = bool(flee_planner)
@@ -391,6 +393,7 @@ class HybridSearchController(SearchMemory):
         self.flee_alpha = float(flee_alpha)
         self.flee_opening = bool(flee_opening)
         self.flee_split = bool(flee_split)
+        self.flee_route = float(flee_route)
         checks.choice("local_steer", local_steer, ("spiral", "reference"))
         self.sweep_pattern = checks.choice("sweep_pattern", sweep_pattern, SWEEP_PATTERNS)
         redecide_every = checks.integer("redecide_every (0: only on finds)", redecide_every, 0)
@@ -481,7 +484,7 @@ class HybridSearchController(SearchMemory):
             due = new or any(n not in team.tasks or team.tasks[n].done(positions[n]) for n in live)
             if due and not opening and (st == ACTIVE).any():
                 team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha,
-                                              self.flee_split)
+                                              self.flee_split, self.flee_route)
                 if not team.tasks or team.stalled(team.tasks):
                     # Nothing left where the picture says targets can be (or passes of one cell
                     # there, again and again), yet some are out: the period assumed is not the
@@ -489,7 +492,7 @@ class HybridSearchController(SearchMemory):
                     team.forget(cycle)
                     team.stall = 0
                     team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha,
-                                              self.flee_split)
+                                              self.flee_split, self.flee_route)
         if team.t0 is None and self._opening_applies(cfg):
             # Still static: the prior-ordered sweep finds them soonest; the planner takes over at the
             # first find (the picture above has seen every cell the opening flew).
@@ -507,8 +510,11 @@ class HybridSearchController(SearchMemory):
                             why + "; the flee planner has no pass for this drone")
         a, goal = _pass_move(task, pos)
         x0, y0, x1, y1 = task.seg
-        if task.kind == "strip":
+        if task.kind in ("strip", "route"):
             what = f"strip x={x0} {'up' if y1 >= y0 else 'down'} y {y0}->{y1}"
+            if task.kind == "route":
+                what += (" (the first pass of this drone's route over its block of strips, each flown once, "
+                         "chosen for the fewest expected cycles to each find and escapes)")
         else:
             what = f"band y={y0} {'right' if x1 >= x0 else 'left'} x {x0}->{x1}"
         state = (f"fleeing for {team.k(cycle)} moves" if team.t0 is not None else "targets still static")
