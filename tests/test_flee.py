@@ -107,10 +107,11 @@ def test_moving_belief_matches_enumeration() -> None:
     assert team.k(9) >= 2 and sum(1 for e in story if e) >= 2
 
 
-@pytest.mark.parametrize("route", [0.0, 3000.0])
-def test_controller_memory_round_trips_mid_flee(route: float) -> None:
+@pytest.mark.parametrize("route", [0.0, None])
+def test_controller_memory_round_trips_mid_flee(route: float | None) -> None:
     """A controller saved mid-flee and loaded into a fresh one flies on exactly as the original (the
-    greedy planner, and the route planner whose passes the panel names as a route's)."""
+    greedy planner, and the route planner -- the default with 3 groups -- whose passes the panel names
+    as a route's)."""
     cfg = load_scenario("search2d-moving-groups-3")
     pol = greedy_policy(cfg)
     a = [HybridSearchController(pol, flee_route=route) for _ in range(cfg.n_drones)]
@@ -130,7 +131,10 @@ def test_controller_memory_round_trips_mid_flee(route: float) -> None:
         assert {n: d.action for n, d in ra.decisions.items()} == {n: d.action for n, d in rb.decisions.items()}
     reason = ra.decisions[0].reason
     assert "flee planner" in reason and "in expectation" in reason
-    assert ("route over its block of strips" in reason) == bool(route)
+    assert ("route over its block of strips" in reason) == (route is None)
+    assert a[0].route_penalty(cfg) == (flee.ROUTE if route is None else 0.0)
+    # 2 groups keep the greedy planner by default
+    assert a[0].route_penalty(load_scenario("search2d-moving-groups-2")) == (0.0 if route is None else route)
 
 
 def test_until_the_first_find_the_drones_fly_the_static_prior_ordered_plan() -> None:

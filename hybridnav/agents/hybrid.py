@@ -35,7 +35,7 @@ import numpy as np
 from hybridnav import checks
 from hybridnav.agents.base import Decision, Policy, drone_observation
 from hybridnav.agents.coverage import plan_applies, start_cells
-from hybridnav.agents.flee import ALPHA, URGENCY, FleeTeam, Task, choose_passes
+from hybridnav.agents.flee import ALPHA, ROUTE, ROUTE_MIN_GROUPS, URGENCY, FleeTeam, Task, choose_passes
 from hybridnav.agents.memory import (
     ControllerMemory,
     as_choice,
@@ -366,6 +366,11 @@ class HybridSearchController(SearchMemory):
             first weighs urgency (:func:`hybridnav.agents.flee.choose_passes`' ``split``); off by default:
             on the held-out episodes 87.0 / 75.0 % found (3 / 4 groups) at 0.942 / 0.935 of the sweep's
             cycles, against Table 4's 91.0 / 80.0 % at 0.973 / 0.981 (docs/search.md).
+        flee_route: once the flee has started (until an escape) each drone flies the first pass of a
+            route over a block of strips (:func:`hybridnav.agents.flee.route_choice`), an expected
+            escape costing this many cycles; 0: the greedy pass planner; None (default): ``flee.ROUTE``
+            where the scenario has ``flee.ROUTE_MIN_GROUPS`` groups or more, else 0 (see
+            :meth:`route_penalty`).
     """
 
     kind = "hybrid-search"
@@ -379,12 +384,13 @@ class HybridSearchController(SearchMemory):
                  sweep_pattern: str = "auto", detours: bool = True, redecide_every: int = REDECIDE_EVERY,
                  flee_planner: bool = True, flee_period: int | None = None, urgency: float = URGENCY,
                  flee_alpha: float = ALPHA, flee_opening: bool = False, flee_split: bool = False,
-                 flee_route: float = 0.0) -> None:
+                 flee_route: float | None = None) -> None:
         if flee_period is not None:
             flee_period = checks.integer("flee_period (None: the scenario's)", flee_period, 1, 1000)
         urgency = checks.number("urgency (cycles)", urgency, 0.0, open_lo=True)
         flee_alpha = checks.number("flee_alpha", flee_alpha, 0.0, 4.0)
-        flee_route = checks.number("flee_route (cycles an escape costs; 0: off)", flee_route, 0.0, 1e6)
+        if flee_route is not None:
+            flee_route = checks.number("flee_route (cycles an escape costs; 0: off)", flee_route, 0.0, 1e6)
         #: the flee planner (hybridnav.agents.flee): on or off, the flee period it assumes (None: the
         #: scenario's), its urgency scale and cycle exponent
         self.flee_planner = bool(flee_planner)
@@ -393,7 +399,7 @@ class HybridSearchController(SearchMemory):
         self.flee_alpha = float(flee_alpha)
         self.flee_opening = bool(flee_opening)
         self.flee_split = bool(flee_split)
-        self.flee_route = float(flee_route)
+        self.flee_route = None if flee_route is None else float(flee_route)
         checks.choice("local_steer", local_steer, ("spiral", "reference"))
         self.sweep_pattern = checks.choice("sweep_pattern", sweep_pattern, SWEEP_PATTERNS)
         redecide_every = checks.integer("redecide_every (0: only on finds)", redecide_every, 0)
@@ -428,6 +434,15 @@ class HybridSearchController(SearchMemory):
     def _opening_applies(self, cfg: ScenarioConfig) -> bool:
         """The prior-ordered opening is flown: ``flee_opening``, and a world a prior-greedy plan is built for."""
         return self.flee_opening and plan_applies(cfg)
+
+    def route_penalty(self, cfg: ScenarioConfig) -> float:
+        """The route planner's cycles per expected escape (0: the greedy pass planner).  By default
+        routes where the targets are spread over 3 groups or more: there they cut the cycles
+        flown to the next pass; with 2 groups the finds leave the rest close together and the greedy
+        passes did better (development seeds, docs/search.md)."""
+        if self.flee_route is not None:
+            return self.flee_route
+        return ROUTE if cfg.n_groups >= ROUTE_MIN_GROUPS else 0.0
 
     def flee_team(self, cfg: ScenarioConfig) -> FleeTeam:
         """The moving belief (loaded from saved memory at the first decision after a load)."""
@@ -484,7 +499,7 @@ class HybridSearchController(SearchMemory):
             due = new or any(n not in team.tasks or team.tasks[n].done(positions[n]) for n in live)
             if due and not opening and (st == ACTIVE).any():
                 team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha,
-                                              self.flee_split, self.flee_route)
+                                              self.flee_split, self.route_penalty(cfg))
                 if not team.tasks or team.stalled(team.tasks):
                     # Nothing left where the picture says targets can be (or passes of one cell
                     # there, again and again), yet some are out: the period assumed is not the
@@ -492,7 +507,7 @@ class HybridSearchController(SearchMemory):
                     team.forget(cycle)
                     team.stall = 0
                     team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha,
-                                              self.flee_split, self.flee_route)
+                                              self.flee_split, self.route_penalty(cfg))
         if team.t0 is None and self._opening_applies(cfg):
             # Still static: the prior-ordered sweep finds them soonest; the planner takes over at the
             # first find (the picture above has seen every cell the opening flew).
