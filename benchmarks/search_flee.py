@@ -16,8 +16,7 @@ prior-ordered sweep instead of the planner's own passes (``HybridSearchControlle
 ``--split``: after the first find every other drone sweeps by plain mass rate (``flee_split=True``);
 ``--route R ...``: after the first find (until an escape) each drone flies the first pass of a route
 over a block of strips, an escape costing R cycles (``flee_route=R``; 0: the greedy planner; without
-the flag the controller's default, flee.ROUTE from 3 groups on), one row per (urgency, R) pair;
-``--route-urgent``: a route may also start from its block's most urgent strip (ROUTE_URGENT).
+the flag the controller's default, flee.ROUTE from 3 groups on), one row per (urgency, R) pair.
 Each row also gives the mean targets found per episode, the planner's and the sweep's, and the cycle
 ratio over the episodes both controllers solved (``both``: where the savings are not rescues).
 """
@@ -44,7 +43,7 @@ def episode(args: tuple) -> tuple[int, bool, int, float]:
     from hybridnav.mission import run_episode
     from hybridnav.world import new_world
 
-    flee.PERIOD_RATIOS, flee.LOST, flee.LOOKAHEAD, flee.ROUTE_URGENT = design
+    flee.PERIOD_RATIOS, flee.LOST, flee.LOOKAHEAD = design
     cfg = load_scenario(f"search2d-moving-groups-{groups}")
     if true_period is not None:
         cfg = cfg.replace(flee_period=true_period)
@@ -76,15 +75,14 @@ def main() -> None:
     ap.add_argument("--opening", action="store_true")
     ap.add_argument("--split", action="store_true")
     ap.add_argument("--route", type=float, nargs="+", default=[None])
-    ap.add_argument("--route-urgent", action="store_true")
     args = ap.parse_args()
     from hybridnav.agents import flee
     design = ((1.0,) if args.no_estimate else flee.PERIOD_RATIOS, flee.LOST and not args.no_lost,
-              flee.LOOKAHEAD if args.lookahead is None else args.lookahead, flee.ROUTE_URGENT or args.route_urgent)
+              flee.LOOKAHEAD if args.lookahead is None else args.lookahead)
     seeds = [1_000_000 + args.seed + i for i in range(args.episodes)]
     print(f"{args.episodes} episodes, world seeds {seeds[0]}+, true period {args.true_period or 'scenario'}, "
           f"assumed {args.assumed_period or 'true'}, alpha {args.alpha}, periods x{design[0]}, lost {design[1]}, "
-          f"lookahead {design[2]}, route from the urgent strip {design[3]}, "
+          f"lookahead {design[2]}, "
           f"opening {'prior-ordered sweep' if args.opening else 'planner'}, split {args.split}")
     print(f"{'groups':>6} {'planner':>14} {'found %':>8} {'cycles':>8} {'ratio':>6} {'targets':>7} {'s/ep':>6} "
           f"{'both':>9}")

@@ -49,8 +49,17 @@ escapes; docs/search.md measures both ways).
 With :data:`LOOKAHEAD` the best few passes by that value are each weighed together with the best
 pass after them (flown from where the first ends, the flee gone on meanwhile): a short pass that
 leaves the drone far from everything else loses to one that leads on.
-Drones choose in index order; a strip another drone takes is not offered again.  With
-``flee_opening`` (:class:`hybridnav.agents.hybrid.HybridSearchController`) the search controller
+Drones choose in index order; a strip another drone takes is not offered again.
+
+**Routes** (``route`` > 0, the search controller's default from :data:`ROUTE_MIN_GROUPS` groups on):
+once the flee has started and until an escape, the greedy choice above spends about half the
+drones' cycles flying between passes.  Instead each drone's pass is the first of a route: the
+strips that can still hold a target split into a left and a right block, one per drone, each
+flown strip after strip from one end (no strip twice, empty ones skipped); of every split,
+assignment and pair of ends the one with the least expected cycles at which the targets are
+caught, plus ``route`` cycles per expected escape (:func:`route_choice`).
+
+With ``flee_opening`` (:class:`hybridnav.agents.hybrid.HybridSearchController`) the search controller
 asks for passes only once the flee has started and flies the static search's prior-ordered sweep
 before; off by default, as it lost more episodes than it saved cycles (docs/search.md).  The candidate
 passes of every strip and band are worked out together (:func:`_options`, numpy over all of them):
@@ -123,8 +132,6 @@ SPLIT_SCALE = 1e5
 #: planner's 94.2 % at 0.797, hence 3 groups or more
 ROUTE = 3000.0
 ROUTE_MIN_GROUPS = 3
-#: ``route``: a drone's block may also be flown from its most urgent strip (see :func:`_block_routes`)
-ROUTE_URGENT = False
 #: the flee periods the picture also keeps, as multiples of the one assumed (ratios of sqrt 2 within
 #: a factor 4): at every find or escape it takes the period that explains what was seen best
 PERIOD_RATIOS = (0.25, 0.354, 0.5, 0.707, 1.0, 1.414, 2.0, 2.828, 4.0)
@@ -619,7 +626,7 @@ def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
     target costing ``route`` cycles; otherwise (and with 0) the greedy choice."""
     routed = route > 0 and team.t0 is not None and not team.escapes and 1 <= len(positions) <= 2
     key = ("passes", *team._key(cycle), tuple(sorted(positions.items())), bool(team.escapes), float(urgency),
-           float(alpha), LOST, LOOKAHEAD, bool(split), float(route) if routed else 0.0, ROUTE_URGENT and routed)
+           float(alpha), LOST, LOOKAHEAD, bool(split), float(route) if routed else 0.0)
     if routed:
         return copy.deepcopy(_shared(key, lambda: _route_passes(cfg, team, positions, cycle, route)))
     return copy.deepcopy(_shared(key, lambda: _choose_passes(cfg, team, positions, cycle, urgency, alpha, split)))
@@ -669,17 +676,13 @@ def _choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tup
 
 # -- routes: several passes per drone -----------------------------------------------------------
 def _block_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], pos: tuple[int, int], k_now: float,
-                  period: int, penalty: float,
-                  urgent: np.ndarray | None = None) -> tuple[np.ndarray, list[Task | None]]:
+                  period: int, penalty: float) -> tuple[np.ndarray, list[Task | None]]:
     """One drone at ``pos`` flying every route over a block of the strips with mass (``live``, left to
     right): each prefix ``live[:s]`` and each suffix ``live[s:]``, from either end, strip after strip
-    (each pass flown up or down, whichever costs less, the flee going on meanwhile).  With ``urgent``
-    (a weight per strip) also from the block's most urgent strip, first to the left end and then over
-    the strips right of it, or first to the right end.
+    (each pass flown up or down, whichever costs less, the flee going on meanwhile).
 
-    Returns the cost of every route, (4, n + 1) or with ``urgent`` (8, n + 1): rows prefix left-to-right,
-    prefix right-to-left, suffix left-to-right, suffix right-to-left, then prefix and suffix from the
-    urgent strip leftward first and rightward first, column ``s`` the block's split (an empty block costs 0), and the
+    Returns the cost of every route, (4, n + 1): rows prefix left-to-right, prefix right-to-left, suffix
+    left-to-right, suffix right-to-left, column ``s`` the block's split (an empty block costs 0), and the
     route's first pass per entry (row-major; None for an empty block).  A route's cost is the expected
     cycles from now at which each target it catches is caught (mid-pass), summed, plus ``penalty`` per
     expected target that escapes before its strip's pass reaches it.
@@ -694,14 +697,6 @@ def _block_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], pos:
     for s in range(n):
         seqs += [live[s:], live[s:][::-1]]
         where += [(2, s), (3, s)]
-    if urgent is not None:
-        for s in range(1, n + 1):
-            seqs += _from_urgent(live[:s], urgent)
-            where += [(4, s), (5, s)]
-        for s in range(n):
-            seqs += _from_urgent(live[s:], urgent)
-            where += [(6, s), (7, s)]
-    rows_out = 8 if urgent is not None else 4
     C = len(seqs)
     lengths = np.array([len(q) for q in seqs])
     seq = np.full((C, n), -1, dtype=np.int64)
@@ -740,19 +735,12 @@ def _block_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], pos:
             if first[route] is None and moved[i]:
                 first[route] = Task(seg=[int(v) for v in p["seg"][i]], on_pass=bool(p["travel"][i] == 0),
                                     saves=float(got[i]), kind="route")
-    table = np.zeros((rows_out, n + 1))
-    tasks: list[Task | None] = [None] * (rows_out * (n + 1))
+    table = np.zeros((4, n + 1))
+    tasks: list[Task | None] = [None] * (4 * (n + 1))
     for c, (row, s) in enumerate(where):
         table[row, s] = cost[c]
         tasks[row * (n + 1) + s] = first[c]
     return table, tasks
-
-
-def _from_urgent(block: list[int], urgent: np.ndarray) -> list[list[int]]:
-    """The block's strips from its most urgent one (the first of the largest weight): leftward to its
-    left end and then the strips right of it, or rightward first."""
-    j = int(np.argmax(urgent[block]))
-    return [block[j::-1] + block[j + 1:], block[j:] + block[:j][::-1]]
 
 
 def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
@@ -784,17 +772,11 @@ def route_choice(cfg: ScenarioConfig, strips: np.ndarray, positions: dict[int, t
         return {}
     n = len(live)
     drones = sorted(positions)
-    urgent = None
-    if ROUTE_URGENT:
-        h = np.arange(cfg.height, dtype=np.float64) - k_now - cfg.margin
-        urgent = (strips * (_urgency(h, period, URGENCY) - BASE)[None, :]).sum(axis=1)
-    routes = {d: _block_routes(cfg, strips, live, positions[d], k_now, period, penalty, urgent) for d in drones}
-    lefts, rights = ((0, 1, 4, 5), (2, 3, 6, 7)) if urgent is not None else ((0, 1), (2, 3))
+    routes = {d: _block_routes(cfg, strips, live, positions[d], k_now, period, penalty) for d in drones}
     if len(drones) == 1:
         (d,) = drones
         table, tasks = routes[d]
-        row = int(np.argmin(table[list(lefts), n]))
-        row = lefts[row]
+        row = int(np.argmin(table[:2, n]))
         task = tasks[row * (n + 1) + n]
         return {d: task} if task is not None else {}
     a, b = drones
@@ -805,8 +787,8 @@ def route_choice(cfg: ScenarioConfig, strips: np.ndarray, positions: dict[int, t
         for s in range(n + 1):
             if n >= 2 and s in (0, n):
                 continue              # both drones fly while two strips are left
-            for lo in lefts:
-                for ro in rights:
+            for lo in (0, 1):
+                for ro in (2, 3):
                     c = (lt[lo, s] if s > 0 else 0.0) + (rt[ro, s] if s < n else 0.0)
                     if best is None or c < best[0] - 1e-9:
                         best = (c, {left: ltasks[lo * (n + 1) + s] if s > 0 else None,
