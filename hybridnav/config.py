@@ -30,7 +30,7 @@ TARGET_DETECTIONS = ("certain", "falloff")
 #: the sensing fields and their "off" values (today's full knowledge); at those values a config's
 #: to_dict leaves them out, so snapshots and state files stay as they were
 SENSING_OFF: dict[str, Any] = {"obstacle_knowledge": "full", "sensing_range": 8, "sensing_prob": 1.0,
-                               "target_detection": "certain"}
+                               "sensing_sure_range": 0, "target_detection": "certain"}
 #: at most this many cells in a world (width x height x depth): 2000 x 2000 in 2D, 400 x 400 x 400 in 3D
 MAX_CELLS = 2**26
 #: scenario files larger than this are refused unread (the shipped ones are under 2 KB)
@@ -94,6 +94,7 @@ class ScenarioConfig:
     obstacle_knowledge: str = "full"
     sensing_range: int = 8
     sensing_prob: float = 1.0
+    sensing_sure_range: int = 0
     target_detection: str = "certain"
     paper: Mapping[str, Any] = field(default_factory=dict, compare=False, hash=False)
 
@@ -220,6 +221,9 @@ FIELD_DOCS: dict[str, str] = {
                      "(Euclidean, from the zone's edge; ours: 8, 4 moves of 2 cells; 0.8 of the window's half-width)",
     "sensing_prob": "sensed knowledge, the weather: the chance per cycle that a drone senses an obstacle in range "
                     "(1: clear weather)",
+    "sensing_sure_range": "sensed knowledge: a zone whose edge is within this many cells of a drone is sensed for "
+                          "certain, whatever the weather (a close-range sensor; 0: none, every look is a chance; "
+                          "ours: 2, one move, so no drone can enter a zone before it is known)",
     "target_detection": "search: 'certain' (found once within detect_radius, the paper) or 'falloff': found per "
                         "drone and cycle with chance 1 - d / (detect_radius + 1) at Chebyshev distance d",
     "paper": "the paper's figures for this row (informational, used by the report)",
@@ -305,6 +309,10 @@ def _validate(cfg: ScenarioConfig) -> None:
     _check_choice(cfg, "obstacle_knowledge", OBSTACLE_KNOWLEDGE)
     _check_int(cfg, "sensing_range", 0, 2000)
     _check_float(cfg, "sensing_prob", 0.0, 1.0)
+    _check_int(cfg, "sensing_sure_range", 0, 2000)
+    if cfg.sensing_sure_range > cfg.sensing_range:
+        raise ConfigError(f"sensing_sure_range {cfg.sensing_sure_range} must be <= sensing_range "
+                          f"{cfg.sensing_range} (the certain range lies inside the sensing range)")
     _check_choice(cfg, "target_detection", TARGET_DETECTIONS)
     if not isinstance(cfg.paper, Mapping):
         raise ConfigError("paper must be a table of the paper's figures")

@@ -32,6 +32,7 @@ def _one_obstacle_world(cfg: ScenarioConfig, drone, obstacles) -> World:
 @pytest.mark.parametrize("field, value, words", [
     ("sensing_prob", 1.5, "sensing_prob must be a finite number in [0, 1], got 1.5"),
     ("sensing_range", -1, "sensing_range must be an integer in [0, 2000], got -1"),
+    ("sensing_sure_range", -2, "sensing_sure_range must be an integer in [0, 2000], got -2"),
     ("obstacle_knowledge", "some", "obstacle_knowledge must be one of 'full', 'sensed', got 'some'"),
     ("target_detection", "maybe", "target_detection must be one of 'certain', 'falloff', got 'maybe'"),
 ])
@@ -55,7 +56,8 @@ def test_off_by_default_the_drones_know_the_true_map_and_snapshots_are_unchanged
     w = new_world(cfg, 3)
     assert w.sensing is None and w.known is w.forbidden
     assert "sensing" not in w.to_dict()
-    assert not {"obstacle_knowledge", "sensing_range", "sensing_prob", "target_detection"} & set(cfg.to_dict())
+    assert not {"obstacle_knowledge", "sensing_range", "sensing_prob", "sensing_sure_range",
+                "target_detection"} & set(cfg.to_dict())
     sensed = load_scenario("reach2d-obstacles-sensed")
     assert from_mapping(sensed.to_dict()) == sensed and sensed.to_dict()["obstacle_knowledge"] == "sensed"
 
@@ -118,6 +120,51 @@ def test_detection_chance_per_cycle_follows_sensing_prob():
         w.sensing.start(w, b)
     share = w.sensing.sensed.mean()
     assert abs(share - 0.3) < 4 * np.sqrt(0.3 * 0.7 / 400)
+
+
+def test_a_certain_range_larger_than_the_sensing_range_is_refused():
+    with pytest.raises(ConfigError) as e:
+        ScenarioConfig(obstacle_knowledge="sensed", sensing_range=4, sensing_sure_range=6)
+    assert str(e.value) == ("sensing_sure_range 6 must be <= sensing_range 4 "
+                            "(the certain range lies inside the sensing range)")
+
+
+def test_within_the_certain_range_a_zone_is_sensed_whatever_the_weather():
+    # sensing_prob 0: no look ever succeeds by chance.  Obstacle 0's zone edge is 2 cells from the
+    # drone (inside the certain range 2), obstacle 1's 3 cells (in range, outside the certain range).
+    cfg = _small(obstacle_knowledge="sensed", sensing_range=4, sensing_prob=0.0, sensing_sure_range=2)
+    w = _one_obstacle_world(cfg, [20, 30], [[27, 30], [20, 22]])
+    assert w.sensing.sensed[0].tolist() == [True, False]
+    none = _one_obstacle_world(cfg.replace(sensing_sure_range=0), [20, 30], [[27, 30], [20, 22]])
+    assert not none.sensing.sensed[0].any()
+
+
+def test_the_certain_range_leaves_every_other_look_and_the_rng_stream_as_they_were():
+    # 300 worlds, one drone 6 cells from a zone's edge (outside the certain range 2): the same looks
+    # succeed with and without it, and the sensing RNGs end in the same state.
+    base = _small(obstacle_knowledge="sensed", sensing_range=8, sensing_prob=0.5, n_obstacles=1)
+    out = {}
+    for sure in (0, 2):
+        w = new_world(base.replace(sensing_sure_range=sure), list(range(300)))
+        for b in range(w.batch):
+            place(w, drones=[[20, 30]], targets=[[50, 50]], obstacles=[[31, 30]], b=b)
+            w.sensing.start(w, b)
+        out[sure] = (w.sensing.sensed.copy(), [r.bit_generator.state for r in w.sensing.rngs])
+    assert np.array_equal(out[0][0], out[2][0]) and out[0][1] == out[2][1]
+    assert 0.3 < out[0][0].mean() < 0.7
+
+
+def test_a_drone_starting_one_move_from_an_unsensed_zone_knows_it_before_it_moves():
+    # The shipped sensed rows are certain within one move: a zone the first move could enter is known
+    # after the look at reset, on every world, whatever the draws.
+    for name in ("reach2d-obstacles-sensed", "reach3d-obstacles-20-sensed", "search2d-obstacles-groups-2-sensed"):
+        cfg = load_scenario(name)
+        assert cfg.sensing_sure_range == cfg.move_length
+        w = new_world(cfg, list(range(2_000_000, 2_000_040)))
+        for b in range(w.batch):
+            for i, p in enumerate(w.pos[b]):
+                d = np.sqrt(((w.obstacles[b] - p) ** 2).sum(axis=-1)) - cfg.obstacle_radius
+                assert w.sensing.sensed[b][d <= cfg.move_length].all(), (name, b, i)
 
 
 def test_targets_are_found_by_chance_falling_with_distance():

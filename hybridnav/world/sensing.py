@@ -4,7 +4,9 @@ The paper's drones know every obstacle from the start and find a search target f
 within ``detect_radius``.  With ``obstacle_knowledge = "sensed"`` an obstacle is known only once a
 drone has sensed it: after every cycle, each live drone whose distance to an unsensed obstacle's
 security zone is at most ``sensing_range`` cells (Euclidean, from the zone's edge) senses it with
-chance ``sensing_prob`` (the weather).  What one drone senses the whole team knows (a shared map).
+chance ``sensing_prob`` (the weather), and for certain within ``sensing_sure_range`` cells (a close-range
+sensor: with a range of one move no drone can fly into a zone it could not have known).  What one
+drone senses the whole team knows (a shared map).
 With ``target_detection = "falloff"`` a search target within ``detect_radius`` of a drone after its
 move is found with chance ``1 - d / (detect_radius + 1)`` at Chebyshev distance ``d`` (certain on
 the target's own cell, one in ``detect_radius + 1`` at the rim).
@@ -88,6 +90,7 @@ class TeamMap:
         if not self.obstacles_sensed or not cfg.n_obstacles:
             return
         reach = cfg.obstacle_radius + cfg.sensing_range
+        certain = cfg.obstacle_radius + cfg.sensing_sure_range
         for b in range(world.batch):
             if active is not None and not active[b]:
                 continue
@@ -95,13 +98,19 @@ class TeamMap:
             if not unsensed.any():
                 continue
             rel = world.pos[b][:, None, :] - world.obstacles[b][None, :, :]          # (N, O, D)
-            near = (rel * rel).sum(axis=-1) <= reach * reach
+            d2 = (rel * rel).sum(axis=-1)
+            near = d2 <= reach * reach
             cand = near & world.alive[b][:, None] & unsensed[None, :]               # (N, O)
             if not cand.any():
                 continue
+            # Within the certain range a zone is sensed whatever the draw says; the draws are still made for
+            # every pair in range, so the RNG stream (and every other pair's outcome) is the one without it.
+            sure = cand & (d2 <= certain * certain) if cfg.sensing_sure_range else None
             if cfg.sensing_prob < 1.0:
                 # One draw per (drone, obstacle) pair in range, in drone-major order.
                 cand[cand] = self.rngs[b].random(int(cand.sum())) < cfg.sensing_prob
+            if sure is not None:
+                cand |= sure
             new = cand.any(axis=0)
             if new.any():
                 self.sensed[b] |= new
