@@ -19,7 +19,9 @@ only got faster) the two processes time the same decisions.
 Prints per tree and setting: the cycles timed, the replanning cycles, the median and the largest
 cycle of the replanning ones (ms), the mean cycle (ms), and the ratio of this tree's to the
 base's (median and largest replanning cycle), with the episodes' outcome so a change of choices
-shows.  CPU times still depend on the machine; the ratio is the figure to read.
+shows; then the three largest replanning cycles of each, split by part (the flee period's estimate,
+the picture's density, the passes' or routes' choice, the rest), each part's time without the parts
+it calls.  CPU times still depend on the machine; the ratio is the figure to read.
 """
 
 from __future__ import annotations
@@ -57,6 +59,32 @@ def counting(*args, **kwargs):
 flee.choose_passes = counting
 import hybridnav.agents.hybrid as hybrid
 hybrid.choose_passes = counting
+
+# each cycle's CPU time by part, exclusive (a part's time leaves out the parts it calls)
+parts, stack = {}, []
+
+def timed_part(owner, name, label):
+    real = getattr(owner, name, None)
+    if real is None:            # an older tree without this part
+        return
+
+    def part(*args, **kwargs):
+        t = time.process_time()
+        stack.append(0.0)
+        try:
+            return real(*args, **kwargs)
+        finally:
+            dt = time.process_time() - t
+            inner = stack.pop()
+            parts[label] = parts.get(label, 0.0) + dt - inner
+            if stack:
+                stack[-1] += dt
+    setattr(owner, name, part)
+
+timed_part(flee.FleeTeam, "estimate_period", "estimate")
+timed_part(flee.FleeTeam, "start_density", "density")
+timed_part(flee, "_route_passes", "plan")
+timed_part(flee, "_choose_passes", "plan")
 for groups in spec["groups"]:
     cfg = load_scenario(f"search2d-moving-groups-{groups}")
     policy = default_policy(cfg)
@@ -64,7 +92,7 @@ for groups in spec["groups"]:
                 seed=spec["seeds"][0])
     for lookahead in spec["lookaheads"]:
         flee.LOOKAHEAD = lookahead
-        cycles, planned, outcome = [], [], []
+        cycles, planned, outcome, splits = [], [], [], []
         for seed in spec["seeds"]:
             flee._SHARED.clear()          # the untimed episode's pictures would be reused
             ctrls = [HybridSearchController(policy) for _ in range(cfg.n_drones)]
@@ -79,28 +107,36 @@ for groups in spec["groups"]:
 
                 def decide(self, world, n, b=0):
                     before = replans[0]
+                    if n == 0:
+                        parts.clear()
                     t = time.process_time()
                     d = self.c.decide(world, n, b)
-                    timed.append((n, time.process_time() - t, replans[0] > before))
+                    timed.append((n, time.process_time() - t, replans[0] > before, dict(parts)))
                     return d
 
             r = run_episode(new_world(cfg, seed), [Timed(c) for c in ctrls], seed=seed)
             outcome.append([r.cycles, bool(r.success), r.reached])
             # one cycle: every drone's decision, from drone 0's on
-            per, plan = [], []
-            for n, dt, re in timed:
+            per, plan, split = [], [], []
+            for n, dt, re, by in timed:
                 if n == 0 or not per:
                     per.append(0.0)
                     plan.append(False)
+                    split.append({})
                 per[-1] += dt
                 plan[-1] = plan[-1] or re
+                split[-1] = by          # the parts so far this cycle (cleared at drone 0)
             cycles += per
             planned += plan
+            splits += split
         c, p = np.array(cycles), np.array(planned)
+        top = [int(i) for i in np.argsort(-np.where(p, c, -1.0), kind="stable")[:min(3, int(p.sum()))]]
         result[f"{groups}/{lookahead}"] = {"cycles": len(c), "replans": int(p.sum()),
                                            "median_ms": 1e3 * float(np.median(c[p])) if p.any() else 0.0,
                                            "max_ms": 1e3 * float(c[p].max()) if p.any() else 0.0,
-                                           "mean_ms": 1e3 * float(c.mean()), "outcome": outcome}
+                                           "mean_ms": 1e3 * float(c.mean()), "outcome": outcome,
+                                           "largest": [[1e3 * float(c[i]), {k: 1e3 * v for k, v in splits[i].items()}]
+                                                       for i in top]}
         print(f"  groups {groups}, lookahead {lookahead}: {len(c)} cycles", file=sys.stderr, flush=True)
 with open(out, "w", encoding="utf-8") as f:
     json.dump(result, f)
@@ -150,6 +186,17 @@ def main(argv: list[str] | None = None) -> int:
             same = ("yes" if h["outcome"] == b["outcome"] else "NO") if name == "here" else ""
             print(f"{g:>6} {la:>9} {name:>5} {row['cycles']:7d} {row['replans']:7d} {row['median_ms']:7.1f} "
                   f"{row['max_ms']:7.1f} {row['mean_ms']:6.2f} {ratio}  {same}")
+    print("the largest replanning cycles (ms) by part: estimate = the flee period's estimate (every period's "
+          "picture weighed), density = the picture's unfound density, plan = the passes or routes chosen, "
+          "other = the rest (the pictures' updates, the moves)")
+    for key in base:
+        g, la = key.split("/")
+        for name, row in (("base", base[key]), ("here", here[key])):
+            cells = []
+            for total, by in row.get("largest", []):
+                named = " ".join(f"{k} {by[k]:.1f}" for k in ("estimate", "density", "plan") if k in by)
+                cells.append(f"{total:.1f} ({named} other {total - sum(by.values()):.1f})")
+            print(f"{g:>6} {la:>9} {name:>5}  " + "; ".join(cells))
     return 0
 
 

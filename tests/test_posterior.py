@@ -105,6 +105,22 @@ def test_where_the_unfound_targets_are_is_the_enumeration_s(finds):
     assert got.sum() == pytest.approx(3 - len(finds))
 
 
+def test_the_weight_of_what_was_seen_counts_the_placements_that_agree():
+    """``Belief.weight`` (the flee planner compares flee periods by it) is the number of placements
+    the finds and the unseen cells allow, times one constant: the same ratio for every picture,
+    with groups of one and of two targets left unfound."""
+    base = _tiny_unseen()
+    more = base.copy()
+    more[3:5, 3:6] = False                      # a block seen as well (nothing found there)
+    ratios = []
+    for unseen in (base, more):
+        for finds in ([], [(1, 2)], [(1, 2), (2, 4)], [(1, 1), (2, 6)]):
+            n = sum(1 for _ in _placements(TINY, finds, unseen))
+            assert n > 0
+            ratios.append(po.SearchPosterior(TINY).given(finds, unseen).weight() / n)
+    assert ratios == pytest.approx([ratios[0]] * len(ratios), rel=1e-12)
+
+
 @pytest.mark.parametrize("m,stride", [(2, 3), (2, 1), (3, 2)])
 def test_the_zone_power_sums_are_those_counted_zone_by_zone(m, stride):
     # Cells seen as strips along x and y (a drone's new cells), single cells and, at the end, a

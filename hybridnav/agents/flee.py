@@ -119,9 +119,10 @@ LOST = True
 LOOKAHEAD = 0
 #: ``split``: the urgency scale of every other drone once the flee has started -- so long that its weight is
 #: flat, so that drone sweeps by plain mass rate while the first takes the mass about to escape.  Development
-#: seeds only (2,000,000+, 120 episodes, docs/search.md): 3 groups 89.2 % found at 0.931 of the sweep's cycles
-#: against 89.1 % at 0.953 without; 4 groups 80.8 % at 0.958 against 83.3 % at 0.996.  Held out (200 episodes):
-#: 87.0 / 75.0 % at 0.942 / 0.935, against 91.0 / 80.0 % at 0.973 / 0.981: found % for cycles, so off by default
+#: seeds 2,000,000-2,000,039 (``benchmarks/search_flee.py --groups 3 --episodes 40 --seed 1000000 --split``,
+#: docs/search.md): 3 groups 92.5 % found at 0.910 of the sweep's cycles against 95.0 % at 0.943 without.  Held
+#: out (200 episodes): 87.0 / 75.0 % at 0.942 / 0.935, against 91.0 / 80.0 % at 0.973 / 0.981 (3 / 4 groups):
+#: found % for cycles, so off by default
 SPLIT_SCALE = 1e5
 #: the search controller's default ``route`` (cycles an expected escape costs) where the scenario has
 #: :data:`ROUTE_MIN_GROUPS` groups or more.  Development seeds 2,000,000-2,000,119 (120 episodes,
@@ -476,7 +477,8 @@ def _strip_runs(cfg: ScenarioConfig, strips: np.ndarray) -> tuple[np.ndarray, np
 
 
 def _strip_passes(cfg: ScenarioConfig, rows: np.ndarray, xs: np.ndarray, pos: tuple, k_now: float | np.ndarray,
-                  fleeing: bool, period: int, scale: float, up: bool, lost: bool = False) -> dict[str, np.ndarray]:
+                  fleeing: bool, period: int, scale: float | None, up: bool,
+                  lost: bool = False) -> dict[str, np.ndarray]:
     """Vertical passes over many runs at once, all flown up or all down: ``rows`` (N, H) each run's
     unfound mass per *start* row, ``xs`` (N,) its strip's centre.  Returns arrays (N,): ``ok`` (there
     is a pass: something alive on arrival, and caught), ``mass`` (urgent mass caught), ``cycles``,
@@ -485,6 +487,7 @@ def _strip_passes(cfg: ScenarioConfig, rows: np.ndarray, xs: np.ndarray, pos: tu
     A pass covers the rows that can hold a target on arrival, flown up from the lowest or down from
     the highest; the flee goes on while the drone travels to it.  ``pos`` and ``k_now`` may also be
     given per run (arrays (N,)): each run's pass then starts from its own drone position and flee step.
+    ``scale`` None: ``mass`` is left at 0 (not weighed; the routes need only ``got``).
     """
     m, r, H = cfg.margin, cfg.detect_radius, cfg.height
     n = len(rows)
@@ -526,7 +529,8 @@ def _strip_passes(cfg: ScenarioConfig, rows: np.ndarray, xs: np.ndarray, pos: tu
             ye = np.maximum(ys - np.ceil(length), m).astype(np.int64)
     travel = np.abs(px - xs) + np.abs(py - ys)
     got = np.where(caught, rows, 0.0)
-    mass = (got * _urgency(h, period, scale, lost)).sum(axis=1)
+    # scale None: no urgent mass (the routes weigh the mass caught by when it is caught)
+    mass = np.zeros(n) if scale is None else (got * _urgency(h, period, scale, lost)).sum(axis=1)
     return {"ok": ok, "mass": mass, "cycles": (travel + np.abs(ye - ys) + 1).astype(np.float64),
             "seg": np.stack([xs, ys, xs, ye], axis=1), "travel": travel, "got": got.sum(axis=1)}
 
@@ -685,31 +689,64 @@ def _block_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], pos:
     left-to-right, suffix right-to-left, column ``s`` the block's split (an empty block costs 0), and the
     route's first pass per entry (row-major; None for an empty block).  A route's cost is the expected
     cycles from now at which each target it catches is caught (mid-pass), summed, plus ``penalty`` per
-    expected target that escapes before its strip's pass reaches it.
+    expected target that escapes before its strip's pass reaches it.  (:func:`_team_routes` for one drone.)
     """
+    routes = _team_routes(cfg, strips, live, [pos], k_now, period, penalty)
+    return routes.table[0], [routes.task(0, c) for c in range(4 * (len(live) + 1))]
+
+
+@dataclass
+class _Routes:
+    """Every block route of every drone (:func:`_team_routes`): ``table`` (D, 4, n + 1) the routes' costs;
+    per drone and entry (row-major, as ``table[d]``) the route's first pass: ``seg`` (D, 4 (n + 1), 4),
+    ``on_pass``, ``got`` (mass it catches) and ``has`` (False: an empty block, no pass)."""
+
+    table: np.ndarray
+    seg: np.ndarray
+    on_pass: np.ndarray
+    got: np.ndarray
+    has: np.ndarray
+
+    def task(self, d: int, entry: int) -> Task | None:
+        if not self.has[d, entry]:
+            return None
+        return Task(seg=[int(v) for v in self.seg[d, entry]], on_pass=bool(self.on_pass[d, entry]),
+                    saves=float(self.got[d, entry]), kind="route")
+
+
+def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], starts: list[tuple[int, int]],
+                 k_now: float, period: int, penalty: float) -> _Routes:
+    """:func:`_block_routes` for drones at each of ``starts``, every drone's routes simulated together
+    (one numpy computation per strip of a route, whatever the drones: the replan's largest share)."""
     xs, _ = strip_columns(cfg)
-    n = len(live)
+    n, D = len(live), len(starts)
     seqs: list[list[int]] = []
-    where: list[tuple[int, int]] = []
+    where: list[int] = []
     for s in range(1, n + 1):
         seqs += [live[:s], live[:s][::-1]]
-        where += [(0, s), (1, s)]
+        where += [0 * (n + 1) + s, 1 * (n + 1) + s]
     for s in range(n):
         seqs += [live[s:], live[s:][::-1]]
-        where += [(2, s), (3, s)]
+        where += [2 * (n + 1) + s, 3 * (n + 1) + s]
     C = len(seqs)
-    lengths = np.array([len(q) for q in seqs])
-    seq = np.full((C, n), -1, dtype=np.int64)
+    one = np.full((C, n), -1, dtype=np.int64)
     for c, q in enumerate(seqs):
-        seq[c, :len(q)] = q
+        one[c, :len(q)] = q
+    # drone d's routes are rows d * C .. (d + 1) * C - 1
+    seq = np.tile(one, (D, 1))
+    lengths = np.tile(np.array([len(q) for q in seqs]), D)
     total = strips.sum(axis=1)
     # the mass of each route's strips after the j-th: every cycle spent on the j-th delays it
     mass_seq = np.where(seq >= 0, total[np.maximum(seq, 0)], 0.0)
     rest = mass_seq[:, ::-1].cumsum(axis=1)[:, ::-1] - mass_seq
-    t = np.zeros(C)
-    px, py = np.full(C, pos[0], dtype=np.int64), np.full(C, pos[1], dtype=np.int64)
-    cost = np.zeros(C)
-    first: list[Task | None] = [None] * C
+    t = np.zeros(D * C)
+    px = np.repeat(np.array([p[0] for p in starts], dtype=np.int64), C)
+    py = np.repeat(np.array([p[1] for p in starts], dtype=np.int64), C)
+    cost = np.zeros(D * C)
+    has = np.zeros(D * C, dtype=bool)
+    first_seg = np.zeros((D * C, 4), dtype=np.int64)
+    first_on = np.zeros(D * C, dtype=bool)
+    first_got = np.zeros(D * C)
     cx_all = np.asarray(xs, dtype=np.int64)
     for j in range(n):
         act = np.flatnonzero(lengths > j)
@@ -717,7 +754,7 @@ def _block_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], pos:
         rows, cx, k = strips[idx], cx_all[idx], k_now + t[act] / period
         dirs = []
         for up in (True, False):
-            p = _strip_passes(cfg, rows, cx, (px[act], py[act]), k, True, period, 1.0, up)
+            p = _strip_passes(cfg, rows, cx, (px[act], py[act]), k, True, period, None, up)
             got = np.where(p["ok"], p["got"], 0.0)
             cyc = np.where(p["ok"], p["cycles"], 0.0)
             here = got * (t[act] + p["travel"] + (cyc - p["travel"]) / 2.0) + penalty * (total[idx] - got)
@@ -731,16 +768,19 @@ def _block_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], pos:
         moved = p["ok"]
         px[act] = np.where(moved, p["seg"][:, 2], px[act])
         py[act] = np.where(moved, p["seg"][:, 3], py[act])
-        for i, route in enumerate(act):
-            if first[route] is None and moved[i]:
-                first[route] = Task(seg=[int(v) for v in p["seg"][i]], on_pass=bool(p["travel"][i] == 0),
-                                    saves=float(got[i]), kind="route")
-    table = np.zeros((4, n + 1))
-    tasks: list[Task | None] = [None] * (4 * (n + 1))
-    for c, (row, s) in enumerate(where):
-        table[row, s] = cost[c]
-        tasks[row * (n + 1) + s] = first[c]
-    return table, tasks
+        new = moved & ~has[act]                 # the route's first pass (an empty strip flies none)
+        at = act[new]
+        first_seg[at], first_on[at], first_got[at], has[at] = p["seg"][new], p["travel"][new] == 0, got[new], True
+    E = 4 * (n + 1)
+    out = _Routes(np.zeros((D, 4, n + 1)), np.zeros((D, E, 4), dtype=np.int64), np.zeros((D, E), dtype=bool),
+                  np.zeros((D, E)), np.zeros((D, E), dtype=bool))
+    entry = np.asarray(where, dtype=np.int64)
+    for d in range(D):
+        rows_d = slice(d * C, (d + 1) * C)
+        out.table[d].reshape(-1)[entry] = cost[rows_d]
+        out.seg[d, entry], out.on_pass[d, entry] = first_seg[rows_d], first_on[rows_d]
+        out.got[d, entry], out.has[d, entry] = first_got[rows_d], has[rows_d]
+    return out
 
 
 def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
@@ -772,26 +812,24 @@ def route_choice(cfg: ScenarioConfig, strips: np.ndarray, positions: dict[int, t
         return {}
     n = len(live)
     drones = sorted(positions)
-    routes = {d: _block_routes(cfg, strips, live, positions[d], k_now, period, penalty) for d in drones}
+    routes = _team_routes(cfg, strips, live, [positions[d] for d in drones], k_now, period, penalty)
     if len(drones) == 1:
         (d,) = drones
-        table, tasks = routes[d]
-        row = int(np.argmin(table[:2, n]))
-        task = tasks[row * (n + 1) + n]
+        row = int(np.argmin(routes.table[0, :2, n]))
+        task = routes.task(0, row * (n + 1) + n)
         return {d: task} if task is not None else {}
-    a, b = drones
-    best: tuple[float, dict[int, Task | None]] | None = None
-    for left, right in ((a, b), (b, a)):
-        lt, ltasks = routes[left]
-        rt, rtasks = routes[right]
+    best: tuple[float, dict[int, tuple[int, int] | None]] | None = None
+    for left, right in ((0, 1), (1, 0)):
+        lt, rt = routes.table[left].tolist(), routes.table[right].tolist()
         for s in range(n + 1):
             if n >= 2 and s in (0, n):
                 continue              # both drones fly while two strips are left
             for lo in (0, 1):
                 for ro in (2, 3):
-                    c = (lt[lo, s] if s > 0 else 0.0) + (rt[ro, s] if s < n else 0.0)
+                    c = (lt[lo][s] if s > 0 else 0.0) + (rt[ro][s] if s < n else 0.0)
                     if best is None or c < best[0] - 1e-9:
-                        best = (c, {left: ltasks[lo * (n + 1) + s] if s > 0 else None,
-                                    right: rtasks[ro * (n + 1) + s] if s < n else None})
+                        best = (c, {left: (left, lo * (n + 1) + s) if s > 0 else None,
+                                    right: (right, ro * (n + 1) + s) if s < n else None})
     assert best is not None
-    return {d: task for d, task in best[1].items() if task is not None}
+    tasks = {drones[i]: routes.task(*at) for i, at in best[1].items() if at is not None}
+    return {d: task for d, task in tasks.items() if task is not None}

@@ -229,6 +229,8 @@ class SearchPosterior:
         # the last corner that keeps a zone inside the geofence, per axis
         self.hi = [cfg.width - cfg.margin - self.side[0], cfg.height - cfg.margin - self.side[1]]
         self.stride = int(stride)
+        #: :meth:`hypotheses` by number of finds (they depend on the group sizes only)
+        self._hypotheses: dict[int, list[tuple[tuple[int, ...], float]]] = {}
 
     # -- per-axis zone counts ----------------------------------------------------------------
     def _corner_range(self, ax: int, pts: Sequence[int]) -> tuple[int, int]:
@@ -247,6 +249,8 @@ class SearchPosterior:
 
     def hypotheses(self, n_finds: int) -> list[tuple[tuple[int, ...], float]]:
         """Every way of giving the finds to groups (group of each find) with its label count."""
+        if n_finds in self._hypotheses:
+            return self._hypotheses[n_finds]
         G = len(self.counts)
         if G ** n_finds > MAX_HYPOTHESES:
             raise HybridnavError(f"{n_finds} finds in {G} groups make {G ** n_finds} hypotheses "
@@ -258,6 +262,7 @@ class SearchPosterior:
                 continue
             ways = math.prod(math.perm(n, int(kk)) for n, kk in zip(self.counts, k))
             out.append((tuple(groups), float(ways)))
+        self._hypotheses[n_finds] = out
         return out
 
     def given(self, finds: Sequence[Sequence[int]], unseen: np.ndarray) -> "Belief":
@@ -274,14 +279,16 @@ class Belief:
 
     def __init__(self, post: SearchPosterior, finds: list[tuple[int, int]], unseen: np.ndarray) -> None:
         self.post, self.finds = post, finds
-        self.ux, self.uy = (a.astype(np.int64) for a in np.nonzero(unseen))
+        #: the cells not seen yet (a copy); what only some questions need (the unseen cells' list, the
+        #: cells that can hold a target, each term's weights) is worked out when first asked for
+        self.mask = np.asarray(unseen) != 0
         # each hypothesis: its label count, and per group (unfound targets, the finds it holds)
         self.hyps = []
         for groups, ways in post.hypotheses(len(finds)):
             held = [tuple(i for i, gg in enumerate(groups) if gg == g) for g in range(len(post.counts))]
             self.hyps.append((ways, [(n - len(h), h) for n, h in zip(post.counts, held)]))
-        # Per group term (unfound m, finds held): its corner box, and for m = 1 each unseen cell's weight.
-        self.terms: dict[tuple[int, tuple[int, ...]], tuple[tuple[int, int, int, int], np.ndarray | None]] = {}
+        # Per group term (unfound m, finds held): its corner box.
+        self.terms: dict[tuple[int, tuple[int, ...]], tuple[int, int, int, int]] = {}
         for _, parts in self.hyps:
             for key in parts:
                 if key in self.terms:
@@ -289,16 +296,53 @@ class Belief:
                 m, mine = key
                 xs, ys = [finds[i][0] for i in mine], [finds[i][1] for i in mine]
                 (cx0, cx1), (cy0, cy1) = post._corner_range(0, xs), post._corner_range(1, ys)
-                w = None
-                if m == 1 and cx0 <= cx1 and cy0 <= cy1:
-                    w = (post._zones_with(0, xs, unseen.shape[0])[self.ux]
-                         * post._zones_with(1, ys, unseen.shape[1])[self.uy])
-                self.terms[key] = ((cx0, cx1, cy0, cy1), w)
-        self.shape = unseen.shape
-        self.possible = self._possible(unseen)
+                self.terms[key] = (cx0, cx1, cy0, cy1)
+        self.shape = self.mask.shape
+        self._zones: dict[tuple[int, tuple[int, ...]], tuple[np.ndarray, np.ndarray]] = {}
+        self._weights: dict[tuple[int, tuple[int, ...]], np.ndarray | None] = {}
         #: the last unfound target's weights on the unseen cells, and the unfound density, once computed
         self._last: tuple[np.ndarray | None] | None = None
         self._density: tuple[np.ndarray | None] | None = None
+
+    @functools.cached_property
+    def _cells(self) -> tuple[np.ndarray, np.ndarray]:
+        ux, uy = np.nonzero(self.mask)
+        return ux.astype(np.int64), uy.astype(np.int64)
+
+    @property
+    def ux(self) -> np.ndarray:
+        """The unseen cells' x (int64, in ``np.nonzero`` order)."""
+        return self._cells[0]
+
+    @property
+    def uy(self) -> np.ndarray:
+        """The unseen cells' y."""
+        return self._cells[1]
+
+    @functools.cached_property
+    def possible(self) -> np.ndarray:
+        """(W, H) the unseen cells that can hold an unfound target under some hypothesis (:meth:`_possible`)."""
+        return self._possible(self.mask)
+
+    def _zone_counts(self, key: tuple[int, tuple[int, ...]]) -> tuple[np.ndarray, np.ndarray]:
+        """Per column x and per row y: how many of the term's corners have it in their zone (float)."""
+        if key not in self._zones:
+            mine = key[1]
+            xs, ys = [self.finds[i][0] for i in mine], [self.finds[i][1] for i in mine]
+            self._zones[key] = (self.post._zones_with(0, xs, self.shape[0]),
+                                self.post._zones_with(1, ys, self.shape[1]))
+        return self._zones[key]
+
+    def _term_weights(self, key: tuple[int, tuple[int, ...]]) -> np.ndarray | None:
+        """A term of one unfound target: each unseen cell's weight (zones of the term holding it), else None."""
+        if key not in self._weights:
+            cx0, cx1, cy0, cy1 = self.terms[key]
+            w = None
+            if key[0] == 1 and cx0 <= cx1 and cy0 <= cy1:
+                zx, zy = self._zone_counts(key)
+                w = zx[self.ux] * zy[self.uy]
+            self._weights[key] = w
+        return self._weights[key]
 
     def _possible(self, unseen: np.ndarray) -> np.ndarray:
         """(W, H) the unseen cells that can hold an unfound target under some hypothesis.
@@ -313,7 +357,7 @@ class Belief:
         for _, parts in self.hyps:
             boxes = []
             for key in parts:
-                (cx0, cx1, cy0, cy1), _ = self.terms[key]
+                cx0, cx1, cy0, cy1 = self.terms[key]
                 box = (slice(cx0, cx1 + side_x), slice(cy0, cy1 + side_y))
                 if cx1 < cx0 or cy1 < cy0 or (key[0] > 0 and not unseen[box].any()):
                     break
@@ -347,26 +391,39 @@ class Belief:
         if sum(self.post.counts) <= len(self.finds):
             return None, 0.0
         side_x, side_y = self.post.side
-        unseen = np.zeros(self.shape)
-        unseen[self.ux, self.uy] = 1.0
+        unseen = self.mask.astype(np.float64)
         W, H = self.shape
-        cum = np.zeros((W + 1, H + 1))
-        cum[1:, 1:] = unseen.cumsum(0).cumsum(1)
+        cols: np.ndarray | None = None
         per_term: dict[tuple[int, tuple[int, ...]], tuple[float, np.ndarray | None]] = {}
         for _, parts in self.hyps:
             for key in parts:
                 if key in per_term:
                     continue
                 m = key[0]
-                (cx0, cx1, cy0, cy1), _ = self.terms[key]
+                cx0, cx1, cy0, cy1 = self.terms[key]
                 if cx1 < cx0 or cy1 < cy0:
                     per_term[key] = (0.0, None)
                     continue
                 if m == 0:
                     per_term[key] = (float((cx1 - cx0 + 1) * (cy1 - cy0 + 1)), None)
                     continue
-                cx, cy = np.arange(cx0, cx1 + 1)[:, None], np.arange(cy0, cy1 + 1)[None, :]
-                u = cum[cx + side_x, cy + side_y] - cum[cx, cy + side_y] - cum[cx + side_x, cy] + cum[cx, cy]
+                if m == 1:
+                    # One unfound target: the sum over corners of the zone's unseen cells is the sum over
+                    # unseen cells of the corners whose zone holds them, a product of per-axis counts; its
+                    # density is that product on the unseen cells.  Whole numbers throughout (exact in
+                    # float64), so the figures are those of the corner sums below, in a fraction of the time.
+                    zx, zy = self._zone_counts(key)
+                    per_term[key] = (float(zx @ (unseen @ zy)), np.outer(zx, zy) * unseen if densities else None)
+                    continue
+                # each corner's unseen cells in its zone: column sums over the zone's columns, then over its
+                # rows (whole numbers: the same as a 2D prefix sum's, for the corners in range only)
+                if cols is None:
+                    cols = np.zeros((W + 1, H))
+                    cols[1:] = unseen.cumsum(0)
+                band = cols[cx0 + side_x: cx1 + side_x + 1] - cols[cx0: cx1 + 1]
+                run = np.zeros((len(band), H + 1))
+                run[:, 1:] = band.cumsum(1)
+                u = run[:, cy0 + side_y: cy1 + side_y + 1] - run[:, cy0: cy1 + 1]
                 if not densities:
                     per_term[key] = (float((u ** m).sum()), None)
                     continue
@@ -408,7 +465,8 @@ class Belief:
                order: tuple[np.ndarray, np.ndarray, np.ndarray], horizon: int) -> np.ndarray:
         """N_g(t), t in 0..horizon-1 (its last value is L_g)."""
         m, mine = key
-        (cx0, cx1, cy0, cy1), w = self.terms[key]
+        cx0, cx1, cy0, cy1 = self.terms[key]
+        w = self._term_weights(key)
         if cx1 < cx0 or cy1 < cy0:
             return np.zeros(horizon)
         if m == 0:
