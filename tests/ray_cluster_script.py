@@ -171,7 +171,7 @@ def main(out_path: str) -> int:
             while not stop.is_set():
                 for pid in descendants(roots):
                     if cmdline(pid).startswith("ray::play_chunk"):
-                        time.sleep(0.3)  # well inside the task (3 episodes)
+                        time.sleep(0.1)  # inside the task: one chunk of all 6 episodes, about 0.6 s on an idle machine
                         if cmdline(pid).startswith("ray::play_chunk"):
                             os.kill(pid, signal.SIGKILL)
                             killed.update(pid=pid, at_s=round(time.perf_counter() - t, 2))
@@ -182,7 +182,8 @@ def main(out_path: str) -> int:
         th = threading.Thread(target=killer, args=(stop,), daemon=True)
         t = time.perf_counter()
         th.start()
-        rc, err = hybridnav("--ray", address, "--chunk", "3", "--no-oracle", reports=work / "killed")
+        # One chunk of all the episodes: 3 took about 0.3 s on an idle machine, which the killer's 0.3 s wait missed.
+        rc, err = hybridnav("--ray", address, "--chunk", str(EPISODES), "--no-oracle", reports=work / "killed")
         stop.set()
         th.join()
         result["timings"]["killed"] = round(time.perf_counter() - t, 2)
