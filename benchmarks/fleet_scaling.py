@@ -1,6 +1,7 @@
 """The cost of one cycle as the fleet grows (2, 4, 8, 16 drones), per drone, side by side in one run.
 
     .venv/bin/python benchmarks/fleet_scaling.py [--family reach2d|reach3d|search2d] [--seconds 3] [--cycles 60]
+    .venv/bin/python benchmarks/fleet_scaling.py --family reach3d --rules default,paper --no-env
 
 For each fleet size of a scenario family (the 2-drone row is the paper's scenario, the others the
 ``<family>-fleet-N`` scenarios of issue 22):
@@ -10,7 +11,11 @@ For each fleet size of a scenario family (the 2-drone row is the paper's scenari
     ``replay``: the same, replaying the hybrid's own missions of (b) (same seeds and actions), so
     the drones live as in a real mission instead of dying within a few random moves;
 (b) the hybrid controller's decision: the time of ``Controller.decide`` per drone, over the cycles
-    of real hybrid episodes (evaluation seeds 1000000 + i), the world's own step excluded.
+    of real hybrid episodes (evaluation seeds 1000000 + i), the world's own step excluded; and the
+    slowest cycle's decisions of all drones together (where a reach plan is searched).  ``--rules``
+    (reach families): ``default`` is the hybrid as shipped (the joint target plan and the detour on
+    the known map), ``paper`` the paper's rules (``PAPER_REACH_RULES``), each a row of its own in the
+    same rounds, so the plan's cost reads side by side.  ``--no-env`` skips (a).
 
 Each figure is the best of ``--rounds`` interleaved rounds, printed with its ratio against the
 2-drone row measured in the same run (a ratio near 1 in the per-drone columns means the cost
@@ -32,7 +37,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from hybridnav import make_env  # noqa: E402
-from hybridnav.agents import make_controllers  # noqa: E402
+from hybridnav.agents import default_policy, make_controllers  # noqa: E402
+from hybridnav.agents.hybrid import PAPER_REACH_RULES, HybridReachController  # noqa: E402
 from hybridnav.config import load_scenario  # noqa: E402
 from hybridnav.world import new_world, step  # noqa: E402
 
@@ -78,17 +84,23 @@ def env_rate(name: str, seconds: float) -> float:
     return done / (time.process_time() - t0)
 
 
-def decision_time(name: str, cycles: int) -> tuple[float, int, int, list[tuple[int, list[list[int]]]]]:
-    """(b): (seconds per drone decision, decisions timed, hits, the missions played as (seed, each
-    cycle's actions of every drone)) over ``cycles`` cycles of hybrid missions; a finished mission
-    is followed by the next evaluation seed."""
+def decision_time(name: str, cycles: int, rules: str = "default"
+                  ) -> tuple[float, float, int, int, list[tuple[int, list[list[int]]]]]:
+    """(b): (seconds per drone decision, seconds of the slowest cycle's decisions, decisions timed,
+    hits, the missions played as (seed, each cycle's actions of every drone)) over ``cycles`` cycles
+    of hybrid missions; a finished mission is followed by the next evaluation seed.  ``rules``
+    ``paper``: the reach hybrid with the paper's rules."""
     cfg = load_scenario(name)
-    controllers = make_controllers(cfg, "hybrid")
+    if rules == "paper" and cfg.task == "reach":
+        pol = default_policy(cfg)
+        controllers = [HybridReachController(pol, **PAPER_REACH_RULES) for _ in range(cfg.n_drones)]
+    else:
+        controllers = make_controllers(cfg, "hybrid")
     seed = EVAL_SEED
     world = new_world(cfg, seed)
     missions: list[tuple[int, list[list[int]]]] = [(seed, [])]
     actions = np.zeros((1, cfg.n_drones), dtype=np.int64)
-    spent, decisions, hits, played = 0.0, 0, 0, 0
+    spent, worst, decisions, hits, played = 0.0, 0.0, 0, 0, 0
     warm = 3   # the first cycles build plans and compile kernels; they are not timed
     while played < cycles + warm:
         if world.done()[0] or world.cycle[0] >= cfg.max_cycles:
@@ -105,12 +117,13 @@ def decision_time(name: str, cycles: int) -> tuple[float, int, int, list[tuple[i
         dt = time.process_time() - t0
         if played >= warm:
             spent += dt
+            worst = max(worst, dt)
             decisions += len(live)
         missions[-1][1].append(actions[0].tolist())
         step(world, actions)
         played += 1
     hits += int((~world.alive[0]).sum())
-    return spent / max(decisions, 1), decisions, hits, missions
+    return spent / max(decisions, 1), worst, decisions, hits, missions
 
 
 def replay_rate(name: str, missions: list[tuple[int, list[list[int]]]], seconds: float) -> float:
@@ -146,40 +159,58 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=3,
                    help="rounds over all fleet sizes; each figure is the best of its rounds (a shared machine "
                         "only ever adds time)")
+    p.add_argument("--rules", default="default",
+                   help="comma-separated: default (the hybrid as shipped), paper (the paper's reach rules)")
+    p.add_argument("--no-env", action="store_true", help="time the hybrid's decisions only, not the env")
     args = p.parse_args()
+    rule_sets = args.rules.split(",")
+    if not rule_sets or any(r not in ("default", "paper") for r in rule_sets):
+        p.error(f"--rules: comma-separated default and/or paper, got {args.rules!r}")
+    if "paper" in rule_sets and args.family == "search2d":
+        p.error("--rules paper: the paper's reach rules need a reach family (reach2d, reach3d)")
     pin_one_core()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"family {args.family}; one core, CPU time; load average {load:.1f} at start")
-    names = FAMILIES[args.family]
-    rates: dict[str, list[float]] = {n: [] for n in names}
-    replays: dict[str, list[float]] = {n: [] for n in names}
-    decs: dict[str, list[tuple[float, int, int]]] = {n: [] for n in names}
+    names = [(n, r) for n in FAMILIES[args.family] for r in rule_sets]
+    nan = float("nan")
+    rates: dict[tuple[str, str], list[float]] = {n: [] for n in names}
+    replays: dict[tuple[str, str], list[float]] = {n: [] for n in names}
+    decs: dict[tuple[str, str], list[tuple[float, float, int, int]]] = {n: [] for n in names}
     for _ in range(args.rounds):
-        for name in names:   # interleaved: a slow spell of the machine touches every size alike
-            per_decision, decisions, hits, missions = decision_time(name, args.cycles)
-            decs[name].append((per_decision, decisions, hits))
-            rates[name].append(env_rate(name, args.seconds))
-            replays[name].append(replay_rate(name, missions, args.seconds))
+        for key in names:   # interleaved: a slow spell of the machine touches every size alike
+            name, rules = key
+            per_decision, worst, decisions, hits, missions = decision_time(name, args.cycles, rules)
+            decs[key].append((per_decision, worst, decisions, hits))
+            if not args.no_env and rules == rule_sets[0]:
+                rates[key].append(env_rate(name, args.seconds))
+                replays[key].append(replay_rate(name, missions, args.seconds))
     rows = []
-    for name in names:
-        per_decision, decisions, hits = min(decs[name])
-        rows.append((name, load_scenario(name), max(rates[name]), max(replays[name]), per_decision, decisions, hits))
+    for key in names:
+        per_decision, _, decisions, hits = min(decs[key])
+        worst = min(d[1] for d in decs[key])
+        rows.append((key, load_scenario(key[0]), max(rates[key], default=nan), max(replays[key], default=nan),
+                     per_decision, worst, decisions, hits))
     base_rate, base_replay, base_dec = rows[0][2], rows[0][3], rows[0][4]
-    print(f"{'scenario':<30}{'drones':>7}{'targets':>8}{'obst.':>6}{'world':>12}"
+    base_of = {r[0][1]: r[4] for r in rows if r[0][0] == names[0][0]}
+    print(f"{'scenario':<30}{'rules':>8}{'drones':>7}{'targets':>8}{'obst.':>6}{'world':>12}"
           f"{'random: steps/s':>16}{'us/drone':>9}{'x2-dr.':>7}"
           f"{'replay: steps/s':>16}{'us/drone':>9}{'x2-dr.':>7}"
-          f"{'hybrid ms/drone':>16}{'x2-dr.':>7}{'ms/cycle':>9}{'decisions':>10}{'hits':>5}")
-    for name, cfg, rate, replay, per_decision, decisions, hits in rows:
+          f"{'hybrid ms/drone':>16}{'x2-dr.':>7}{'x paper':>8}{'ms/cycle':>9}{'worst cycle ms':>15}"
+          f"{'decisions':>10}{'hits':>5}")
+    paper = {r[0][0]: r[4] for r in rows if r[0][1] == "paper"}
+    for (name, rules), cfg, rate, replay, per_decision, worst, decisions, hits in rows:
         world = "x".join(str(v) for v in cfg.shape)
-        print(f"{name:<30}{cfg.n_drones:>7}{cfg.n_targets:>8}{cfg.n_obstacles:>6}{world:>12}"
+        vs_paper = per_decision / paper[name] if name in paper else nan
+        print(f"{name:<30}{rules:>8}{cfg.n_drones:>7}{cfg.n_targets:>8}{cfg.n_obstacles:>6}{world:>12}"
               f"{rate:>16,.0f}{1e6 / rate:>9.1f}{base_rate / rate:>6.2f}x"
               f"{replay:>16,.0f}{1e6 / replay:>9.1f}{base_replay / replay:>6.2f}x"
-              f"{1e3 * per_decision:>16.3f}{per_decision / base_dec:>6.2f}x"
-              f"{1e3 * per_decision * cfg.n_drones:>9.1f}{decisions:>10}{hits:>5}")
+              f"{1e3 * per_decision:>16.3f}{per_decision / base_of.get(rules, base_dec):>6.2f}x{vs_paper:>7.2f}x"
+              f"{1e3 * per_decision * cfg.n_drones:>9.1f}{1e3 * worst:>15.1f}{decisions:>10}{hits:>5}")
     print(f"best of {args.rounds} rounds; load average {os.getloadavg()[0]:.1f} at the end" if hasattr(os, "getloadavg")
           else f"best of {args.rounds} rounds")
-    print("x2-drone: cost per drone against the 2-drone row (1.00x = grows linearly with the fleet); "
-          "ms/cycle = hybrid ms/drone x drones")
+    print("x2-drone: cost per drone against the 2-drone row of the same rules (1.00x = grows linearly with the "
+          "fleet); x paper: against the paper's rules on the same scenario; ms/cycle = hybrid ms/drone x drones; "
+          "worst cycle: the slowest cycle's decisions of all drones (best of the rounds)")
 
 
 if __name__ == "__main__":

@@ -1,13 +1,14 @@
-"""The reach hybrid with its joint target plan against today's hybrid, on the same episodes.
+"""The reach hybrid with its joint target plan against the paper's hybrid, on the same episodes.
 
     .venv/bin/python benchmarks/reach_plan.py reach3d-obstacles-20 [--episodes 200] [--seed 1000000] \\
         [--variants default:off,default:plan,default:plan+map,greedy:off,greedy:plan+map] [--oracle] [--json FILE]
 
 Each variant is a policy in the learned slot of :class:`~hybridnav.agents.hybrid.HybridReachController`
 (``default``: the scenario's default policy; ``greedy``: the hand-written greedy policy) and its options:
-``off`` is today's hybrid (the world's closest-first assignment, the paper's circle round a stuck
-drone's obstacle), ``plan`` the joint target plan (``plan=True``, :mod:`hybridnav.agents.reach_plan`),
-``plan+map`` the plan and the detour on the known map (``detour="map"``), ``map`` the detour alone.
+``off`` is the paper's hybrid (``PAPER_REACH_RULES``: the world's closest-first assignment, the paper's
+circle round a stuck drone's obstacle), ``plan`` the joint target plan (``plan=True``,
+:mod:`hybridnav.agents.reach_plan`), ``plan+map`` the plan and the detour on the known map
+(``detour="map"``: the controller's default since issue 19), ``map`` the detour alone.
 They fly the evaluation worlds ``1000000 + SEED + i`` (``hybridnav eval``'s seeds: develop with
 ``--seed 1000000`` or more).  Printed per variant: success and any-hit rates, mean cycles, the learned
 share of all decisions (mode ``learned``; the rest are the rules' ``avoid``), and its success minus
@@ -27,13 +28,14 @@ from typing import Any
 from hybridnav import evaluation as ev
 from hybridnav.agents import default_policy, greedy_policy, make_controllers
 from hybridnav.agents.base import Policy
-from hybridnav.agents.hybrid import HybridReachController
+from hybridnav.agents.hybrid import PAPER_REACH_RULES, HybridReachController
 from hybridnav.config import ScenarioConfig, load_scenario
 from hybridnav.mission import run_episode
 from hybridnav.world import new_world
 
 #: the controller options of each variant's name
-OPTIONS = {"off": {}, "plan": {"plan": True}, "map": {"detour": "map"}, "plan+map": {"plan": True, "detour": "map"}}
+OPTIONS = {"off": PAPER_REACH_RULES, "plan": {"plan": True, "detour": "circle"},
+           "map": {"plan": False, "detour": "map"}, "plan+map": {"plan": True, "detour": "map"}}
 
 
 def play(cfg: ScenarioConfig, seeds: list[int], policy: Policy | None, options: dict[str, Any]

@@ -4,15 +4,16 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from hybridnav.agents import GreedyPolicy, make_controllers
-from hybridnav.agents.hybrid import HybridReachController, HybridSearchController
+from hybridnav.agents.hybrid import PAPER_REACH_RULES, HybridReachController, HybridSearchController
 from hybridnav.agents.memory import as_int, as_point, memory_field
 from hybridnav.config import load_scenario
 from hybridnav.errors import HybridnavError
 from hybridnav.mission import play_cycle
-from hybridnav.world import World
+from hybridnav.world import ACTIVE, World
 
 OLD = Path(__file__).parent / "data" / "memories-6de1fba.json"
 #: Memory keys added since 6de1fba, by the part of the memory that holds them: the flee planner's
@@ -33,13 +34,23 @@ def _cases():
     return json.loads(OLD.read_text())["cases"]
 
 
+def _as_flown_then(cfg, kind):
+    """The controllers 6de1fba flew: its reach hybrid had the paper's rules (closest-first targets, the circle),
+    the reach hybrid's defaults since issue 19 are the joint plan and the map detour."""
+    ctrls = make_controllers(cfg, kind)
+    if kind == "hybrid" and cfg.task == "reach":
+        pol = ctrls[0].policy
+        ctrls = [HybridReachController(pol, **PAPER_REACH_RULES) for _ in ctrls]
+    return ctrls
+
+
 @pytest.mark.parametrize("case", _cases(), ids=lambda c: f"{c['scenario']}-{c['controller']}")
 def test_memories_saved_by_the_code_before_load_and_continue_identically(case):
     """Memories written by 6de1fba (tests/data/make_memories.py): each loads, is written back as the
     same JSON text (same keys in the same order, same encodings), and the mission goes on with the
     decisions and memories that code made (apart from the keys added since, ``ADDED_SINCE``)."""
     w = World.from_dict(case["world"])
-    ctrls = make_controllers(w.config, case["controller"])
+    ctrls = _as_flown_then(w.config, case["controller"])
     for c, m in zip(ctrls, case["memories"], strict=True):
         c.load_state_dict(m)
     assert [json.dumps(c.state_dict()) for c in ctrls] == [json.dumps(m) for m in case["memories"]]
@@ -49,6 +60,29 @@ def test_memories_saved_by_the_code_before_load_and_continue_identically(case):
     assert w.pos.tolist() == case["pos_after"]
     # Written after playing on, a memory may carry the keys added since (listed in ADDED_SINCE); all else is equal.
     assert [json.dumps(_as_before(c.state_dict())) for c in ctrls] == [json.dumps(m) for m in case["memories_after"]]
+
+
+@pytest.mark.parametrize("case", [c for c in _cases() if c["scenario"].startswith("reach")],
+                         ids=lambda c: c["scenario"])
+def test_reach_memories_saved_before_the_plan_load_into_todays_default_and_plan_afresh(case):
+    """A reach memory from before the joint plan (no ``plan`` key: "no plan made") loads into today's default
+    controller unchanged, and the next decision makes the plan: the memory gains only that key."""
+    w = World.from_dict(case["world"])
+    ctrls = make_controllers(w.config, "hybrid")
+    assert all(c.joint_plan and c.detour_kind == "map" for c in ctrls)
+    for c, m in zip(ctrls, case["memories"], strict=True):
+        assert "plan" not in m
+        c.load_state_dict(m)
+        assert c.plan is None
+    assert [json.dumps(c.state_dict()) for c in ctrls] == [json.dumps(m) for m in case["memories"]]
+    for _ in case["decisions"]:
+        play_cycle(w, ctrls)
+    live = [int(n) for n in np.flatnonzero(w.alive[0])]
+    for c, m in zip(ctrls, case["memories_after"], strict=True):
+        got = c.state_dict()
+        assert set(got) - set(m) == {"plan"} and set(m) <= set(got)
+        active = [int(j) for j in np.flatnonzero(w.t_state[0] == ACTIVE)]
+        assert got["plan"][1:] == [*active, -1, *live]
 
 
 def test_the_fixture_holds_the_states_it_is_for():

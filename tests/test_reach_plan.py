@@ -1,4 +1,5 @@
-"""The reach hybrid's joint target plan (hybridnav/agents/reach_plan.py, HybridReachController(plan=True))."""
+"""The reach hybrid's joint target plan and map detour (hybridnav/agents/reach_plan.py, HybridReachController's
+defaults since issue 19; ``PAPER_REACH_RULES`` the paper's closest-first targets and circle)."""
 
 import json
 
@@ -6,13 +7,13 @@ import numpy as np
 import pytest
 
 from hybridnav.agents import greedy_policy, make_controllers
-from hybridnav.agents.hybrid import HybridReachController
-from hybridnav.agents.reach_plan import KnownMapDetour, can_take, leg_moves, plan_targets
+from hybridnav.agents.hybrid import PAPER_REACH_RULES, HybridReachController
+from hybridnav.agents.reach_plan import KnownMapDetour, can_take, leg_moves, plan_applies, plan_targets, plan_work
 from hybridnav.agents.rules import move_is_free
 from hybridnav.config import load_scenario
 from hybridnav.errors import HybridnavError
 from hybridnav.mission import play_cycle, run_episode
-from hybridnav.world import ACTION_DELTAS, World, assign_targets, new_world
+from hybridnav.world import ACTION_DELTAS, ACTIVE, REACHED, World, assign_targets, new_world
 
 
 def _world(name, drones, targets, **overrides):
@@ -36,6 +37,10 @@ def test_a_far_target_is_sent_a_drone_first_where_closest_first_leaves_it_to_the
     # 80 cells, the last within the capture radius (1), 2 cells a move.
     assert (w.config.capture_radius, w.config.move_length) == (1, 2)
     assert leg_moves(w.config, w.pos[0, 0], w.targets[0, 3]) == 40
+    # A human pins drone 0 to the nearest target: it flies that one, and the plan is drone 1's alone, the
+    # other three in the order that ends soonest (120, 115, then west: 9 + 2 + 47 moves; 115 first: 7 + 2 + 50).
+    w.assigned[0, 0], w.pinned[0, 0] = 0, True
+    assert plan_targets(w, 0) == {1: 2}
 
 
 def test_a_target_off_a_drones_lattice_goes_to_a_drone_that_can_take_it():
@@ -62,12 +67,14 @@ def test_a_target_off_a_drones_lattice_goes_to_a_drone_that_can_take_it():
     ("reach3d-obstacles-16", 2_000_173, 118),   # a target off the lattice of the drone closest-first gives it
 ])
 def test_the_plan_wins_episodes_closest_first_loses(scenario, seed, cycles):
-    """Development worlds the oracle wins and today's hybrid loses: flown by the same (greedy) policy, the
+    """Development worlds the oracle wins and the paper's hybrid loses: flown by the same (greedy) policy, the
     plan takes every target in time, every decision the policy's own."""
     cfg = load_scenario(scenario)
     pol = greedy_policy(cfg)
-    off = run_episode(new_world(cfg, seed), [HybridReachController(pol) for _ in range(cfg.n_drones)])
-    on = run_episode(new_world(cfg, seed), [HybridReachController(pol, plan=True) for _ in range(cfg.n_drones)])
+    off = run_episode(new_world(cfg, seed), [HybridReachController(pol, **PAPER_REACH_RULES)
+                                             for _ in range(cfg.n_drones)])
+    on = run_episode(new_world(cfg, seed), [HybridReachController(pol, plan=True, detour="circle")
+                                            for _ in range(cfg.n_drones)])
     assert not off.success and off.cycles == cfg.max_cycles and off.reached == 3
     assert on.success and on.cycles == cycles and on.dead == 0
     assert set(on.modes) == {"learned"}
@@ -76,9 +83,10 @@ def test_the_plan_wins_episodes_closest_first_loses(scenario, seed, cycles):
 def test_the_plan_travels_in_the_memory_and_the_option_off_writes_nothing_new():
     cfg = load_scenario("reach3d-obstacles-20")
     pol = greedy_policy(cfg)
-    assert not HybridReachController(pol).joint_plan
+    default = make_controllers(cfg, "hybrid", policy=pol)
+    assert all(c.joint_plan and c.detour_kind == "map" for c in default)
     w = new_world(cfg, 2_000_181)
-    off = make_controllers(cfg, "hybrid", policy=pol)
+    off = [HybridReachController(pol, **PAPER_REACH_RULES) for _ in range(cfg.n_drones)]
     play_cycle(w, off)
     assert all("plan" not in c.state_dict() for c in off)
     w = new_world(cfg, 2_000_181)
@@ -134,9 +142,9 @@ def test_the_map_detour_wins_an_episode_the_circle_loses_and_hands_back_to_the_p
     cfg = load_scenario("reach3d-obstacles-20")
     pol = greedy_policy(cfg)
     seed = 2_000_698
-    circle = run_episode(new_world(cfg, seed), [HybridReachController(pol, plan=True) for _ in range(cfg.n_drones)])
-    mapped = run_episode(new_world(cfg, seed), [HybridReachController(pol, plan=True, detour="map")
+    circle = run_episode(new_world(cfg, seed), [HybridReachController(pol, detour="circle")
                                                 for _ in range(cfg.n_drones)])
+    mapped = run_episode(new_world(cfg, seed), [HybridReachController(pol) for _ in range(cfg.n_drones)])
     assert not circle.success and circle.modes["avoid"] > 100
     assert mapped.success and mapped.cycles == 105 and mapped.dead == 0
     assert 0 < mapped.modes["avoid"] <= 10 and mapped.modes["learned"] > 190
@@ -158,3 +166,30 @@ def test_in_wind_the_detour_stays_the_circle():
     circle = reasons("circle")
     assert any("stuck: round obstacle" in r for c in circle for _, r in c.values())
     assert reasons("map") == circle
+
+
+def test_the_plan_is_bounded_a_fleet_keeps_the_worlds_assignment_until_few_targets_are_left():
+    """The search over every split and order is refused above ``MAX_PLAN_WORK`` legs (plans x drones): a fleet
+    of 16 drones and 32 targets flies the world's closest-first assignment, and is planned once few are left."""
+    assert (plan_work(2, 4), plan_work(4, 4), plan_work(16, 2), plan_work(16, 3)) == (240, 3_360, 4_352, 78_336)
+    assert plan_applies(2, 4) and plan_applies(4, 4) and plan_applies(16, 2)
+    assert not plan_applies(16, 3) and not plan_applies(16, 32) and not plan_applies(2, 0) and not plan_applies(0, 4)
+    assert plan_applies(2, 6) and not plan_applies(2, 7)      # 10,080 and 80,640 legs
+    cfg = load_scenario("reach2d-fleet-16")
+    w = new_world(cfg, 1_000_000)
+    assert plan_targets(w, 0) is None
+    ctrls = make_controllers(cfg, "hybrid", policy=greedy_policy(cfg))
+    play_cycle(w, ctrls)
+    assert all(c.plan is not None and c.plan[0] == -1 for c in ctrls)    # the world's assignment stands
+    # Two targets left: planned, every drone the same plan, the kept search equal to a fresh one.
+    w.t_state[0, 2:] = REACHED
+    w.t_state[0, :2] = ACTIVE
+    first = plan_targets(w, 0)
+    assert first is not None and set(first) == set(range(16)) and set(first.values()) <= {-1, 0, 1}
+    first[0] = 99                                                      # the caller's copy, not the kept plan
+    again = plan_targets(w, 0)
+    assert again is not None and again[0] != 99
+    w.pos[0, 0] += 2                                                   # another world: searched again
+    moved = plan_targets(w, 0)
+    w.pos[0, 0] -= 2
+    assert plan_targets(w, 0) == again and moved is not None

@@ -53,7 +53,7 @@ def _kind_cases() -> list[tuple[str, str, int, int, int, str | None]]:
         (k, "search2d-obstacles-groups-2" if k == "sweep" else "reach2d-obstacles", 3, 30, 10, None)
         for k in CONTROLLER_KINDS]
     if "hybrid" in CONTROLLER_KINDS:
-        cases += [("hybrid", "reach2d-obstacles", 13, 80, 40, "avoid"),
+        cases += [("hybrid", "reach2d-obstacles", 31, 80, 40, "avoid"),   # the map detour (issue 19), 15 moves
                   ("hybrid", "search2d-obstacles-groups-1", 355, 80, 50, "local"),
                   ("hybrid", "reach3d-obstacles-4", 3, 30, 10, None)]
     return cases
@@ -522,7 +522,10 @@ def test_view_is_a_copy() -> None:
 #: state files saved by the code of commit 6de1fba (before the session was split into a package):
 #: a hybrid reach and a hybrid search mission with a history, named saves, a move and a retarget;
 #: each ``.resaved.json`` is what that code wrote after loading the file into a new session of the same
-#: scenario, seed 0, and playing 7 cycles (the history then holds that session's start, the load, the cycles)
+#: scenario, seed 0, and playing 7 cycles (the history then holds that session's start, the load, the cycles).
+#: The reach one was written again at issue 19, when the reach hybrid's defaults became the joint target plan
+#: and the map detour: it differs from 6de1fba's only in drone 0's 7 moves and memory (the plan sends it to
+#: target 1, where closest-first had it share target 0 with drone 1, which a human pinned there)
 DATA = Path(__file__).parent / "data"
 
 

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from hybridnav.agents.base import Decision, Policy
-from hybridnav.agents.hybrid import HybridReachController
+from hybridnav.agents.hybrid import PAPER_REACH_RULES, HybridReachController
 from hybridnav.agents.rules import free_actions
 from hybridnav.config import ScenarioConfig, crossing_rows
 from hybridnav.errors import HybridnavError
@@ -52,12 +52,19 @@ def safe_actions(world: World, b: int, drone: int) -> np.ndarray:
 
 
 class HybridCrossController(HybridReachController):
-    """The hybrid of the crossing task: the reach state machine toward the far edge, and the target shield."""
+    """The hybrid of the crossing task: the reach state machine toward the far edge, and the target shield.
+
+    It flies the paper's reach rules (``PAPER_REACH_RULES``), not the reach hybrid's defaults: there
+    is no target to plan for (the targets are hazards), and the detour on the known map measured no
+    better than the circle (40 development worlds, seeds 2,000,000+, circle / map: cross2d-obstacles
+    100 / 97.5 %, cross3d-obstacles 97.5 / 100 %, cross2d-moving 100 / 100 %, 0 hits), so the
+    crossing's tables keep the rules they were made with.
+    """
 
     kind = "hybrid-cross"
 
     def __init__(self, policy: Policy, **kwargs: Any) -> None:
-        super().__init__(policy, **kwargs)
+        super().__init__(policy, **{**PAPER_REACH_RULES, **kwargs})
 
     def decide(self, world: World, drone: int, b: int = 0) -> Decision:
         d = super().decide(world, drone, b)

@@ -49,7 +49,7 @@ from hybridnav.agents.memory import (
     reset_memory,
 )
 from hybridnav.agents.posterior import MAX_HYPOTHESES, SearchPosterior, TeamSearch, shared_choice
-from hybridnav.agents.reach_plan import KnownMapDetour, plan_targets
+from hybridnav.agents.reach_plan import KnownMapDetour, plan_parties, plan_targets
 from hybridnav.agents.rules import Avoider, StuckAvoidance, StuckDetector, SweepRule, free_actions, real_distance
 from hybridnav.agents.sweep_geometry import SWEEP_PATTERNS, ordered_plans, spiral_offsets
 from hybridnav.agents.wind_estimate import WindEstimate, as_wind, guarded, observed, save_wind
@@ -216,9 +216,15 @@ def as_plan(v: Any, where: str) -> list[int] | None:
 
 
 def _plan_for(world: World, b: int) -> list[int]:
-    """What a reach plan is made for: the active targets, -1, the live drones (a change: plan again)."""
-    return ([int(j) for j in np.flatnonzero(world.t_state[b] == ACTIVE)] + [-1]
-            + [int(n) for n in np.flatnonzero(world.alive[b])])
+    """What a reach plan is made for: the active targets, -1, the live drones, those a human pinned to a target
+    and their targets left out (a change: plan again)."""
+    drones, targets = plan_parties(world, b)
+    return [*targets, -1, *drones]
+
+
+#: the paper's reach rules (Table 2's hybrid): the world's closest-first targets, the circle round an
+#: obstacle; ``HybridReachController(policy, **PAPER_REACH_RULES)`` flies them
+PAPER_REACH_RULES: dict[str, Any] = {"plan": False, "detour": "circle"}
 
 
 class HybridReachController(ReachMemory):
@@ -230,27 +236,32 @@ class HybridReachController(ReachMemory):
     who flies to the fictitious target: ``"rules"`` (the free move nearest to it) or ``"policy"``
     (the policy, its observation measuring distance to the fictitious target).
 
-    ``plan`` (off by default): each drone flies to its first target under the joint plan of
+    ``plan`` (on by default): each drone flies to its first target under the joint plan of
     :func:`hybridnav.agents.reach_plan.plan_targets` (every split and order of the targets, the
     latest capture first, from what the drones know), made again whenever a target is taken or a
     drone lost, instead of the world's closest-first assignment; the policy's observation measures
     distance to that target.  A human's waypoint or pinned target still comes first.
 
     ``detour`` is how a stuck drone goes round: ``"circle"`` (the paper's fictitious targets on a
-    circle at the drone's altitude, :class:`~hybridnav.agents.rules.Avoider`, the default) or
-    ``"map"``: the move that most shortens the way on the map of forbidden cells the drones know
+    circle at the drone's altitude, :class:`~hybridnav.agents.rules.Avoider`) or ``"map"`` (the
+    default): the move that most shortens the way on the map of forbidden cells the drones know
     (:class:`~hybridnav.agents.reach_plan.KnownMapDetour`), handing back to the policy as soon as
     it has brought the drone ``stuck_window`` moves nearer than where it got stuck and the way left
     is straight (:meth:`_handback`; the paper's exit, nearer with a free straight path, handed back
     to a policy that went straight back into its loop); the circle still where the known map has
     no way to the goal, and in a scenario with wind.
+
+    Both defaults are the measured better rules (``docs/design.md``, "reach plan"): on 200
+    development and 200 held-out worlds of every 3D obstacle row they fly at the oracle's success with
+    0 hits, where the paper's rules lose up to 3.5 points.  ``PAPER_REACH_RULES`` (``plan=False,
+    detour="circle"``) is the paper's state machine, closest-first targets and the circle.
     """
 
     kind = "hybrid-reach"
 
     def __init__(self, policy: Policy, stuck_window: int = STUCK_WINDOW, angle_deg: float = AVOID_ANGLE_DEG,
-                 cooldown: int = GIVE_UP_COOLDOWN, steer: str = "rules", plan: bool = False,
-                 detour: str = "circle") -> None:
+                 cooldown: int = GIVE_UP_COOLDOWN, steer: str = "rules", plan: bool = True,
+                 detour: str = "map") -> None:
         checks.choice("steer", steer, ("rules", "policy"))
         self.joint_plan = checks.boolean("plan", plan)
         self.detour_kind = checks.choice("detour", detour, ("circle", "map"))
@@ -275,8 +286,10 @@ class HybridReachController(ReachMemory):
 
     def _planned(self, world: World, drone: int, b: int) -> np.ndarray | None:
         """This drone's first target under the joint plan (``plan``), None where the world's focus
-        stands: the option off, a human's waypoint or pinned target, no plan for this drone."""
-        if not self.joint_plan or world.waypoint_on[b, drone] or world.pinned[b, drone]:
+        stands: the option off, not a reach task (the crossing's targets are hazards, not goals), a
+        human's waypoint or pinned target, no plan for this drone."""
+        if (not self.joint_plan or world.config.task != "reach" or world.waypoint_on[b, drone]
+                or world.pinned[b, drone]):
             return None
         made_for = _plan_for(world, b)
         if self.plan is None or self.plan[1:] != made_for:

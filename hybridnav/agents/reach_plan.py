@@ -34,9 +34,12 @@ from hybridnav.agents.oracle import Field, MoveGraph, capture_cells
 from hybridnav.config import ScenarioConfig
 from hybridnav.world import ACTION_DELTAS, ACTIVE, World
 
-#: above this many (split, order) plans the world's closest-first assignment stands (the paper's
-#: missions have 2 drones and 4 targets: 120 plans)
-MAX_PLANS = 50_000
+#: the plan's budget: above this many legs to add up (plans x live drones, :func:`plan_work`) the
+#: world's closest-first assignment stands.  The search costs about 1 microsecond a leg in CPython,
+#: so a plan takes at most ~20 ms; the paper's missions (2 drones, 4 targets: 120 plans, 240 legs)
+#: are far inside it, the fleets (4-16 drones, 8-32 targets) outside until few targets are left
+#: (4 drones and 4 targets: 3,360; 16 drones and 2 targets: 4,352; 16 and 3: 78,336, refused).
+MAX_PLAN_WORK = 20_000
 
 
 def leg_moves(cfg: ScenarioConfig, a: np.ndarray, b: np.ndarray) -> float:
@@ -65,21 +68,65 @@ def plan_count(drones: int, targets: int) -> int:
     return math.factorial(targets) * math.comb(targets + drones - 1, drones - 1)
 
 
+def plan_work(drones: int, targets: int) -> int:
+    """The legs :func:`plan_targets` adds up (plans x drones), the quantity ``MAX_PLAN_WORK`` bounds."""
+    return plan_count(drones, targets) * drones
+
+
+def plan_applies(drones: int, targets: int) -> bool:
+    """Whether a joint plan of this many live drones and active targets is within the budget."""
+    return 0 < plan_work(drones, targets) <= MAX_PLAN_WORK
+
+
+#: the last plan made, by what it was made from: every drone's controller asks for the same plan in
+#: the same cycle (a pure function of the world), so a fleet pays for one search, not one per drone
+_last: tuple[tuple[object, ...], dict[int, int] | None] | None = None
+
+
+def plan_parties(world: World, b: int) -> tuple[list[int], list[int]]:
+    """Who and what a joint plan of world ``b`` is for: the live drones no human has pinned to a target, and
+    the active targets no live pinned drone holds (a pinned drone flies its own target; the plan the rest)."""
+    pinned = world.alive[b] & world.pinned[b]
+    held = {int(world.assigned[b, n]) for n in np.flatnonzero(pinned)}
+    drones = [int(n) for n in np.flatnonzero(world.alive[b] & ~pinned)]
+    targets = [int(j) for j in np.flatnonzero(world.t_state[b] == ACTIVE) if int(j) not in held]
+    return drones, targets
+
+
+def _plan_key(world: World, b: int) -> tuple[object, ...]:
+    """Everything :func:`plan_targets` reads of world ``b``."""
+    known = world.obstacles[b].tobytes() if world.known is world.forbidden else world.known[b].tobytes()
+    return (world.config, world.pos[b].tobytes(), world.targets[b].tobytes(),
+            world.t_state[b].tobytes(), world.alive[b].tobytes(), world.pinned[b].tobytes(),
+            world.assigned[b].tobytes(), known)
+
+
 def plan_targets(world: World, b: int) -> dict[int, int] | None:
     """Each live drone's first target under the best joint plan (drone -> target index, -1: none
     for it), or None where the plan does not apply (no active target, too many plans, no target
-    any drone can take): the world's assignment stands there.
+    any drone can take): the world's assignment stands there.  Drones a human pinned to a target
+    and their targets are left out (:func:`plan_parties`).
 
     Targets no live drone can take are left out of the plan; a drone is never planned onto a
     target it cannot take.  Ties go to the first plan in the order :func:`itertools.permutations`
     and the drones' order give, so every drone's controller computes the same plan from the same
-    world, without talking.
+    world, without talking (the last plan is kept: the other drones' controllers of the same cycle
+    read it instead of searching again).  Over the budget (:func:`plan_applies`) there is no search.
     """
-    cfg = world.config
-    drones = [int(n) for n in np.flatnonzero(world.alive[b])]
-    active = [int(j) for j in np.flatnonzero(world.t_state[b] == ACTIVE)]
-    if not drones or not active or plan_count(len(drones), len(active)) > MAX_PLANS:
+    global _last
+    drones, active = plan_parties(world, b)
+    if not plan_applies(len(drones), len(active)):
         return None
+    key = _plan_key(world, b)
+    if _last is None or _last[0] != key:
+        _last = (key, _search(world, b, drones, active))
+    plan = _last[1]
+    return None if plan is None else dict(plan)
+
+
+def _search(world: World, b: int, drones: list[int], active: list[int]) -> dict[int, int] | None:
+    """:func:`plan_targets`'s search over every split and order."""
+    cfg = world.config
     pos = world.pos[b]
     tgt = world.targets[b]
     able = {(n, j): can_take(world, b, pos[n], tgt[j]) for n in drones for j in active}
