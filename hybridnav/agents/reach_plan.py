@@ -86,11 +86,14 @@ _last: tuple[tuple[object, ...], dict[int, int] | None] | None = None
 def plan_parties(world: World, b: int) -> tuple[list[int], list[int]]:
     """Who and what a joint plan of world ``b`` is for: the live drones no human has pinned to a target, and
     the active targets no live pinned drone holds (a pinned drone flies its own target; the plan the rest)."""
-    pinned = world.alive[b] & world.pinned[b]
-    held = {int(world.assigned[b, n]) for n in np.flatnonzero(pinned)}
-    drones = [int(n) for n in np.flatnonzero(world.alive[b] & ~pinned)]
-    targets = [int(j) for j in np.flatnonzero(world.t_state[b] == ACTIVE) if int(j) not in held]
-    return drones, targets
+    alive = world.alive[b]
+    pinned = alive & world.pinned[b]
+    drones: list[int] = np.flatnonzero(alive & ~pinned).tolist()
+    active: list[int] = np.flatnonzero(world.t_state[b] == ACTIVE).tolist()
+    if not pinned.any():
+        return drones, active
+    held = set(world.assigned[b][pinned].tolist())
+    return drones, [j for j in active if j not in held]
 
 
 def _plan_key(world: World, b: int) -> tuple[object, ...]:
@@ -157,6 +160,10 @@ def _search(world: World, b: int, drones: list[int], active: list[int]) -> dict[
     return first
 
 
+#: the last known map's move graph and its distance fields by goal cell, by what they were built from
+_last_map: tuple[tuple[object, ...], MoveGraph, dict[tuple[int, ...], Field]] | None = None
+
+
 class KnownMapDetour:
     """The stuck drone's way round, planned on the map of forbidden cells the drones know.
 
@@ -170,27 +177,29 @@ class KnownMapDetour:
     is no longer than the obstacle-free count :func:`leg_moves`, the policy can fly it again.
 
     Derived state only (the map the search runs on, its distances to each goal asked): a snapshot
-    rebuilds it from the world.
+    rebuilds it from the world.  The last map's search is shared by every drone's controller (a
+    pure function of the known map): a fleet of 16 in 3D builds it once, not once per stuck drone.
     """
 
-    def __init__(self) -> None:
-        self._key: tuple[object, ...] | None = None
-        self._graph: MoveGraph | None = None
-        self._fields: dict[tuple[int, ...], Field] = {}
-
     def _field(self, world: World, b: int, goal: np.ndarray) -> tuple[MoveGraph, Field]:
+        global _last_map
         cfg = world.config
-        # Under full knowledge the known map is the forbidden map, fixed by the obstacles; a sensed map grows.
-        known = world.obstacles[b].tobytes() if world.known is world.forbidden else world.known[b].tobytes()
-        key = (id(world), b, known)
-        if key != self._key or self._graph is None:
-            self._key, self._graph, self._fields = key, MoveGraph(world.known[b], cfg), {}
+        # Under full knowledge the known map is the forbidden map, fixed by the obstacles (and the crossing's
+        # targets); a sensed map grows.
+        if world.known is world.forbidden:
+            known = (world.obstacles[b].tobytes(), world.targets[b].tobytes(), world.t_state[b].tobytes())
+        else:
+            known = (world.known[b].tobytes(),)
+        key = (cfg, *known)
+        if _last_map is None or _last_map[0] != key:
+            _last_map = (key, MoveGraph(world.known[b], cfg), {})
+        _, graph, fields = _last_map
         cell = tuple(int(round(float(v))) for v in goal[: cfg.dims])
-        f = self._fields.get(cell)
+        f = fields.get(cell)
         if f is None:
-            idx = self._graph.flat(capture_cells(cfg, np.asarray(cell)), world.pad)
-            f = self._fields[cell] = Field(self._graph, idx[(idx >= 0) & (idx < self._graph.free.size)])
-        return self._graph, f
+            idx = graph.flat(capture_cells(cfg, np.asarray(cell)), world.pad)
+            f = fields[cell] = Field(graph, idx[(idx >= 0) & (idx < graph.free.size)])
+        return graph, f
 
     def moves_left(self, world: World, b: int, pos: np.ndarray, goal: np.ndarray) -> float:
         """Moves from ``pos`` to take ``goal`` on the known map (inf: no way there)."""
