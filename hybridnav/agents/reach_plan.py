@@ -186,6 +186,7 @@ class KnownMapDetour:
         cfg = world.config
         # Under full knowledge the known map is the forbidden map, fixed by the obstacles (and the crossing's
         # targets); a sensed map grows.
+        known: tuple[bytes, ...]
         if world.known is world.forbidden:
             known = (world.obstacles[b].tobytes(), world.targets[b].tobytes(), world.t_state[b].tobytes())
         else:
