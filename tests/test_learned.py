@@ -97,6 +97,22 @@ def test_probabilities_identical_to_sb3(cfg, policy, shared):
     np.testing.assert_array_equal(tp.probs(x.numpy()), want.double().numpy())
 
 
+@pytest.mark.parametrize("cfg", [R2, R3], ids=["2d", "3d"])
+def test_direct_probabilities_are_the_modules_bit_for_bit(cfg):
+    """TorchPolicy's decisions skip nn.Module's call machinery (PolicyNet.direct_probs): the same numbers as
+    the modules' forward, the action mask built in or not, one observation or a batch."""
+    x = torch.from_numpy(_real_obs(cfg, n_worlds=4, seed=3))
+    x[0, :, : cfg.obs_size // 2] = -1.0     # half the window forbidden: some moves masked, not all
+    for mask in (False, True):
+        net = random_policy_net(cfg, seed=1, action_mask=mask)
+        with torch.inference_mode():
+            for batch in (x[:1], x):
+                assert torch.equal(net.direct_probs(batch), net(batch))
+        if mask:
+            assert (net(x) == 0).any()          # the mask ruled moves out on these observations
+        np.testing.assert_array_equal(TorchPolicy(net).probs(x.numpy()), net(x).detach().double().numpy())
+
+
 def test_policy_from_sb3_refuses_another_network():
     model = PPO("MlpPolicy", make_vec_env(R2, n_worlds=1, seed=0), n_steps=16, batch_size=16, device="cpu")
     with pytest.raises(HybridnavError, match="PaperCNN"):

@@ -42,7 +42,7 @@ import time
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -50,6 +50,7 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
+from torch.nn import functional as F
 
 from hybridnav import atomic
 from hybridnav.config import ScenarioConfig, load_scenario
@@ -305,6 +306,24 @@ class PolicyNet(nn.Module):
         logits = logits - logits.logsumexp(dim=-1, keepdim=True)
         return torch.softmax(logits, dim=-1)
 
+    def direct_probs(self, x: torch.Tensor) -> torch.Tensor:
+        """:meth:`forward`'s probabilities, computed by the same tensor operations in the same order but
+        called directly, past ``nn.Module``'s call machinery (hooks, tracing checks: for one or two
+        observations it cost more than the network's arithmetic, ~45 % of a policy decision's CPU
+        time, ``docs/design.md``).  Bit for bit :meth:`forward` (tests/test_learned.py); no module
+        hook sees these calls, so explainers that hook modules (SHAP) call :meth:`forward`."""
+        conv1, conv2 = cast(nn.Conv2d, self.features[0]), cast(nn.Conv2d, self.features[2])
+        fc1, fc2 = cast(nn.Linear, self.pi[0]), cast(nn.Linear, self.pi[2])
+        # Both convolutions are 3x3, unpadded, dilation 1, one group (_conv_stack): stride is all they differ in.
+        h = torch.relu(F.conv2d(x, conv1.weight, conv1.bias, conv1.stride))
+        h = torch.relu(F.conv2d(h, conv2.weight, conv2.bias, conv2.stride))
+        h = torch.relu(F.linear(h.flatten(1), fc1.weight, fc1.bias))
+        z = F.linear(torch.relu(F.linear(h, fc2.weight, fc2.bias)), self.action.weight, self.action.bias)
+        if self.mask is not None:
+            z = z.masked_fill(self.mask.forward(x), MASKED_LOGIT)
+        z = z - z.logsumexp(dim=-1, keepdim=True)
+        return torch.softmax(z, dim=-1)
+
 
 def random_policy_net(config: ScenarioConfig, seed: int = 0, *, action_mask: bool = False) -> PolicyNet:
     """An untrained :class:`PolicyNet` for a scenario with a fixed-seed initialisation (PyTorch's defaults);
@@ -437,7 +456,7 @@ class TorchPolicy:
             raise HybridnavError(f"observations must have shape (M, {', '.join(map(str, self.obs_shape))}), "
                                  f"got {a.shape}")
         with torch.inference_mode():
-            p = self.net(torch.from_numpy(np.ascontiguousarray(a)))
+            p = self.net.direct_probs(torch.from_numpy(np.ascontiguousarray(a)))
         return p.numpy().astype(np.float64)
 
     def __repr__(self) -> str:
