@@ -283,6 +283,7 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
     from hybridnav.agents.learned import (
         MaskedActorCriticPolicy,
         TorchPolicy,
+        code_revision,
         make_card,
         policy_from_sb3,
         save_checkpoint,
@@ -291,6 +292,10 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
     from hybridnav.vecenv import HybridNavVecEnv
 
     check_train_config(tc)
+    # The code this training runs, read before it writes anything: each improved evaluation writes over
+    # the checkpoint, its card and curve, which are tracked files where --out is under checkpoints/, so a
+    # revision read at a later save said "+dirty" of a clean tree (the cards of issue 19 item 4).
+    revision = code_revision()
     # Here, not only in the CLI: the Python API and a sweep's trials call this function directly.
     keep_freed_memory()
     torch.set_num_threads(1)
@@ -358,7 +363,7 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
                              evaluation={"quick_eval": res, "episodes": tc.eval_episodes,
                                          "seeds_from": TRAIN_EVAL_SEED0},
                              training=dataclasses.asdict(tc) | {"scenario_trained": cfg.to_dict()} | warm_info,
-                             wall_time_includes_warm_start=True)
+                             wall_time_includes_warm_start=True, code_revision=revision)
             save_checkpoint(out, net, card)
         state = {"policy": model.policy.state_dict(), "optimizer": model.policy.optimizer.state_dict(),
                  "num_timesteps": torch.tensor(done_before + model.num_timesteps),

@@ -37,6 +37,18 @@ def test_tiny_training_writes_a_loadable_checkpoint_and_logs(tmp_path):
     assert curve[0] == "agent_steps,success_rate,any_hit_rate" and len(curve) >= 3
 
 
+def test_the_card_names_the_code_as_it_was_when_training_began(tmp_path, monkeypatch):
+    """Training writes over its own checkpoint, card and curve (tracked files under checkpoints/): the card's
+    revision is read before, so those writes never make a clean tree's card say "+dirty"."""
+    import hybridnav.agents.learned as learned
+
+    out = tmp_path / "run"
+    # As git would say: dirty as soon as the training has written anything where it writes.
+    monkeypatch.setattr(learned, "code_revision", lambda: "c0ffee" + ("+dirty" if out.exists() else ""))
+    card = train(_tiny(out, steps=1024), progress=False)
+    assert card["code_revision"] == read_card(out / "tiny.pt")["code_revision"] == "c0ffee"
+
+
 def test_resume_continues_from_saved_state(tmp_path):
     train(_tiny(tmp_path, steps=1024), progress=False)
     card = train(_tiny(tmp_path, steps=2048, resume=True), progress=False)
