@@ -198,8 +198,10 @@ class ReachMemory(ControllerMemory):
     #: the wind as this drone saw it (agents/wind_estimate.py); None, and not written, without wind
     wind: WindEstimate | None = memory_field(None, check=as_wind, save=save_wind, missing=None, omit=None)
     #: the joint target plan this drone flies (``plan=True``, agents/reach_plan.py): [its first target
-    #: (-1: the world's assignment), then the active targets, -1, and the live drones it was made for];
-    #: None, and not written: no plan made (the option off, or saved before it existed)
+    #: (-1: the world's assignment), then the active targets, -1, and the live drones it was made for,
+    #: those a human pinned to a target and their targets left out (``reach_plan.plan_parties``)];
+    #: None, and not written: no plan made (the option off, or saved before it existed: the next
+    #: decision plans)
     plan: list[int] | None = memory_field(None, check=lambda v, w: as_plan(v, w), missing=None, omit=None)
 
 
