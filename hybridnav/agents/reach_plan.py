@@ -34,9 +34,12 @@ from hybridnav.agents.oracle import Field, MoveGraph, capture_cells
 from hybridnav.config import ScenarioConfig
 from hybridnav.world import ACTION_DELTAS, ACTIVE, World
 
-#: above this many (split, order) plans the world's closest-first assignment stands (the paper's
-#: missions have 2 drones and 4 targets: 120 plans)
-MAX_PLANS = 50_000
+#: the plan's budget: above this many legs to add up (plans x live drones, :func:`plan_work`) the
+#: world's closest-first assignment stands.  The search costs about 1 microsecond a leg in CPython,
+#: so a plan takes at most ~20 ms; the paper's missions (2 drones, 4 targets: 120 plans, 240 legs)
+#: are far inside it, the fleets (4-16 drones, 8-32 targets) outside until few targets are left
+#: (4 drones and 4 targets: 3,360; 16 drones and 2 targets: 4,352; 16 and 3: 78,336, refused).
+MAX_PLAN_WORK = 20_000
 
 
 def leg_moves(cfg: ScenarioConfig, a: np.ndarray, b: np.ndarray) -> float:
@@ -65,21 +68,68 @@ def plan_count(drones: int, targets: int) -> int:
     return math.factorial(targets) * math.comb(targets + drones - 1, drones - 1)
 
 
+def plan_work(drones: int, targets: int) -> int:
+    """The legs :func:`plan_targets` adds up (plans x drones), the quantity ``MAX_PLAN_WORK`` bounds."""
+    return plan_count(drones, targets) * drones
+
+
+def plan_applies(drones: int, targets: int) -> bool:
+    """Whether a joint plan of this many live drones and active targets is within the budget."""
+    return 0 < plan_work(drones, targets) <= MAX_PLAN_WORK
+
+
+#: the last plan made, by what it was made from: every drone's controller asks for the same plan in
+#: the same cycle (a pure function of the world), so a fleet pays for one search, not one per drone
+_last: tuple[tuple[object, ...], dict[int, int] | None] | None = None
+
+
+def plan_parties(world: World, b: int) -> tuple[list[int], list[int]]:
+    """Who and what a joint plan of world ``b`` is for: the live drones no human has pinned to a target, and
+    the active targets no live pinned drone holds (a pinned drone flies its own target; the plan the rest)."""
+    alive = world.alive[b]
+    pinned = alive & world.pinned[b]
+    drones: list[int] = np.flatnonzero(alive & ~pinned).tolist()
+    active: list[int] = np.flatnonzero(world.t_state[b] == ACTIVE).tolist()
+    if not pinned.any():
+        return drones, active
+    held = set(world.assigned[b][pinned].tolist())
+    return drones, [j for j in active if j not in held]
+
+
+def _plan_key(world: World, b: int) -> tuple[object, ...]:
+    """Everything :func:`plan_targets` reads of world ``b``."""
+    known = world.obstacles[b].tobytes() if world.known is world.forbidden else world.known[b].tobytes()
+    return (world.config, world.pos[b].tobytes(), world.targets[b].tobytes(),
+            world.t_state[b].tobytes(), world.alive[b].tobytes(), world.pinned[b].tobytes(),
+            world.assigned[b].tobytes(), known)
+
+
 def plan_targets(world: World, b: int) -> dict[int, int] | None:
     """Each live drone's first target under the best joint plan (drone -> target index, -1: none
     for it), or None where the plan does not apply (no active target, too many plans, no target
-    any drone can take): the world's assignment stands there.
+    any drone can take): the world's assignment stands there.  Drones a human pinned to a target
+    and their targets are left out (:func:`plan_parties`).
 
     Targets no live drone can take are left out of the plan; a drone is never planned onto a
     target it cannot take.  Ties go to the first plan in the order :func:`itertools.permutations`
     and the drones' order give, so every drone's controller computes the same plan from the same
-    world, without talking.
+    world, without talking (the last plan is kept: the other drones' controllers of the same cycle
+    read it instead of searching again).  Over the budget (:func:`plan_applies`) there is no search.
     """
-    cfg = world.config
-    drones = [int(n) for n in np.flatnonzero(world.alive[b])]
-    active = [int(j) for j in np.flatnonzero(world.t_state[b] == ACTIVE)]
-    if not drones or not active or plan_count(len(drones), len(active)) > MAX_PLANS:
+    global _last
+    drones, active = plan_parties(world, b)
+    if not plan_applies(len(drones), len(active)):
         return None
+    key = _plan_key(world, b)
+    if _last is None or _last[0] != key:
+        _last = (key, _search(world, b, drones, active))
+    plan = _last[1]
+    return None if plan is None else dict(plan)
+
+
+def _search(world: World, b: int, drones: list[int], active: list[int]) -> dict[int, int] | None:
+    """:func:`plan_targets`'s search over every split and order."""
+    cfg = world.config
     pos = world.pos[b]
     tgt = world.targets[b]
     able = {(n, j): can_take(world, b, pos[n], tgt[j]) for n in drones for j in active}
@@ -110,6 +160,10 @@ def plan_targets(world: World, b: int) -> dict[int, int] | None:
     return first
 
 
+#: the last known map's move graph and its distance fields by goal cell, by what they were built from
+_last_map: tuple[tuple[object, ...], MoveGraph, dict[tuple[int, ...], Field]] | None = None
+
+
 class KnownMapDetour:
     """The stuck drone's way round, planned on the map of forbidden cells the drones know.
 
@@ -123,27 +177,30 @@ class KnownMapDetour:
     is no longer than the obstacle-free count :func:`leg_moves`, the policy can fly it again.
 
     Derived state only (the map the search runs on, its distances to each goal asked): a snapshot
-    rebuilds it from the world.
+    rebuilds it from the world.  The last map's search is shared by every drone's controller (a
+    pure function of the known map): a fleet of 16 in 3D builds it once, not once per stuck drone.
     """
 
-    def __init__(self) -> None:
-        self._key: tuple[object, ...] | None = None
-        self._graph: MoveGraph | None = None
-        self._fields: dict[tuple[int, ...], Field] = {}
-
     def _field(self, world: World, b: int, goal: np.ndarray) -> tuple[MoveGraph, Field]:
+        global _last_map
         cfg = world.config
-        # Under full knowledge the known map is the forbidden map, fixed by the obstacles; a sensed map grows.
-        known = world.obstacles[b].tobytes() if world.known is world.forbidden else world.known[b].tobytes()
-        key = (id(world), b, known)
-        if key != self._key or self._graph is None:
-            self._key, self._graph, self._fields = key, MoveGraph(world.known[b], cfg), {}
+        # Under full knowledge the known map is the forbidden map, fixed by the obstacles (and the crossing's
+        # targets); a sensed map grows.
+        known: tuple[bytes, ...]
+        if world.known is world.forbidden:
+            known = (world.obstacles[b].tobytes(), world.targets[b].tobytes(), world.t_state[b].tobytes())
+        else:
+            known = (world.known[b].tobytes(),)
+        key = (cfg, *known)
+        if _last_map is None or _last_map[0] != key:
+            _last_map = (key, MoveGraph(world.known[b], cfg), {})
+        _, graph, fields = _last_map
         cell = tuple(int(round(float(v))) for v in goal[: cfg.dims])
-        f = self._fields.get(cell)
+        f = fields.get(cell)
         if f is None:
-            idx = self._graph.flat(capture_cells(cfg, np.asarray(cell)), world.pad)
-            f = self._fields[cell] = Field(self._graph, idx[(idx >= 0) & (idx < self._graph.free.size)])
-        return self._graph, f
+            idx = graph.flat(capture_cells(cfg, np.asarray(cell)), world.pad)
+            f = fields[cell] = Field(graph, idx[(idx >= 0) & (idx < graph.free.size)])
+        return graph, f
 
     def moves_left(self, world: World, b: int, pos: np.ndarray, goal: np.ndarray) -> float:
         """Moves from ``pos`` to take ``goal`` on the known map (inf: no way there)."""
