@@ -228,9 +228,30 @@ def move_diagnostics(config: ScenarioConfig, policy: Any, episodes: int, seed0: 
     from hybridnav.agents import greedy_policy
 
     greedy = greedy_policy(config)
+    counts = dict.fromkeys(("moves", "targeted", "opt", "worse", "capture", "missed", "success", "hit"), 0)
+    # The worlds are played in batches of DIAGNOSTIC_WORLDS: the oracle keeps a distance field per
+    # world and target (in 3D about 24 MB a world), so 1,000 worlds at once need more than 24 GB.
+    for lo in range(seed0, seed0 + episodes, DIAGNOSTIC_WORLDS):
+        seeds = list[int | None](range(lo, min(lo + DIAGNOSTIC_WORLDS, seed0 + episodes)))
+        for k, v in _judge_batch(config, policy, greedy, seeds).items():
+            counts[k] += v
+    n_moves, n_targeted = counts["moves"], counts["targeted"]
+    per_move = max(n_moves, 1)
+    return {"moves": float(n_moves), "targeted_moves": float(n_targeted),
+            "oracle_optimal": counts["opt"] / max(n_targeted, 1), "worse_than_greedy": counts["worse"] / per_move,
+            "missed_capture": counts["missed"] / per_move, "capture_available": counts["capture"] / per_move,
+            "success_rate": counts["success"] / episodes, "any_hit_rate": counts["hit"] / episodes}
+
+
+#: worlds judged together by :func:`move_diagnostics` (its memory grows with them, not its result)
+DIAGNOSTIC_WORLDS = 100
+
+
+def _judge_batch(config: ScenarioConfig, policy: Any, greedy: Any, seeds: list[int | None]) -> dict[str, int]:
+    """:func:`move_diagnostics`' counts over the worlds of ``seeds``, played together."""
     teacher = OracleTeacher(config)
-    w = new_world(config.replace(near_border_frac=0.0), list[int | None](range(seed0, seed0 + episodes)))
-    running = np.ones(episodes, dtype=bool)
+    w = new_world(config.replace(near_border_frac=0.0), seeds)
+    running = np.ones(len(seeds), dtype=bool)
     actions = np.zeros(w.alive.shape, dtype=np.int64)
     n_moves = n_targeted = n_opt = n_worse = n_capture = n_missed = 0
     while running.any():
@@ -253,11 +274,8 @@ def move_diagnostics(config: ScenarioConfig, policy: Any, episodes: int, seed0: 
             actions[b, n] = a
         step(w, actions, running)
         running = ~w.done() & (w.cycle < config.max_cycles)
-    return {"moves": float(n_moves), "targeted_moves": float(n_targeted), "oracle_optimal": n_opt / max(n_targeted, 1),
-            "worse_than_greedy": n_worse / max(n_moves, 1), "missed_capture": n_missed / max(n_moves, 1),
-            "capture_available": n_capture / max(n_moves, 1), "success_rate": float(w.success().mean()),
-            "any_hit_rate": float((~w.alive).any(axis=1).mean())}
-
+    return {"moves": n_moves, "targeted": n_targeted, "opt": n_opt, "worse": n_worse, "capture": n_capture,
+            "missed": n_missed, "success": int(w.success().sum()), "hit": int((~w.alive).any(axis=1).sum())}
 
 __all__ = ["IMITATION_SEED0", "OracleTeacher", "Round", "dagger", "move_diagnostics", "soft_cross_entropy",
            "soft_labels"]

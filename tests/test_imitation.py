@@ -199,6 +199,16 @@ def test_move_diagnostics_of_greedy_and_of_a_random_network():
     assert r["worse_than_greedy"] > 0.1 and r["oracle_optimal"] < g["oracle_optimal"]
 
 
+def test_move_diagnostics_in_batches_counts_what_one_batch_counts(monkeypatch):
+    # The worlds are judged DIAGNOSTIC_WORLDS at a time (memory); the counts must not depend on it.
+    import hybridnav.imitation as imitation
+
+    whole = move_diagnostics(TINY, greedy_policy(TINY), 5, 2_000_000)
+    monkeypatch.setattr(imitation, "DIAGNOSTIC_WORLDS", 2)
+    assert move_diagnostics(TINY, greedy_policy(TINY), 5, 2_000_000) == whole
+    assert whole["moves"] > 0
+
+
 def test_kickstarted_ppo_from_oracle_imitation(tmp_path, monkeypatch):
     import hybridnav.training as training
 
