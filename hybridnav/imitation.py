@@ -230,7 +230,7 @@ def move_diagnostics(config: ScenarioConfig, policy: Any, episodes: int, seed0: 
     greedy = greedy_policy(config)
     counts = dict.fromkeys(("moves", "targeted", "opt", "worse", "capture", "missed", "success", "hit"), 0)
     # The worlds are played in batches of DIAGNOSTIC_WORLDS: the oracle keeps a distance field per
-    # world and target (in 3D about 24 MB a world), so 1,000 worlds at once need more than 24 GB.
+    # world and target, so 1,000 3D worlds at once outgrew 24 GB (100 of reach3d-obstacles-20 peak at 5.1 GB).
     for lo in range(seed0, seed0 + episodes, DIAGNOSTIC_WORLDS):
         seeds = list[int | None](range(lo, min(lo + DIAGNOSTIC_WORLDS, seed0 + episodes)))
         for k, v in _judge_batch(config, policy, greedy, seeds).items():
