@@ -193,3 +193,72 @@ def test_the_plan_is_bounded_a_fleet_keeps_the_worlds_assignment_until_few_targe
     moved = plan_targets(w, 0)
     w.pos[0, 0] -= 2
     assert plan_targets(w, 0) == again and moved is not None
+
+
+def test_a_drone_on_a_humans_waypoint_is_left_out_of_the_plan_and_planned_for_again_when_it_is_cleared():
+    # The world of the first test: the plan sends drone 0 west (target 3) and drone 1 along the eastern row.  A
+    # human sends drone 0 south instead (the supervisor's edit): the plan is drone 1's alone, every target its
+    # own, the one the world still assigns drone 0 (target 0) included.
+    from hybridnav.agents.reach_plan import plan_parties
+    from hybridnav.session.edits import set_target
+
+    w = _world("reach2d", [[100, 100], [101, 100]], [[110, 100], [115, 100], [120, 100], [20, 100]], n_obstacles=0)
+    assign_targets(w, 0)
+    assert plan_targets(w, 0) == {0: 3, 1: 0} and w.assigned[0].tolist() == [0, 1]
+    set_target(w, 0, [100, 20])
+    assert plan_parties(w, 0) == ([1], [0, 1, 2, 3])
+    assert plan_targets(w, 0) == {1: 0}            # the row first (0, 1, 2), then west
+
+    # The controllers on that world: drone 0 flies the waypoint, drone 1 the plan made without it, and the
+    # reasons the drone panel shows say so.
+    pol = greedy_policy(w.config)
+    ctrls = [HybridReachController(pol) for _ in range(2)]
+    d = play_cycle(w, ctrls).decisions
+    assert d[0].target == (100.0, 20.0) and d[0].reason.endswith("· on a human's waypoint: out of the fleet's plan")
+    assert d[1].target == (110.0, 100.0) and d[1].reason.endswith("· planned without d0 (on a human's waypoint)")
+    assert ctrls[1].plan == [0, 0, 1, 2, 3, -1, 1]
+    # The human clears the waypoint (the supervisor's "auto"): both drones are planned for again, as at the
+    # start, and no reason names a human any more.
+    set_target(w, 0, None)
+    d = play_cycle(w, ctrls).decisions
+    assert [c.plan[1:] for c in ctrls] == [[0, 1, 2, 3, -1, 0, 1]] * 2
+    assert d[0].target == (20.0, 100.0) and d[1].target == (110.0, 100.0)
+    assert not any("human" in x.reason for x in d.values())
+    # Without a plan (the paper's rules) nothing is added: the world's assignment counts every drone.
+    set_target(w, 0, [100, 20])
+    paper = [HybridReachController(pol, **PAPER_REACH_RULES) for _ in range(2)]
+    assert not any("human" in x.reason for x in play_cycle(w, paper).decisions.values())
+    # Pinned to a target, then sent on a waypoint first: its target stays out of the plan too (it goes there
+    # after the waypoint), and the reason names the waypoint.
+    set_target(w, 0, 2)
+    set_target(w, 0, [100, 30])
+    assert w.pinned[0, 0] and plan_parties(w, 0) == ([1], [0, 1, 3])
+    assert play_cycle(w, ctrls).decisions[0].reason.endswith("on a human's waypoint: out of the fleet's plan")
+
+
+def test_in_the_supervisor_a_waypoint_no_longer_leaves_the_drones_on_one_target():
+    """The supervisor's reach2d-obstacles, seed 11, the shipped policy: a human sends drone 0 to (26, 25) at
+    the start.  Counted in the plan while it flew there, drone 0 was given targets it did not fly to; when it
+    arrived (cycle 125) drone 1 still flew the plan made from where drone 0 had been, drone 0 planned afresh,
+    and both went for target 1: the mission ended with a target left.  Left out, the drones split the targets
+    and take all four."""
+    from hybridnav.session import Session
+    from webui.panels import Panels
+
+    s = Session("reach2d-obstacles", 11, start_thread=False)
+    s.set_target(0, [26, 25])
+    s.step(1)
+    v = s.view()
+    assert "planned without d0 (on a human's waypoint)" in Panels._drone_text(v, 1)
+    assert "on a human's waypoint: out of the fleet's plan" in Panels._drone_text(v, 0)
+    while s.world_copy().waypoint_on[0, 0]:
+        s.step(1)
+    s.step(1)
+    v = s.view()
+    assert v.latest[0].target != v.latest[1].target
+    assert not any("human" in v.latest[n].reason for n in (0, 1))
+    while not s.world_copy().done()[0] and s.cycle < s.config.max_cycles:
+        s.step(10)
+    w = s.world_copy()
+    assert w.success()[0] and w.cycle[0] < w.config.max_cycles
+    s.close()

@@ -49,7 +49,8 @@ from hybridnav.agents.memory import (
     reset_memory,
 )
 from hybridnav.agents.posterior import MAX_HYPOTHESES, SearchPosterior, TeamSearch, shared_choice
-from hybridnav.agents.reach_plan import KnownMapDetour, plan_parties, plan_targets
+from hybridnav.agents.reach_plan import KnownMapDetour, human_held, plan_parties, plan_targets
+from hybridnav.agents.reach_plan import plan_applies as target_plan_applies
 from hybridnav.agents.rules import Avoider, StuckAvoidance, StuckDetector, SweepRule, free_actions, real_distance
 from hybridnav.agents.sweep_geometry import SWEEP_PATTERNS, ordered_plans, spiral_offsets
 from hybridnav.agents.wind_estimate import WindEstimate, as_wind, guarded, observed, save_wind
@@ -199,7 +200,8 @@ class ReachMemory(ControllerMemory):
     wind: WindEstimate | None = memory_field(None, check=as_wind, save=save_wind, missing=None, omit=None)
     #: the joint target plan this drone flies (``plan=True``, agents/reach_plan.py): [its first target
     #: (-1: the world's assignment), then the active targets, -1, and the live drones it was made for,
-    #: those a human pinned to a target and their targets left out (``reach_plan.plan_parties``)];
+    #: those a human flies (a waypoint, a pinned target) and the pinned targets left out
+    #: (``reach_plan.plan_parties``; a memory saved before waypoint drones were left out plans again)];
     #: None, and not written: no plan made (the option off, or saved before it existed: the next
     #: decision plans)
     plan: list[int] | None = memory_field(None, check=lambda v, w: as_plan(v, w), missing=None, omit=None)
@@ -218,8 +220,8 @@ def as_plan(v: Any, where: str) -> list[int] | None:
 
 
 def _plan_for(world: World, b: int) -> list[int]:
-    """What a reach plan is made for: the active targets, -1, the live drones, those a human pinned to a target
-    and their targets left out (a change: plan again)."""
+    """What a reach plan is made for: the active targets, -1, the live drones, those a human flies (a waypoint,
+    a pinned target) and the pinned targets left out (a change: plan again)."""
     drones, targets = plan_parties(world, b)
     return [*targets, -1, *drones]
 
@@ -242,7 +244,9 @@ class HybridReachController(ReachMemory):
     :func:`hybridnav.agents.reach_plan.plan_targets` (every split and order of the targets, the
     latest capture first, from what the drones know), made again whenever a target is taken or a
     drone lost, instead of the world's closest-first assignment; the policy's observation measures
-    distance to that target.  A human's waypoint or pinned target still comes first.
+    distance to that target.  A human's waypoint or pinned target still comes first, and such a drone is
+    left out of the plan, so the others take every target meanwhile (the drone panel's reason says so);
+    it is planned for again once its waypoint is reached or cleared.
 
     ``detour`` is how a stuck drone goes round: ``"circle"`` (the paper's fictitious targets on a
     circle at the drone's altitude, :class:`~hybridnav.agents.rules.Avoider`) or ``"map"`` (the
@@ -301,6 +305,30 @@ class HybridReachController(ReachMemory):
         return None if j < 0 else world.targets[b, j].astype(np.float64)
 
     def _decide(self, world: World, drone: int, b: int) -> Decision:
+        d = self._decide_move(world, drone, b)
+        note = self._human_note(world, drone, b)
+        return d if not note else Decision(d.action, d.mode, d.target, f"{d.reason} · {note}")
+
+    def _human_note(self, world: World, drone: int, b: int) -> str:
+        """What the drone panel adds where a human flies drones the plan leaves out (``plan``): on the
+        drone so flown, that it is out of the plan; on the others, whom the plan they fly was made without
+        (nothing when the plan is over its budget: the world's assignment stands then).  Empty without any."""
+        if not self.joint_plan or world.config.task != "reach":
+            return ""
+        human = human_held(world, b)
+        if not human.any():
+            return ""
+        def how(n: int) -> str:
+            return "a human's waypoint" if world.waypoint_on[b, n] else "a target a human chose"
+        if human[drone]:
+            return f"on {how(drone)}: out of the fleet's plan"
+        made_for = self.plan[1:] if self.plan is not None else _plan_for(world, b)
+        cut = made_for.index(-1)
+        if not target_plan_applies(len(made_for) - cut - 1, cut):
+            return ""
+        return "planned without " + ", ".join(f"d{n} (on {how(n)})" for n in np.flatnonzero(human).tolist())
+
+    def _decide_move(self, world: World, drone: int, b: int) -> Decision:
         pos = world.pos[b, drone]
         planned = self._planned(world, drone, b)
         if planned is None and not world.focus_valid[b, drone]:

@@ -83,12 +83,26 @@ def plan_applies(drones: int, targets: int) -> bool:
 _last: tuple[tuple[object, ...], dict[int, int] | None] | None = None
 
 
+def human_held(world: World, b: int) -> np.ndarray:
+    """(N,) bool: the live drones of world ``b`` a human flies, not the plan: sent to a waypoint (the
+    supervisor's point, until it is reached or cleared) or pinned to a target (while it is active)."""
+    return world.alive[b] & (world.waypoint_on[b] | world.pinned[b])
+
+
 def plan_parties(world: World, b: int) -> tuple[list[int], list[int]]:
-    """Who and what a joint plan of world ``b`` is for: the live drones no human has pinned to a target, and
-    the active targets no live pinned drone holds (a pinned drone flies its own target; the plan the rest)."""
+    """Who and what a joint plan of world ``b`` is for: the live drones no human flies (:func:`human_held`),
+    and the active targets no live pinned drone holds.
+
+    A pinned drone flies its own target, so that target is the human's, not the plan's (a pinned drone
+    sent on a waypoint first goes back to it after).  A drone on a waypoint flies elsewhere: counted in
+    the plan, it was given targets it did not fly to, which the others left, and when its waypoint ended
+    the others kept the plan made from where it had been (the supervisor's reach2d-obstacles seed 11,
+    drone 0 sent to (26, 25) at cycle 0: both drones then flew to target 1, and the mission ended with a
+    target left).  Left out, the others share every target, the one the world assigned it included; when
+    the waypoint is reached or cleared the parties change, so every drone plans again, with it."""
     alive = world.alive[b]
     pinned = alive & world.pinned[b]
-    drones: list[int] = np.flatnonzero(alive & ~pinned).tolist()
+    drones: list[int] = np.flatnonzero(alive & ~human_held(world, b)).tolist()
     active: list[int] = np.flatnonzero(world.t_state[b] == ACTIVE).tolist()
     if not pinned.any():
         return drones, active
@@ -101,14 +115,15 @@ def _plan_key(world: World, b: int) -> tuple[object, ...]:
     known = world.obstacles[b].tobytes() if world.known is world.forbidden else world.known[b].tobytes()
     return (world.config, world.pos[b].tobytes(), world.targets[b].tobytes(),
             world.t_state[b].tobytes(), world.alive[b].tobytes(), world.pinned[b].tobytes(),
-            world.assigned[b].tobytes(), known)
+            world.waypoint_on[b].tobytes(), world.assigned[b].tobytes(), known)
 
 
 def plan_targets(world: World, b: int) -> dict[int, int] | None:
     """Each live drone's first target under the best joint plan (drone -> target index, -1: none
     for it), or None where the plan does not apply (no active target, too many plans, no target
-    any drone can take): the world's assignment stands there.  Drones a human pinned to a target
-    and their targets are left out (:func:`plan_parties`).
+    any drone can take): the world's assignment stands there.  Drones a human flies (on a waypoint, or
+    pinned to a target: :func:`human_held`) are left out, and so are the pinned drones' targets
+    (:func:`plan_parties`).
 
     Targets no live drone can take are left out of the plan; a drone is never planned onto a
     target it cannot take.  Ties go to the first plan in the order :func:`itertools.permutations`
