@@ -49,7 +49,9 @@ bench: setup
 soak: setup
 	$(BIN)/python benchmarks/soak.py --minutes 30 --clients 5 --churn-every 60
 
-# Each model is 15-25 minutes on one quiet core; training writes beside the shipped file's name.
+# Each model is 15-25 minutes on one quiet core; training writes beside the shipped file's name.  Each card
+# names the code's revision, "+dirty" only for changes outside checkpoints/ (the lines before rewrote tracked
+# files there), and pins by SHA-256 what it read there (search-local's warm start: inputs).
 train: setup
 	# reach2d (no obstacles): the oracle imitation with the mask, no PPO.  It replaced a PPO file (1e6 steps) whose
 	# card was +dirty; greedy equals the oracle there, so the bar is non-inferiority (README).

@@ -417,20 +417,24 @@ def scenario_names() -> list[str]:
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
 
 
+def scenario_file(scenario: "str | Path") -> Path:
+    """The TOML file a scenario given as a shipped name or a path is read from (a name first)."""
+    s = str(scenario)
+    candidate = SCENARIO_DIR / f"{s}.toml"
+    if candidate.is_file():
+        return candidate
+    if s.endswith(".toml") or Path(s).is_file():
+        return Path(s)
+    raise ConfigError(f"unknown scenario {s!r}; shipped scenarios: {', '.join(scenario_names())} "
+                      "(or give a path to a .toml file)")
+
+
 def load_scenario(scenario: "str | Path | ScenarioConfig", **overrides: Any) -> ScenarioConfig:
     """Resolve a scenario given as a shipped name, a TOML path, or a config; apply overrides."""
     if isinstance(scenario, ScenarioConfig):
         cfg = scenario
     elif isinstance(scenario, (str, Path)):
-        s = str(scenario)
-        candidate = SCENARIO_DIR / f"{s}.toml"
-        if candidate.is_file():
-            cfg = load_toml(candidate)
-        elif s.endswith(".toml") or Path(s).is_file():
-            cfg = load_toml(s)
-        else:
-            raise ConfigError(f"unknown scenario {s!r}; shipped scenarios: {', '.join(scenario_names())} "
-                              "(or give a path to a .toml file)")
+        cfg = load_toml(scenario_file(scenario))
     else:
         raise ConfigError(f"scenario must be a name, a path or a ScenarioConfig, got {type(scenario).__name__}")
     return cfg.replace(**overrides) if overrides else cfg

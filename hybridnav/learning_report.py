@@ -201,8 +201,14 @@ def training_rows(checkpoint_dir: Path | None = None) -> list[dict[str, Any]]:
             "budget": training.get("steps"), "drones": cfg.get("n_drones", 1),
             "wall_s": wall, "warm_start": training.get("warm_start"),
             "success": (quick.get("quick_eval") or {}).get("success_rate"), "episodes": quick.get("episodes"),
-            "revision": str(card.get("code_revision", "?"))[:12]})
+            "revision": short_revision(card.get("code_revision"))})
     return rows
+
+
+def short_revision(rev: Any) -> str:
+    """A card's code revision in 12 hex digits, its ``+dirty`` kept (cut with the digits, it was hidden)."""
+    text = "?" if rev is None else str(rev)
+    return text[:12] + ("+dirty" if text.endswith("+dirty") else "")
 
 
 def _millions(x: float | None) -> str:
@@ -238,7 +244,9 @@ def render_learning(comparisons: Sequence[Comparison], training: Sequence[dict[s
         "agent-step is one drone's move; the paper counts training cycles, and a cycle of our scenarios moves "
         "every drone (2 here), so our cycles are half our agent-steps.  The paper gives one figure per table "
         "except in Table 1.  Curves of held-out success against agent-steps: `docs/learning_curves.png` "
-        "(`hybridnav curves`), below.",
+        "(`hybridnav curves`), below.  *Code revision* is the commit the training ran, `+dirty` where a tracked "
+        "file outside `checkpoints/` differed from it; the files it read besides the code (scenario, warm start) "
+        "are pinned by SHA-256 in the card's `inputs` (cards written before that have none).",
         "",
         "| checkpoint | trained on | reward | paper: training cycles | ours: agent-steps (budget) | ours: cycles | "
         "wall time, min | warm start | held-out success % when kept (episodes) | code revision |",

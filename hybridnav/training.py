@@ -13,13 +13,18 @@
 * a progress bar with the running success rate, a CSV log (``<out>.log.csv``: SB3's metrics)
   and a learning curve (``<out>.curve.csv``: agent-steps, success), TensorBoard when installed;
 * ``--resume`` continues from the training state saved beside the checkpoint
-  (``<out>.train.pt``: policy, value head and optimizer tensors, loaded weights-only).
+  (``<out>.train.pt``: policy, value head and optimizer tensors, loaded weights-only);
+* a model card beside the weights: the git revision of the code (``+dirty`` when a tracked file
+  outside ``checkpoints/`` differs from it) and, in ``inputs``, the SHA-256 of every other file the
+  training read (the scenario files, a warm start's weights and card, a resumed state), so that
+  ``make train``'s lines, each rewriting tracked files under ``checkpoints/``, all get clean cards.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,7 +34,7 @@ import numpy as np
 
 from hybridnav import atomic, checks
 from hybridnav.allocator import keep_freed_memory
-from hybridnav.config import ScenarioConfig, load_scenario
+from hybridnav.config import ScenarioConfig, load_scenario, scenario_file
 from hybridnav.errors import HybridnavError
 from hybridnav.world import new_world, observe, step
 
@@ -271,6 +276,50 @@ def _train_state_path(out: Path) -> Path:
     return out.with_suffix(".train.pt")
 
 
+def input_files(tc: TrainConfig) -> list[tuple[str, Path]]:
+    """(role, path) of every file a training reads besides the code: the scenario files (shipped ones
+    too), a warm start's weights and model card, the state ``--resume`` continues from."""
+    from hybridnav.agents.learned import card_path
+
+    files = [("scenario", scenario_file(tc.scenario))]
+    files += [("mixed scenario", scenario_file(name)) for name in tc.mix_scenarios]
+    if tc.warm_start not in (None, "oracle", "greedy"):
+        weights = Path(str(tc.warm_start))
+        files += [("warm start weights", weights), ("warm start card", card_path(weights))]
+    if tc.resume:
+        files.append(("resumed state", _train_state_path(Path(tc.out))))
+    return files
+
+
+def _repo_path(p: Path) -> str:
+    """``p`` relative to the checkout when inside it (as a command in it names it), else absolute."""
+    from hybridnav.agents.learned import REPO_ROOT
+
+    full = p.resolve()
+    return full.relative_to(REPO_ROOT).as_posix() if full.is_relative_to(REPO_ROOT) else str(full)
+
+
+def pin_inputs(tc: TrainConfig) -> list[dict[str, Any]]:
+    """The model card's ``inputs``: each file of :func:`input_files` with its SHA-256 and size, read before
+    the training writes anything (a warm start or a resumed state may be the file it then writes over).
+
+    The card's revision leaves the shipped data out of its dirty check (``learned.DATA_PATHS``, so that
+    ``make train``'s later lines, run after earlier ones rewrote tracked checkpoints, get clean cards);
+    these hashes are what pins the data a training did read.  A file that is not there (or not a regular
+    file) is left to the reader that refuses it with its own message."""
+    pinned = []
+    for role, path in input_files(tc):
+        if not path.is_file():
+            continue
+        digest = hashlib.sha256()
+        with path.open("rb") as f:
+            while chunk := f.read(1 << 20):
+                digest.update(chunk)
+        pinned.append({"role": role, "path": _repo_path(path), "sha256": digest.hexdigest(),
+                       "bytes": path.stat().st_size})
+    return pinned
+
+
 def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
     """Run one training; returns the model card of the checkpoint written."""
     import torch
@@ -292,10 +341,13 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
     from hybridnav.vecenv import HybridNavVecEnv
 
     check_train_config(tc)
-    # The code this training runs, read before it writes anything: each improved evaluation writes over
-    # the checkpoint, its card and curve, which are tracked files where --out is under checkpoints/, so a
-    # revision read at a later save said "+dirty" of a clean tree (the cards of issue 19 item 4).
+    # The code this training runs and the files it reads, both before it writes anything: each improved
+    # evaluation writes over the checkpoint, its card and curve, which are tracked files where --out is under
+    # checkpoints/, so a revision read at a later save said "+dirty" of a clean tree (the cards of issue 19
+    # item 4).  The revision's dirty check leaves checkpoints/ out (an earlier line of `make train` rewrote
+    # files there); what the training reads there is pinned by hash in the card's "inputs".
     revision = code_revision()
+    inputs = pin_inputs(tc)
     # Here, not only in the CLI: the Python API and a sweep's trials call this function directly.
     keep_freed_memory()
     torch.set_num_threads(1)
@@ -363,7 +415,7 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
                              evaluation={"quick_eval": res, "episodes": tc.eval_episodes,
                                          "seeds_from": TRAIN_EVAL_SEED0},
                              training=dataclasses.asdict(tc) | {"scenario_trained": cfg.to_dict()} | warm_info,
-                             wall_time_includes_warm_start=True, code_revision=revision)
+                             wall_time_includes_warm_start=True, code_revision=revision, inputs=inputs)
             save_checkpoint(out, net, card)
         state = {"policy": model.policy.state_dict(), "optimizer": model.policy.optimizer.state_dict(),
                  "num_timesteps": torch.tensor(done_before + model.num_timesteps),

@@ -39,6 +39,14 @@ def test_the_paired_difference_counts_episode_by_episode():
     assert cycles == pytest.approx((-10.0, -10.0, -10.0))
 
 
+def test_the_training_table_keeps_a_dirty_cards_mark():
+    # 12 hex digits, as before, but the "+dirty" a 40-digit revision carries at its end is no longer cut off.
+    rev = "d63b1426d74ad8d262f36074f9b32d806677b9b4"
+    assert lr.short_revision(rev) == "d63b1426d74a"
+    assert lr.short_revision(rev + "+dirty") == "d63b1426d74a+dirty"
+    assert lr.short_revision(None) == "?"
+
+
 def test_the_verdict_goes_to_success_then_hits_then_cycles():
     n = 40
     base = [_record(s) for s in range(n)]

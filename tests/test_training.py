@@ -49,6 +49,61 @@ def test_the_card_names_the_code_as_it_was_when_training_began(tmp_path, monkeyp
     assert card["code_revision"] == read_card(out / "tiny.pt")["code_revision"] == "c0ffee"
 
 
+def test_make_train_gives_every_line_a_clean_card_and_pins_the_files_it_read(tmp_path, monkeypatch):
+    """`make train` runs its lines one after another in one checkout: each writes over tracked files under
+    checkpoints/, and the next line's card said "+dirty" of committed code.  In a git checkout of its own (the
+    card's revision is asked of ``learned.REPO_ROOT``): a first training is committed as a shipped file; a line
+    rewrites it (warm-started from itself), another warm-starts from it; both cards name the commit clean
+    while git sees modified tracked checkpoints, and pin by SHA-256 the weights and card they read (read before
+    the rewrite).  A change to the code still says "+dirty"."""
+    import hashlib
+    import subprocess
+
+    import hybridnav.agents.learned as learned
+    from hybridnav.agents.learned import code_revision
+
+    repo = tmp_path / "repo"
+    (repo / "hybridnav").mkdir(parents=True)
+    (repo / "hybridnav" / "code.py").write_text("x = 1\n")
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=repo, check=True,
+                              capture_output=True, text=True).stdout.strip()
+
+    git("init", "-q")
+    monkeypatch.setattr(learned, "REPO_ROOT", repo)
+    monkeypatch.chdir(repo)                       # paths as the Makefile's lines give them
+    ckpt = repo / "checkpoints"
+    train(_tiny(ckpt, out="checkpoints/first.pt", steps=1024), progress=False)
+    git("add", "-A")
+    git("commit", "-q", "-m", "shipped")
+    head = git("rev-parse", "HEAD")
+    shipped = {name: hashlib.sha256((ckpt / name).read_bytes()).hexdigest() for name in ("first.pt", "first.json")}
+
+    again = train(_tiny(ckpt, out="checkpoints/first.pt", steps=0, warm_start="checkpoints/first.pt"),
+                  progress=False)
+    second = train(_tiny(ckpt, out="checkpoints/second.pt", steps=0, warm_start="checkpoints/first.pt"),
+                   progress=False)
+    assert "checkpoints/first.json" in git("status", "--porcelain", "--untracked-files=no")  # the old "+dirty"
+    for card in (again, second):
+        assert card["code_revision"] == head and card["code_revision_excludes"] == ["checkpoints/"]
+        pinned = {i["role"]: i for i in card["inputs"]}
+        assert set(pinned) == {"scenario", "warm start weights", "warm start card"}
+        assert pinned["warm start weights"]["path"] == "checkpoints/first.pt"
+        assert pinned["warm start weights"]["sha256"] == shipped["first.pt"]
+        assert pinned["scenario"]["path"].endswith("hybridnav/scenarios/reach2d.toml")
+    # The rewrite pinned the card it read, the shipped one, not the one it wrote; the next line read the rewrite.
+    assert {i["role"]: i["sha256"] for i in again["inputs"]}["warm start card"] == shipped["first.json"]
+    now = hashlib.sha256((ckpt / "first.json").read_bytes()).hexdigest()
+    assert now != shipped["first.json"]
+    assert {i["role"]: i["sha256"] for i in second["inputs"]}["warm start card"] == now
+    # Code (anything outside checkpoints/) changed: dirty, whatever checkpoints/ holds.
+    (repo / "hybridnav" / "code.py").write_text("x = 2\n")
+    assert code_revision() == head + "+dirty"
+    git("checkout", "--", "hybridnav")
+    assert code_revision() == head
+
+
 def test_resume_continues_from_saved_state(tmp_path):
     train(_tiny(tmp_path, steps=1024), progress=False)
     card = train(_tiny(tmp_path, steps=2048, resume=True), progress=False)

@@ -471,14 +471,28 @@ def card_path(path: str | Path) -> Path:
     return Path(path).with_suffix(".json")
 
 
-def code_revision() -> str | None:
-    """The git commit of this source tree (suffixed ``+dirty`` when modified), or None outside git."""
-    root = Path(__file__).resolve().parents[2]
+#: the checkout this source tree belongs to, the one :func:`code_revision` asks git about
+REPO_ROOT = Path(__file__).resolve().parents[2]
+#: what :func:`code_revision`'s dirty check leaves out: the shipped weights, model cards, curves and plans,
+#: a training's data and output, not its code.  ``make train`` runs one training after another in one
+#: checkout, each writing over tracked files there, so with them counted every card after the first said
+#: ``+dirty`` of committed code.  The files a training reads there (a warm start's weights and card, the
+#: state a resume continues) its card pins by SHA-256 instead (``inputs``: :func:`hybridnav.training.
+#: pin_inputs`), so the card still says exactly what made the weights; a change to anything else (code,
+#: scenarios, the Makefile, docs) still makes it ``+dirty``.
+DATA_PATHS = ("checkpoints",)
+
+
+def code_revision(root: Path | None = None) -> str | None:
+    """The git commit of the source tree at ``root`` (this one by default), suffixed ``+dirty`` when a
+    tracked file outside :data:`DATA_PATHS` differs from it; None outside git."""
+    root = REPO_ROOT if root is None else root
+    outside_data = [".", *(f":(exclude){d}" for d in DATA_PATHS)]
     try:
         rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
                              timeout=5, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", *outside_data],
+                               cwd=root, capture_output=True, text=True, timeout=5, check=True).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return None
     return rev + ("+dirty" if dirty else "")
@@ -504,6 +518,8 @@ def make_card(config: ScenarioConfig, *, steps: int | None = None, wall_time_s: 
         "wall_time_s": wall_time_s,
         "seed": seed,
         "code_revision": code_revision(),
+        # What the revision's "+dirty" does not look at (DATA_PATHS): the files read there are in "inputs".
+        "code_revision_excludes": [f"{d}/" for d in DATA_PATHS],
         "evaluation": dict(evaluation or {}),
     }
     card.update(extra)
