@@ -194,8 +194,14 @@ def training_rows(checkpoint_dir: Path | None = None) -> list[dict[str, Any]]:
         if wall is not None and not card.get("wall_time_includes_warm_start"):
             # Cards from before the warm start was timed with the run keep its seconds apart.
             wall = float(wall) + float(training.get("imitation_seconds") or training.get("bc_seconds") or 0.0)
+        # A DAgger imitation trains on the worlds of every scenario of its mix, and its agent-steps are the
+        # moves its rounds flew (oracle and student), whether or not PPO followed.
+        trained_on = [str(card.get("scenario", "?")), *(training.get("mix_scenarios") or [])]
+        rounds = training.get("imitation_rounds")
+        imitation = sum(int(r.get("agent_steps", 0)) for r in rounds) if isinstance(rounds, list) else None
         rows.append({
-            "checkpoint": weights.name, "method": how_trained(weights), "scenario": card.get("scenario", "?"),
+            "checkpoint": weights.name, "method": how_trained(weights), "scenario": ", ".join(trained_on),
+            "imitation_steps": imitation,
             "reward": _reward_label(card),
             "paper_cycles": paper_training_cycles(table, paper.get("row")), "steps": card.get("steps"),
             "budget": training.get("steps"), "drones": cfg.get("n_drones", 1),
@@ -212,7 +218,18 @@ def short_revision(rev: Any) -> str:
 
 
 def _millions(x: float | None) -> str:
-    return "—" if x is None else f"{x / 1e6:g}·10⁶"
+    # two significant digits: an imitation's 0.07·10⁶ agent-steps must not read as 0·10⁶
+    return "—" if x is None else f"{x / 1e6:.2g}·10⁶"
+
+
+def _agent_steps(t: dict[str, Any]) -> str:
+    """The training table's agent-steps cell: the imitation's moves, then PPO's (when kept, of its budget)."""
+    parts = [f"{_millions(t['imitation_steps'])} imitation"] if t.get("imitation_steps") else []
+    if t["budget"]:
+        parts.append(f"{_millions(t['steps'])} of {_millions(t['budget'])} PPO")
+    elif parts:
+        parts.append("no PPO")
+    return ", ".join(parts) or _millions(t["steps"])
 
 
 # ----- docs/learning.md --------------------------------------------------------------------------------
@@ -240,24 +257,28 @@ def render_learning(comparisons: Sequence[Comparison], training: Sequence[dict[s
         "",
         "Each checkpoint is the best of its run's held-out evaluations (success, then fewest episodes with a "
         "hit): *agent-steps* are those trained when it was kept, out of the run's budget, and *wall time* the "
-        "time to reach them on the 2-core development machine, its held-out evaluations included.  An "
-        "agent-step is one drone's move; the paper counts training cycles, and a cycle of our scenarios moves "
-        "every drone (2 here), so our cycles are half our agent-steps.  The paper gives one figure per table "
+        "time to reach them on the 2-core development machine, its held-out evaluations included.  An agent-step "
+        "is one drone's move; the paper counts training cycles, and a cycle of our scenarios moves every drone (2 "
+        "here), so our cycles are half our agent-steps.  An imitation's agent-steps are the moves its DAgger "
+        "rounds flew (the oracle's, then the student's), before any PPO; *no PPO* where it was not fine-tuned (0 "
+        "of a PPO budget: its best evaluation came before PPO changed it).  The paper gives one figure per table "
         "except in Table 1.  Curves of held-out success against agent-steps: `docs/learning_curves.png` "
         "(`hybridnav curves`), below.  *Code revision* is the commit the training ran, `+dirty` where a tracked "
         "file outside `checkpoints/` differed from it; the files it read besides the code (scenario, warm start) "
         "are pinned by SHA-256 in the card's `inputs` (cards written before that have none).",
         "",
-        "| checkpoint | trained on | reward | paper: training cycles | ours: agent-steps (budget) | ours: cycles | "
+        "| checkpoint | trained on | reward | paper: training cycles | ours: agent-steps | ours: cycles | "
         "wall time, min | warm start | held-out success % when kept (episodes) | code revision |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for t in training:
-        cycles = None if t["steps"] is None else t["steps"] / max(int(t["drones"] or 1), 1)
+        steps = None if t["steps"] is None and not t.get("imitation_steps") else \
+            (t["steps"] or 0) + (t.get("imitation_steps") or 0)
+        cycles = None if steps is None else steps / max(int(t["drones"] or 1), 1)
         wall_min = None if t["wall_s"] is None else float(t["wall_s"]) / 60
         out.append(
             f"| `{t['checkpoint']}` | {t['scenario']} | {t['reward']} | {_millions(t['paper_cycles'])} | "
-            f"{_millions(t['steps'])} ({_millions(t['budget'])}) | {_millions(cycles)} | {decimal(wall_min)} | "
+            f"{_agent_steps(t)} | {_millions(cycles)} | {decimal(wall_min)} | "
             f"{t['warm_start'] or 'none'} | {percent(t['success'])} ({t['episodes'] or '—'}) | {t['revision']} |")
     out += ["", "![Learning curves: held-out success against agent-steps](learning_curves.png)", ""]
     out += [

@@ -136,7 +136,11 @@ def test_learning_report_puts_each_reach_row_beside_the_greedy_policy(tmp_path, 
     # Every shipped checkpoint's training cost, with the paper's training cycles beside it.
     assert "| `reach2d.pt` | reach2d | T−dD (manhattan) | 6·10⁶ |" in text
     assert "| `reach2d-obstacles.pt` | reach2d-obstacles | T−O−dD (manhattan) | 8·10⁶ |" in text
-    assert "| `search-local.pt` | search2d-local | T−O−dD (manhattan) | 6·10⁶ |" in text
+    assert "| `search-local.pt` | search2d-local | T−O−dD (manhattan) | 6·10⁶ | 0.2·10⁶ of 0.3·10⁶ PPO |" in text
+    # An imitation's cost is the moves its rounds flew, not "0" PPO steps; a mixed imitation names every scenario.
+    assert "| `reach2d.pt` | reach2d | T−dD (manhattan) | 6·10⁶ | 0.069·10⁶ imitation, no PPO | 0.035·10⁶ |" in text
+    assert ("| `reach3d.pt` | reach3d-obstacles-4, reach3d-obstacles-8, reach3d-obstacles-12, reach3d-obstacles-16, "
+            "reach3d-obstacles-20 |") in text
     assert "learning_curves.png" in text
     # Played again with --resume, every run is read back and the tables are the same.
     played.clear()
