@@ -262,8 +262,9 @@ def render_learning(comparisons: Sequence[Comparison], training: Sequence[dict[s
         "here), so our cycles are half our agent-steps.  An imitation's agent-steps are the moves its DAgger "
         "rounds flew (the oracle's, then the student's), before any PPO; *no PPO* where it was not fine-tuned (0 "
         "of a PPO budget: its best evaluation came before PPO changed it).  The paper gives one figure per table "
-        "except in Table 1.  Curves of held-out success against agent-steps: `docs/learning_curves.png` "
-        "(`hybridnav curves`), below.  *Code revision* is the commit the training ran, `+dirty` where a tracked "
+        "except in Table 1.  Learning curves, per DAgger round and held out against PPO's agent-steps: "
+        "`docs/learning_curves.png` (`hybridnav curves`), below.  *Code revision* is the commit the training "
+        "ran, `+dirty` where a tracked "
         "file outside `checkpoints/` differed from it; the files it read besides the code (scenario, warm start) "
         "are pinned by SHA-256 in the card's `inputs` (cards written before that have none).",
         "",
@@ -280,7 +281,8 @@ def render_learning(comparisons: Sequence[Comparison], training: Sequence[dict[s
             f"| `{t['checkpoint']}` | {t['scenario']} | {t['reward']} | {_millions(t['paper_cycles'])} | "
             f"{_agent_steps(t)} | {_millions(cycles)} | {decimal(wall_min)} | "
             f"{t['warm_start'] or 'none'} | {percent(t['success'])} ({t['episodes'] or '—'}) | {t['revision']} |")
-    out += ["", "![Learning curves: held-out success against agent-steps](learning_curves.png)", ""]
+    out += ["", "![Learning curves: success per DAgger round, and held out against PPO's agent-steps]"
+            "(learning_curves.png)", ""]
     out += [
         "## The shipped checkpoints against the hand-written greedy policy, on the same episodes",
         "",

@@ -498,9 +498,30 @@ def train(tc: TrainConfig, progress: bool = True) -> dict[str, Any]:
     return card
 
 
-def plot_learning_curves(checkpoint_dir: str | Path, out_png: str | Path) -> list[str]:
-    """One line per ``*.curve.csv`` in ``checkpoint_dir``: held-out success against agent-steps.
+def _imitation_rounds(curve_file: Path) -> list[dict[str, Any]]:
+    """The DAgger rounds a curve's model card records (empty: no card beside it, or not an imitation)."""
+    from hybridnav.agents.learned import read_card
 
+    weights = curve_file.with_name(curve_file.name.removesuffix(".curve.csv") + ".pt")
+    try:
+        rounds = read_card(weights).get("training", {}).get("imitation_rounds")
+    except HybridnavError:
+        return []
+    # Older cards kept only the number of rounds; a round without its evaluation cannot be drawn.
+    if not isinstance(rounds, list):
+        return []
+    return [r for r in rounds if isinstance(r, dict) and "success_rate" in r and "round" in r]
+
+
+def plot_learning_curves(checkpoint_dir: str | Path, out_png: str | Path) -> list[str]:
+    """Success of each checkpoint as it trained: per DAgger round, and held out against PPO's agent-steps.
+
+    Left, one line per imitation (its model card's ``imitation_rounds``): the share of each round's
+    own worlds (training seeds) that reached every target, flown by the oracle in round 0 and from
+    round 1 on by the student trained on every round before (DAgger's data: the student's states).
+    Right, one line per ``*.curve.csv`` in ``checkpoint_dir``: its held-out evaluations against PPO's
+    agent-steps (an imitation without PPO is its one point at 0: the network of the last round).  A checkpoint
+    keeps its colour in both.
     Returns the names plotted.  Written by ``hybridnav curves`` into ``docs/``.
     """
     import matplotlib
@@ -511,24 +532,35 @@ def plot_learning_curves(checkpoint_dir: str | Path, out_png: str | Path) -> lis
     files = sorted(Path(checkpoint_dir).glob("*.curve.csv"))
     if not files:
         raise HybridnavError(f"no *.curve.csv learning curves in {str(checkpoint_dir)!r}")
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
+    fig, (ax_r, ax_s) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=120, gridspec_kw={"width_ratios": [1, 1.4]})
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     names = []
-    for f in files:
+    for i, f in enumerate(files):
         with open(f, newline="") as fh:
             rows = list(csv.DictReader(fh))
         if not rows:
             continue
+        name = f.name.removesuffix(".curve.csv")
+        colour = colours[i % len(colours)]
         xs = [float(r["agent_steps"]) for r in rows]
         ys = [100 * float(r["success_rate"]) for r in rows]
-        name = f.name.removesuffix(".curve.csv")
-        ax.plot(xs, ys, marker="o", label=name)
+        ax_s.plot(xs, ys, marker="o", color=colour, label=name)
+        rounds = _imitation_rounds(f)
+        if rounds:
+            ax_r.plot([int(r["round"]) for r in rounds], [100 * float(r["success_rate"]) for r in rounds],
+                      marker="o", color=colour, label=name)
         names.append(name)
-    ax.set_xlabel("agent-steps of training")
-    ax.set_ylabel("held-out success, % (policy alone)")
-    ax.set_ylim(0, 101)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("Learning curves of the checkpoints (quick evaluation during training: PPO or imitation)")
+    ax_r.set_xlabel("DAgger round (0: the oracle flies, then the student)")
+    ax_r.set_ylabel("success on the round's worlds, %")
+    ax_r.set_title("Imitation of the oracle, per round (training worlds)", fontsize=10)
+    ax_s.set_ylabel("held-out success, % (policy alone)")
+    ax_s.set_xlabel("agent-steps of PPO")
+    ax_s.set_title("PPO (an imitation without PPO: its point at 0)", fontsize=10)
+    for ax in (ax_r, ax_s):
+        ax.set_ylim(0, 101)
+        ax.grid(alpha=0.3)
+    ax_s.legend(fontsize=7, loc="lower right")
+    fig.suptitle("Learning curves of the shipped checkpoints", fontsize=11)
     fig.tight_layout()
     Path(out_png).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_png)

@@ -151,3 +151,19 @@ def test_learning_report_puts_each_reach_row_beside_the_greedy_policy(tmp_path, 
     # The per-move diagnostics: the shipped policy and greedy, the oracle's success beside them.
     assert "| reach2d-obstacles | `reach2d-obstacles.pt` |" in text and "| reach2d-obstacles | greedy |" in text
     assert table(out.read_text()) == table(text)
+
+
+def test_learning_curves_draw_each_imitation_per_round_from_its_card(tmp_path):
+    """`hybridnav curves`: an imitation's DAgger rounds come from its model card; a PPO card (or an older card that
+    kept only the number of rounds) has none, and its curve still draws."""
+    from hybridnav.agents import CHECKPOINT_DIR
+    from hybridnav.training import _imitation_rounds, plot_learning_curves
+
+    rounds = _imitation_rounds(CHECKPOINT_DIR / "reach3d.curve.csv")
+    assert [r["round"] for r in rounds] == list(range(10)) and rounds[0]["flown_by"] == "oracle"
+    assert _imitation_rounds(CHECKPOINT_DIR / "search-local.curve.csv") == []  # its card: 8, a count
+    assert _imitation_rounds(CHECKPOINT_DIR / "reach2d-reward-t.curve.csv") == []  # PPO from scratch
+    out = tmp_path / "curves.png"
+    names = plot_learning_curves(CHECKPOINT_DIR, out)
+    assert {"reach3d", "search-local", "reach2d-reward-t"} <= set(names)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
