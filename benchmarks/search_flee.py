@@ -2,7 +2,8 @@
 
     .venv/bin/python benchmarks/search_flee.py [--episodes 50] [--seed 1000000] [--groups 2 3 4]
         [--urgency 1600 ...] [--alpha 1.0] [--true-period 16] [--assumed-period 16] [--workers 1]
-        [--no-estimate] [--no-lost] [--lookahead 0] [--opening] [--split] [--route 0 ...]
+        [--no-estimate] [--no-lost] [--lookahead 0] [--opening] [--split] [--route 0 ...] [--hedge 0 ...]
+        [--hedge-cover W ...]
 
 World seeds are ``1,000,000 + seed + i`` for episode i, as ``hybridnav eval --seed`` plays them.
 For each group count and each planner setting (``--urgency`` values: the planner's knob): the
@@ -16,9 +17,15 @@ prior-ordered sweep instead of the planner's own passes (``HybridSearchControlle
 ``--split``: after the first find every other drone sweeps by plain mass rate (``flee_split=True``);
 ``--route R ...``: after the first find (until an escape) each drone flies the first pass of a route
 over a block of strips, an escape costing R cycles (``flee_route=R``; 0: the greedy planner; without
-the flag the controller's default, flee.ROUTE from 3 groups on), one row per (urgency, R) pair.
-Each row also gives the mean targets found per episode, the planner's and the sweep's, and the cycle
-ratio over the episodes both controllers solved (``both``: where the savings are not rescues).
+the flag the controller's default, flee.ROUTE from 3 groups on); ``--hedge W ...``: the routes also
+weigh, by W, the targets a flee twice as slow would still keep out (``flee_hedge=W``; 0: off; without
+the flag the controller's default, flee.HEDGE), each strip flown over the hedge's rows only where that
+pays; ``--hedge-cover W ...``: the same, every pass covering them (flee.HEDGE_SKIP off); one row per
+(urgency, R, hedge).
+Each row also gives the mean targets found per episode, the planner's and the sweep's, the cycle
+ratio over the episodes both controllers solved (``both``: where the savings are not rescues), and,
+episode by episode, how many it solved that the sweep did not and the other way (``+/- sweep``), and
+the same against the group's first planner row with the ratio of their total cycles (``+/- first``).
 """
 
 from __future__ import annotations
@@ -36,7 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def episode(args: tuple) -> tuple[int, bool, int, float]:
     """(cycles, every target found, targets found, wall seconds) of one episode."""
-    groups, kind, seed, true_period, assumed, urgency, alpha, design, opening, split, route = args
+    groups, kind, seed, true_period, assumed, urgency, alpha, design, opening, split, route, hedge = args
     from hybridnav.agents import default_policy, flee, make_controllers
     from hybridnav.agents.hybrid import HybridSearchController
     from hybridnav.config import load_scenario
@@ -44,6 +51,7 @@ def episode(args: tuple) -> tuple[int, bool, int, float]:
     from hybridnav.world import new_world
 
     flee.PERIOD_RATIOS, flee.LOST, flee.LOOKAHEAD = design
+    hedge, flee.HEDGE_SKIP = hedge if hedge is not None else (None, True)
     cfg = load_scenario(f"search2d-moving-groups-{groups}")
     if true_period is not None:
         cfg = cfg.replace(flee_period=true_period)
@@ -53,7 +61,8 @@ def episode(args: tuple) -> tuple[int, bool, int, float]:
         pol = default_policy(cfg)
         ctrls = [HybridSearchController(pol, flee_period=assumed, urgency=urgency, flee_alpha=alpha,
                                         flee_opening=opening, flee_split=split,
-                                        flee_route=route) for _ in range(cfg.n_drones)]
+                                        flee_route=route, flee_hedge=flee.HEDGE if hedge is None else hedge)
+                 for _ in range(cfg.n_drones)]
     t0 = time.perf_counter()
     r = run_episode(new_world(cfg, seed), ctrls, seed=seed)
     return r.cycles, r.success, r.reached, time.perf_counter() - t0
@@ -75,35 +84,48 @@ def main() -> None:
     ap.add_argument("--opening", action="store_true")
     ap.add_argument("--split", action="store_true")
     ap.add_argument("--route", type=float, nargs="+", default=[None])
+    ap.add_argument("--hedge", type=float, nargs="+", default=[None])
+    ap.add_argument("--hedge-cover", type=float, nargs="+", default=[])
     args = ap.parse_args()
     from hybridnav.agents import flee
     design = ((1.0,) if args.no_estimate else flee.PERIOD_RATIOS, flee.LOST and not args.no_lost,
               flee.LOOKAHEAD if args.lookahead is None else args.lookahead)
+    # (weight, skip the hedge's rows where they do not pay); None: the controller's default
+    hedges = [None if w is None else (w, True) for w in args.hedge] + [(w, False) for w in args.hedge_cover]
+    if args.hedge == [None] and args.hedge_cover:
+        hedges = hedges[1:]
     seeds = [1_000_000 + args.seed + i for i in range(args.episodes)]
     print(f"{args.episodes} episodes, world seeds {seeds[0]}+, true period {args.true_period or 'scenario'}, "
           f"assumed {args.assumed_period or 'true'}, alpha {args.alpha}, periods x{design[0]}, lost {design[1]}, "
           f"lookahead {design[2]}, "
           f"opening {'prior-ordered sweep' if args.opening else 'planner'}, split {args.split}")
-    print(f"{'groups':>6} {'planner':>14} {'found %':>8} {'cycles':>8} {'ratio':>6} {'targets':>7} {'s/ep':>6} "
-          f"{'both':>9}")
+    print(f"{'groups':>6} {'planner':>20} {'found %':>8} {'cycles':>8} {'ratio':>6} {'targets':>7} {'s/ep':>6} "
+          f"{'both':>9} {'+/- sweep':>9} {'+/- first, cycles':>17}")
     pool = mp.Pool(args.workers) if args.workers > 1 else None
     run = pool.map if pool else (lambda f, xs: list(map(f, xs)))
     for g in args.groups:
-        sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0, design, False, False, 0.0)
+        sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0, design, False, False, 0.0, None)
                               for s in seeds])
         sc = np.array([r[0] for r in sweep], float)
-        print(f"{g:>6} {'lane sweep':>14} {100 * np.mean([r[1] for r in sweep]):8.1f} {sc.mean():8.1f} "
+        print(f"{g:>6} {'lane sweep':>20} {100 * np.mean([r[1] for r in sweep]):8.1f} {sc.mean():8.1f} "
               f"{1.0:6.3f} {np.mean([r[2] for r in sweep]):7.2f} {np.mean([r[3] for r in sweep]):6.2f}", flush=True)
-        for u, route in [(u, route) for u in args.urgency for route in args.route]:
+        first = None
+        for u, route, hedge in [(u, r, w) for u in args.urgency for r in args.route for w in hedges]:
             rows = run(episode, [(g, "hybrid", s, args.true_period, args.assumed_period, u, args.alpha, design,
-                                  args.opening, args.split, route) for s in seeds])
+                                  args.opening, args.split, route, hedge) for s in seeds])
             hc = np.array([r[0] for r in rows], float)
             both = np.array([r[1] and s[1] for r, s in zip(rows, sweep)], bool)
             both_ratio = f"{hc[both].sum() / sc[both].sum():.3f} ({int(both.sum())})" if both.any() else "-"
-            name = f"S={u:g}" + (f" R={route:g}" if route is not None else "")
-            print(f"{g:>6} {name:>14} {100 * np.mean([r[1] for r in rows]):8.1f} {hc.mean():8.1f} "
+            name = (f"S={u:g}" + (f" R={route:g}" if route is not None else "")
+                    + (f" W={hedge[0]:g}{'' if hedge[1] else ' cover'}" if hedge is not None else ""))
+            # paired, episode by episode: found where the sweep (the first planner row) did not, and the other way
+            ok, sok = np.array([r[1] for r in rows]), np.array([r[1] for r in sweep])
+            first = (ok, hc) if first is None else first
+            vs = f"+{int((ok & ~first[0]).sum())}/-{int((first[0] & ~ok).sum())} {hc.sum() / first[1].sum():.3f}"
+            print(f"{g:>6} {name:>20} {100 * np.mean([r[1] for r in rows]):8.1f} {hc.mean():8.1f} "
                   f"{hc.sum() / sc.sum():6.3f} {np.mean([r[2] for r in rows]):7.2f} "
-                  f"{np.mean([r[3] for r in rows]):6.2f} {both_ratio:>9}", flush=True)
+                  f"{np.mean([r[3] for r in rows]):6.2f} {both_ratio:>9} "
+                  f"{f'+{int((ok & ~sok).sum())}/-{int((sok & ~ok).sum())}':>9} {vs:>17}", flush=True)
     if pool:
         pool.close()
 

@@ -479,3 +479,66 @@ def test_route_planner_takes_the_cheapest_pair_of_block_routes() -> None:
         got = flee.route_choice(cfg, strips, positions, k_now, period, penalty)
         assert want is not None and {d: t.seg for d, t in got.items()} == want[1]
         assert {xs.index(t.seg[0]) for t in got.values()} <= set(live) and len(got) == 2
+
+
+def test_the_routes_hedge_with_what_a_slower_flee_would_still_keep_out(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``hedge``: the start rows the picture counts as escaped (a target there would have escaped at its
+    period, and none was seen) may still hold targets if the flee is slower; the slower picture's mass
+    there, times the weight, goes to the start row whose deadline at the picture's period is the slower
+    picture's, and the routes plan on it; 0 (the default) leaves the routes as they were."""
+    cfg = load_scenario("search2d-moving-groups-4")
+    m = cfg.margin
+    team = FleeTeam(cfg, 16)
+    team.observe({0: (40, 60)}, 1, {}, {})
+    for c in range(2, 401):      # one find at cycle 2, then a drone that looks at the same cells
+        team.observe({0: (40, 61)}, c, {0: (47, 60, 0)}, {})
+    assert team.period == 16 and 32 in team.alts
+    k, ks = team.k(400), team.alts[32].k(400)
+    assert (k, ks) == (400 // 16 - 1 // 16, 400 // 32 - 1 // 32) and ks < k
+    assert flee.hedge_density(team, 400, 0.0) is None and flee.hedge_density(FleeTeam(cfg, 16, False), 400, 1.0) is None
+    hedge = flee.hedge_density(team, 400, 0.5)
+    assert hedge is not None and hedge.min() >= 0.0
+    slow = team.alts[32].start_density(400)
+    assert slow is not None and (team.start_density(400)[:, m + ks: m + k] == 0).all()   # dropped here, kept there
+    # the slower picture's row h above the margin now goes to start row m + k + 2 h (same deadline at 16)
+    for h in range(k - ks):
+        np.testing.assert_allclose(hedge[:, m + k + 2 * h], 0.5 * slow[:, m + ks + h], rtol=1e-12)
+    assert hedge.sum() == pytest.approx(0.5 * slow[:, m + ks: m + k].sum(), rel=1e-12) and hedge.sum() > 0
+    # the routes plan on the picture plus the hedge (and on the picture alone with 0)
+    _, cols = flee.strip_columns(cfg)
+    planned: list[np.ndarray] = []
+    real = flee.route_choice
+    monkeypatch.setattr(flee, "route_choice", lambda cfg, strips, *a: planned.append(strips) or real(cfg, strips, *a))
+    for w in (0.5, 0.0):
+        flee.choose_passes(cfg, team, {0: (30, 15), 1: (170, 15)}, 400, route=3000.0, hedge=w)
+    d0 = team.start_density(400)
+    np.testing.assert_allclose(planned[0], np.stack([(d0 + hedge)[a:b].sum(axis=0) for a, b in cols]), rtol=1e-12)
+    np.testing.assert_array_equal(planned[1], np.stack([d0[a:b].sum(axis=0) for a, b in cols]))
+    assert flee.hedge_density(FleeTeam(cfg, 16), 0, 1.0) is None        # no flee yet: nothing dropped
+    with pytest.raises(HybridnavError, match="flee_hedge"):
+        HybridSearchController(greedy_policy(cfg), flee_hedge=1.5)
+
+
+def test_a_route_leaves_a_hedge_that_costs_more_than_it_saves() -> None:
+    """With the strips' own mass (``plain``) beside the hedged strips, a route may fly each strip over its
+    own rows only: a hedge too small to pay for the rows it adds is left (the same first passes as
+    planning without it), while passes that must cover every row with mass fly lower for it."""
+    cfg = load_scenario("search2d-moving-groups-4")
+    m = cfg.margin
+    _, cols = flee.strip_columns(cfg)
+    rng = np.random.default_rng(5)
+    lower = 0
+    for _trial in range(3):
+        d0 = rng.random((cfg.width, cfg.height)) ** 8
+        d0[:, : m + 25] = 0.0
+        plain = np.stack([d0[a:b].sum(axis=0) for a, b in cols])
+        hedged = plain.copy()
+        hedged[:, m: m + 10] += 2e-6          # just above what counts as mass, in rows the strips lack
+        positions = {0: (int(rng.integers(m, 60)), int(rng.integers(m, 190))), 1: (150, int(rng.integers(m, 190)))}
+        k_now = float(rng.integers(0, 20))
+        want = {d: t.seg for d, t in flee.route_choice(cfg, plain, positions, k_now, 16, 3000.0).items()}
+        got = {d: t.seg for d, t in flee.route_choice(cfg, hedged, positions, k_now, 16, 3000.0, plain).items()}
+        assert got == want
+        full = {d: t.seg for d, t in flee.route_choice(cfg, hedged, positions, k_now, 16, 3000.0).items()}
+        lower += sum(min(s[1], s[3]) < min(want[d][1], want[d][3]) for d, s in full.items())
+    assert lower > 0

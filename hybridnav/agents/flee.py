@@ -59,6 +59,16 @@ flown strip after strip from one end (no strip twice, empty ones skipped); of ev
 assignment and pair of ends the one with the least expected cycles at which the targets are
 caught, plus ``route`` cycles per expected escape (:func:`route_choice`).
 
+**A hedge against a slower flee** (``hedge`` > 0, :func:`hedge_density`; ``flee_hedge`` of the search
+controller, off by default).  The picture counts a start row below margin + k as empty: a target
+there would have escaped at its period, and no escape was seen.  If the world flees more slowly
+the target is still out, low down, and the routes no longer look for it (the 4-group robustness
+row's lost episodes, docs/search.md).  With the hedge the routes also plan on the targets that the
+picture of a :data:`HEDGE_RATIO` times slower flee (one the team keeps anyway) still holds in those
+rows, times the weight, each put where at the picture's own period it escapes when the slower
+picture says; each strip may be flown over the picture's own rows only, the hedge's left, where
+covering them costs more than they save (:data:`HEDGE_SKIP`).
+
 With ``flee_opening`` (:class:`hybridnav.agents.hybrid.HybridSearchController`) the search controller
 asks for passes only once the flee has started and flies the static search's prior-ordered sweep
 before; off by default, as it lost more episodes than it saved cycles (docs/search.md).  The candidate
@@ -133,6 +143,15 @@ SPLIT_SCALE = 1e5
 #: planner's 94.2 % at 0.797, hence 3 groups or more
 ROUTE = 3000.0
 ROUTE_MIN_GROUPS = 3
+#: the routes' hedge against a slower flee than the picture's (:func:`hedge_density`): the weight of the mass
+#: that the picture of a :data:`HEDGE_RATIO` times slower flee still holds where this picture counts the
+#: targets as escaped; 0: off
+HEDGE = 0.0
+#: the slower flee the hedge plans for, as a multiple of the picture's period (one of :data:`PERIOD_RATIOS`)
+HEDGE_RATIO = 2.0
+#: with the hedge, a route may fly each strip over the picture's own rows only, leaving the hedge's (where
+#: covering them costs more than they save); False: every pass covers the hedge's rows too
+HEDGE_SKIP = True
 #: the flee periods the picture also keeps, as multiples of the one assumed (ratios of sqrt 2 within
 #: a factor 4): at every find or escape it takes the period that explains what was seen best
 PERIOD_RATIOS = (0.25, 0.354, 0.5, 0.707, 1.0, 1.414, 2.0, 2.828, 4.0)
@@ -619,7 +638,7 @@ def _options(cfg: ScenarioConfig, runs: tuple[np.ndarray, np.ndarray], bands: np
 
 def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
                   urgency: float = URGENCY, alpha: float = ALPHA, split: bool = False,
-                  route: float = 0.0) -> dict[int, Task]:
+                  route: float = 0.0, hedge: float = HEDGE) -> dict[int, Task]:
     """Every live drone's next pass (see the module doc); a drone with nothing worth flying gets none.
 
     ``split``: once the flee has started, every other live drone (the 2nd, 4th, ... by index) weighs
@@ -627,12 +646,15 @@ def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
 
     ``route`` (> 0): once the flee has started and while no target has escaped, with one or two live
     drones, each drone's pass is the first of a whole route (:func:`_route_passes`), an escaped
-    target costing ``route`` cycles; otherwise (and with 0) the greedy choice."""
+    target costing ``route`` cycles; otherwise (and with 0) the greedy choice.  ``hedge`` (> 0): the
+    routes also weigh, by this much, the targets a slower flee would still keep out (:func:`hedge_density`)."""
     routed = route > 0 and team.t0 is not None and not team.escapes and 1 <= len(positions) <= 2
+    slow = team.alts.get(max(1, round(team.period * HEDGE_RATIO))) if routed and hedge > 0 else None
     key = ("passes", *team._key(cycle), tuple(sorted(positions.items())), bool(team.escapes), float(urgency),
-           float(alpha), LOST, LOOKAHEAD, bool(split), float(route) if routed else 0.0)
+           float(alpha), LOST, LOOKAHEAD, bool(split), float(route) if routed else 0.0,
+           (float(hedge), HEDGE_RATIO, HEDGE_SKIP, *slow._key(cycle)) if slow is not None else None)
     if routed:
-        return copy.deepcopy(_shared(key, lambda: _route_passes(cfg, team, positions, cycle, route)))
+        return copy.deepcopy(_shared(key, lambda: _route_passes(cfg, team, positions, cycle, route, hedge)))
     return copy.deepcopy(_shared(key, lambda: _choose_passes(cfg, team, positions, cycle, urgency, alpha, split)))
 
 
@@ -715,9 +737,13 @@ class _Routes:
 
 
 def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], starts: list[tuple[int, int]],
-                 k_now: float, period: int, penalty: float) -> _Routes:
+                 k_now: float, period: int, penalty: float, plain: np.ndarray | None = None) -> _Routes:
     """:func:`_block_routes` for drones at each of ``starts``, every drone's routes simulated together
-    (one numpy computation per strip of a route, whatever the drones: the replan's largest share)."""
+    (one numpy computation per strip of a route, whatever the drones: the replan's largest share).
+
+    ``plain`` (strips, H): the picture's own mass where ``strips`` also holds the hedge
+    (:func:`hedge_density`); each strip may then also be flown over the rows of ``plain`` only, its
+    hedge left to escape (``penalty`` each), where covering the hedge's rows costs more than it saves."""
     xs, _ = strip_columns(cfg)
     n, D = len(live), len(starts)
     seqs: list[list[int]] = []
@@ -751,18 +777,22 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
     for j in range(n):
         act = np.flatnonzero(lengths > j)
         idx = seq[act, j]
-        rows, cx, k = strips[idx], cx_all[idx], k_now + t[act] / period
-        dirs = []
-        for up in (True, False):
-            p = _strip_passes(cfg, rows, cx, (px[act], py[act]), k, True, period, None, up)
-            got = np.where(p["ok"], p["got"], 0.0)
-            cyc = np.where(p["ok"], p["cycles"], 0.0)
-            here = got * (t[act] + p["travel"] + (cyc - p["travel"]) / 2.0) + penalty * (total[idx] - got)
-            dirs.append((here + cyc * rest[act, j], here, cyc, got, p))
-        take = dirs[1][0] < dirs[0][0]          # down costs less than up
-        here, cyc, got = (np.where(take, dn, u) for u, dn in zip(dirs[0][1:4], dirs[1][1:4]))
-        p = {name: np.where(take[:, None] if v.ndim == 2 else take, dirs[1][4][name], v)
-             for name, v in dirs[0][4].items()}
+        cx, k = cx_all[idx], k_now + t[act] / period
+        dirs: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]] = []
+        for layer in (strips,) if plain is None else (strips, plain):
+            for up in (True, False):
+                p = _strip_passes(cfg, layer[idx], cx, (px[act], py[act]), k, True, period, None, up)
+                got = np.where(p["ok"], p["got"], 0.0)
+                cyc = np.where(p["ok"], p["cycles"], 0.0)
+                here = got * (t[act] + p["travel"] + (cyc - p["travel"]) / 2.0) + penalty * (total[idx] - got)
+                dirs.append((here + cyc * rest[act, j], here, cyc, got, p))
+        # the cheapest way to fly the strip, for it and all after it: up or down (over all its rows, or,
+        # with ``plain``, over the picture's own rows only); the first of equals
+        take = np.argmin(np.stack([d[0] for d in dirs]), axis=0)
+        pick = np.arange(len(act))
+        here, cyc, got = (np.stack([d[1] for d in dirs])[take, pick], np.stack([d[2] for d in dirs])[take, pick],
+                          np.stack([d[3] for d in dirs])[take, pick])
+        p = {name: np.stack([d[4][name] for d in dirs])[take, pick] for name in dirs[0][4]}
         cost[act] += here
         t[act] += cyc
         moved = p["ok"]
@@ -784,7 +814,7 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
 
 
 def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
-                  penalty: float) -> dict[int, Task]:
+                  penalty: float, hedge: float = 0.0) -> dict[int, Task]:
     """Each drone's next pass as the first of a route over several strips (fleeing, no escape yet).
 
     The strips that can still hold a target are split into two blocks, left and right, one per drone
@@ -793,26 +823,69 @@ def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
     planner takes the one with the least cost (:func:`_block_routes`: the expected cycles at which the
     targets are caught, plus ``penalty`` cycles per expected escape).  Replanned at every find and
     every pass's end, the route's continuation is among the choices, so the drones keep to it unless
-    what was learnt changes it.
+    what was learnt changes it.  ``hedge`` > 0: the strips also hold that share of what a slower flee
+    would still keep out (:func:`hedge_density`).
     """
     d0 = team.start_density(cycle)
     if d0 is None:
         return {}
     _, cols = strip_columns(cfg)
     strips = np.stack([d0[a:b].sum(axis=0) for a, b in cols])
-    return route_choice(cfg, strips, positions, team.k(cycle), team.period, penalty)
+    extra = hedge_density(team, cycle, hedge)
+    if extra is None:
+        return route_choice(cfg, strips, positions, team.k(cycle), team.period, penalty)
+    hedged = strips + np.stack([extra[a:b].sum(axis=0) for a, b in cols])
+    return route_choice(cfg, hedged, positions, team.k(cycle), team.period, penalty,
+                        strips if HEDGE_SKIP else None)
+
+
+def hedge_density(team: FleeTeam, cycle: int, weight: float) -> np.ndarray | None:
+    """(W, H) per *start* cell of ``team``'s picture: ``weight`` times the unfound targets that the
+    picture of a slower flee (:data:`HEDGE_RATIO` times the period, one of ``team.alts``) still holds in
+    the start rows ``team`` counts as escaped (below margin + k: a target there would have escaped at
+    its period, and no escape was seen), or None where there are none (no flee yet, no slower picture,
+    nothing in those rows).
+
+    Those targets are where the slower picture has them now, h rows above the margin, and would escape
+    in about ``P_slow * h`` cycles; each is put h * P_slow / P rows above the margin instead (the start
+    row ``margin + k + that``), where, fleeing at the picture's own period, it escapes when the slower
+    picture says: the routes then weigh it by the right deadline, its row a little too high (h rows at
+    most twice over, and h is small where it is urgent).  Only what the drones saw is used: both
+    pictures are built from the same drone positions, finds and escapes."""
+    if weight <= 0 or team.t0 is None:
+        return None
+    slow = team.alts.get(max(1, round(team.period * HEDGE_RATIO)))
+    if slow is None or slow.t0 is None:
+        return None
+    m, H = team.cfg.margin, team.cfg.height
+    k, ks = team.k(cycle), slow.k(cycle)
+    if ks >= k:
+        return None
+    d = slow.start_density(cycle)
+    if d is None:
+        return None
+    band = d[:, m + ks: m + k]              # start rows this picture has dropped and the slower one keeps
+    if not (band > EPS).any():
+        return None
+    h = np.arange(band.shape[1])            # their rows above the margin now, on the slower clock
+    rows = m + k + np.floor(h * slow.period / team.period).astype(np.int64)
+    ok = rows < H - m
+    out = np.zeros_like(d)
+    out[:, rows[ok]] = weight * band[:, ok]  # rows[ok] rise strictly (the slower period is the longer)
+    return out
 
 
 def route_choice(cfg: ScenarioConfig, strips: np.ndarray, positions: dict[int, tuple[int, int]], k_now: float,
-                 period: int, penalty: float) -> dict[int, Task]:
+                 period: int, penalty: float, plain: np.ndarray | None = None) -> dict[int, Task]:
     """:func:`_route_passes` on the unfound mass per strip and start row ``strips`` (strips, H), the
-    flee ``k_now`` steps on: one or two drones' first passes of the least costly pair of block routes."""
+    flee ``k_now`` steps on: one or two drones' first passes of the least costly pair of block routes
+    (``plain``: ``strips`` without the hedge, :func:`_team_routes`)."""
     live = [i for i in range(len(strips)) if strips[i].sum() > EPS]
     if not live:
         return {}
     n = len(live)
     drones = sorted(positions)
-    routes = _team_routes(cfg, strips, live, [positions[d] for d in drones], k_now, period, penalty)
+    routes = _team_routes(cfg, strips, live, [positions[d] for d in drones], k_now, period, penalty, plain)
     if len(drones) == 1:
         (d,) = drones
         row = int(np.argmin(routes.table[0, :2, n]))

@@ -35,7 +35,7 @@ import numpy as np
 from hybridnav import checks
 from hybridnav.agents.base import Decision, Policy, drone_observation
 from hybridnav.agents.coverage import plan_applies, start_cells
-from hybridnav.agents.flee import ALPHA, ROUTE, ROUTE_MIN_GROUPS, URGENCY, FleeTeam, Task, choose_passes
+from hybridnav.agents.flee import ALPHA, HEDGE, ROUTE, ROUTE_MIN_GROUPS, URGENCY, FleeTeam, Task, choose_passes
 from hybridnav.agents.memory import (
     ControllerMemory,
     as_choice,
@@ -470,6 +470,9 @@ class HybridSearchController(SearchMemory):
             escape costing this many cycles; 0: the greedy pass planner; None (default): ``flee.ROUTE``
             where the scenario has ``flee.ROUTE_MIN_GROUPS`` groups or more, else 0 (see
             :meth:`route_penalty`).
+        flee_hedge: the routes also weigh, by this much (0 to 1), the targets a flee twice as slow as the
+            picture's would still keep out where the picture counts them as escaped
+            (:func:`hybridnav.agents.flee.hedge_density`); 0 (default, ``flee.HEDGE``): off.
     """
 
     kind = "hybrid-search"
@@ -483,13 +486,14 @@ class HybridSearchController(SearchMemory):
                  sweep_pattern: str = "auto", detours: bool = True, redecide_every: int = REDECIDE_EVERY,
                  flee_planner: bool = True, flee_period: int | None = None, urgency: float = URGENCY,
                  flee_alpha: float = ALPHA, flee_opening: bool = False, flee_split: bool = False,
-                 flee_route: float | None = None) -> None:
+                 flee_route: float | None = None, flee_hedge: float = HEDGE) -> None:
         if flee_period is not None:
             flee_period = checks.integer("flee_period (None: the scenario's)", flee_period, 1, 1000)
         urgency = checks.number("urgency (cycles)", urgency, 0.0, open_lo=True)
         flee_alpha = checks.number("flee_alpha", flee_alpha, 0.0, 4.0)
         if flee_route is not None:
             flee_route = checks.number("flee_route (cycles an escape costs; 0: off)", flee_route, 0.0, 1e6)
+        flee_hedge = checks.number("flee_hedge (the weight of a slower flee's targets; 0: off)", flee_hedge, 0.0, 1.0)
         #: the flee planner (hybridnav.agents.flee): on or off, the flee period it assumes (None: the
         #: scenario's), its urgency scale and cycle exponent
         self.flee_planner = bool(flee_planner)
@@ -499,6 +503,7 @@ class HybridSearchController(SearchMemory):
         self.flee_opening = bool(flee_opening)
         self.flee_split = bool(flee_split)
         self.flee_route = None if flee_route is None else float(flee_route)
+        self.flee_hedge = float(flee_hedge)
         checks.choice("local_steer", local_steer, ("spiral", "reference"))
         self.sweep_pattern = checks.choice("sweep_pattern", sweep_pattern, SWEEP_PATTERNS)
         redecide_every = checks.integer("redecide_every (0: only on finds)", redecide_every, 0)
@@ -598,7 +603,7 @@ class HybridSearchController(SearchMemory):
             due = new or any(n not in team.tasks or team.tasks[n].done(positions[n]) for n in live)
             if due and not opening and (st == ACTIVE).any():
                 team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha,
-                                              self.flee_split, self.route_penalty(cfg))
+                                              self.flee_split, self.route_penalty(cfg), self.flee_hedge)
                 if not team.tasks or team.stalled(team.tasks):
                     # Nothing left where the picture says targets can be (or passes of one cell
                     # there, again and again), yet some are out: the period assumed is not the
@@ -606,7 +611,7 @@ class HybridSearchController(SearchMemory):
                     team.forget(cycle)
                     team.stall = 0
                     team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha,
-                                              self.flee_split, self.route_penalty(cfg))
+                                              self.flee_split, self.route_penalty(cfg), self.flee_hedge)
         if team.t0 is None and self._opening_applies(cfg):
             # Still static: the prior-ordered sweep finds them soonest; the planner takes over at the
             # first find (the picture above has seen every cell the opening flew).
