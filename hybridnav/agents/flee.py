@@ -788,11 +788,17 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
                 dirs.append((here + cyc * rest[act, j], here, cyc, got, p))
         # the cheapest way to fly the strip, for it and all after it: up or down (over all its rows, or,
         # with ``plain``, over the picture's own rows only); the first of equals
-        take = np.argmin(np.stack([d[0] for d in dirs]), axis=0)
-        pick = np.arange(len(act))
-        here, cyc, got = (np.stack([d[1] for d in dirs])[take, pick], np.stack([d[2] for d in dirs])[take, pick],
-                          np.stack([d[3] for d in dirs])[take, pick])
-        p = {name: np.stack([d[4][name] for d in dirs])[take, pick] for name in dirs[0][4]}
+        if plain is None:
+            down = dirs[1][0] < dirs[0][0]
+            here, cyc, got = (np.where(down, dn, u) for u, dn in zip(dirs[0][1:4], dirs[1][1:4]))
+            p = {name: np.where(down[:, None] if v.ndim == 2 else down, dirs[1][4][name], v)
+                 for name, v in dirs[0][4].items()}
+        else:
+            take = np.argmin(np.stack([d[0] for d in dirs]), axis=0)
+            pick = np.arange(len(act))
+            here, cyc, got = (np.stack([d[1] for d in dirs])[take, pick], np.stack([d[2] for d in dirs])[take, pick],
+                              np.stack([d[3] for d in dirs])[take, pick])
+            p = {name: np.stack([d[4][name] for d in dirs])[take, pick] for name in dirs[0][4]}
         cost[act] += here
         t[act] += cyc
         moved = p["ok"]
