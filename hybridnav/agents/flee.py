@@ -145,7 +145,11 @@ ROUTE = 3000.0
 ROUTE_MIN_GROUPS = 3
 #: the routes' hedge against a slower flee than the picture's (:func:`hedge_density`): the weight of the mass
 #: that the picture of a :data:`HEDGE_RATIO` times slower flee still holds where this picture counts the
-#: targets as escaped; 0: off
+#: targets as escaped; 0: off.  Development seeds 2,000,000-2,000,299 (``benchmarks/search_flee.py --episodes 300
+#: --seed 1000000 --hedge 0 1 --hedge-cover 1``, docs/search.md): with every pass covering the hedge's rows, 4
+#: groups at the world's period 32 (told 16) find 91.7 against 89.7 % but Table 4's period-16 rows lose 9 / 12
+#: episodes for 2 / 1 (4 / 3 groups) at 0.936 / 0.968 of the sweep's cycles against 0.887 / 0.915; skipping the
+#: rows that do not pay (:data:`HEDGE_SKIP`), 90.0 % at period 32 and 0.902 / 0.928 at 16: off
 HEDGE = 0.0
 #: the slower flee the hedge plans for, as a multiple of the picture's period (one of :data:`PERIOD_RATIOS`)
 HEDGE_RATIO = 2.0
