@@ -311,10 +311,8 @@ def pin_inputs(tc: TrainConfig) -> list[dict[str, Any]]:
     for role, path in input_files(tc):
         if not path.is_file():
             continue
-        digest = hashlib.sha256()
         with path.open("rb") as f:
-            while chunk := f.read(1 << 20):
-                digest.update(chunk)
+            digest = hashlib.file_digest(f, "sha256")
         pinned.append({"role": role, "path": _repo_path(path), "sha256": digest.hexdigest(),
                        "bytes": path.stat().st_size})
     return pinned
