@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/search_flee.py [--episodes 50] [--seed 1000000] [--groups 2 3 4]
         [--urgency 1600 ...] [--alpha 1.0] [--true-period 16] [--assumed-period 16] [--workers 1]
         [--no-estimate] [--no-lost] [--lookahead 0] [--opening] [--split] [--route 0 ...] [--hedge 0 ...]
-        [--hedge-cover W ...]
+        [--hedge-cover W ...] [--static-urgency S ...]
 
 World seeds are ``1,000,000 + seed + i`` for episode i, as ``hybridnav eval --seed`` plays them.
 For each group count and each planner setting (``--urgency`` values: the planner's knob): the
@@ -20,8 +20,13 @@ over a block of strips, an escape costing R cycles (``flee_route=R``; 0: the gre
 the flag the controller's default, flee.ROUTE from 3 groups on); ``--hedge W ...``: the routes also
 weigh, by W, the targets a flee twice as slow would still keep out (``flee_hedge=W``; 0: off; without
 the flag the controller's default, flee.HEDGE), each strip flown over the hedge's rows only where that
-pays; ``--hedge-cover W ...``: the same, every pass covering them (flee.HEDGE_SKIP off); one row per
-(urgency, R, hedge).
+pays; ``--hedge-cover W ...``: the same, every pass covering them (flee.HEDGE_SKIP off);
+``--static-urgency S ...``: the urgency scale of the passes before the first find, while the targets are
+static (``flee_static_urgency=S``; without the flag the controller's default, the same as ``--urgency``);
+``--static-routes [LO:HI ...]``: one more row per (urgency, R, hedge) and band range (none given: one row
+without bands), the routes flown before the first find too (``flee_static="routes"``), after the bands whose
+lines are LO to HI rows above the margin (``flee_static_bands=(LO, HI)``; HI alone: 0 to HI); one row per
+(urgency, R, hedge, static urgency).
 Each row also gives the mean targets found per episode, the planner's and the sweep's, the cycle
 ratio over the episodes both controllers solved (``both``: where the savings are not rescues), and,
 episode by episode, how many it solved that the sweep did not and the other way (``+/- sweep``), and
@@ -41,9 +46,21 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
+def bands_arg(text: str) -> tuple[int, int]:
+    """``LO:HI`` (or ``HI``: 0 to HI) rows above the margin, for ``--static-routes``."""
+    try:
+        lo, hi = (int(v) for v in text.split(":")) if ":" in text else (0, int(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a band range must be LO:HI or HI (whole rows), got {text!r}") from None
+    if not 0 <= lo <= hi:
+        raise argparse.ArgumentTypeError(f"a band range must have 0 <= LO <= HI, got {text!r}")
+    return lo, hi
+
+
 def episode(args: tuple) -> tuple[int, bool, int, float]:
     """(cycles, every target found, targets found, wall seconds) of one episode."""
-    groups, kind, seed, true_period, assumed, urgency, alpha, design, opening, split, route, hedge = args
+    groups, kind, seed, true_period, assumed, urgency, alpha, design, opening, split, route, hedge, static = args
+    static, static_plan, static_bands = static
     from hybridnav.agents import default_policy, flee, make_controllers
     from hybridnav.agents.hybrid import HybridSearchController
     from hybridnav.config import load_scenario
@@ -61,7 +78,9 @@ def episode(args: tuple) -> tuple[int, bool, int, float]:
         pol = default_policy(cfg)
         ctrls = [HybridSearchController(pol, flee_period=assumed, urgency=urgency, flee_alpha=alpha,
                                         flee_opening=opening, flee_split=split,
-                                        flee_route=route, flee_hedge=flee.HEDGE if hedge is None else hedge)
+                                        flee_route=route, flee_hedge=flee.HEDGE if hedge is None else hedge,
+                                        flee_static_urgency=static, flee_static=static_plan,
+                                        flee_static_bands=static_bands)
                  for _ in range(cfg.n_drones)]
     t0 = time.perf_counter()
     r = run_episode(new_world(cfg, seed), ctrls, seed=seed)
@@ -86,6 +105,8 @@ def main() -> None:
     ap.add_argument("--route", type=float, nargs="+", default=[None])
     ap.add_argument("--hedge", type=float, nargs="+", default=[None])
     ap.add_argument("--hedge-cover", type=float, nargs="+", default=[])
+    ap.add_argument("--static-urgency", type=float, nargs="+", default=[None])
+    ap.add_argument("--static-routes", nargs="*", default=None, type=bands_arg)
     args = ap.parse_args()
     from hybridnav.agents import flee
     design = ((1.0,) if args.no_estimate else flee.PERIOD_RATIOS, flee.LOST and not args.no_lost,
@@ -104,20 +125,26 @@ def main() -> None:
     pool = mp.Pool(args.workers) if args.workers > 1 else None
     run = pool.map if pool else (lambda f, xs: list(map(f, xs)))
     for g in args.groups:
-        sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0, design, False, False, 0.0, None)
-                              for s in seeds])
+        sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0, design, False, False, 0.0, None,
+                               (None, "passes", None)) for s in seeds])
         sc = np.array([r[0] for r in sweep], float)
         print(f"{g:>6} {'lane sweep':>20} {100 * np.mean([r[1] for r in sweep]):8.1f} {sc.mean():8.1f} "
               f"{1.0:6.3f} {np.mean([r[2] for r in sweep]):7.2f} {np.mean([r[3] for r in sweep]):6.2f}", flush=True)
         first = None
-        for u, route, hedge in [(u, r, w) for u in args.urgency for r in args.route for w in hedges]:
+        lows = [] if args.static_routes is None else args.static_routes or [None]
+        statics = [(st, "passes", None) for st in args.static_urgency] + [(None, "routes", low) for low in lows]
+        for u, route, hedge, static in [(u, r, w, st) for u in args.urgency for r in args.route for w in hedges
+                                        for st in statics]:
             rows = run(episode, [(g, "hybrid", s, args.true_period, args.assumed_period, u, args.alpha, design,
-                                  args.opening, args.split, route, hedge) for s in seeds])
+                                  args.opening, args.split, route, hedge, static) for s in seeds])
             hc = np.array([r[0] for r in rows], float)
             both = np.array([r[1] and s[1] for r, s in zip(rows, sweep)], bool)
             both_ratio = f"{hc[both].sum() / sc[both].sum():.3f} ({int(both.sum())})" if both.any() else "-"
             name = (f"S={u:g}" + (f" R={route:g}" if route is not None else "")
-                    + (f" W={hedge[0]:g}{'' if hedge[1] else ' cover'}" if hedge is not None else ""))
+                    + (f" W={hedge[0]:g}{'' if hedge[1] else ' cover'}" if hedge is not None else "")
+                    + (f" Ss={static[0]:g}" if static[0] is not None else "")
+                    + (f" static routes{f' bands {static[2][0]}:{static[2][1]}' if static[2] else ''}"
+                       if static[1] == "routes" else ""))
             # paired, episode by episode: found where the sweep (the first planner row) did not, and the other way
             ok, sok = np.array([r[1] for r in rows]), np.array([r[1] for r in sweep])
             first = (ok, hc) if first is None else first

@@ -542,3 +542,52 @@ def test_a_route_leaves_a_hedge_that_costs_more_than_it_saves() -> None:
         full = {d: t.seg for d, t in flee.route_choice(cfg, hedged, positions, k_now, 16, 3000.0).items()}
         lower += sum(min(s[1], s[3]) < min(want[d][1], want[d][3]) for d, s in full.items())
     assert lower > 0
+
+
+def test_before_the_first_find_the_static_knobs_choose_and_after_it_change_nothing() -> None:
+    """``static_urgency`` weighs the passes before the first find only; ``static="routes"`` flies the
+    routes then (planned as if the flee started now, each first pass over all its strip's rows with
+    mass), after the bands ``static_bands`` rows above the margin that are still mostly unseen."""
+    cfg = load_scenario("search2d-moving-groups-4")
+    m, r = cfg.margin, cfg.detect_radius
+    xs, cols = flee.strip_columns(cfg)
+    positions = {0: (10, 10), 1: (11, 10)}
+    team = FleeTeam(cfg, 16)
+
+    def segs(**kw: object) -> dict[int, list[int]]:
+        return {d: t.seg for d, t in flee.choose_passes(cfg, team, positions, 0, route=3000.0, **kw).items()}
+
+    plain = flee.choose_passes(cfg, team, positions, 0, route=3000.0)
+    assert {t.kind for t in plain.values()} == {"band"}
+    # the static scale is the urgency before the flee
+    assert segs(static_urgency=300.0) == segs(urgency=300.0) != segs()
+    # routes: vertical passes over whole strips, the strips the route planner's first passes take
+    routes = flee.choose_passes(cfg, team, positions, 0, route=3000.0, static="routes")
+    d0 = team.start_density(0)
+    assert d0 is not None
+    strips = np.stack([d0[a:b].sum(axis=0) for a, b in cols])
+    first = flee.route_choice(cfg, strips, positions, 0, 16, 3000.0)
+    assert {d: t.seg[:3] for d, t in routes.items()} == {d: t.seg[:3] for d, t in first.items()}
+    for t in routes.values():
+        x0, y0, x1, y1 = t.seg
+        rows = np.flatnonzero(strips[xs.index(x0)] > flee.EPS)
+        assert t.kind == "route" and x0 == x1 and {y0, y1} == {rows[0] + r, rows[-1] - r}
+    # the low bands first, each while most of it is unseen; none left: the routes
+    low = flee.choose_passes(cfg, team, positions, 0, route=3000.0, static="routes", static_bands=(0, 38))
+    assert all(t.kind == "band" and t.seg[1] - m <= 38 for t in low.values())
+    window = flee.choose_passes(cfg, team, positions, 0, route=3000.0, static="routes", static_bands=(20, 30))
+    assert window[0].kind == "band" and window[0].seg[1] - m == 27 and window[1].kind == "route"
+    lines = pass_lines(m, cfg.height - m - 1, r)
+    team.seen[:, : m + 38 + r + 1] = True
+    assert sum(y - m <= 38 for y in lines) == 4       # the four low bands are now seen
+    assert {t.kind for t in flee.choose_passes(cfg, team, positions, 0, route=3000.0, static="routes",
+                                               static_bands=(0, 38)).values()} == {"route"}
+    # once fleeing, none of them changes a choice
+    team.seen[:] = False
+    team.t0, team.known = 0, {0: (100, 100)}
+    after = segs()
+    assert segs(static_urgency=300.0) == segs(static="routes", static_bands=(0, 38)) == after
+    for bad in ({"flee_static": "sweep"}, {"flee_static_bands": (5, 2)}, {"flee_static_bands": 3},
+                {"flee_static_urgency": 0.0}):
+        with pytest.raises(HybridnavError, match=next(iter(bad))):
+            HybridSearchController(greedy_policy(cfg), **bad)  # type: ignore[arg-type]

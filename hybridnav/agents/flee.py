@@ -69,6 +69,13 @@ rows, times the weight, each put where at the picture's own period it escapes wh
 picture says; each strip may be flown over the picture's own rows only, the hedge's left, where
 covering them costs more than they save (:data:`HEDGE_SKIP`).
 
+**Before the first find** (the targets static) the greedy choice above flies bands and strips by urgent
+mass per cycle (``static_urgency``: its own scale there, ``flee_static_urgency`` of the search controller).
+With ``static = "routes"`` (``flee_static``) the drones fly the routes from the start instead, planned as
+if the flee started now (:func:`_route_passes`; each first pass stretched over all of its strip's rows),
+and with ``static_bands`` (``flee_static_bands``) only after the bands between two heights; all off by default
+(docs/search.md measures them).
+
 With ``flee_opening`` (:class:`hybridnav.agents.hybrid.HybridSearchController`) the search controller
 asks for passes only once the flee has started and flies the static search's prior-ordered sweep
 before; off by default, as it lost more episodes than it saved cycles (docs/search.md).  The candidate
@@ -156,6 +163,9 @@ HEDGE_RATIO = 2.0
 #: with the hedge, a route may fly each strip over the picture's own rows only, leaving the hedge's (where
 #: covering them costs more than they save); False: every pass covers the hedge's rows too
 HEDGE_SKIP = True
+#: what the drones may fly before the first find (:func:`choose_passes`' ``static``): the greedy passes (the
+#: default) or the routes planned as if the flee started now
+STATIC_PLANS = ("passes", "routes")
 #: the flee periods the picture also keeps, as multiples of the one assumed (ratios of sqrt 2 within
 #: a factor 4): at every find or escape it takes the period that explains what was seen best
 PERIOD_RATIOS = (0.25, 0.354, 0.5, 0.707, 1.0, 1.414, 2.0, 2.828, 4.0)
@@ -642,7 +652,8 @@ def _options(cfg: ScenarioConfig, runs: tuple[np.ndarray, np.ndarray], bands: np
 
 def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
                   urgency: float = URGENCY, alpha: float = ALPHA, split: bool = False,
-                  route: float = 0.0, hedge: float = HEDGE) -> dict[int, Task]:
+                  route: float = 0.0, hedge: float = HEDGE, static_urgency: float | None = None,
+                  static: str = "passes", static_bands: tuple[int, int] | None = None) -> dict[int, Task]:
     """Every live drone's next pass (see the module doc); a drone with nothing worth flying gets none.
 
     ``split``: once the flee has started, every other live drone (the 2nd, 4th, ... by index) weighs
@@ -651,19 +662,48 @@ def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
     ``route`` (> 0): once the flee has started and while no target has escaped, with one or two live
     drones, each drone's pass is the first of a whole route (:func:`_route_passes`), an escaped
     target costing ``route`` cycles; otherwise (and with 0) the greedy choice.  ``hedge`` (> 0): the
-    routes also weigh, by this much, the targets a slower flee would still keep out (:func:`hedge_density`)."""
-    routed = route > 0 and team.t0 is not None and not team.escapes and 1 <= len(positions) <= 2
+    routes also weigh, by this much, the targets a slower flee would still keep out (:func:`hedge_density`).
+
+    ``static_urgency``: the urgency scale of the passes before the first find (the targets still static;
+    None: ``urgency`` there too).  ``static``: what the drones fly before the first find --
+    ``"passes"`` the greedy choice above, ``"routes"`` (with ``route`` > 0) the routes, planned as if
+    the flee started now (it starts at the find their passes may make); with ``static_bands`` (lo, hi),
+    first the greedy choice among the bands whose line is lo to hi rows above the margin and still mostly
+    unseen (low rows, whose targets a route could not reach in time once the flee starts), a drone with
+    none left flying its route."""
+    routed = (route > 0 and (team.t0 is not None or static == "routes") and not team.escapes
+              and 1 <= len(positions) <= 2)
     slow = team.alts.get(max(1, round(team.period * HEDGE_RATIO))) if routed and hedge > 0 else None
+    if team.t0 is None and static_urgency is not None:
+        urgency = static_urgency
     key = ("passes", *team._key(cycle), tuple(sorted(positions.items())), bool(team.escapes), float(urgency),
            float(alpha), LOST, LOOKAHEAD, bool(split), float(route) if routed else 0.0,
-           (float(hedge), HEDGE_RATIO, HEDGE_SKIP, *slow._key(cycle)) if slow is not None else None)
+           (float(hedge), HEDGE_RATIO, HEDGE_SKIP, *slow._key(cycle)) if slow is not None else None,
+           tuple(static_bands) if routed and team.t0 is None and static_bands is not None else None)
+    if routed and team.t0 is None and static_bands is not None:
+        return copy.deepcopy(_shared(key, lambda: _low_then_routes(cfg, team, positions, cycle, urgency, alpha,
+                                                                   route, static_bands)))
     if routed:
         return copy.deepcopy(_shared(key, lambda: _route_passes(cfg, team, positions, cycle, route, hedge)))
     return copy.deepcopy(_shared(key, lambda: _choose_passes(cfg, team, positions, cycle, urgency, alpha, split)))
 
 
+def _low_then_routes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
+                     urgency: float, alpha: float, route: float, bands: tuple[int, int]) -> dict[int, Task]:
+    """Before the first find: the greedy choice among the ``bands`` (lo, hi: their lines' rows above the
+    margin), then, for the drones left without one, the routes (:func:`_route_passes`)."""
+    tasks = _choose_passes(cfg, team, positions, cycle, urgency, alpha, bands_only=bands)
+    rest = {d: p for d, p in positions.items() if d not in tasks}
+    if rest:
+        tasks.update(_route_passes(cfg, team, rest, cycle, route))
+    return tasks
+
+
 def _choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
-                   urgency: float, alpha: float, split: bool = False) -> dict[int, Task]:
+                   urgency: float, alpha: float, split: bool = False,
+                   bands_only: tuple[int, int] | None = None) -> dict[int, Task]:
+    """The greedy choice (:func:`choose_passes`); ``bands_only`` (lo, hi): only the bands whose line is lo
+    to hi rows above the margin and whose rows are still mostly unseen (no strips), before the flee."""
     d0 = team.start_density(cycle)
     if d0 is None:
         return {}
@@ -678,6 +718,12 @@ def _choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tup
     bands_y = pass_lines(m, cfg.height - m - 1, r)
     bands = None if fleeing else np.stack([d0[:, max(y - r, 0): y + r + 1].sum(axis=1) for y in bands_y])
     taken: set[tuple[int, int]] = set()
+    if bands_only is not None:
+        # a low band is flown once: what a pass past it leaves (its ends, a few cells) is the routes' to take
+        runs = (runs[0][:0], runs[1][:0])
+        open_ = team.unseen(cycle)[m: cfg.width - m]
+        taken = {(1, j) for j, y in enumerate(bands_y)
+                 if not bands_only[0] <= y - m <= bands_only[1] or open_[:, max(y - r, 0): y + r + 1].mean() < 0.5}
     out: dict[int, Task] = {}
     for rank, d in enumerate(sorted(positions)):
         scale = SPLIT_SCALE if split and fleeing and rank % 2 else urgency
@@ -842,11 +888,29 @@ def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
     _, cols = strip_columns(cfg)
     strips = np.stack([d0[a:b].sum(axis=0) for a, b in cols])
     extra = hedge_density(team, cycle, hedge)
+    if team.t0 is None:
+        # still static: the routes are planned as if the flee started now, but the first pass itself
+        # is flown over all of its strip's rows with mass (nothing drifts away while it climbs)
+        return _static_extent(cfg, strips, route_choice(cfg, strips, positions, 0, team.period, penalty))
     if extra is None:
         return route_choice(cfg, strips, positions, team.k(cycle), team.period, penalty)
     hedged = strips + np.stack([extra[a:b].sum(axis=0) for a, b in cols])
     return route_choice(cfg, hedged, positions, team.k(cycle), team.period, penalty,
                         strips if HEDGE_SKIP else None)
+
+
+def _static_extent(cfg: ScenarioConfig, strips: np.ndarray, tasks: dict[int, Task]) -> dict[int, Task]:
+    """Each route's first pass stretched over every row of its strip with mass, as a pass over static
+    targets flies it (same strip, same start, same way)."""
+    xs, _ = strip_columns(cfg)
+    out = {}
+    for d, task in tasks.items():
+        x0, y0, x1, y1 = task.seg
+        i = xs.index(x0)
+        p = _strip_passes(cfg, strips[i:i + 1], np.array([x0]), (x0, y0), 0, False, 1, None, y1 >= y0)
+        end = int(p["seg"][0, 3]) if bool(p["ok"][0]) else y1
+        out[d] = Task(seg=[x0, y0, x0, end], on_pass=task.on_pass, saves=float(strips[i].sum()), kind=task.kind)
+    return out
 
 
 def hedge_density(team: FleeTeam, cycle: int, weight: float) -> np.ndarray | None:

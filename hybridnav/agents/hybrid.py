@@ -35,7 +35,17 @@ import numpy as np
 from hybridnav import checks
 from hybridnav.agents.base import Decision, Policy, drone_observation
 from hybridnav.agents.coverage import plan_applies, start_cells
-from hybridnav.agents.flee import ALPHA, HEDGE, ROUTE, ROUTE_MIN_GROUPS, URGENCY, FleeTeam, Task, choose_passes
+from hybridnav.agents.flee import (
+    ALPHA,
+    HEDGE,
+    ROUTE,
+    ROUTE_MIN_GROUPS,
+    STATIC_PLANS,
+    URGENCY,
+    FleeTeam,
+    Task,
+    choose_passes,
+)
 from hybridnav.agents.memory import (
     ControllerMemory,
     as_choice,
@@ -501,6 +511,12 @@ class HybridSearchController(SearchMemory):
         flee_hedge: the routes also weigh, by this much (0 to 1), the targets a flee twice as slow as the
             picture's would still keep out where the picture counts them as escaped
             (:func:`hybridnav.agents.flee.hedge_density`); 0 (default, ``flee.HEDGE``): off.
+        flee_static_urgency: the urgency scale of the planner's passes before the first find, while the
+            targets are static (None, the default: ``urgency`` there too).
+        flee_static, flee_static_bands: what the drones fly before the first find: ``"passes"`` (the
+            default) the planner's greedy passes, ``"routes"`` (where routes are flown after it) the routes,
+            planned as if the flee started now, after the bands (lowest, highest) rows above the margin
+            given by ``flee_static_bands`` (None: none); off by default (docs/search.md measures them).
     """
 
     kind = "hybrid-search"
@@ -514,7 +530,9 @@ class HybridSearchController(SearchMemory):
                  sweep_pattern: str = "auto", detours: bool = True, redecide_every: int = REDECIDE_EVERY,
                  flee_planner: bool = True, flee_period: int | None = None, urgency: float = URGENCY,
                  flee_alpha: float = ALPHA, flee_opening: bool = False, flee_split: bool = False,
-                 flee_route: float | None = None, flee_hedge: float = HEDGE) -> None:
+                 flee_route: float | None = None, flee_hedge: float = HEDGE,
+                 flee_static_urgency: float | None = None, flee_static: str = "passes",
+                 flee_static_bands: tuple[int, int] | None = None) -> None:
         if flee_period is not None:
             flee_period = checks.integer("flee_period (None: the scenario's)", flee_period, 1, 1000)
         urgency = checks.number("urgency (cycles)", urgency, 0.0, open_lo=True)
@@ -522,6 +540,9 @@ class HybridSearchController(SearchMemory):
         if flee_route is not None:
             flee_route = checks.number("flee_route (cycles an escape costs; 0: off)", flee_route, 0.0, 1e6)
         flee_hedge = checks.number("flee_hedge (the weight of a slower flee's targets; 0: off)", flee_hedge, 0.0, 1.0)
+        if flee_static_urgency is not None:
+            flee_static_urgency = checks.number("flee_static_urgency (cycles; None: urgency)", flee_static_urgency,
+                                                0.0, open_lo=True)
         #: the flee planner (hybridnav.agents.flee): on or off, the flee period it assumes (None: the
         #: scenario's), its urgency scale and cycle exponent
         self.flee_planner = bool(flee_planner)
@@ -532,6 +553,15 @@ class HybridSearchController(SearchMemory):
         self.flee_split = bool(flee_split)
         self.flee_route = None if flee_route is None else float(flee_route)
         self.flee_hedge = float(flee_hedge)
+        self.flee_static_urgency = None if flee_static_urgency is None else float(flee_static_urgency)
+        self.flee_static = checks.choice("flee_static", flee_static, STATIC_PLANS)
+        if flee_static_bands is not None:
+            if not isinstance(flee_static_bands, (tuple, list)) or len(flee_static_bands) != 2:
+                raise HybridnavError(f"flee_static_bands must be (lowest, highest) rows above the margin, "
+                                     f"got {flee_static_bands!r}")
+            lo = checks.integer("flee_static_bands' lowest row", flee_static_bands[0], 0, 10_000)
+            flee_static_bands = (lo, checks.integer("flee_static_bands' highest row", flee_static_bands[1], lo, 10_000))
+        self.flee_static_bands = flee_static_bands
         checks.choice("local_steer", local_steer, ("spiral", "reference"))
         self.sweep_pattern = checks.choice("sweep_pattern", sweep_pattern, SWEEP_PATTERNS)
         redecide_every = checks.integer("redecide_every (0: only on finds)", redecide_every, 0)
@@ -631,7 +661,9 @@ class HybridSearchController(SearchMemory):
             due = new or any(n not in team.tasks or team.tasks[n].done(positions[n]) for n in live)
             if due and not opening and (st == ACTIVE).any():
                 team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha,
-                                              self.flee_split, self.route_penalty(cfg), self.flee_hedge)
+                                              self.flee_split, self.route_penalty(cfg), self.flee_hedge,
+                                              self.flee_static_urgency, self.flee_static,
+                                              self.flee_static_bands)
                 if not team.tasks or team.stalled(team.tasks):
                     # Nothing left where the picture says targets can be (or passes of one cell
                     # there, again and again), yet some are out: the period assumed is not the
@@ -639,7 +671,9 @@ class HybridSearchController(SearchMemory):
                     team.forget(cycle)
                     team.stall = 0
                     team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha,
-                                              self.flee_split, self.route_penalty(cfg), self.flee_hedge)
+                                              self.flee_split, self.route_penalty(cfg), self.flee_hedge,
+                                              self.flee_static_urgency, self.flee_static,
+                                              self.flee_static_bands)
         if team.t0 is None and self._opening_applies(cfg):
             # Still static: the prior-ordered sweep finds them soonest; the planner takes over at the
             # first find (the picture above has seen every cell the opening flew).
@@ -661,7 +695,9 @@ class HybridSearchController(SearchMemory):
             what = f"strip x={x0} {'up' if y1 >= y0 else 'down'} y {y0}->{y1}"
             if task.kind == "route":
                 what += (" (the first pass of this drone's route over its block of strips, each flown once, "
-                         "chosen for the fewest expected cycles to each find and escapes)")
+                         "chosen for the fewest expected cycles to each find and escapes"
+                         + ("; planned as if the flee started now, as the first find will start it)"
+                            if team.t0 is None else ")"))
         else:
             what = f"band y={y0} {'right' if x1 >= x0 else 'left'} x {x0}->{x1}"
         state = (f"fleeing for {team.k(cycle)} moves" if team.t0 is not None else "targets still static")
