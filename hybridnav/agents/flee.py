@@ -164,7 +164,11 @@ HEDGE_RATIO = 2.0
 #: covering them costs more than they save); False: every pass covers the hedge's rows too
 HEDGE_SKIP = True
 #: what the drones may fly before the first find (:func:`choose_passes`' ``static``): the greedy passes (the
-#: default) or the routes planned as if the flee started now
+#: default) or the routes planned as if the flee started now.  Development seeds 2,000,000-2,000,299
+#: (``benchmarks/search_flee.py --groups G --episodes 300 --seed 1000000 --static-routes``, docs/search.md):
+#: routes from the start find every target in 82.0 / 76.7 % of 3- / 4-group episodes at 0.835 / 0.806 of the
+#: sweep's cycles, against 88.3 / 81.7 % at 0.915 / 0.887 with the passes; at the world's period 32 (told 16)
+#: 93.3 against 89.7 % at 0.852 against 0.985.  Found % for cycles on Table 4's rows: the passes stay the default
 STATIC_PLANS = ("passes", "routes")
 #: the flee periods the picture also keeps, as multiples of the one assumed (ratios of sqrt 2 within
 #: a factor 4): at every find or escape it takes the period that explains what was seen best

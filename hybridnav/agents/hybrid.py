@@ -512,7 +512,8 @@ class HybridSearchController(SearchMemory):
             picture's would still keep out where the picture counts them as escaped
             (:func:`hybridnav.agents.flee.hedge_density`); 0 (default, ``flee.HEDGE``): off.
         flee_static_urgency: the urgency scale of the planner's passes before the first find, while the
-            targets are static (None, the default: ``urgency`` there too).
+            targets are static (None, the default: ``urgency`` there too; no other scale was cheaper on the
+            development seeds, docs/search.md).
         flee_static, flee_static_bands: what the drones fly before the first find: ``"passes"`` (the
             default) the planner's greedy passes, ``"routes"`` (where routes are flown after it) the routes,
             planned as if the flee started now, after the bands (lowest, highest) rows above the margin
