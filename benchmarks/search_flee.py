@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/search_flee.py [--episodes 50] [--seed 1000000] [--groups 2 3 4]
         [--urgency 1600 ...] [--alpha 1.0] [--true-period 16] [--assumed-period 16] [--workers 1]
         [--no-estimate] [--no-lost] [--lookahead 0] [--opening] [--split] [--route 0 ...] [--hedge 0 ...]
-        [--hedge-cover W ...]
+        [--hedge-cover W ...] [--length L ...] [--length-form last end ...]
 
 World seeds are ``1,000,000 + seed + i`` for episode i, as ``hybridnav eval --seed`` plays them.
 For each group count and each planner setting (``--urgency`` values: the planner's knob): the
@@ -20,8 +20,11 @@ over a block of strips, an escape costing R cycles (``flee_route=R``; 0: the gre
 the flag the controller's default, flee.ROUTE from 3 groups on); ``--hedge W ...``: the routes also
 weigh, by W, the targets a flee twice as slow would still keep out (``flee_hedge=W``; 0: off; without
 the flag the controller's default, flee.HEDGE), each strip flown over the hedge's rows only where that
-pays; ``--hedge-cover W ...``: the same, every pass covering them (flee.HEDGE_SKIP off); one row per
-(urgency, R, hedge).
+pays; ``--hedge-cover W ...``: the same, every pass covering them (flee.HEDGE_SKIP off); ``--length L ...``:
+the routes also price the episode's length, L times the cycles of the form ``--length-form`` gives
+(``flee_length=L``, ``flee_length_form``: ``last``, the expected cycle of the last catch; ``end``, the later
+route's end; 0: off; without the flag the controller's default, flee.LENGTH); one row per (urgency, R, hedge,
+length form, L), L = 0 once.
 Each row also gives the mean targets found per episode, the planner's and the sweep's, the cycle
 ratio over the episodes both controllers solved (``both``: where the savings are not rescues), and,
 episode by episode, how many it solved that the sweep did not and the other way (``+/- sweep``), and
@@ -43,7 +46,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def episode(args: tuple) -> tuple[int, bool, int, float]:
     """(cycles, every target found, targets found, wall seconds) of one episode."""
-    groups, kind, seed, true_period, assumed, urgency, alpha, design, opening, split, route, hedge = args
+    groups, kind, seed, true_period, assumed, urgency, alpha, design, opening, split, route, hedge, length = args
     from hybridnav.agents import default_policy, flee, make_controllers
     from hybridnav.agents.hybrid import HybridSearchController
     from hybridnav.config import load_scenario
@@ -61,11 +64,18 @@ def episode(args: tuple) -> tuple[int, bool, int, float]:
         pol = default_policy(cfg)
         ctrls = [HybridSearchController(pol, flee_period=assumed, urgency=urgency, flee_alpha=alpha,
                                         flee_opening=opening, flee_split=split,
-                                        flee_route=route, flee_hedge=flee.HEDGE if hedge is None else hedge)
+                                        flee_route=route, flee_hedge=flee.HEDGE if hedge is None else hedge,
+                                        **({} if length is None else {"flee_length": length[0],
+                                                                      "flee_length_form": length[1]}))
                  for _ in range(cfg.n_drones)]
     t0 = time.perf_counter()
     r = run_episode(new_world(cfg, seed), ctrls, seed=seed)
     return r.cycles, r.success, r.reached, time.perf_counter() - t0
+
+
+def flee_forms() -> tuple[str, ...]:
+    from hybridnav.agents import flee
+    return flee.LENGTH_FORMS
 
 
 def main() -> None:
@@ -86,6 +96,8 @@ def main() -> None:
     ap.add_argument("--route", type=float, nargs="+", default=[None])
     ap.add_argument("--hedge", type=float, nargs="+", default=[None])
     ap.add_argument("--hedge-cover", type=float, nargs="+", default=[])
+    ap.add_argument("--length", type=float, nargs="+", default=[None])
+    ap.add_argument("--length-form", nargs="+", choices=flee_forms(), default=["last"])
     args = ap.parse_args()
     from hybridnav.agents import flee
     design = ((1.0,) if args.no_estimate else flee.PERIOD_RATIOS, flee.LOST and not args.no_lost,
@@ -94,6 +106,11 @@ def main() -> None:
     hedges = [None if w is None else (w, True) for w in args.hedge] + [(w, False) for w in args.hedge_cover]
     if args.hedge == [None] and args.hedge_cover:
         hedges = hedges[1:]
+    # (weight, form); None: the controller's default; a weight of 0 is played once (the form does not matter)
+    lengths: list[tuple[float, str] | None] = []
+    for w in args.length:
+        for form in ([args.length_form[0]] if w is None or w == 0 else args.length_form):
+            lengths.append(None if w is None else (w, form))
     seeds = [1_000_000 + args.seed + i for i in range(args.episodes)]
     print(f"{args.episodes} episodes, world seeds {seeds[0]}+, true period {args.true_period or 'scenario'}, "
           f"assumed {args.assumed_period or 'true'}, alpha {args.alpha}, periods x{design[0]}, lost {design[1]}, "
@@ -104,20 +121,22 @@ def main() -> None:
     pool = mp.Pool(args.workers) if args.workers > 1 else None
     run = pool.map if pool else (lambda f, xs: list(map(f, xs)))
     for g in args.groups:
-        sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0, design, False, False, 0.0, None)
-                              for s in seeds])
+        sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0, design, False, False, 0.0, None,
+                              None) for s in seeds])
         sc = np.array([r[0] for r in sweep], float)
         print(f"{g:>6} {'lane sweep':>20} {100 * np.mean([r[1] for r in sweep]):8.1f} {sc.mean():8.1f} "
               f"{1.0:6.3f} {np.mean([r[2] for r in sweep]):7.2f} {np.mean([r[3] for r in sweep]):6.2f}", flush=True)
         first = None
-        for u, route, hedge in [(u, r, w) for u in args.urgency for r in args.route for w in hedges]:
+        for u, route, hedge, length in [(u, r, w, ln) for u in args.urgency for r in args.route for w in hedges
+                                        for ln in lengths]:
             rows = run(episode, [(g, "hybrid", s, args.true_period, args.assumed_period, u, args.alpha, design,
-                                  args.opening, args.split, route, hedge) for s in seeds])
+                                  args.opening, args.split, route, hedge, length) for s in seeds])
             hc = np.array([r[0] for r in rows], float)
             both = np.array([r[1] and s[1] for r, s in zip(rows, sweep)], bool)
             both_ratio = f"{hc[both].sum() / sc[both].sum():.3f} ({int(both.sum())})" if both.any() else "-"
             name = (f"S={u:g}" + (f" R={route:g}" if route is not None else "")
-                    + (f" W={hedge[0]:g}{'' if hedge[1] else ' cover'}" if hedge is not None else ""))
+                    + (f" W={hedge[0]:g}{'' if hedge[1] else ' cover'}" if hedge is not None else "")
+                    + (f" L={length[0]:g}{'' if length[0] == 0 else ' ' + length[1]}" if length is not None else ""))
             # paired, episode by episode: found where the sweep (the first planner row) did not, and the other way
             ok, sok = np.array([r[1] for r in rows]), np.array([r[1] for r in sweep])
             first = (ok, hc) if first is None else first

@@ -425,9 +425,10 @@ def test_split_drones_one_weighs_urgency_the_other_plain_mass_rate() -> None:
 
 
 def _one_route(cfg: ScenarioConfig, strips: np.ndarray, order: list[int], pos: tuple[int, int], k_now: float,
-               period: int, penalty: float) -> tuple[float, list[int] | None]:
+               period: int, penalty: float, schedule: list | None = None) -> tuple[float, list[int] | None]:
     """A drone's route over the strips ``order``, one pass after the other, each flown up or down as
-    the route planner says (the cheaper for this strip and all after it): (its cost, its first pass)."""
+    the route planner says (the cheaper for this strip and all after it): (its cost, its first pass).
+    ``schedule``: a list that gets each strip's (pass start, pass end, mass caught, mass escaped)."""
     xs, _ = flee.strip_columns(cfg)
     t, cost, first = 0.0, 0.0, None
     for j, i in enumerate(order):
@@ -440,6 +441,9 @@ def _one_route(cfg: ScenarioConfig, strips: np.ndarray, order: list[int], pos: t
             if best is None or here + cyc * rest < best[0]:
                 best = (here + cyc * rest, here, cyc, p)
         _, here, cyc, p = best
+        if schedule is not None:
+            got = p[4] if p is not None else 0.0
+            schedule.append((t + (p[3] if p is not None else 0.0), t + cyc, got, float(strips[i].sum()) - got))
         cost, t = cost + here, t + cyc
         if p is not None:
             pos = (p[2][2], p[2][3])
@@ -542,3 +546,79 @@ def test_a_route_leaves_a_hedge_that_costs_more_than_it_saves() -> None:
         full = {d: t.seg for d, t in flee.route_choice(cfg, hedged, positions, k_now, 16, 3000.0).items()}
         lower += sum(min(s[1], s[3]) < min(want[d][1], want[d][3]) for d, s in full.items())
     assert lower > 0
+
+
+def _last_by_sampling(schedule: list, out: int, rng: np.random.Generator, samples: int = 40_000) -> float:
+    """The mean cycle of the last of ``out`` independent targets, each drawn from the mass of a pair's
+    passes (``schedule``: (start, end, caught, escaped) per pass): caught at a uniform time within its
+    pass, or done at the pass's start where it escapes before it."""
+    sched = np.array(schedule, dtype=np.float64)
+    w = np.r_[sched[:, 2], sched[:, 3]]
+    pick = rng.choice(len(w), size=(samples, out), p=w / w.sum())
+    n = len(sched)
+    caught = pick < n
+    row = np.where(caught, pick, pick - n)
+    a, b = sched[row, 0], sched[row, 1]
+    when = np.where(caught, a + rng.random((samples, out)) * (b - a), a)
+    return float(when.max(axis=1).mean())
+
+
+def test_routes_price_the_episode_length() -> None:
+    """``length``: each pair of block routes also costs ``length`` times the episode's length it prices --
+    the later route's end (``end``) or the expected cycle of the last catch (``last``, by sampling the
+    targets one by one from the routes' passes); the planner takes the least such cost, and with 0 the
+    pair it took before."""
+    cfg = load_scenario("search2d-moving-groups-3")
+    xs, cols = flee.strip_columns(cfg)
+    rng = np.random.default_rng(23)
+    shorter = 0
+    for _trial in range(3):
+        d0 = rng.random((cfg.width, cfg.height)) ** 8 * (rng.random((cfg.width, 1)) < 0.3)
+        d0[:, : cfg.margin + 20] = 0.0
+        strips = np.stack([d0[a:b].sum(axis=0) for a, b in cols])
+        strips *= 3.0 / strips.sum()                     # 3 targets out
+        live = [i for i in range(len(xs)) if strips[i].sum() > flee.EPS]
+        positions = {d: (int(rng.integers(cfg.margin, cfg.width - cfg.margin)),
+                         int(rng.integers(cfg.margin, cfg.height - cfg.margin))) for d in (0, 1)}
+        k_now, period, penalty = float(rng.integers(0, 30)), 16, 3000.0
+        n = len(live)
+        routes = flee._team_routes(cfg, strips, live, [positions[0], positions[1]], k_now, period, penalty)
+        pairs = []
+        for left, right in ((0, 1), (1, 0)):
+            for s in range(1, n):
+                for li, lo in enumerate((live[:s], live[:s][::-1])):
+                    sl: list = []
+                    a = _one_route(cfg, strips, lo, positions[left], k_now, period, penalty, sl)
+                    for ri, ro in enumerate((live[s:], live[s:][::-1])):
+                        sr: list = []
+                        b = _one_route(cfg, strips, ro, positions[right], k_now, period, penalty, sr)
+                        at = [(left, li * (n + 1) + s), (right, (2 + ri) * (n + 1) + s)]
+                        # each route's end and passes as the planner simulated them
+                        for (d, e), sch in zip(at, (sl, sr)):
+                            assert routes.end[d, e] == pytest.approx(sch[-1][1], rel=1e-12)
+                            np.testing.assert_allclose(np.array([routes.start[d, e], routes.stop[d, e],
+                                                                 routes.caught[d, e], routes.escaped[d, e]])
+                                                       [:, : len(sch)].T, np.array(sch), rtol=1e-12, atol=1e-12)
+                        pairs.append((a[0] + b[0], max(sl[-1][1], sr[-1][1]), at, {left: a[1], right: b[1]},
+                                      sl + sr))
+        last = flee._last_catch(routes, [p[2] for p in pairs], float(strips[live].sum()), 3)
+        for i in rng.choice(len(pairs), 3, replace=False):
+            assert last[i] == pytest.approx(_last_by_sampling(pairs[i][4], 3, rng), rel=0.02)
+        # one target out: the last catch is the mean catch
+        one = flee._last_catch(routes, [pairs[0][2]], float(strips[live].sum()), 1)[0]
+        mean = sum(g * (a + b) / 2 + e * a for a, b, g, e in pairs[0][4]) / float(strips[live].sum())
+        assert one == pytest.approx(mean, rel=1e-3)
+        for lam, form in ((0.0, "end"), (2.0, "end"), (50.0, "end"), (3.0, "last")):
+            extra = [p[1] for p in pairs] if form == "end" else list(last)
+            want = min(range(len(pairs)), key=lambda i: pairs[i][0] + lam * extra[i])
+            got = flee.route_choice(cfg, strips, positions, k_now, period, penalty, length=lam, length_form=form,
+                                    out=3)
+            assert {d: t.seg for d, t in got.items()} == pairs[want][3]
+        base = min(range(len(pairs)), key=lambda i: pairs[i][0])
+        long = min(range(len(pairs)), key=lambda i: pairs[i][0] + 50.0 * pairs[i][1])
+        shorter += pairs[long][1] < pairs[base][1]
+    assert shorter > 0
+    with pytest.raises(HybridnavError, match="flee_length_form"):
+        HybridSearchController(greedy_policy(cfg), flee_length=1.0, flee_length_form="mean")
+    with pytest.raises(HybridnavError, match="flee_length"):
+        HybridSearchController(greedy_policy(cfg), flee_length=-1.0)

@@ -143,6 +143,15 @@ SPLIT_SCALE = 1e5
 #: planner's 94.2 % at 0.797, hence 3 groups or more
 ROUTE = 3000.0
 ROUTE_MIN_GROUPS = 3
+#: the routes' price of the episode's length (:func:`route_choice`): this many times the cycles the pair of
+#: routes takes (``LENGTH_FORM``) is added to its cost; 0: off (the routes weigh the sum of the catch times only)
+LENGTH = 0.0
+#: how a pair of routes prices the episode's length: ``"end"``, the later route's end (both blocks flown);
+#: ``"last"``, the expected cycle of the last catch or escape of the targets still out (:func:`_last_catch`)
+LENGTH_FORM = "last"
+LENGTH_FORMS = ("end", "last")
+#: the time points on which :func:`_last_catch` sums the expected last catch (from now to the latest route's end)
+LAST_GRID = 128
 #: the routes' hedge against a slower flee than the picture's (:func:`hedge_density`): the weight of the mass
 #: that the picture of a :data:`HEDGE_RATIO` times slower flee still holds where this picture counts the
 #: targets as escaped; 0: off.  Development seeds 2,000,000-2,000,299 (``benchmarks/search_flee.py --episodes 300
@@ -642,7 +651,8 @@ def _options(cfg: ScenarioConfig, runs: tuple[np.ndarray, np.ndarray], bands: np
 
 def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
                   urgency: float = URGENCY, alpha: float = ALPHA, split: bool = False,
-                  route: float = 0.0, hedge: float = HEDGE) -> dict[int, Task]:
+                  route: float = 0.0, hedge: float = HEDGE, length: float = LENGTH,
+                  length_form: str = LENGTH_FORM) -> dict[int, Task]:
     """Every live drone's next pass (see the module doc); a drone with nothing worth flying gets none.
 
     ``split``: once the flee has started, every other live drone (the 2nd, 4th, ... by index) weighs
@@ -651,14 +661,19 @@ def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
     ``route`` (> 0): once the flee has started and while no target has escaped, with one or two live
     drones, each drone's pass is the first of a whole route (:func:`_route_passes`), an escaped
     target costing ``route`` cycles; otherwise (and with 0) the greedy choice.  ``hedge`` (> 0): the
-    routes also weigh, by this much, the targets a slower flee would still keep out (:func:`hedge_density`)."""
+    routes also weigh, by this much, the targets a slower flee would still keep out (:func:`hedge_density`).
+    ``length`` (> 0) and ``length_form``: the routes also price the episode's length, this many times the
+    cycles until both blocks are flown (``"end"``) or the expected cycle of the last catch (``"last"``)
+    (:func:`route_choice`)."""
     routed = route > 0 and team.t0 is not None and not team.escapes and 1 <= len(positions) <= 2
     slow = team.alts.get(max(1, round(team.period * HEDGE_RATIO))) if routed and hedge > 0 else None
     key = ("passes", *team._key(cycle), tuple(sorted(positions.items())), bool(team.escapes), float(urgency),
            float(alpha), LOST, LOOKAHEAD, bool(split), float(route) if routed else 0.0,
-           (float(hedge), HEDGE_RATIO, HEDGE_SKIP, *slow._key(cycle)) if slow is not None else None)
+           (float(hedge), HEDGE_RATIO, HEDGE_SKIP, *slow._key(cycle)) if slow is not None else None,
+           *((float(length), length_form, LAST_GRID) if routed and length > 0 else ()))
     if routed:
-        return copy.deepcopy(_shared(key, lambda: _route_passes(cfg, team, positions, cycle, route, hedge)))
+        return copy.deepcopy(_shared(key, lambda: _route_passes(cfg, team, positions, cycle, route, hedge,
+                                                                length, length_form)))
     return copy.deepcopy(_shared(key, lambda: _choose_passes(cfg, team, positions, cycle, urgency, alpha, split)))
 
 
@@ -732,6 +747,14 @@ class _Routes:
     on_pass: np.ndarray
     got: np.ndarray
     has: np.ndarray
+    #: per drone and entry: the cycles from now at which the route's last strip is flown (0: an empty
+    #: block), (D, 4 (n + 1)); and per strip j of the route (n columns, unused ones 0) the cycles its pass
+    #: starts and ends at, the mass it catches and the mass that escapes before it comes, (D, 4 (n + 1), n)
+    end: np.ndarray
+    start: np.ndarray
+    stop: np.ndarray
+    caught: np.ndarray
+    escaped: np.ndarray
 
     def task(self, d: int, entry: int) -> Task | None:
         if not self.has[d, entry]:
@@ -777,6 +800,8 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
     first_seg = np.zeros((D * C, 4), dtype=np.int64)
     first_on = np.zeros(D * C, dtype=bool)
     first_got = np.zeros(D * C)
+    # each pass's start and end (cycles from now), the mass it catches and the mass that escapes before it
+    sched = np.zeros((4, D * C, n))
     cx_all = np.asarray(xs, dtype=np.int64)
     for j in range(n):
         act = np.flatnonzero(lengths > j)
@@ -804,6 +829,10 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
                               np.stack([d[3] for d in dirs])[take, pick])
             p = {name: np.stack([d[4][name] for d in dirs])[take, pick] for name in dirs[0][4]}
         cost[act] += here
+        sched[0, act, j] = t[act] + np.where(p["ok"], p["travel"], 0.0)
+        sched[1, act, j] = t[act] + cyc
+        sched[2, act, j] = got
+        sched[3, act, j] = total[idx] - got
         t[act] += cyc
         moved = p["ok"]
         px[act] = np.where(moved, p["seg"][:, 2], px[act])
@@ -813,18 +842,23 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
         first_seg[at], first_on[at], first_got[at], has[at] = p["seg"][new], p["travel"][new] == 0, got[new], True
     E = 4 * (n + 1)
     out = _Routes(np.zeros((D, 4, n + 1)), np.zeros((D, E, 4), dtype=np.int64), np.zeros((D, E), dtype=bool),
-                  np.zeros((D, E)), np.zeros((D, E), dtype=bool))
+                  np.zeros((D, E)), np.zeros((D, E), dtype=bool), np.zeros((D, E)),
+                  *(np.zeros((D, E, n)) for _ in range(4)))
     entry = np.asarray(where, dtype=np.int64)
     for d in range(D):
         rows_d = slice(d * C, (d + 1) * C)
         out.table[d].reshape(-1)[entry] = cost[rows_d]
         out.seg[d, entry], out.on_pass[d, entry] = first_seg[rows_d], first_on[rows_d]
         out.got[d, entry], out.has[d, entry] = first_got[rows_d], has[rows_d]
+        out.end[d, entry] = t[rows_d]
+        for a, name in enumerate(("start", "stop", "caught", "escaped")):
+            getattr(out, name)[d, entry] = sched[a, rows_d]
     return out
 
 
 def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
-                  penalty: float, hedge: float = 0.0) -> dict[int, Task]:
+                  penalty: float, hedge: float = 0.0, length: float = 0.0,
+                  length_form: str = LENGTH_FORM) -> dict[int, Task]:
     """Each drone's next pass as the first of a route over several strips (fleeing, no escape yet).
 
     The strips that can still hold a target are split into two blocks, left and right, one per drone
@@ -834,7 +868,8 @@ def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
     targets are caught, plus ``penalty`` cycles per expected escape).  Replanned at every find and
     every pass's end, the route's continuation is among the choices, so the drones keep to it unless
     what was learnt changes it.  ``hedge`` > 0: the strips also hold that share of what a slower flee
-    would still keep out (:func:`hedge_density`).
+    would still keep out (:func:`hedge_density`).  ``length``, ``length_form``: :func:`route_choice`'s, with
+    the targets still out (no escape yet: every target not found).
     """
     d0 = team.start_density(cycle)
     if d0 is None:
@@ -842,11 +877,13 @@ def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
     _, cols = strip_columns(cfg)
     strips = np.stack([d0[a:b].sum(axis=0) for a, b in cols])
     extra = hedge_density(team, cycle, hedge)
+    out = max(cfg.n_targets - len(team.known), 1)
     if extra is None:
-        return route_choice(cfg, strips, positions, team.k(cycle), team.period, penalty)
+        return route_choice(cfg, strips, positions, team.k(cycle), team.period, penalty,
+                            length=length, length_form=length_form, out=out)
     hedged = strips + np.stack([extra[a:b].sum(axis=0) for a, b in cols])
     return route_choice(cfg, hedged, positions, team.k(cycle), team.period, penalty,
-                        strips if HEDGE_SKIP else None)
+                        strips if HEDGE_SKIP else None, length=length, length_form=length_form, out=out)
 
 
 def hedge_density(team: FleeTeam, cycle: int, weight: float) -> np.ndarray | None:
@@ -886,33 +923,93 @@ def hedge_density(team: FleeTeam, cycle: int, weight: float) -> np.ndarray | Non
 
 
 def route_choice(cfg: ScenarioConfig, strips: np.ndarray, positions: dict[int, tuple[int, int]], k_now: float,
-                 period: int, penalty: float, plain: np.ndarray | None = None) -> dict[int, Task]:
+                 period: int, penalty: float, plain: np.ndarray | None = None, length: float = 0.0,
+                 length_form: str = LENGTH_FORM, out: int = 1) -> dict[int, Task]:
     """:func:`_route_passes` on the unfound mass per strip and start row ``strips`` (strips, H), the
     flee ``k_now`` steps on: one or two drones' first passes of the least costly pair of block routes
-    (``plain``: ``strips`` without the hedge, :func:`_team_routes`)."""
+    (``plain``: ``strips`` without the hedge, :func:`_team_routes`).
+
+    ``length`` > 0: each pair's cost also holds ``length`` times the episode's length as the pair prices
+    it -- ``length_form`` ``"end"``: the cycles until both blocks are flown (the later route's end);
+    ``"last"``: the expected cycle of the last of the ``out`` targets still out to be caught or to
+    escape (:func:`_last_catch`).  The sum of the catch times alone favours the dense mass first even
+    where that leaves the two routes unbalanced; the episode ends only at the last catch."""
     live = [i for i in range(len(strips)) if strips[i].sum() > EPS]
     if not live:
         return {}
     n = len(live)
     drones = sorted(positions)
     routes = _team_routes(cfg, strips, live, [positions[d] for d in drones], k_now, period, penalty, plain)
+    # every pair in the order compared: (cost, {drone index: (drone index, entry) or None})
+    pairs: list[tuple[float, dict[int, tuple[int, int] | None]]] = []
     if len(drones) == 1:
-        (d,) = drones
-        row = int(np.argmin(routes.table[0, :2, n]))
-        task = routes.task(0, row * (n + 1) + n)
-        return {d: task} if task is not None else {}
-    best: tuple[float, dict[int, tuple[int, int] | None]] | None = None
-    for left, right in ((0, 1), (1, 0)):
-        lt, rt = routes.table[left].tolist(), routes.table[right].tolist()
-        for s in range(n + 1):
-            if n >= 2 and s in (0, n):
-                continue              # both drones fly while two strips are left
-            for lo in (0, 1):
-                for ro in (2, 3):
-                    c = (lt[lo][s] if s > 0 else 0.0) + (rt[ro][s] if s < n else 0.0)
-                    if best is None or c < best[0] - 1e-9:
-                        best = (c, {left: (left, lo * (n + 1) + s) if s > 0 else None,
-                                    right: (right, ro * (n + 1) + s) if s < n else None})
-    assert best is not None
+        for row in (0, 1):
+            pairs.append((float(routes.table[0, row, n]), {0: (0, row * (n + 1) + n)}))
+    else:
+        for left, right in ((0, 1), (1, 0)):
+            lt, rt = routes.table[left].tolist(), routes.table[right].tolist()
+            for s in range(n + 1):
+                if n >= 2 and s in (0, n):
+                    continue              # both drones fly while two strips are left
+                for lo in (0, 1):
+                    for ro in (2, 3):
+                        c = (lt[lo][s] if s > 0 else 0.0) + (rt[ro][s] if s < n else 0.0)
+                        pairs.append((c, {left: (left, lo * (n + 1) + s) if s > 0 else None,
+                                          right: (right, ro * (n + 1) + s) if s < n else None}))
+    if length > 0:
+        extra = _pair_length(routes, [p[1] for p in pairs], length_form, float(strips[live].sum()), out)
+        pairs = [(c + length * float(e), at) for (c, at), e in zip(pairs, extra)]
+    if len(drones) == 1:
+        # the first of equals, as ``argmin``
+        best = min(pairs, key=lambda p: p[0])
+    else:
+        best = pairs[0]
+        for p in pairs[1:]:
+            if p[0] < best[0] - 1e-9:
+                best = p
     tasks = {drones[i]: routes.task(*at) for i, at in best[1].items() if at is not None}
     return {d: task for d, task in tasks.items() if task is not None}
+
+
+def _pair_length(routes: _Routes, picks: list[dict[int, tuple[int, int] | None]], form: str, total: float,
+                 out: int) -> np.ndarray:
+    """The episode's length (cycles from now) as each pair of block routes ``picks`` prices it
+    (:func:`route_choice`'s ``length_form``)."""
+    blocks = [[at for at in pick.values() if at is not None] for pick in picks]
+    if form == "end":
+        return np.array([max((float(routes.end[d, e]) for d, e in b), default=0.0) for b in blocks])
+    return _last_catch(routes, blocks, total, out)
+
+
+def _last_catch(routes: _Routes, blocks: list[list[tuple[int, int]]], total: float, out: int) -> np.ndarray:
+    """The expected cycle (from now) at which the last of ``out`` targets is caught or escapes, for each
+    set of block routes ``blocks`` ((drone, entry) of :class:`_Routes`, flown at once).
+
+    Assumed: the targets still out are independent, each where the unfound mass is (its share of
+    ``total``); within a pass the mass it catches is caught evenly from the pass's start to its end
+    (the routes' cost takes it caught mid-pass, the same mean); mass that escapes before its strip's
+    pass comes is done at that pass's start (the escape comes before it).  With F(tau) the share of the
+    mass done by tau, P(all ``out`` done by tau) = F(tau) ** out, so the expected last cycle is
+    the integral of 1 - F(tau) ** out, summed on :data:`LAST_GRID` points up to the latest route's end
+    (where every strip is flown and F = 1).  Groups of 2 targets start in one zone, so their catches
+    are not independent: the form overstates how late the last of them comes."""
+    used = sorted({at for b in blocks for at in b})
+    if not used or total <= 0:
+        return np.zeros(len(blocks))
+    where = {at: i for i, at in enumerate(used)}
+    d, e = np.array(used).T
+    horizon = float(routes.end[d, e].max())
+    if horizon <= 0:
+        return np.zeros(len(blocks))
+    tau = np.linspace(0.0, horizon, LAST_GRID)
+    a, b = routes.start[d, e][:, :, None], routes.stop[d, e][:, :, None]     # (U, n, 1)
+    ramp = np.clip((tau[None, None, :] - a) / np.maximum(b - a, 1e-9), 0.0, 1.0)
+    done = ((routes.caught[d, e][:, :, None] * ramp).sum(axis=1)
+            + (routes.escaped[d, e][:, :, None] * (tau[None, None, :] >= a)).sum(axis=1))   # (U, G)
+    M = np.zeros((len(blocks), LAST_GRID))
+    for i, blk in enumerate(blocks):
+        for at in blk:
+            M[i] += done[where[at]]
+    F = np.clip(M / total, 0.0, 1.0)
+    left = 1.0 - F ** out
+    return ((left[:, 1:] + left[:, :-1]) / 2.0).sum(axis=1) * (tau[1] - tau[0])

@@ -35,7 +35,19 @@ import numpy as np
 from hybridnav import checks
 from hybridnav.agents.base import Decision, Policy, drone_observation
 from hybridnav.agents.coverage import plan_applies, start_cells
-from hybridnav.agents.flee import ALPHA, HEDGE, ROUTE, ROUTE_MIN_GROUPS, URGENCY, FleeTeam, Task, choose_passes
+from hybridnav.agents.flee import (
+    ALPHA,
+    HEDGE,
+    LENGTH,
+    LENGTH_FORM,
+    LENGTH_FORMS,
+    ROUTE,
+    ROUTE_MIN_GROUPS,
+    URGENCY,
+    FleeTeam,
+    Task,
+    choose_passes,
+)
 from hybridnav.agents.memory import (
     ControllerMemory,
     as_choice,
@@ -501,6 +513,9 @@ class HybridSearchController(SearchMemory):
         flee_hedge: the routes also weigh, by this much (0 to 1), the targets a flee twice as slow as the
             picture's would still keep out where the picture counts them as escaped
             (:func:`hybridnav.agents.flee.hedge_density`); 0 (default, ``flee.HEDGE``): off.
+        flee_length, flee_length_form: the routes also price the episode's length, ``flee_length`` times
+            the cycles until both drones' blocks are flown (``"end"``) or the expected cycle of the last
+            catch (``"last"``; :func:`hybridnav.agents.flee.route_choice`); 0 (default, ``flee.LENGTH``): off.
     """
 
     kind = "hybrid-search"
@@ -514,7 +529,8 @@ class HybridSearchController(SearchMemory):
                  sweep_pattern: str = "auto", detours: bool = True, redecide_every: int = REDECIDE_EVERY,
                  flee_planner: bool = True, flee_period: int | None = None, urgency: float = URGENCY,
                  flee_alpha: float = ALPHA, flee_opening: bool = False, flee_split: bool = False,
-                 flee_route: float | None = None, flee_hedge: float = HEDGE) -> None:
+                 flee_route: float | None = None, flee_hedge: float = HEDGE, flee_length: float = LENGTH,
+                 flee_length_form: str = LENGTH_FORM) -> None:
         if flee_period is not None:
             flee_period = checks.integer("flee_period (None: the scenario's)", flee_period, 1, 1000)
         urgency = checks.number("urgency (cycles)", urgency, 0.0, open_lo=True)
@@ -522,6 +538,9 @@ class HybridSearchController(SearchMemory):
         if flee_route is not None:
             flee_route = checks.number("flee_route (cycles an escape costs; 0: off)", flee_route, 0.0, 1e6)
         flee_hedge = checks.number("flee_hedge (the weight of a slower flee's targets; 0: off)", flee_hedge, 0.0, 1.0)
+        flee_length = checks.number("flee_length (the routes' weight of the episode's length; 0: off)", flee_length,
+                                    0.0, 1e3)
+        checks.choice("flee_length_form", flee_length_form, LENGTH_FORMS)
         #: the flee planner (hybridnav.agents.flee): on or off, the flee period it assumes (None: the
         #: scenario's), its urgency scale and cycle exponent
         self.flee_planner = bool(flee_planner)
@@ -532,6 +551,8 @@ class HybridSearchController(SearchMemory):
         self.flee_split = bool(flee_split)
         self.flee_route = None if flee_route is None else float(flee_route)
         self.flee_hedge = float(flee_hedge)
+        self.flee_length = float(flee_length)
+        self.flee_length_form = flee_length_form
         checks.choice("local_steer", local_steer, ("spiral", "reference"))
         self.sweep_pattern = checks.choice("sweep_pattern", sweep_pattern, SWEEP_PATTERNS)
         redecide_every = checks.integer("redecide_every (0: only on finds)", redecide_every, 0)
@@ -631,7 +652,8 @@ class HybridSearchController(SearchMemory):
             due = new or any(n not in team.tasks or team.tasks[n].done(positions[n]) for n in live)
             if due and not opening and (st == ACTIVE).any():
                 team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha,
-                                              self.flee_split, self.route_penalty(cfg), self.flee_hedge)
+                                              self.flee_split, self.route_penalty(cfg), self.flee_hedge,
+                                              self.flee_length, self.flee_length_form)
                 if not team.tasks or team.stalled(team.tasks):
                     # Nothing left where the picture says targets can be (or passes of one cell
                     # there, again and again), yet some are out: the period assumed is not the
@@ -639,7 +661,8 @@ class HybridSearchController(SearchMemory):
                     team.forget(cycle)
                     team.stall = 0
                     team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha,
-                                              self.flee_split, self.route_penalty(cfg), self.flee_hedge)
+                                              self.flee_split, self.route_penalty(cfg), self.flee_hedge,
+                                              self.flee_length, self.flee_length_form)
         if team.t0 is None and self._opening_applies(cfg):
             # Still static: the prior-ordered sweep finds them soonest; the planner takes over at the
             # first find (the picture above has seen every cell the opening flew).
@@ -661,7 +684,9 @@ class HybridSearchController(SearchMemory):
             what = f"strip x={x0} {'up' if y1 >= y0 else 'down'} y {y0}->{y1}"
             if task.kind == "route":
                 what += (" (the first pass of this drone's route over its block of strips, each flown once, "
-                         "chosen for the fewest expected cycles to each find and escapes)")
+                         "chosen for the fewest expected cycles to each find and escapes"
+                         + (", and to the " + ("last catch" if self.flee_length_form == "last" else "routes' end")
+                            if self.flee_length > 0 else "") + ")")
         else:
             what = f"band y={y0} {'right' if x1 >= x0 else 'left'} x {x0}->{x1}"
         state = (f"fleeing for {team.k(cycle)} moves" if team.t0 is not None else "targets still static")
