@@ -1,7 +1,7 @@
 """Decision time of the flee planner: this tree against a base revision, side by side, same episodes.
 
     .venv/bin/python benchmarks/flee_decision.py [--base main] [--groups 3 4] [--episodes 3]
-        [--seed 1000000] [--lookahead 0 6]
+        [--seed 1000000] [--lookahead 0 6] [--length L --length-form last]
 
 The supervisor asks every live drone for a decision each cycle (``mission.play_cycle``); with
 fleeing targets the first drone's decision after a find, an escape or the end of a pass replans
@@ -21,7 +21,9 @@ cycle of the replanning ones (ms), the mean cycle (ms), and the ratio of this tr
 base's (median and largest replanning cycle), with the episodes' outcome so a change of choices
 shows; then the three largest replanning cycles of each, split by part (the flee period's estimate,
 the picture's density, the passes' or routes' choice, the rest), each part's time without the parts
-it calls.  CPU times still depend on the machine; the ratio is the figure to read.
+it calls.  CPU times still depend on the machine; the ratio is the figure to read.  ``--length L`` times this
+tree's controllers with ``flee_length=L`` and ``flee_length_form`` (the routes' price of the episode's
+length; the base's keep their defaults).
 """
 
 from __future__ import annotations
@@ -88,14 +90,14 @@ timed_part(flee, "_choose_passes", "plan")
 for groups in spec["groups"]:
     cfg = load_scenario(f"search2d-moving-groups-{groups}")
     policy = default_policy(cfg)
-    run_episode(new_world(cfg, spec["seeds"][0]), [HybridSearchController(policy) for _ in range(cfg.n_drones)],
-                seed=spec["seeds"][0])
+    run_episode(new_world(cfg, spec["seeds"][0]), [HybridSearchController(policy, **spec["kwargs"])
+                                              for _ in range(cfg.n_drones)], seed=spec["seeds"][0])
     for lookahead in spec["lookaheads"]:
         flee.LOOKAHEAD = lookahead
         cycles, planned, outcome, splits = [], [], [], []
         for seed in spec["seeds"]:
             flee._SHARED.clear()          # the untimed episode's pictures would be reused
-            ctrls = [HybridSearchController(policy) for _ in range(cfg.n_drones)]
+            ctrls = [HybridSearchController(policy, **spec["kwargs"]) for _ in range(cfg.n_drones)]
             timed = []
 
             class Timed:
@@ -161,17 +163,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=3, help="episodes per setting (default 3)")
     ap.add_argument("--seed", type=int, default=1_000_000, help="world seeds 1,000,000 + SEED + i (default 1000000)")
     ap.add_argument("--lookahead", type=int, nargs="+", default=[0, 6], help="LOOKAHEAD values (default 0 6)")
+    ap.add_argument("--length", type=float, default=None, help="this tree's flee_length (default: its default)")
+    ap.add_argument("--length-form", default="last", choices=["last", "end"], help="this tree's flee_length_form")
     args = ap.parse_args(argv)
-    if args.episodes < 1 or args.seed < 0 or min(args.lookahead) < 0:
-        ap.error("--episodes must be >= 1, --seed and --lookahead >= 0")
+    if args.episodes < 1 or args.seed < 0 or min(args.lookahead) < 0 or (args.length or 0) < 0:
+        ap.error("--episodes must be >= 1, --seed, --lookahead and --length >= 0")
     commit = base_commit(ap, args.base)
     spec = {"groups": args.groups, "lookaheads": args.lookahead,
-            "seeds": [1_000_000 + args.seed + i for i in range(args.episodes)]}
+            "seeds": [1_000_000 + args.seed + i for i in range(args.episodes)], "kwargs": {}}
     with tempfile.TemporaryDirectory(prefix="flee-decision-base-") as tmp:
         export(commit, Path(tmp))
         print(f"base {args.base} ({commit[:10]})", file=sys.stderr)
         base = time_in(Path(tmp) / "tree", spec)
     print(f"here: {ROOT}", file=sys.stderr)
+    if args.length is not None:
+        spec["kwargs"] = {"flee_length": args.length, "flee_length_form": args.length_form}
     here = time_in(ROOT, spec)
     print(f"world seeds {spec['seeds'][0]}+, {args.episodes} episodes per setting; replanning cycles: median / "
           f"largest ms; ratio here / base")

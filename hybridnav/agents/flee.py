@@ -1006,10 +1006,11 @@ def _last_catch(routes: _Routes, blocks: list[list[tuple[int, int]]], total: flo
     ramp = np.clip((tau[None, None, :] - a) / np.maximum(b - a, 1e-9), 0.0, 1.0)
     done = ((routes.caught[d, e][:, :, None] * ramp).sum(axis=1)
             + (routes.escaped[d, e][:, :, None] * (tau[None, None, :] >= a)).sum(axis=1))   # (U, G)
-    M = np.zeros((len(blocks), LAST_GRID))
-    for i, blk in enumerate(blocks):
-        for at in blk:
-            M[i] += done[where[at]]
+    # each set's mass done by tau: its blocks' rows of ``done`` summed (a missing second block: a row of 0)
+    done = np.vstack([done, np.zeros((1, LAST_GRID))])
+    width = max(len(blk) for blk in blocks)
+    rows = np.array([[where[at] for at in blk] + [len(used)] * (width - len(blk)) for blk in blocks])
+    M = done[rows].sum(axis=1)
     F = np.clip(M / total, 0.0, 1.0)
     left = 1.0 - F ** out
     return ((left[:, 1:] + left[:, :-1]) / 2.0).sum(axis=1) * (tau[1] - tau[0])
