@@ -57,7 +57,11 @@ drones' cycles flying between passes.  Instead each drone's pass is the first of
 strips that can still hold a target split into a left and a right block, one per drone, each
 flown strip after strip from one end (no strip twice, empty ones skipped); of every split,
 assignment and pair of ends the one with the least expected cycles at which the targets are
-caught, plus ``route`` cycles per expected escape (:func:`route_choice`).
+caught, plus ``route`` cycles per expected escape (:func:`route_choice`).  With ``length`` > 0
+(``flee_length`` of the search controller) each pair also costs ``length`` times the episode's length
+as it prices it: the later route's end, or (``"last"``) the expected cycle of the last catch of the
+targets still out, taken as independent (:func:`_last_catch`): the episode, and what Table 4's ratio
+sums, ends at the last catch, not at the mean one.
 
 **A hedge against a slower flee** (``hedge`` > 0, :func:`hedge_density`; ``flee_hedge`` of the search
 controller, off by default).  The picture counts a start row below margin + k as empty: a target
@@ -144,7 +148,12 @@ SPLIT_SCALE = 1e5
 ROUTE = 3000.0
 ROUTE_MIN_GROUPS = 3
 #: the routes' price of the episode's length (:func:`route_choice`): this many times the cycles the pair of
-#: routes takes (``LENGTH_FORM``) is added to its cost; 0: off (the routes weigh the sum of the catch times only)
+#: routes takes (``LENGTH_FORM``) is added to its cost; 0: off (the routes weigh the sum of the catch times only).
+#: Development seeds 2,000,000-2,000,299 (``benchmarks/search_flee.py --groups G --episodes 300 --seed 1000000
+#: --length 0 4 16``, docs/search.md), the ``last`` form, lambda = 4: 3 groups 87.0 % found at 0.906 of the sweep's
+#: cycles against 88.3 % at 0.915, 4 groups 81.7 % at 0.879 against 0.887, 4 groups at the world's period 32 (told
+#: 16) 89.3 % at 0.969 against 89.7 % at 0.985: short of a 0.01 saving on both Table 4 rows, 4 episodes lost net at
+#: 3 groups, so off
 LENGTH = 0.0
 #: how a pair of routes prices the episode's length: ``"end"``, the later route's end (both blocks flown);
 #: ``"last"``, the expected cycle of the last catch or escape of the targets still out (:func:`_last_catch`)

@@ -515,7 +515,9 @@ class HybridSearchController(SearchMemory):
             (:func:`hybridnav.agents.flee.hedge_density`); 0 (default, ``flee.HEDGE``): off.
         flee_length, flee_length_form: the routes also price the episode's length, ``flee_length`` times
             the cycles until both drones' blocks are flown (``"end"``) or the expected cycle of the last
-            catch (``"last"``; :func:`hybridnav.agents.flee.route_choice`); 0 (default, ``flee.LENGTH``): off.
+            catch (``"last"``; :func:`hybridnav.agents.flee.route_choice`); 0 (default, ``flee.LENGTH``): off:
+            on 300 development episodes ``last`` with 4 saved 0.008-0.009 of the sweep's cycles on Table 4's
+            rows and lost 4 episodes net at 3 groups (docs/search.md).
     """
 
     kind = "hybrid-search"
