@@ -512,7 +512,8 @@ def test_the_routes_hedge_with_what_a_slower_flee_would_still_keep_out(monkeypat
     _, cols = flee.strip_columns(cfg)
     planned: list[np.ndarray] = []
     real = flee.route_choice
-    monkeypatch.setattr(flee, "route_choice", lambda cfg, strips, *a: planned.append(strips) or real(cfg, strips, *a))
+    monkeypatch.setattr(flee, "route_choice",
+                        lambda cfg, strips, *a, **kw: planned.append(strips) or real(cfg, strips, *a, **kw))
     for w in (0.5, 0.0):
         flee.choose_passes(cfg, team, {0: (30, 15), 1: (170, 15)}, 400, route=3000.0, hedge=w)
     d0 = team.start_density(400)
