@@ -99,6 +99,8 @@ def main() -> None:
     ap.add_argument("--length", type=float, nargs="+", default=[None])
     ap.add_argument("--length-form", nargs="+", choices=flee_forms(), default=["last"])
     args = ap.parse_args()
+    if any(w is not None and not 0 <= w <= 1e3 for w in args.length):
+        ap.error("--length must be between 0 and 1000")
     from hybridnav.agents import flee
     design = ((1.0,) if args.no_estimate else flee.PERIOD_RATIOS, flee.LOST and not args.no_lost,
               flee.LOOKAHEAD if args.lookahead is None else args.lookahead)
