@@ -3,7 +3,8 @@
     .venv/bin/python benchmarks/search_flee.py [--episodes 50] [--seed 1000000] [--groups 2 3 4]
         [--urgency 1600 ...] [--alpha 1.0] [--true-period 16] [--assumed-period 16] [--workers 1]
         [--no-estimate] [--no-lost] [--lookahead 0] [--opening] [--split] [--route 0 ...] [--hedge 0 ...]
-        [--hedge-cover W ...] [--static-urgency S ...]
+        [--hedge-cover W ...] [--static-urgency S ...] [--static-routes [LO:HI ...]] [--length L ...]
+        [--length-form last end ...]
 
 World seeds are ``1,000,000 + seed + i`` for episode i, as ``hybridnav eval --seed`` plays them.
 For each group count and each planner setting (``--urgency`` values: the planner's knob): the
@@ -26,7 +27,12 @@ static (``flee_static_urgency=S``; without the flag the controller's default, th
 ``--static-routes [LO:HI ...]``: one more row per (urgency, R, hedge) and band range (none given: one row
 without bands), the routes flown before the first find too (``flee_static="routes"``), after the bands whose
 lines are LO to HI rows above the margin (``flee_static_bands=(LO, HI)``; HI alone: 0 to HI); one row per
-(urgency, R, hedge, static urgency).
+(urgency, R, hedge, static urgency);
+``--length L ...``:
+the routes also price the episode's length, L times the cycles of the form ``--length-form`` gives
+(``flee_length=L``, ``flee_length_form``: ``last``, the expected cycle of the last catch; ``end``, the later
+route's end; 0: off; without the flag the controller's default, flee.LENGTH); one row per (urgency, R, hedge,
+static phase, length form, L), L = 0 once.
 Each row also gives the mean targets found per episode, the planner's and the sweep's, the cycle
 ratio over the episodes both controllers solved (``both``: where the savings are not rescues), and,
 episode by episode, how many it solved that the sweep did not and the other way (``+/- sweep``), and
@@ -59,7 +65,8 @@ def bands_arg(text: str) -> tuple[int, int]:
 
 def episode(args: tuple) -> tuple[int, bool, int, float]:
     """(cycles, every target found, targets found, wall seconds) of one episode."""
-    groups, kind, seed, true_period, assumed, urgency, alpha, design, opening, split, route, hedge, static = args
+    (groups, kind, seed, true_period, assumed, urgency, alpha, design, opening, split, route, hedge, static,
+     length) = args
     static, static_plan, static_bands = static
     from hybridnav.agents import default_policy, flee, make_controllers
     from hybridnav.agents.hybrid import HybridSearchController
@@ -80,11 +87,18 @@ def episode(args: tuple) -> tuple[int, bool, int, float]:
                                         flee_opening=opening, flee_split=split,
                                         flee_route=route, flee_hedge=flee.HEDGE if hedge is None else hedge,
                                         flee_static_urgency=static, flee_static=static_plan,
-                                        flee_static_bands=static_bands)
+                                        flee_static_bands=static_bands,
+                                        **({} if length is None else {"flee_length": length[0],
+                                                                      "flee_length_form": length[1]}))
                  for _ in range(cfg.n_drones)]
     t0 = time.perf_counter()
     r = run_episode(new_world(cfg, seed), ctrls, seed=seed)
     return r.cycles, r.success, r.reached, time.perf_counter() - t0
+
+
+def flee_forms() -> tuple[str, ...]:
+    from hybridnav.agents import flee
+    return flee.LENGTH_FORMS
 
 
 def main() -> None:
@@ -107,7 +121,11 @@ def main() -> None:
     ap.add_argument("--hedge-cover", type=float, nargs="+", default=[])
     ap.add_argument("--static-urgency", type=float, nargs="+", default=[None])
     ap.add_argument("--static-routes", nargs="*", default=None, type=bands_arg)
+    ap.add_argument("--length", type=float, nargs="+", default=[None])
+    ap.add_argument("--length-form", nargs="+", choices=flee_forms(), default=["last"])
     args = ap.parse_args()
+    if any(w is not None and not 0 <= w <= 1e3 for w in args.length):
+        ap.error("--length must be between 0 and 1000")
     from hybridnav.agents import flee
     design = ((1.0,) if args.no_estimate else flee.PERIOD_RATIOS, flee.LOST and not args.no_lost,
               flee.LOOKAHEAD if args.lookahead is None else args.lookahead)
@@ -115,6 +133,11 @@ def main() -> None:
     hedges = [None if w is None else (w, True) for w in args.hedge] + [(w, False) for w in args.hedge_cover]
     if args.hedge == [None] and args.hedge_cover:
         hedges = hedges[1:]
+    # (weight, form); None: the controller's default; a weight of 0 is played once (the form does not matter)
+    lengths: list[tuple[float, str] | None] = []
+    for w in args.length:
+        for form in ([args.length_form[0]] if w is None or w == 0 else args.length_form):
+            lengths.append(None if w is None else (w, form))
     seeds = [1_000_000 + args.seed + i for i in range(args.episodes)]
     print(f"{args.episodes} episodes, world seeds {seeds[0]}+, true period {args.true_period or 'scenario'}, "
           f"assumed {args.assumed_period or 'true'}, alpha {args.alpha}, periods x{design[0]}, lost {design[1]}, "
@@ -126,17 +149,17 @@ def main() -> None:
     run = pool.map if pool else (lambda f, xs: list(map(f, xs)))
     for g in args.groups:
         sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0, design, False, False, 0.0, None,
-                               (None, "passes", None)) for s in seeds])
+                               (None, "passes", None), None) for s in seeds])
         sc = np.array([r[0] for r in sweep], float)
         print(f"{g:>6} {'lane sweep':>20} {100 * np.mean([r[1] for r in sweep]):8.1f} {sc.mean():8.1f} "
               f"{1.0:6.3f} {np.mean([r[2] for r in sweep]):7.2f} {np.mean([r[3] for r in sweep]):6.2f}", flush=True)
         first = None
         lows = [] if args.static_routes is None else args.static_routes or [None]
         statics = [(st, "passes", None) for st in args.static_urgency] + [(None, "routes", low) for low in lows]
-        for u, route, hedge, static in [(u, r, w, st) for u in args.urgency for r in args.route for w in hedges
-                                        for st in statics]:
+        for u, route, hedge, static, length in [(u, r, w, st, ln) for u in args.urgency for r in args.route
+                                                for w in hedges for st in statics for ln in lengths]:
             rows = run(episode, [(g, "hybrid", s, args.true_period, args.assumed_period, u, args.alpha, design,
-                                  args.opening, args.split, route, hedge, static) for s in seeds])
+                                  args.opening, args.split, route, hedge, static, length) for s in seeds])
             hc = np.array([r[0] for r in rows], float)
             both = np.array([r[1] and s[1] for r, s in zip(rows, sweep)], bool)
             both_ratio = f"{hc[both].sum() / sc[both].sum():.3f} ({int(both.sum())})" if both.any() else "-"
@@ -144,7 +167,8 @@ def main() -> None:
                     + (f" W={hedge[0]:g}{'' if hedge[1] else ' cover'}" if hedge is not None else "")
                     + (f" Ss={static[0]:g}" if static[0] is not None else "")
                     + (f" static routes{f' bands {static[2][0]}:{static[2][1]}' if static[2] else ''}"
-                       if static[1] == "routes" else ""))
+                       if static[1] == "routes" else "")
+                    + (f" L={length[0]:g}{'' if length[0] == 0 else ' ' + length[1]}" if length is not None else ""))
             # paired, episode by episode: found where the sweep (the first planner row) did not, and the other way
             ok, sok = np.array([r[1] for r in rows]), np.array([r[1] for r in sweep])
             first = (ok, hc) if first is None else first

@@ -38,6 +38,9 @@ from hybridnav.agents.coverage import plan_applies, start_cells
 from hybridnav.agents.flee import (
     ALPHA,
     HEDGE,
+    LENGTH,
+    LENGTH_FORM,
+    LENGTH_FORMS,
     ROUTE,
     ROUTE_MIN_GROUPS,
     STATIC_PLANS,
@@ -518,6 +521,11 @@ class HybridSearchController(SearchMemory):
             default) the planner's greedy passes, ``"routes"`` (where routes are flown after it) the routes,
             planned as if the flee started now, after the bands (lowest, highest) rows above the margin
             given by ``flee_static_bands`` (None: none); off by default (docs/search.md measures them).
+        flee_length, flee_length_form: the routes also price the episode's length, ``flee_length`` times
+            the cycles until both drones' blocks are flown (``"end"``) or the expected cycle of the last
+            catch (``"last"``; :func:`hybridnav.agents.flee.route_choice`); 0 (default, ``flee.LENGTH``): off:
+            on 300 development episodes ``last`` with 4 saved 0.008-0.009 of the sweep's cycles on Table 4's
+            rows and lost 4 episodes net at 3 groups (docs/search.md).
     """
 
     kind = "hybrid-search"
@@ -533,7 +541,8 @@ class HybridSearchController(SearchMemory):
                  flee_alpha: float = ALPHA, flee_opening: bool = False, flee_split: bool = False,
                  flee_route: float | None = None, flee_hedge: float = HEDGE,
                  flee_static_urgency: float | None = None, flee_static: str = "passes",
-                 flee_static_bands: tuple[int, int] | None = None) -> None:
+                 flee_static_bands: tuple[int, int] | None = None, flee_length: float = LENGTH,
+                 flee_length_form: str = LENGTH_FORM) -> None:
         if flee_period is not None:
             flee_period = checks.integer("flee_period (None: the scenario's)", flee_period, 1, 1000)
         urgency = checks.number("urgency (cycles)", urgency, 0.0, open_lo=True)
@@ -544,6 +553,9 @@ class HybridSearchController(SearchMemory):
         if flee_static_urgency is not None:
             flee_static_urgency = checks.number("flee_static_urgency (cycles; None: urgency)", flee_static_urgency,
                                                 0.0, open_lo=True)
+        flee_length = checks.number("flee_length (the routes' weight of the episode's length; 0: off)", flee_length,
+                                    0.0, 1e3)
+        checks.choice("flee_length_form", flee_length_form, LENGTH_FORMS)
         #: the flee planner (hybridnav.agents.flee): on or off, the flee period it assumes (None: the
         #: scenario's), its urgency scale and cycle exponent
         self.flee_planner = bool(flee_planner)
@@ -563,6 +575,8 @@ class HybridSearchController(SearchMemory):
             lo = checks.integer("flee_static_bands' lowest row", flee_static_bands[0], 0, 10_000)
             flee_static_bands = (lo, checks.integer("flee_static_bands' highest row", flee_static_bands[1], lo, 10_000))
         self.flee_static_bands = flee_static_bands
+        self.flee_length = float(flee_length)
+        self.flee_length_form = flee_length_form
         checks.choice("local_steer", local_steer, ("spiral", "reference"))
         self.sweep_pattern = checks.choice("sweep_pattern", sweep_pattern, SWEEP_PATTERNS)
         redecide_every = checks.integer("redecide_every (0: only on finds)", redecide_every, 0)
@@ -664,7 +678,8 @@ class HybridSearchController(SearchMemory):
                 team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha,
                                               self.flee_split, self.route_penalty(cfg), self.flee_hedge,
                                               self.flee_static_urgency, self.flee_static,
-                                              self.flee_static_bands)
+                                              self.flee_static_bands, self.flee_length,
+                                              self.flee_length_form)
                 if not team.tasks or team.stalled(team.tasks):
                     # Nothing left where the picture says targets can be (or passes of one cell
                     # there, again and again), yet some are out: the period assumed is not the
@@ -674,7 +689,8 @@ class HybridSearchController(SearchMemory):
                     team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha,
                                               self.flee_split, self.route_penalty(cfg), self.flee_hedge,
                                               self.flee_static_urgency, self.flee_static,
-                                              self.flee_static_bands)
+                                              self.flee_static_bands, self.flee_length,
+                                              self.flee_length_form)
         if team.t0 is None and self._opening_applies(cfg):
             # Still static: the prior-ordered sweep finds them soonest; the planner takes over at the
             # first find (the picture above has seen every cell the opening flew).
@@ -698,7 +714,10 @@ class HybridSearchController(SearchMemory):
                 what += (" (the first pass of this drone's route over its block of strips, each flown once, "
                          "chosen for the fewest expected cycles to each find and escapes"
                          + ("; planned as if the flee started now, as the first find will start it)"
-                            if team.t0 is None else ")"))
+                            if team.t0 is None else
+                            (", and to the " + ("last catch" if self.flee_length_form == "last"
+                                                 else "routes' end") if self.flee_length > 0 else "")
+                            + ")"))
         else:
             what = f"band y={y0} {'right' if x1 >= x0 else 'left'} x {x0}->{x1}"
         state = (f"fleeing for {team.k(cycle)} moves" if team.t0 is not None else "targets still static")
