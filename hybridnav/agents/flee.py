@@ -936,12 +936,12 @@ def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
         return {}
     _, cols = strip_columns(cfg)
     strips = np.stack([d0[a:b].sum(axis=0) for a, b in cols])
-    extra = hedge_density(team, cycle, hedge)
-    out = max(cfg.n_targets - len(team.known), 1)
     if team.t0 is None:
         # still static: the routes are planned as if the flee started now, but the first pass itself
         # is flown over all of its strip's rows with mass (nothing drifts away while it climbs)
         return _static_extent(cfg, strips, route_choice(cfg, strips, positions, 0, team.period, penalty))
+    extra = hedge_density(team, cycle, hedge)
+    out = max(cfg.n_targets - len(team.known), 1)
     if extra is None:
         return route_choice(cfg, strips, positions, team.k(cycle), team.period, penalty,
                             length=length, length_form=length_form, out=out)

@@ -555,7 +555,6 @@ class HybridSearchController(SearchMemory):
                                                 0.0, open_lo=True)
         flee_length = checks.number("flee_length (the routes' weight of the episode's length; 0: off)", flee_length,
                                     0.0, 1e3)
-        checks.choice("flee_length_form", flee_length_form, LENGTH_FORMS)
         #: the flee planner (hybridnav.agents.flee): on or off, the flee period it assumes (None: the
         #: scenario's), its urgency scale and cycle exponent
         self.flee_planner = bool(flee_planner)
@@ -576,7 +575,7 @@ class HybridSearchController(SearchMemory):
             flee_static_bands = (lo, checks.integer("flee_static_bands' highest row", flee_static_bands[1], lo, 10_000))
         self.flee_static_bands = flee_static_bands
         self.flee_length = float(flee_length)
-        self.flee_length_form = flee_length_form
+        self.flee_length_form = checks.choice("flee_length_form", flee_length_form, LENGTH_FORMS)
         checks.choice("local_steer", local_steer, ("spiral", "reference"))
         self.sweep_pattern = checks.choice("sweep_pattern", sweep_pattern, SWEEP_PATTERNS)
         redecide_every = checks.integer("redecide_every (0: only on finds)", redecide_every, 0)
@@ -656,6 +655,13 @@ class HybridSearchController(SearchMemory):
         finds = [(int(x), int(y)) for x, y in world.targets[b, found, :2]]
         return self._posterior.given(finds, self.team.unseen()).unfound_density()
 
+    def _flee_passes(self, cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]],
+                     cycle: int) -> dict[int, Task]:
+        """Every live drone's next pass by this controller's flee planner settings."""
+        return choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha, self.flee_split,
+                             self.route_penalty(cfg), self.flee_hedge, self.flee_static_urgency, self.flee_static,
+                             self.flee_static_bands, self.flee_length, self.flee_length_form)
+
     def _flee_decide(self, world: World, drone: int, b: int) -> Decision:
         cfg = world.config
         team = self.flee_team(cfg)
@@ -675,22 +681,14 @@ class HybridSearchController(SearchMemory):
             opening = team.t0 is None and self._opening_applies(cfg)
             due = new or any(n not in team.tasks or team.tasks[n].done(positions[n]) for n in live)
             if due and not opening and (st == ACTIVE).any():
-                team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha,
-                                              self.flee_split, self.route_penalty(cfg), self.flee_hedge,
-                                              self.flee_static_urgency, self.flee_static,
-                                              self.flee_static_bands, self.flee_length,
-                                              self.flee_length_form)
+                team.tasks = self._flee_passes(cfg, team, positions, cycle)
                 if not team.tasks or team.stalled(team.tasks):
                     # Nothing left where the picture says targets can be (or passes of one cell
                     # there, again and again), yet some are out: the period assumed is not the
                     # world's.  Search again from the finds alone.
                     team.forget(cycle)
                     team.stall = 0
-                    team.tasks = choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha,
-                                              self.flee_split, self.route_penalty(cfg), self.flee_hedge,
-                                              self.flee_static_urgency, self.flee_static,
-                                              self.flee_static_bands, self.flee_length,
-                                              self.flee_length_form)
+                    team.tasks = self._flee_passes(cfg, team, positions, cycle)
         if team.t0 is None and self._opening_applies(cfg):
             # Still static: the prior-ordered sweep finds them soonest; the planner takes over at the
             # first find (the picture above has seen every cell the opening flew).
