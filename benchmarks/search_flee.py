@@ -4,7 +4,7 @@
         [--urgency 1600 ...] [--alpha 1.0] [--true-period 16] [--assumed-period 16] [--workers 1]
         [--no-estimate] [--no-lost] [--lookahead 0] [--opening] [--split] [--route 0 ...] [--hedge 0 ...]
         [--hedge-cover W ...] [--static-urgency S ...] [--static-routes [LO:HI ...]] [--length L ...]
-        [--length-form last end ...]
+        [--length-form last end ...] [--rescue J ...] [--rescue-passes]
 
 World seeds are ``1,000,000 + seed + i`` for episode i, as ``hybridnav eval --seed`` plays them.
 For each group count and each planner setting (``--urgency`` values: the planner's knob): the
@@ -33,6 +33,11 @@ the routes also price the episode's length, L times the cycles of the form ``--l
 (``flee_length=L``, ``flee_length_form``: ``last``, the expected cycle of the last catch; ``end``, the later
 route's end; 0: off; without the flag the controller's default, flee.LENGTH); one row per (urgency, R, hedge,
 static phase, length form, L), L = 0 once.
+``--rescue J ...``: one row per J for every row of the routes from the start (``--static-routes``; with
+``--rescue-passes`` for main's static passes too): after the first find (until an escape) one drone may first
+fly a drift pass along one of the J lowest bands of start rows with unseen mass, sinking with the flee, where the
+routes' own cost says it pays (``flee_rescue=J``; 0: off, the row without it); ``--rescue-penalty Rr ...``: one
+row per Rr, an expected escape costing Rr cycles in that choice (``flee_rescue_penalty``; without it the routes' R).
 Each row also gives the mean targets found per episode, the planner's and the sweep's, the cycle
 ratio over the episodes both controllers solved (``both``: where the savings are not rescues), and,
 episode by episode, how many it solved that the sweep did not and the other way (``+/- sweep``), and
@@ -66,7 +71,8 @@ def bands_arg(text: str) -> tuple[int, int]:
 def episode(args: tuple) -> tuple[int, bool, int, float]:
     """(cycles, every target found, targets found, wall seconds) of one episode."""
     (groups, kind, seed, true_period, assumed, urgency, alpha, design, opening, split, route, hedge, static,
-     length) = args
+     length, rescue) = args
+    rescue, rescue_penalty = rescue
     static, static_plan, static_bands = static
     from hybridnav.agents import default_policy, flee, make_controllers
     from hybridnav.agents.hybrid import HybridSearchController
@@ -87,7 +93,8 @@ def episode(args: tuple) -> tuple[int, bool, int, float]:
                                         flee_opening=opening, flee_split=split,
                                         flee_route=route, flee_hedge=flee.HEDGE if hedge is None else hedge,
                                         flee_static_urgency=static, flee_static=static_plan,
-                                        flee_static_bands=static_bands,
+                                        flee_static_bands=static_bands, flee_rescue=rescue,
+                                        flee_rescue_penalty=rescue_penalty,
                                         **({} if length is None else {"flee_length": length[0],
                                                                       "flee_length_form": length[1]}))
                  for _ in range(cfg.n_drones)]
@@ -123,9 +130,14 @@ def main() -> None:
     ap.add_argument("--static-routes", nargs="*", default=None, type=bands_arg)
     ap.add_argument("--length", type=float, nargs="+", default=[None])
     ap.add_argument("--length-form", nargs="+", choices=flee_forms(), default=["last"])
+    ap.add_argument("--rescue", type=int, nargs="+", default=[])
+    ap.add_argument("--rescue-passes", action="store_true")
+    ap.add_argument("--rescue-penalty", type=float, nargs="+", default=[None])
     args = ap.parse_args()
     if any(w is not None and not 0 <= w <= 1e3 for w in args.length):
         ap.error("--length must be between 0 and 1000")
+    if any(not 0 <= j <= 100 for j in args.rescue):
+        ap.error("--rescue must be between 0 and 100 (bands)")
     from hybridnav.agents import flee
     design = ((1.0,) if args.no_estimate else flee.PERIOD_RATIOS, flee.LOST and not args.no_lost,
               flee.LOOKAHEAD if args.lookahead is None else args.lookahead)
@@ -149,17 +161,24 @@ def main() -> None:
     run = pool.map if pool else (lambda f, xs: list(map(f, xs)))
     for g in args.groups:
         sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0, design, False, False, 0.0, None,
-                               (None, "passes", None), None) for s in seeds])
+                               (None, "passes", None), None, (0, None)) for s in seeds])
         sc = np.array([r[0] for r in sweep], float)
         print(f"{g:>6} {'lane sweep':>20} {100 * np.mean([r[1] for r in sweep]):8.1f} {sc.mean():8.1f} "
               f"{1.0:6.3f} {np.mean([r[2] for r in sweep]):7.2f} {np.mean([r[3] for r in sweep]):6.2f}", flush=True)
         first = None
         lows = [] if args.static_routes is None else args.static_routes or [None]
         statics = [(st, "passes", None) for st in args.static_urgency] + [(None, "routes", low) for low in lows]
-        for u, route, hedge, static, length in [(u, r, w, st, ln) for u in args.urgency for r in args.route
-                                                for w in hedges for st in statics for ln in lengths]:
+        # (static phase, rescue): without --rescue, the rescue off (the controller's default, flee.RESCUE)
+        phases = [(st, (j, rp)) for st in statics
+                  for j in ([0] if not args.rescue else
+                            [0] + [j for j in args.rescue if j > 0] if st[1] == "routes" or args.rescue_passes
+                            else [0])
+                  for rp in ([None] if j == 0 else args.rescue_penalty)]
+        for u, route, hedge, (static, rescue), length in [(u, r, w, ph, ln) for u in args.urgency
+                                                          for r in args.route for w in hedges for ph in phases
+                                                          for ln in lengths]:
             rows = run(episode, [(g, "hybrid", s, args.true_period, args.assumed_period, u, args.alpha, design,
-                                  args.opening, args.split, route, hedge, static, length) for s in seeds])
+                                  args.opening, args.split, route, hedge, static, length, rescue) for s in seeds])
             hc = np.array([r[0] for r in rows], float)
             both = np.array([r[1] and s[1] for r, s in zip(rows, sweep)], bool)
             both_ratio = f"{hc[both].sum() / sc[both].sum():.3f} ({int(both.sum())})" if both.any() else "-"
@@ -168,7 +187,9 @@ def main() -> None:
                     + (f" Ss={static[0]:g}" if static[0] is not None else "")
                     + (f" static routes{f' bands {static[2][0]}:{static[2][1]}' if static[2] else ''}"
                        if static[1] == "routes" else "")
-                    + (f" L={length[0]:g}{'' if length[0] == 0 else ' ' + length[1]}" if length is not None else ""))
+                    + (f" L={length[0]:g}{'' if length[0] == 0 else ' ' + length[1]}" if length is not None else "")
+                    + (f" rescue {rescue[0]}" + (f" Rr={rescue[1]:g}" if rescue[1] is not None else "")
+                       if rescue[0] else ""))
             # paired, episode by episode: found where the sweep (the first planner row) did not, and the other way
             ok, sok = np.array([r[1] for r in rows]), np.array([r[1] for r in sweep])
             first = (ok, hc) if first is None else first

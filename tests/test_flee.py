@@ -672,3 +672,56 @@ def test_routes_price_the_episode_length() -> None:
         HybridSearchController(greedy_policy(cfg), flee_length=1.0, flee_length_form="mean")
     with pytest.raises(HybridnavError, match="flee_length"):
         HybridSearchController(greedy_policy(cfg), flee_length=-1.0)
+
+
+#: a band of 11 targets, one per column pair, on every start row of a drift pass's 5-row window (line y = 20)
+_BAND_CFG = ScenarioConfig(task="search", width=40, height=40, margin=2, detect_radius=2, move_length=1, n_targets=11,
+                           n_groups=11, group_frac=0.25, drone_start="corner", target_motion="flee", flee_period=3,
+                           obs_size=4, max_cycles=500)
+
+
+def _fly_band_pass(kind: str) -> tuple[World, FleeTeam]:
+    """One drone flies a pass of ``kind`` along line y = 20 from x = 2 to 37 in the real world, the flee (a
+    step every 3 cycles) started by its first find; the other drone parks out of reach.  The picture sees
+    what the drones see, cycle by cycle."""
+    from hybridnav.agents.flee import Task
+    from hybridnav.agents.hybrid import _pass_move
+
+    cfg = _BAND_CFG
+    w = new_world(cfg, 0)
+    xs = np.arange(3, 36, 3)
+    w.targets[0] = np.stack([xs, 18 + np.arange(len(xs)) % 5], axis=1)     # start rows 18..22, the window's
+    w.t_state[0] = 0
+    w.pos[0] = [[2, 20], [37, 2]]
+    task = Task(seg=[2, 20, 37, 20], kind=kind)
+    team = FleeTeam(cfg, cfg.flee_period, estimate=False)
+    for cycle in range(200):
+        st = w.t_state[0]
+        pos = {n: (int(w.pos[0, n, 0]), int(w.pos[0, n, 1])) for n in range(2)}
+        team.observe(pos, cycle, {int(t): (int(w.targets[0, t, 0]), int(w.targets[0, t, 1]), 0)
+                                  for t in np.flatnonzero(st == REACHED)},
+                     {int(t): (int(w.targets[0, t, 0]), int(w.targets[0, t, 1]))
+                      for t in np.flatnonzero(st == ESCAPED)})
+        k = team.k(cycle)
+        if pos[0] == tuple(task.at(k)[:2]):
+            task.on_pass = True
+        if task.done(pos[0], k):
+            break
+        a, _ = _pass_move(task, pos[0], k)
+        step(w, np.array([[a, 1]], dtype=np.int64))        # the parked drone pushes on the geofence's floor
+    return w, team
+
+
+def test_a_drift_pass_sinks_with_the_flee_and_sees_its_whole_band_of_start_rows() -> None:
+    """A horizontal pass whose line is a start row (kind ``drift``) steps down a row at every flee step: in
+    the real world it finds every target of its 5 start rows across the width, and the picture counts those
+    start rows seen; the same pass on a fixed row (kind ``band``) lets the targets drift out of its window."""
+    w, team = _fly_band_pass("drift")
+    assert (w.t_state[0] == REACHED).all()
+    assert team.t0 is not None and team.k(team.cycle) >= 10       # the flee went on all along the pass
+    m, r = _BAND_CFG.margin, _BAND_CFG.detect_radius
+    assert team.seen[m: _BAND_CFG.width - m, 20 - r: 20 + r + 1].all()
+    # rows above the window were seen only where the drone stood at a flee step, not across the band
+    assert not team.seen[m: _BAND_CFG.width - m, 20 + r + 1].all()
+    w_fixed, _ = _fly_band_pass("band")
+    assert (w_fixed.t_state[0] != REACHED).sum() >= 3

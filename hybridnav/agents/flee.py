@@ -188,6 +188,20 @@ HEDGE_SKIP = True
 #: sweep's cycles, against 88.3 / 81.7 % at 0.915 / 0.887 with the passes; at the world's period 32 (told 16)
 #: 93.3 against 89.7 % at 0.852 against 0.985.  Found % for cycles on Table 4's rows: the passes stay the default
 STATIC_PLANS = ("passes", "routes")
+#: the routes' rescue of a low band after the first find (:func:`_rescue_or_routes`; ``flee_rescue`` of the
+#: search controller): how many of the lowest band lines with unseen mass a drone may fly a drift-following
+#: horizontal pass along before its route; 0: off (the default; docs/search.md measures it)
+RESCUE = 0
+#: the cycles a rescue must save in the routes' own cost (catch times plus ``route`` per expected escape)
+#: against the routes alone before a drone flies it
+RESCUE_MARGIN = 0.0
+#: the cycles an expected escape costs where the rescue is weighed against the routes alone (None: the routes'
+#: own ``route``): the routes' 3000 prices an escape for the order of the strips, where every order loses
+#: about the same; the rescue trades cycles for escapes outright
+RESCUE_PENALTY: float | None = None
+#: a pass's kinds: along a strip (vertical), along a band (horizontal, static targets), a route's first
+#: strip pass, a drift pass along a band of start rows (it sinks with the flee)
+TASK_KINDS = ("strip", "band", "route", "drift")
 #: the flee periods the picture also keeps, as multiples of the one assumed (ratios of sqrt 2 within
 #: a factor 4): at every find or escape it takes the period that explains what was seen best
 PERIOD_RATIOS = (0.25, 0.354, 0.5, 0.707, 1.0, 1.414, 2.0, 2.828, 4.0)
@@ -223,7 +237,8 @@ def flee_steps(cycle: int, t0: int | None, period: int) -> int:
 @dataclass
 class Task:
     """One drone's pass: fly to (x0, y0), then along to (x1, y1); the value it was chosen for; its kind
-    (a strip's or a band's pass, or the first strip pass of a route, :func:`route_choice`)."""
+    (a strip's or a band's pass, the first strip pass of a route, :func:`route_choice`, or a drift pass
+    along a band whose y0 = y1 is a *start* row, :meth:`at`)."""
 
     seg: list[int]
     on_pass: bool = False
@@ -233,8 +248,18 @@ class Task:
     def to_list(self) -> list:
         return [*self.seg, int(self.on_pass), float(self.saves), self.kind]
 
-    def done(self, pos: tuple[int, int]) -> bool:
-        return self.on_pass and (pos[0], pos[1]) == (self.seg[2], self.seg[3])
+    def at(self, k: int) -> list[int]:
+        """The pass's [x0, y0, x1, y1] in current rows, the flee ``k`` steps on: a drift pass (kind
+        ``"drift"``, :func:`_rescue_or_routes`) keeps its rows as *start* rows, which sink one row a flee
+        step (never below row 0); every other pass's rows are fixed cells."""
+        if self.kind != "drift":
+            return list(self.seg)
+        x0, y0, x1, y1 = self.seg
+        return [x0, max(y0 - k, 0), x1, max(y1 - k, 0)]
+
+    def done(self, pos: tuple[int, int], k: int = 0) -> bool:
+        seg = self.at(k)
+        return self.on_pass and (pos[0], pos[1]) == (seg[2], seg[3])
 
 
 class FleeTeam:
@@ -436,7 +461,7 @@ class FleeTeam:
             return None if v is None else as_int(0)(v, w)
 
         def as_task(v: object, w: str) -> list:
-            if (not isinstance(v, list) or len(v) != 8 or v[7] not in ("strip", "band", "route")
+            if (not isinstance(v, list) or len(v) != 8 or v[7] not in TASK_KINDS
                     or isinstance(v[6], bool) or not isinstance(v[6], (int, float)) or not math.isfinite(v[6])):
                 raise HybridnavError(f"controller memory {w} must be [drone, x0, y0, x1, y1, on pass, saves, kind]")
             ints = [as_int(0, 1_000_000)(c, f"{w}[{i}]") for i, c in enumerate(v[:6])]
@@ -676,7 +701,8 @@ def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
                   urgency: float = URGENCY, alpha: float = ALPHA, split: bool = False,
                   route: float = 0.0, hedge: float = HEDGE, static_urgency: float | None = None,
                   static: str = "passes", static_bands: tuple[int, int] | None = None,
-                  length: float = LENGTH, length_form: str = LENGTH_FORM) -> dict[int, Task]:
+                  length: float = LENGTH, length_form: str = LENGTH_FORM, rescue: int = RESCUE,
+                  rescue_penalty: float | None = RESCUE_PENALTY) -> dict[int, Task]:
     """Every live drone's next pass (see the module doc); a drone with nothing worth flying gets none.
 
     ``split``: once the flee has started, every other live drone (the 2nd, 4th, ... by index) weighs
@@ -697,7 +723,12 @@ def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
 
     ``length`` (> 0) and ``length_form``: the routes also price the episode's length, this many times the
     cycles until both blocks are flown (``"end"``) or the expected cycle of the last catch (``"last"``)
-    (:func:`route_choice`)."""
+    (:func:`route_choice`).
+
+    ``rescue`` (> 0): once fleeing, with the routes, two drones and neither hedge nor length price, one drone
+    may first fly a drift pass along one of the ``rescue`` lowest bands with unseen mass, where the routes'
+    own cost says it pays (:func:`_rescue_or_routes`), an escape there costing ``rescue_penalty`` cycles (None:
+    ``route``)."""
     routed = (route > 0 and (team.t0 is not None or static == "routes") and not team.escapes
               and 1 <= len(positions) <= 2)
     slow = team.alts.get(max(1, round(team.period * HEDGE_RATIO))) if routed and hedge > 0 else None
@@ -707,13 +738,14 @@ def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
            float(alpha), LOST, LOOKAHEAD, bool(split), float(route) if routed else 0.0,
            (float(hedge), HEDGE_RATIO, HEDGE_SKIP, *slow._key(cycle)) if slow is not None else None,
            tuple(static_bands) if routed and team.t0 is None and static_bands is not None else None,
-           *((float(length), length_form, LAST_GRID) if routed and length > 0 else ()))
+           *((float(length), length_form, LAST_GRID) if routed and length > 0 else ()),
+           *((int(rescue), RESCUE_MARGIN, rescue_penalty) if routed and team.t0 is not None and rescue > 0 else ()))
     if routed and team.t0 is None and static_bands is not None:
         return copy.deepcopy(_shared(key, lambda: _low_then_routes(cfg, team, positions, cycle, urgency, alpha,
                                                                    route, static_bands)))
     if routed:
         return copy.deepcopy(_shared(key, lambda: _route_passes(cfg, team, positions, cycle, route, hedge,
-                                                                length, length_form)))
+                                                                length, length_form, rescue, rescue_penalty)))
     return copy.deepcopy(_shared(key, lambda: _choose_passes(cfg, team, positions, cycle, urgency, alpha, split)))
 
 
@@ -824,13 +856,17 @@ class _Routes:
 
 
 def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], starts: list[tuple[int, int]],
-                 k_now: float, period: int, penalty: float, plain: np.ndarray | None = None) -> _Routes:
+                 k_now: float, period: int, penalty: float, plain: np.ndarray | None = None,
+                 delays: list[float] | None = None) -> _Routes:
     """:func:`_block_routes` for drones at each of ``starts``, every drone's routes simulated together
     (one numpy computation per strip of a route, whatever the drones: the replan's largest share).
 
     ``plain`` (strips, H): the picture's own mass where ``strips`` also holds the hedge
     (:func:`hedge_density`); each strip may then also be flown over the rows of ``plain`` only, its
-    hedge left to escape (``penalty`` each), where covering the hedge's rows costs more than it saves."""
+    hedge left to escape (``penalty`` each), where covering the hedge's rows costs more than it saves.
+    ``delays``: per start, the cycles from now at which that drone sets off from it (the flee going on
+    meanwhile; the costs and times stay counted from now); None: all at once, now.  ``strips`` may also be
+    (starts, strips, H): each start's routes on its own picture (``live`` the same for all; no ``plain``)."""
     xs, _ = strip_columns(cfg)
     n, D = len(live), len(starts)
     seqs: list[list[int]] = []
@@ -848,11 +884,15 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
     # drone d's routes are rows d * C .. (d + 1) * C - 1
     seq = np.tile(one, (D, 1))
     lengths = np.tile(np.array([len(q) for q in seqs]), D)
-    total = strips.sum(axis=1)
+    # ``strips`` (D, strips, H): each start its own picture (the rescue's candidates, :func:`_rescue_or_routes`)
+    per = strips.ndim == 3
+    owner = np.repeat(np.arange(D), C)
+    total = strips.sum(axis=-1)
     # the mass of each route's strips after the j-th: every cycle spent on the j-th delays it
-    mass_seq = np.where(seq >= 0, total[np.maximum(seq, 0)], 0.0)
+    mass_seq = np.where(seq >= 0, total[owner[:, None], np.maximum(seq, 0)] if per else total[np.maximum(seq, 0)],
+                        0.0)
     rest = mass_seq[:, ::-1].cumsum(axis=1)[:, ::-1] - mass_seq
-    t = np.zeros(D * C)
+    t = np.zeros(D * C) if delays is None else np.repeat(np.asarray(delays, dtype=np.float64), C)
     px = np.repeat(np.array([p[0] for p in starts], dtype=np.int64), C)
     py = np.repeat(np.array([p[1] for p in starts], dtype=np.int64), C)
     cost = np.zeros(D * C)
@@ -867,13 +907,15 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
         act = np.flatnonzero(lengths > j)
         idx = seq[act, j]
         cx, k = cx_all[idx], k_now + t[act] / period
+        tot = total[owner[act], idx] if per else total[idx]
         dirs: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]] = []
         for layer in (strips,) if plain is None else (strips, plain):
             for up in (True, False):
-                p = _strip_passes(cfg, layer[idx], cx, (px[act], py[act]), k, True, period, None, up)
+                p = _strip_passes(cfg, layer[owner[act], idx] if per else layer[idx], cx, (px[act], py[act]), k, True,
+                                  period, None, up)
                 got = np.where(p["ok"], p["got"], 0.0)
                 cyc = np.where(p["ok"], p["cycles"], 0.0)
-                here = got * (t[act] + p["travel"] + (cyc - p["travel"]) / 2.0) + penalty * (total[idx] - got)
+                here = got * (t[act] + p["travel"] + (cyc - p["travel"]) / 2.0) + penalty * (tot - got)
                 dirs.append((here + cyc * rest[act, j], here, cyc, got, p))
         # the cheapest way to fly the strip, for it and all after it: up or down (over all its rows, or,
         # with ``plain``, over the picture's own rows only); the first of equals
@@ -892,7 +934,7 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
         sched[0, act, j] = t[act] + np.where(p["ok"], p["travel"], 0.0)
         sched[1, act, j] = t[act] + cyc
         sched[2, act, j] = got
-        sched[3, act, j] = total[idx] - got
+        sched[3, act, j] = tot - got
         t[act] += cyc
         moved = p["ok"]
         px[act] = np.where(moved, p["seg"][:, 2], px[act])
@@ -918,7 +960,8 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
 
 def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
                   penalty: float, hedge: float = 0.0, length: float = 0.0,
-                  length_form: str = LENGTH_FORM) -> dict[int, Task]:
+                  length_form: str = LENGTH_FORM, rescue: int = 0,
+                  rescue_penalty: float | None = None) -> dict[int, Task]:
     """Each drone's next pass as the first of a route over several strips (fleeing, no escape yet).
 
     The strips that can still hold a target are split into two blocks, left and right, one per drone
@@ -929,7 +972,9 @@ def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
     every pass's end, the route's continuation is among the choices, so the drones keep to it unless
     what was learnt changes it.  ``hedge`` > 0: the strips also hold that share of what a slower flee
     would still keep out (:func:`hedge_density`).  ``length``, ``length_form``: :func:`route_choice`'s, with
-    the targets still out (no escape yet: every target not found).
+    the targets still out (no escape yet: every target not found).  ``rescue`` > 0 (fleeing, two drones, no
+    hedge and no length price): one drone may first fly a drift pass along one of the ``rescue`` lowest
+    bands (:func:`_rescue_or_routes`).
     """
     d0 = team.start_density(cycle)
     if d0 is None:
@@ -941,6 +986,9 @@ def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
         # is flown over all of its strip's rows with mass (nothing drifts away while it climbs)
         return _static_extent(cfg, strips, route_choice(cfg, strips, positions, 0, team.period, penalty))
     extra = hedge_density(team, cycle, hedge)
+    if rescue > 0 and extra is None and length <= 0 and len(positions) == 2:
+        return _rescue_or_routes(cfg, team, positions, cycle, penalty, rescue, d0, strips,
+                                 penalty if rescue_penalty is None else rescue_penalty)
     out = max(cfg.n_targets - len(team.known), 1)
     if extra is None:
         return route_choice(cfg, strips, positions, team.k(cycle), team.period, penalty,
@@ -948,6 +996,117 @@ def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
     hedged = strips + np.stack([extra[a:b].sum(axis=0) for a, b in cols])
     return route_choice(cfg, hedged, positions, team.k(cycle), team.period, penalty,
                         strips if HEDGE_SKIP else None, length=length, length_form=length_form, out=out)
+
+
+def _drift_pass(cfg: ScenarioConfig, band: np.ndarray, lo: int, y: int, pos: tuple[int, int], k_now: int,
+                period: int, penalty: float, rightward: bool) -> tuple[float, float, int, tuple[int, int], list[int]]:
+    """A drift pass along the band of start rows [lo, lo + band.shape[1]) whose line is start row ``y``, from
+    a drone at ``pos``, the flee ``k_now`` steps on: (cost, mass caught, cycles, where it ends, [x0, y, x1, y]).
+
+    The drone flies to the line's current row ``y - k_now`` at the first (``rightward``) or last column with
+    mass, then along it, one row down at every flee step (one cycle each P: its window stays on the same
+    start rows, so nothing drifts out of it).  A target in start row s is caught if the window reaches its
+    column before it escapes (``P (s - margin - k_now + 1/2)`` cycles from now); the cost is the routes'
+    (:func:`_team_routes`): the cycles at which the band's mass is caught, plus ``penalty`` per expected
+    escape.  The drone's travel to the line is counted as the cells between, the line's sinking meanwhile
+    left out."""
+    m, r, W = cfg.margin, cfg.detect_radius, cfg.width
+    has = band.sum(axis=1) > EPS
+    c0, c1 = int(has.argmax()), W - 1 - int(has[::-1].argmax())
+    if rightward:
+        xs = max(min(c0 + r, W - m - 1), m)
+        xe = max(min(c1 - r, W - m - 1), xs)
+    else:
+        xs = min(max(c1 - r, m), W - m - 1)
+        xe = min(max(c0 + r, m), xs)
+    row = max(y - k_now, 0)
+    travel = abs(pos[0] - xs) + abs(pos[1] - row)
+    c = np.arange(W)
+    along = np.maximum(c - r - xs, 0) if rightward else np.maximum(xs - r - c, 0)
+    t_col = travel + along * (1.0 + 1.0 / period)                       # when the window reaches each column
+    h = np.arange(lo, lo + band.shape[1]) - m - k_now                   # the band's rows above the margin now
+    caught = t_col[:, None] <= period * (h[None, :] + 0.5)
+    got = float((band * caught).sum())
+    cost = float((band * caught * t_col[:, None]).sum()) + penalty * (float(band.sum()) - got)
+    cycles = int(travel + math.ceil(abs(xe - xs) * (1.0 + 1.0 / period)) + 1)
+    end = (xe, max(int(round(y - k_now - cycles / period)), 0))
+    return cost, got, cycles, end, [xs, y, xe, y]
+
+
+def _rescue_or_routes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
+                      penalty: float, lines: int, d0: np.ndarray, strips: np.ndarray,
+                      weigh: float) -> dict[int, Task]:
+    """Two drones' next passes, fleeing with no escape yet: the routes (:func:`route_choice`), or one drone
+    first flying a drift pass (:func:`_drift_pass`) along a low band of start rows while the other flies
+    its route, where that costs less by the routes' own measure.
+
+    The bands are the static bands' lines (start rows, fixed: a band chosen again at the next replan is
+    the same band), the ``lines`` lowest whose rows still hold unseen mass.  For each band, flown by the drone
+    and the way along it whose own cost and delay of the rest of the mass are least, the cost is the drift pass's plus
+    the best pair of block routes over what is left (the band's rows taken out over the columns it covers),
+    the band's drone setting off from where its pass ends when it ends (:func:`_team_routes`' ``delays``);
+    against the routes alone, the cheapest by more than :data:`RESCUE_MARGIN` cycles is flown, an escape
+    costing ``weigh`` cycles in this comparison (and in the other drone's route while the rescue is flown;
+    the routes alone keep ``penalty``).  Why it pays: the routes fly whole strips one after another, and a
+    low target in a strip flown late escapes; a horizontal pass that sinks with the flee sees a band of
+    start rows across every strip in about the width's cycles, without the leak of a fixed horizontal pass
+    (a target drifts through that)."""
+    m, r, H = cfg.margin, cfg.detect_radius, cfg.height
+    P, k_now = team.period, team.k(cycle)
+    drones = sorted(positions)
+    pos = [positions[d] for d in drones]
+    live = [i for i in range(len(strips)) if strips[i].sum() > EPS]
+    if not live:
+        return {}
+    _, cols = strip_columns(cfg)
+    bands = []
+    for y in pass_lines(m, H - m - 1, r):
+        lo, hi = max(y - r, m + k_now), min(y + r + 1, H - m)
+        if lo < hi and d0[:, lo:hi].sum() > EPS:
+            bands.append((y, lo, hi))
+        if len(bands) == lines:
+            break
+    # every candidate's routes in one computation: the two drones on the whole picture (the routes alone),
+    # then per band its drone from where its drift pass ends (when it ends) and the other drone from where it
+    # is, both on the picture without the band
+    pictures, starts, delays, cands = [strips, strips], list(pos), [0.0, 0.0], []
+    for y, lo, hi in bands:
+        band = d0[:, lo:hi]
+        has = band.sum(axis=1) > EPS
+        c0, c1 = int(has.argmax()), len(has) - 1 - int(has[::-1].argmax())
+        rest = d0.copy()
+        rest[c0: c1 + 1, lo:hi] = 0.0
+        rest_strips = np.stack([rest[a:b].sum(axis=0) for a, b in cols])
+        # the band's drone and way along it: the least drift pass cost plus its delay of the rest of the
+        # mass (the other drone's route takes about half of it)
+        after = float(rest_strips.sum()) / 2.0
+        d, way = min(((d, _drift_pass(cfg, band, lo, y, pos[d], k_now, P, weigh, rightward))
+                      for d in (0, 1) for rightward in (True, False)), key=lambda dw: dw[1][0] + dw[1][2] * after)
+        cands.append((d, way, len(starts)))
+        pictures += [rest_strips, rest_strips]
+        starts += [way[3], pos[1 - d]]
+        delays += [float(way[2]), 0.0]
+    routes = _team_routes(cfg, np.stack(pictures), live, starts, k_now, P, weigh, delays=delays)
+    n = len(live)
+    cost, pick = _best(_pairs(routes, n, (0, 1)))
+    chosen: tuple | None = None
+    for d, (c_band, got, _, _, seg), at in cands:
+        c_rest, p = _best(_pairs(routes, n, (at, at + 1) if d == 0 else (at + 1, at)))
+        total = c_band + c_rest
+        if total < cost - RESCUE_MARGIN and (chosen is None or total < chosen[0] - 1e-9):
+            chosen = (total, d, got, seg, p[1 - d])
+    if chosen is None:
+        if weigh != penalty:
+            return route_choice(cfg, strips, positions, k_now, P, penalty)
+        tasks = {drones[i]: routes.task(*at) for i, at in pick.items() if at is not None}
+        return {d: task for d, task in tasks.items() if task is not None}
+    _, d, got, seg, at = chosen
+    row = max(seg[1] - k_now, 0)
+    out = {drones[d]: Task(seg=seg, on_pass=pos[d] == (seg[0], row), saves=got, kind="drift")}
+    other = routes.task(*at) if at is not None else None
+    if other is not None:
+        out[drones[1 - d]] = other
+    return out
 
 
 def _static_extent(cfg: ScenarioConfig, strips: np.ndarray, tasks: dict[int, Task]) -> dict[int, Task]:
@@ -1018,22 +1177,11 @@ def route_choice(cfg: ScenarioConfig, strips: np.ndarray, positions: dict[int, t
     n = len(live)
     drones = sorted(positions)
     routes = _team_routes(cfg, strips, live, [positions[d] for d in drones], k_now, period, penalty, plain)
-    # every pair in the order compared: (cost, {drone index: (drone index, entry) or None})
-    pairs: list[tuple[float, dict[int, tuple[int, int] | None]]] = []
+    pairs: list[tuple[float, dict[int, tuple[int, int] | None]]]
     if len(drones) == 1:
-        for row in (0, 1):
-            pairs.append((float(routes.table[0, row, n]), {0: (0, row * (n + 1) + n)}))
+        pairs = [(float(routes.table[0, row, n]), {0: (0, row * (n + 1) + n)}) for row in (0, 1)]
     else:
-        for left, right in ((0, 1), (1, 0)):
-            lt, rt = routes.table[left].tolist(), routes.table[right].tolist()
-            for s in range(n + 1):
-                if n >= 2 and s in (0, n):
-                    continue              # both drones fly while two strips are left
-                for lo in (0, 1):
-                    for ro in (2, 3):
-                        c = (lt[lo][s] if s > 0 else 0.0) + (rt[ro][s] if s < n else 0.0)
-                        pairs.append((c, {left: (left, lo * (n + 1) + s) if s > 0 else None,
-                                          right: (right, ro * (n + 1) + s) if s < n else None}))
+        pairs = _pairs(routes, n, (0, 1))
     if length > 0:
         extra = _pair_length(routes, [p[1] for p in pairs], length_form, float(strips[live].sum()), out)
         pairs = [(c + length * float(e), at) for (c, at), e in zip(pairs, extra)]
@@ -1041,12 +1189,36 @@ def route_choice(cfg: ScenarioConfig, strips: np.ndarray, positions: dict[int, t
         # the first of equals, as ``argmin``
         best = min(pairs, key=lambda p: p[0])
     else:
-        best = pairs[0]
-        for p in pairs[1:]:
-            if p[0] < best[0] - 1e-9:
-                best = p
+        best = _best(pairs)
     tasks = {drones[i]: routes.task(*at) for i, at in best[1].items() if at is not None}
     return {d: task for d, task in tasks.items() if task is not None}
+
+
+def _pairs(routes: _Routes, n: int, rows: tuple[int, int]) -> list[tuple[float, dict[int, tuple[int, int] | None]]]:
+    """Every pair of block routes of two drones over ``n`` strips, in the order compared: (cost, {drone
+    index (0, 1): (its start's row in ``routes``, entry) or None}); ``rows``: each drone's start in
+    ``routes`` (:func:`_team_routes`' ``starts``)."""
+    pairs: list[tuple[float, dict[int, tuple[int, int] | None]]] = []
+    for left, right in ((0, 1), (1, 0)):
+        lt, rt = routes.table[rows[left]].tolist(), routes.table[rows[right]].tolist()
+        for s in range(n + 1):
+            if n >= 2 and s in (0, n):
+                continue              # both drones fly while two strips are left
+            for lo in (0, 1):
+                for ro in (2, 3):
+                    c = (lt[lo][s] if s > 0 else 0.0) + (rt[ro][s] if s < n else 0.0)
+                    pairs.append((c, {left: (rows[left], lo * (n + 1) + s) if s > 0 else None,
+                                      right: (rows[right], ro * (n + 1) + s) if s < n else None}))
+    return pairs
+
+
+def _best(pairs: list[tuple[float, dict[int, tuple[int, int] | None]]]) -> tuple[float, dict]:
+    """The least costly pair, the first of equals (within 1e-9)."""
+    best = pairs[0]
+    for p in pairs[1:]:
+        if p[0] < best[0] - 1e-9:
+            best = p
+    return best
 
 
 def _pair_length(routes: _Routes, picks: list[dict[int, tuple[int, int] | None]], form: str, total: float,

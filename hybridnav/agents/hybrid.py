@@ -41,6 +41,8 @@ from hybridnav.agents.flee import (
     LENGTH,
     LENGTH_FORM,
     LENGTH_FORMS,
+    RESCUE,
+    RESCUE_PENALTY,
     ROUTE,
     ROUTE_MIN_GROUPS,
     STATIC_PLANS,
@@ -187,13 +189,15 @@ def as_detour(v: Any, where: str) -> list[Any]:
     return [int(v[0]), float(v[1]), v[2], int(v[3])]
 
 
-def _pass_move(task: Task, pos: tuple[int, int]) -> tuple[int, tuple[int, int]]:
+def _pass_move(task: Task, pos: tuple[int, int], k: int = 0) -> tuple[int, tuple[int, int]]:
     """(action, goal cell) one cell along a pass: to its start (across the strips first for a
-    vertical pass, along y first for a horizontal one), then along it."""
-    x0, y0, x1, y1 = task.seg
+    vertical pass, along y first for a horizontal one), then along it; a drift pass (its rows start
+    rows, the flee ``k`` steps on) along y first all the way: on its pass the drone steps down to its
+    line's row as soon as the flee has moved it, then on along x."""
+    x0, y0, x1, y1 = task.at(k)
     gx, gy = (x1, y1) if task.on_pass else (x0, y0)
     x, y = pos
-    x_first = (x0 == x1) != task.on_pass
+    x_first = False if task.kind == "drift" else (x0 == x1) != task.on_pass
     if (x_first and x != gx) or y == gy:
         return (3 if gx > x else 2), (gx, gy)
     return (0 if gy > y else 1), (gx, gy)
@@ -526,6 +530,12 @@ class HybridSearchController(SearchMemory):
             catch (``"last"``; :func:`hybridnav.agents.flee.route_choice`); 0 (default, ``flee.LENGTH``): off:
             on 300 development episodes ``last`` with 4 saved 0.008-0.009 of the sweep's cycles on Table 4's
             rows and lost 4 episodes net at 3 groups (docs/search.md).
+        flee_rescue: once the flee has started (until an escape), with the routes, one drone may first fly a
+            drift pass along one of this many lowest bands of start rows with unseen mass, sinking one row a
+            flee step, where the routes' own cost says it pays
+            (:func:`hybridnav.agents.flee._rescue_or_routes`); 0 (default, ``flee.RESCUE``): off.
+        flee_rescue_penalty: the cycles an expected escape costs where a rescue is weighed against the routes
+            alone (None, default ``flee.RESCUE_PENALTY``: the routes' own ``flee_route`` cost).
     """
 
     kind = "hybrid-search"
@@ -542,7 +552,8 @@ class HybridSearchController(SearchMemory):
                  flee_route: float | None = None, flee_hedge: float = HEDGE,
                  flee_static_urgency: float | None = None, flee_static: str = "passes",
                  flee_static_bands: tuple[int, int] | None = None, flee_length: float = LENGTH,
-                 flee_length_form: str = LENGTH_FORM) -> None:
+                 flee_length_form: str = LENGTH_FORM, flee_rescue: int = RESCUE,
+                 flee_rescue_penalty: float | None = RESCUE_PENALTY) -> None:
         if flee_period is not None:
             flee_period = checks.integer("flee_period (None: the scenario's)", flee_period, 1, 1000)
         urgency = checks.number("urgency (cycles)", urgency, 0.0, open_lo=True)
@@ -576,6 +587,13 @@ class HybridSearchController(SearchMemory):
         self.flee_static_bands = flee_static_bands
         self.flee_length = float(flee_length)
         self.flee_length_form = checks.choice("flee_length_form", flee_length_form, LENGTH_FORMS)
+        #: the lowest bands a drone may fly a drift pass along before its route (0: off)
+        self.flee_rescue = checks.integer("flee_rescue (the lowest bands a rescue may fly; 0: off)", flee_rescue, 0,
+                                          100)
+        if flee_rescue_penalty is not None:
+            flee_rescue_penalty = checks.number("flee_rescue_penalty (cycles an escape costs; None: flee_route's)",
+                                                flee_rescue_penalty, 0.0, 1e6)
+        self.flee_rescue_penalty = None if flee_rescue_penalty is None else float(flee_rescue_penalty)
         checks.choice("local_steer", local_steer, ("spiral", "reference"))
         self.sweep_pattern = checks.choice("sweep_pattern", sweep_pattern, SWEEP_PATTERNS)
         redecide_every = checks.integer("redecide_every (0: only on finds)", redecide_every, 0)
@@ -660,7 +678,8 @@ class HybridSearchController(SearchMemory):
         """Every live drone's next pass by this controller's flee planner settings."""
         return choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha, self.flee_split,
                              self.route_penalty(cfg), self.flee_hedge, self.flee_static_urgency, self.flee_static,
-                             self.flee_static_bands, self.flee_length, self.flee_length_form)
+                             self.flee_static_bands, self.flee_length, self.flee_length_form, self.flee_rescue,
+                             self.flee_rescue_penalty)
 
     def _flee_decide(self, world: World, drone: int, b: int) -> Decision:
         cfg = world.config
@@ -675,11 +694,12 @@ class HybridSearchController(SearchMemory):
                    for t in np.flatnonzero(st == ESCAPED)}
         if cycle != team.cycle:
             new = team.observe(positions, cycle, reached, escaped)
+            k = team.k(cycle)
             for n, t in team.tasks.items():
-                if n in positions and positions[n] == (t.seg[0], t.seg[1]):
+                if n in positions and positions[n] == tuple(t.at(k)[:2]):
                     t.on_pass = True
             opening = team.t0 is None and self._opening_applies(cfg)
-            due = new or any(n not in team.tasks or team.tasks[n].done(positions[n]) for n in live)
+            due = new or any(n not in team.tasks or team.tasks[n].done(positions[n], team.k(cycle)) for n in live)
             if due and not opening and (st == ACTIVE).any():
                 team.tasks = self._flee_passes(cfg, team, positions, cycle)
                 if not team.tasks or team.stalled(team.tasks):
@@ -700,13 +720,20 @@ class HybridSearchController(SearchMemory):
                             f"the first find starts the flee and the planner's passes")
         task = team.tasks.get(drone)
         pos = positions.get(drone, (int(world.pos[b, drone, 0]), int(world.pos[b, drone, 1])))
-        if task is None or task.done(pos):
+        if task is None or task.done(pos, team.k(cycle)):
             a, why = self.sweep.decide(world, drone, b)
             return Decision(a, "sweep", _tuple(self.sweep.goal(cfg, world.pos[b, drone])),
                             why + "; the flee planner has no pass for this drone")
-        a, goal = _pass_move(task, pos)
+        a, goal = _pass_move(task, pos, team.k(cycle))
         x0, y0, x1, y1 = task.seg
-        if task.kind in ("strip", "route"):
+        r = cfg.detect_radius
+        if task.kind == "drift":
+            what = (f"drift pass along start rows {y0 - r}-{y0 + r} (now row {task.at(team.k(cycle))[1]}, "
+                    f"one row lower at every flee step, so no target drifts out of the window) "
+                    f"{'right' if x1 >= x0 else 'left'} x {x0}->{x1}, before this drone's route: the low "
+                    f"band the routes alone would reach too late, chosen as it costs fewer expected cycles "
+                    f"to each find and escapes")
+        elif task.kind in ("strip", "route"):
             what = f"strip x={x0} {'up' if y1 >= y0 else 'down'} y {y0}->{y1}"
             if task.kind == "route":
                 what += (" (the first pass of this drone's route over its block of strips, each flown once, "
