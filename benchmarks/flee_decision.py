@@ -1,7 +1,8 @@
 """Decision time of the flee planner: this tree against a base revision, side by side, same episodes.
 
     .venv/bin/python benchmarks/flee_decision.py [--base main] [--groups 3 4] [--episodes 3]
-        [--seed 1000000] [--lookahead 0 6] [--length L --length-form last]
+        [--seed 1000000] [--lookahead 0 6] [--length L --length-form last] [--static routes]
+        [--rescue J] [--rescue-penalty Rr]
 
 The supervisor asks every live drone for a decision each cycle (``mission.play_cycle``); with
 fleeing targets the first drone's decision after a find, an escape or the end of a pass replans
@@ -23,7 +24,9 @@ shows; then the three largest replanning cycles of each, split by part (the flee
 the picture's density, the passes' or routes' choice, the rest), each part's time without the parts
 it calls.  CPU times still depend on the machine; the ratio is the figure to read.  ``--length L`` times this
 tree's controllers with ``flee_length=L`` and ``flee_length_form`` (the routes' price of the episode's
-length; the base's keep their defaults).
+length; the base's keep their defaults); ``--static routes`` with ``flee_static="routes"`` (routes from the
+start), ``--rescue J`` with ``flee_rescue=J`` and ``--rescue-penalty Rr`` with ``flee_rescue_penalty=Rr`` (the
+routes' rescue of a low band after the first find).
 """
 
 from __future__ import annotations
@@ -165,7 +168,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lookahead", type=int, nargs="+", default=[0, 6], help="LOOKAHEAD values (default 0 6)")
     ap.add_argument("--length", type=float, default=None, help="this tree's flee_length (default: its default)")
     ap.add_argument("--length-form", default="last", choices=["last", "end"], help="this tree's flee_length_form")
+    ap.add_argument("--static", default=None, choices=["passes", "routes"], help="this tree's flee_static")
+    ap.add_argument("--rescue", type=int, default=None, help="this tree's flee_rescue (bands; 0: off)")
+    ap.add_argument("--rescue-penalty", type=float, default=None, help="this tree's flee_rescue_penalty (cycles)")
     args = ap.parse_args(argv)
+    if (args.rescue or 0) < 0 or (args.rescue_penalty or 0) < 0:
+        ap.error("--rescue and --rescue-penalty must be >= 0")
     if args.episodes < 1 or args.seed < 0 or min(args.lookahead) < 0 or (args.length or 0) < 0:
         ap.error("--episodes must be >= 1, --seed, --lookahead and --length >= 0")
     commit = base_commit(ap, args.base)
@@ -178,6 +186,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"here: {ROOT}", file=sys.stderr)
     if args.length is not None:
         spec["kwargs"] = {"flee_length": args.length, "flee_length_form": args.length_form}
+    for name, value in (("flee_static", args.static), ("flee_rescue", args.rescue),
+                        ("flee_rescue_penalty", args.rescue_penalty)):
+        if value is not None:
+            spec["kwargs"][name] = value
     here = time_in(ROOT, spec)
     print(f"world seeds {spec['seeds'][0]}+, {args.episodes} episodes per setting; replanning cycles: median / "
           f"largest ms; ratio here / base")

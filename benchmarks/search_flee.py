@@ -4,7 +4,8 @@
         [--urgency 1600 ...] [--alpha 1.0] [--true-period 16] [--assumed-period 16] [--workers 1]
         [--no-estimate] [--no-lost] [--lookahead 0] [--opening] [--split] [--route 0 ...] [--hedge 0 ...]
         [--hedge-cover W ...] [--static-urgency S ...] [--static-routes [LO:HI ...]] [--length L ...]
-        [--length-form last end ...] [--rescue J ...] [--rescue-passes]
+        [--length-form last end ...] [--rescue J ...] [--rescue-passes] [--rescue-penalty Rr ...]
+        [--routes-only]
 
 World seeds are ``1,000,000 + seed + i`` for episode i, as ``hybridnav eval --seed`` plays them.
 For each group count and each planner setting (``--urgency`` values: the planner's knob): the
@@ -38,6 +39,8 @@ static phase, length form, L), L = 0 once.
 fly a drift pass along one of the J lowest bands of start rows with unseen mass, sinking with the flee, where the
 routes' own cost says it pays (``flee_rescue=J``; 0: off, the row without it); ``--rescue-penalty Rr ...``: one
 row per Rr, an expected escape costing Rr cycles in that choice (``flee_rescue_penalty``; without it the routes' R).
+``--routes-only`` (with ``--static-routes``): leave out the rows of main's static passes (the first planner row is
+then the first of the routes from the start).
 Each row also gives the mean targets found per episode, the planner's and the sweep's, the cycle
 ratio over the episodes both controllers solved (``both``: where the savings are not rescues), and,
 episode by episode, how many it solved that the sweep did not and the other way (``+/- sweep``), and
@@ -133,11 +136,14 @@ def main() -> None:
     ap.add_argument("--rescue", type=int, nargs="+", default=[])
     ap.add_argument("--rescue-passes", action="store_true")
     ap.add_argument("--rescue-penalty", type=float, nargs="+", default=[None])
+    ap.add_argument("--routes-only", action="store_true")
     args = ap.parse_args()
     if any(w is not None and not 0 <= w <= 1e3 for w in args.length):
         ap.error("--length must be between 0 and 1000")
     if any(not 0 <= j <= 100 for j in args.rescue):
         ap.error("--rescue must be between 0 and 100 (bands)")
+    if args.routes_only and args.static_routes is None:
+        ap.error("--routes-only needs --static-routes (it leaves out the static passes' rows)")
     from hybridnav.agents import flee
     design = ((1.0,) if args.no_estimate else flee.PERIOD_RATIOS, flee.LOST and not args.no_lost,
               flee.LOOKAHEAD if args.lookahead is None else args.lookahead)
@@ -167,7 +173,8 @@ def main() -> None:
               f"{1.0:6.3f} {np.mean([r[2] for r in sweep]):7.2f} {np.mean([r[3] for r in sweep]):6.2f}", flush=True)
         first = None
         lows = [] if args.static_routes is None else args.static_routes or [None]
-        statics = [(st, "passes", None) for st in args.static_urgency] + [(None, "routes", low) for low in lows]
+        statics = ([] if args.routes_only else [(st, "passes", None) for st in args.static_urgency]) + [
+            (None, "routes", low) for low in lows]
         # (static phase, rescue): without --rescue, the rescue off (the controller's default, flee.RESCUE)
         phases = [(st, (j, rp)) for st in statics
                   for j in ([0] if not args.rescue else

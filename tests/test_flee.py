@@ -725,3 +725,9 @@ def test_a_drift_pass_sinks_with_the_flee_and_sees_its_whole_band_of_start_rows(
     assert not team.seen[m: _BAND_CFG.width - m, 20 + r + 1].all()
     w_fixed, _ = _fly_band_pass("band")
     assert (w_fixed.t_state[0] != REACHED).sum() >= 3
+    # a drift pass in the controller's memory keeps its start rows: loaded, it sits where it was
+    from hybridnav.agents.flee import Task
+    team.tasks = {0: Task(seg=[2, 20, 37, 20], on_pass=True, saves=0.5, kind="drift")}
+    back = FleeTeam.from_dict(_BAND_CFG, json.loads(json.dumps(team.to_dict())), "flee")
+    k = team.k(team.cycle)
+    assert back.tasks[0].kind == "drift" and back.k(back.cycle) == k and back.tasks[0].at(k) == [2, 20 - k, 37, 20 - k]

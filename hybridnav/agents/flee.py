@@ -192,6 +192,9 @@ STATIC_PLANS = ("passes", "routes")
 #: search controller): how many of the lowest band lines with unseen mass a drone may fly a drift-following
 #: horizontal pass along before its route; 0: off (the default; docs/search.md measures it)
 RESCUE = 0
+#: the rescue's bands start where a drift pass across the width still reaches the band's lowest row before it
+#: escapes (the flee sinks it (W - 2 margin) / P rows meanwhile); False: the lowest bands with unseen mass
+RESCUE_FLOOR = True
 #: the cycles a rescue must save in the routes' own cost (catch times plus ``route`` per expected escape)
 #: against the routes alone before a drone flies it
 RESCUE_MARGIN = 0.0
@@ -1041,7 +1044,8 @@ def _rescue_or_routes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, 
     its route, where that costs less by the routes' own measure.
 
     The bands are the static bands' lines (start rows, fixed: a band chosen again at the next replan is
-    the same band), the ``lines`` lowest whose rows still hold unseen mass.  For each band, flown by the drone
+    the same band), the ``lines`` lowest whose rows still hold unseen mass and (:data:`RESCUE_FLOOR`) whose
+    lowest row a pass across the width still reaches before it escapes.  For each band, flown by the drone
     and the way along it whose own cost and delay of the rest of the mass are least, the cost is the drift pass's plus
     the best pair of block routes over what is left (the band's rows taken out over the columns it covers),
     the band's drone setting off from where its pass ends when it ends (:func:`_team_routes`' ``delays``);
@@ -1060,9 +1064,12 @@ def _rescue_or_routes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, 
         return {}
     _, cols = strip_columns(cfg)
     bands = []
+    # a band whose lowest row escapes before a pass can cross the width is no rescue: the lowest rows
+    # resolve themselves (an escape there is seen), and a drift pass along them would lose its far end
+    floor = m + k_now + math.ceil((cfg.width - 2 * m) / P) if RESCUE_FLOOR else m + k_now
     for y in pass_lines(m, H - m - 1, r):
         lo, hi = max(y - r, m + k_now), min(y + r + 1, H - m)
-        if lo < hi and d0[:, lo:hi].sum() > EPS:
+        if y - r >= floor and d0[:, lo:hi].sum() > EPS:
             bands.append((y, lo, hi))
         if len(bands) == lines:
             break
