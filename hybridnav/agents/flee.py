@@ -80,6 +80,15 @@ if the flee started now (:func:`_route_passes`; each first pass stretched over a
 and with ``static_bands`` (``flee_static_bands``) only after the bands between two heights; all off by default
 (docs/search.md measures them).
 
+**A rescue of a low band** (``rescue`` > 0, :func:`_rescue_or_routes`; ``flee_rescue`` of the search
+controller, off by default).  A find high up starts the flee with the low rows unseen, and the routes'
+strips, flown one after another, reach a low target in a late strip after it has escaped.  After the first
+find (until an escape) one drone may first fly a *drift pass*: a horizontal pass whose line is a start row,
+one row lower at every flee step (a cycle each P), so its window stays on the same 2r + 1 start rows across
+the width, without the leak of a fixed horizontal pass (:meth:`Task.at`, kind ``"drift"``).  It is flown
+where the routes' own cost (catch cycles plus ``rescue_penalty`` per expected escape) of the drift pass and
+then the routes over what is left is less than that of the routes alone; docs/search.md measures it.
+
 With ``flee_opening`` (:class:`hybridnav.agents.hybrid.HybridSearchController`) the search controller
 asks for passes only once the flee has started and flies the static search's prior-ordered sweep
 before; off by default, as it lost more episodes than it saved cycles (docs/search.md).  The candidate
