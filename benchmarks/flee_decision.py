@@ -159,6 +159,13 @@ def time_in(tree: Path, spec: dict[str, Any]) -> dict[str, Any]:
         return json.loads(out.read_text(encoding="utf-8"))
 
 
+def this_tree(name: str) -> tuple[str, ...]:
+    """A tuple of allowed values from this tree's flee module (the flags' choices are the controller's)."""
+    sys.path.insert(0, str(ROOT))
+    from hybridnav.agents import flee
+    return tuple(getattr(flee, name))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--base", default="main", help="the revision to compare with (default main)")
@@ -167,8 +174,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1_000_000, help="world seeds 1,000,000 + SEED + i (default 1000000)")
     ap.add_argument("--lookahead", type=int, nargs="+", default=[0, 6], help="LOOKAHEAD values (default 0 6)")
     ap.add_argument("--length", type=float, default=None, help="this tree's flee_length (default: its default)")
-    ap.add_argument("--length-form", default="last", choices=["last", "end"], help="this tree's flee_length_form")
-    ap.add_argument("--static", default=None, choices=["passes", "routes"], help="this tree's flee_static")
+    ap.add_argument("--length-form", default="last", choices=this_tree("LENGTH_FORMS"),
+                    help="this tree's flee_length_form")
+    ap.add_argument("--static", default=None, choices=this_tree("STATIC_PLANS"), help="this tree's flee_static")
     ap.add_argument("--rescue", type=int, default=None, help="this tree's flee_rescue (bands; 0: off)")
     ap.add_argument("--rescue-penalty", type=float, default=None, help="this tree's flee_rescue_penalty (cycles)")
     args = ap.parse_args(argv)
