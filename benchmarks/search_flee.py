@@ -5,7 +5,7 @@
         [--no-estimate] [--no-lost] [--lookahead 0] [--opening] [--split] [--route 0 ...] [--hedge 0 ...]
         [--hedge-cover W ...] [--static-urgency S ...] [--static-routes [LO:HI ...]] [--length L ...]
         [--length-form last end ...] [--rescue J ...] [--rescue-passes] [--rescue-penalty Rr ...]
-        [--routes-only]
+        [--routes-only] [--static-switch T ...]
 
 World seeds are ``1,000,000 + seed + i`` for episode i, as ``hybridnav eval --seed`` plays them.
 For each group count and each planner setting (``--urgency`` values: the planner's knob): the
@@ -41,6 +41,8 @@ routes' own cost says it pays (``flee_rescue=J``; 0: off, the row without it); `
 row per Rr, an expected escape costing Rr cycles in that choice (``flee_rescue_penalty``; without it the routes' R).
 ``--routes-only`` (with ``--static-routes``): leave out the rows of main's static passes (the first planner row is
 then the first of the routes from the start).
+``--static-switch T ...``: one more row per T, main's greedy passes before the first find until cycle T and the
+routes (as ``--static-routes`` flies them) from T until the find (``flee_static_switch=T``).
 Each row also gives the mean targets found per episode, the planner's and the sweep's, the cycle
 ratio over the episodes both controllers solved (``both``: where the savings are not rescues), and,
 episode by episode, how many it solved that the sweep did not and the other way (``+/- sweep``), and
@@ -76,7 +78,7 @@ def episode(args: tuple) -> tuple[int, bool, int, float]:
     (groups, kind, seed, true_period, assumed, urgency, alpha, design, opening, split, route, hedge, static,
      length, rescue) = args
     rescue, rescue_penalty = rescue
-    static, static_plan, static_bands = static
+    static, static_plan, static_bands, static_switch = static
     from hybridnav.agents import default_policy, flee, make_controllers
     from hybridnav.agents.hybrid import HybridSearchController
     from hybridnav.config import load_scenario
@@ -97,7 +99,7 @@ def episode(args: tuple) -> tuple[int, bool, int, float]:
                                         flee_route=route, flee_hedge=flee.HEDGE if hedge is None else hedge,
                                         flee_static_urgency=static, flee_static=static_plan,
                                         flee_static_bands=static_bands, flee_rescue=rescue,
-                                        flee_rescue_penalty=rescue_penalty,
+                                        flee_rescue_penalty=rescue_penalty, flee_static_switch=static_switch,
                                         **({} if length is None else {"flee_length": length[0],
                                                                       "flee_length_form": length[1]}))
                  for _ in range(cfg.n_drones)]
@@ -137,6 +139,7 @@ def main() -> None:
     ap.add_argument("--rescue-passes", action="store_true")
     ap.add_argument("--rescue-penalty", type=float, nargs="+", default=[None])
     ap.add_argument("--routes-only", action="store_true")
+    ap.add_argument("--static-switch", type=int, nargs="+", default=[])
     args = ap.parse_args()
     if any(w is not None and not 0 <= w <= 1e3 for w in args.length):
         ap.error("--length must be between 0 and 1000")
@@ -144,6 +147,8 @@ def main() -> None:
         ap.error("--rescue must be between 0 and 100 (bands)")
     if args.routes_only and args.static_routes is None:
         ap.error("--routes-only needs --static-routes (it leaves out the static passes' rows)")
+    if any(t < 0 for t in args.static_switch):
+        ap.error("--static-switch must be whole cycles >= 0")
     from hybridnav.agents import flee
     design = ((1.0,) if args.no_estimate else flee.PERIOD_RATIOS, flee.LOST and not args.no_lost,
               flee.LOOKAHEAD if args.lookahead is None else args.lookahead)
@@ -167,14 +172,14 @@ def main() -> None:
     run = pool.map if pool else (lambda f, xs: list(map(f, xs)))
     for g in args.groups:
         sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0, design, False, False, 0.0, None,
-                               (None, "passes", None), None, (0, None)) for s in seeds])
+                               (None, "passes", None, None), None, (0, None)) for s in seeds])
         sc = np.array([r[0] for r in sweep], float)
         print(f"{g:>6} {'lane sweep':>20} {100 * np.mean([r[1] for r in sweep]):8.1f} {sc.mean():8.1f} "
               f"{1.0:6.3f} {np.mean([r[2] for r in sweep]):7.2f} {np.mean([r[3] for r in sweep]):6.2f}", flush=True)
         first = None
         lows = [] if args.static_routes is None else args.static_routes or [None]
-        statics = ([] if args.routes_only else [(st, "passes", None) for st in args.static_urgency]) + [
-            (None, "routes", low) for low in lows]
+        statics = ([] if args.routes_only else [(st, "passes", None, None) for st in args.static_urgency]) + [
+            (None, "routes", low, None) for low in lows] + [(None, "passes", None, t) for t in args.static_switch]
         # (static phase, rescue): without --rescue, the rescue off (the controller's default, flee.RESCUE)
         phases = [(st, (j, rp)) for st in statics
                   for j in ([0] if not args.rescue else
@@ -194,6 +199,7 @@ def main() -> None:
                     + (f" Ss={static[0]:g}" if static[0] is not None else "")
                     + (f" static routes{f' bands {static[2][0]}:{static[2][1]}' if static[2] else ''}"
                        if static[1] == "routes" else "")
+                    + (f" switch {static[3]}" if static[3] is not None else "")
                     + (f" L={length[0]:g}{'' if length[0] == 0 else ' ' + length[1]}" if length is not None else "")
                     + (f" rescue {rescue[0]}" + (f" Rr={rescue[1]:g}" if rescue[1] is not None else "")
                        if rescue[0] else ""))

@@ -731,3 +731,33 @@ def test_a_drift_pass_sinks_with_the_flee_and_sees_its_whole_band_of_start_rows(
     back = FleeTeam.from_dict(_BAND_CFG, json.loads(json.dumps(team.to_dict())), "flee")
     k = team.k(team.cycle)
     assert back.tasks[0].kind == "drift" and back.k(back.cycle) == k and back.tasks[0].at(k) == [2, 20 - k, 37, 20 - k]
+
+
+def test_the_static_switch_flies_main_s_passes_until_its_cycle_then_the_routes() -> None:
+    """``flee_static_switch=T``: before the first find the drones fly main's greedy passes (the low bands
+    first) until cycle T, exactly as the default does, and at T they replan mid-pass onto the routes
+    (vertical passes over whole strips), as ``flee_static="routes"`` would plan them then."""
+    cfg = load_scenario("search2d-moving-groups-3")
+    pol = greedy_policy(cfg)
+    T, seed = 40, 2_000_004
+    a = [HybridSearchController(pol, flee_static_switch=T) for _ in range(cfg.n_drones)]
+    main = [HybridSearchController(pol) for _ in range(cfg.n_drones)]
+    w, wm = new_world(cfg, seed), new_world(cfg, seed)
+    while int(w.cycle[0]) < T:
+        play_cycle(w, a)
+        play_cycle(wm, main)
+        assert np.array_equal(w.pos, wm.pos)
+        assert a[0].flee is not None and {t.kind for t in a[0].flee.tasks.values()} == {"band"}
+    before = dict(a[0].flee.tasks)
+    assert main[0].flee is not None and not any(t.done(tuple(wm.pos[0, d]), 0) for d, t in before.items())
+    positions = {n: (int(w.pos[0, n, 0]), int(w.pos[0, n, 1])) for n in range(cfg.n_drones)}
+    play_cycle(w, a)
+    play_cycle(wm, main)
+    team = a[0].flee
+    assert team.t0 is None and not (w.t_state[0] == REACHED).any()
+    assert {t.kind for t in main[0].flee.tasks.values()} == {"band"}
+    planned = flee.choose_passes(cfg, team, positions, T, route=a[0].route_penalty(cfg), static="routes")
+    assert {d: t.seg for d, t in team.tasks.items()} == {d: t.seg for d, t in planned.items()}
+    assert all(t.kind == "route" and t.seg[0] == t.seg[2] for t in team.tasks.values())
+    with pytest.raises(HybridnavError, match="flee_static_switch"):
+        HybridSearchController(pol, flee_static_switch=-1)

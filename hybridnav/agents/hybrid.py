@@ -46,6 +46,7 @@ from hybridnav.agents.flee import (
     ROUTE,
     ROUTE_MIN_GROUPS,
     STATIC_PLANS,
+    STATIC_SWITCH,
     URGENCY,
     FleeTeam,
     Task,
@@ -525,6 +526,9 @@ class HybridSearchController(SearchMemory):
             default) the planner's greedy passes, ``"routes"`` (where routes are flown after it) the routes,
             planned as if the flee started now, after the bands (lowest, highest) rows above the margin
             given by ``flee_static_bands`` (None: none); off by default (docs/search.md measures them).
+        flee_static_switch: with ``flee_static="passes"``, the cycle T from which the drones fly the routes
+            (as ``"routes"`` does) instead of the greedy passes before the first find: T = 0 is routes from
+            the start; None (default, ``flee.STATIC_SWITCH``): never (docs/search.md measures a curve over T).
         flee_length, flee_length_form: the routes also price the episode's length, ``flee_length`` times
             the cycles until both drones' blocks are flown (``"end"``) or the expected cycle of the last
             catch (``"last"``; :func:`hybridnav.agents.flee.route_choice`); 0 (default, ``flee.LENGTH``): off:
@@ -553,7 +557,8 @@ class HybridSearchController(SearchMemory):
                  flee_static_urgency: float | None = None, flee_static: str = "passes",
                  flee_static_bands: tuple[int, int] | None = None, flee_length: float = LENGTH,
                  flee_length_form: str = LENGTH_FORM, flee_rescue: int = RESCUE,
-                 flee_rescue_penalty: float | None = RESCUE_PENALTY) -> None:
+                 flee_rescue_penalty: float | None = RESCUE_PENALTY,
+                 flee_static_switch: int | None = STATIC_SWITCH) -> None:
         if flee_period is not None:
             flee_period = checks.integer("flee_period (None: the scenario's)", flee_period, 1, 1000)
         urgency = checks.number("urgency (cycles)", urgency, 0.0, open_lo=True)
@@ -585,6 +590,10 @@ class HybridSearchController(SearchMemory):
             lo = checks.integer("flee_static_bands' lowest row", flee_static_bands[0], 0, 10_000)
             flee_static_bands = (lo, checks.integer("flee_static_bands' highest row", flee_static_bands[1], lo, 10_000))
         self.flee_static_bands = flee_static_bands
+        #: with flee_static "passes": the cycle from which the routes are flown before the first find (None: never)
+        self.flee_static_switch = None if flee_static_switch is None else checks.integer(
+            "flee_static_switch (the cycle the routes start before the first find; None: never)", flee_static_switch,
+            0, 10_000_000)
         self.flee_length = float(flee_length)
         self.flee_length_form = checks.choice("flee_length_form", flee_length_form, LENGTH_FORMS)
         #: the lowest bands a drone may fly a drift pass along before its route (0: off)
@@ -679,7 +688,7 @@ class HybridSearchController(SearchMemory):
         return choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha, self.flee_split,
                              self.route_penalty(cfg), self.flee_hedge, self.flee_static_urgency, self.flee_static,
                              self.flee_static_bands, self.flee_length, self.flee_length_form, self.flee_rescue,
-                             self.flee_rescue_penalty)
+                             self.flee_rescue_penalty, self.flee_static_switch)
 
     def _flee_decide(self, world: World, drone: int, b: int) -> Decision:
         cfg = world.config
@@ -693,13 +702,17 @@ class HybridSearchController(SearchMemory):
         escaped = {int(t): (int(world.targets[b, t, 0]), int(world.targets[b, t, 1]))
                    for t in np.flatnonzero(st == ESCAPED)}
         if cycle != team.cycle:
+            # the static phase's switch to the routes (flee_static_switch) replans at once, mid-pass
+            switch = (team.t0 is None and self.flee_static_switch is not None
+                      and team.cycle < self.flee_static_switch <= cycle)
             new = team.observe(positions, cycle, reached, escaped)
             k = team.k(cycle)
             for n, t in team.tasks.items():
                 if n in positions and positions[n] == tuple(t.at(k)[:2]):
                     t.on_pass = True
             opening = team.t0 is None and self._opening_applies(cfg)
-            due = new or any(n not in team.tasks or team.tasks[n].done(positions[n], team.k(cycle)) for n in live)
+            due = new or switch or any(n not in team.tasks or team.tasks[n].done(positions[n], team.k(cycle))
+                                       for n in live)
             if due and not opening and (st == ACTIVE).any():
                 team.tasks = self._flee_passes(cfg, team, positions, cycle)
                 if not team.tasks or team.stalled(team.tasks):
