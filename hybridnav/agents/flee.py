@@ -77,8 +77,9 @@ covering them costs more than they save (:data:`HEDGE_SKIP`).
 mass per cycle (``static_urgency``: its own scale there, ``flee_static_urgency`` of the search controller).
 With ``static = "routes"`` (``flee_static``) the drones fly the routes from the start instead, planned as
 if the flee started now (:func:`_route_passes`; each first pass stretched over all of its strip's rows),
-and with ``static_bands`` (``flee_static_bands``) only after the bands between two heights; all off by default
-(docs/search.md measures them).
+and with ``static_bands`` (``flee_static_bands``) only after the bands between two heights; with
+``static_switch = T`` (``flee_static_switch``) the greedy choice until cycle T and the routes from T on (the
+controller replans at T, mid-pass); all off by default (docs/search.md measures them).
 
 **A rescue of a low band** (``rescue`` > 0, :func:`_rescue_or_routes`; ``flee_rescue`` of the search
 controller, off by default).  A find high up starts the flee with the low rows unseen, and the routes'
