@@ -5,7 +5,7 @@
         [--no-estimate] [--no-lost] [--lookahead 0] [--opening] [--split] [--route 0 ...] [--hedge 0 ...]
         [--hedge-cover W ...] [--static-urgency S ...] [--static-routes [LO:HI ...]] [--length L ...]
         [--length-form last end ...] [--rescue J ...] [--rescue-passes] [--rescue-penalty Rr ...]
-        [--routes-only] [--static-switch T ...]
+        [--routes-only] [--static-switch T|strip ...]
 
 World seeds are ``1,000,000 + seed + i`` for episode i, as ``hybridnav eval --seed`` plays them.
 For each group count and each planner setting (``--urgency`` values: the planner's knob): the
@@ -42,7 +42,8 @@ row per Rr, an expected escape costing Rr cycles in that choice (``flee_rescue_p
 ``--routes-only`` (with ``--static-routes``): leave out the rows of main's static passes (the first planner row is
 then the first of the routes from the start).
 ``--static-switch T ...``: one more row per T, main's greedy passes before the first find until cycle T and the
-routes (as ``--static-routes`` flies them) from T until the find (``flee_static_switch=T``).
+routes (as ``--static-routes`` flies them) from T until the find (``flee_static_switch=T``); ``strip``: the routes
+at every replan where the greedy choice would fly a strip.
 Each row also gives the mean targets found per episode, the planner's and the sweep's, the cycle
 ratio over the episodes both controllers solved (``both``: where the savings are not rescues), and,
 episode by episode, how many it solved that the sweep did not and the other way (``+/- sweep``), and
@@ -71,6 +72,15 @@ def bands_arg(text: str) -> tuple[int, int]:
     if not 0 <= lo <= hi:
         raise argparse.ArgumentTypeError(f"a band range must have 0 <= LO <= HI, got {text!r}")
     return lo, hi
+
+
+def switch_arg(text: str) -> int | str:
+    """A cycle (whole, >= 0) or ``strip``, for ``--static-switch``."""
+    if text == "strip":
+        return text
+    if not text.isdigit():
+        raise argparse.ArgumentTypeError(f"a switch must be a cycle >= 0 or 'strip', got {text!r}")
+    return int(text)
 
 
 def episode(args: tuple) -> tuple[int, bool, int, float]:
@@ -139,7 +149,7 @@ def main() -> None:
     ap.add_argument("--rescue-passes", action="store_true")
     ap.add_argument("--rescue-penalty", type=float, nargs="+", default=[None])
     ap.add_argument("--routes-only", action="store_true")
-    ap.add_argument("--static-switch", type=int, nargs="+", default=[])
+    ap.add_argument("--static-switch", type=switch_arg, nargs="+", default=[])
     args = ap.parse_args()
     if any(w is not None and not 0 <= w <= 1e3 for w in args.length):
         ap.error("--length must be between 0 and 1000")
@@ -147,8 +157,6 @@ def main() -> None:
         ap.error("--rescue must be between 0 and 100 (bands)")
     if args.routes_only and args.static_routes is None:
         ap.error("--routes-only needs --static-routes (it leaves out the static passes' rows)")
-    if any(t < 0 for t in args.static_switch):
-        ap.error("--static-switch must be whole cycles >= 0")
     from hybridnav.agents import flee
     design = ((1.0,) if args.no_estimate else flee.PERIOD_RATIOS, flee.LOST and not args.no_lost,
               flee.LOOKAHEAD if args.lookahead is None else args.lookahead)

@@ -199,7 +199,9 @@ HEDGE_SKIP = True
 #: 93.3 against 89.7 % at 0.852 against 0.985.  Found % for cycles on Table 4's rows: the passes stay the default
 STATIC_PLANS = ("passes", "routes")
 #: the cycle from which the static phase flies the routes instead of the greedy passes (None: never)
-STATIC_SWITCH: int | None = None
+STATIC_SWITCH: int | str | None = None
+#: the switch by what the greedy choice picks: the routes from the first replan where it would fly a strip
+STRIP_SWITCH = "strip"
 #: the routes' rescue of a low band after the first find (:func:`_rescue_or_routes`; ``flee_rescue`` of the
 #: search controller): how many of the lowest band lines with unseen mass a drone may fly a drift-following
 #: horizontal pass along before its route; 0: off (the default; docs/search.md measures it)
@@ -718,7 +720,7 @@ def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
                   static: str = "passes", static_bands: tuple[int, int] | None = None,
                   length: float = LENGTH, length_form: str = LENGTH_FORM, rescue: int = RESCUE,
                   rescue_penalty: float | None = RESCUE_PENALTY,
-                  static_switch: int | None = STATIC_SWITCH) -> dict[int, Task]:
+                  static_switch: int | str | None = STATIC_SWITCH) -> dict[int, Task]:
     """Every live drone's next pass (see the module doc); a drone with nothing worth flying gets none.
 
     ``split``: once the flee has started, every other live drone (the 2nd, 4th, ... by index) weighs
@@ -736,7 +738,9 @@ def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
     first the greedy choice among the bands whose line is lo to hi rows above the margin and still mostly
     unseen (low rows, whose targets a route could not reach in time once the flee starts), a drone with
     none left flying its route.  ``static_switch`` (a cycle T; None: never): with ``static`` ``"passes"``,
-    the greedy choice before the first find until cycle T, the routes (as ``"routes"``) from T on.
+    the greedy choice before the first find until cycle T, the routes (as ``"routes"``) from T on;
+    ``"strip"`` (:data:`STRIP_SWITCH`): the greedy choice while it flies bands only, the routes at every
+    replan where it would fly a strip.
 
     ``length`` (> 0) and ``length_form``: the routes also price the episode's length, this many times the
     cycles until both blocks are flown (``"end"``) or the expected cycle of the last catch (``"last"``)
@@ -746,8 +750,13 @@ def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
     may first fly a drift pass along one of the ``rescue`` lowest bands with unseen mass, where the routes'
     own cost says it pays (:func:`_rescue_or_routes`), an escape there costing ``rescue_penalty`` cycles (None:
     ``route``)."""
-    if static == "passes" and static_switch is not None and team.t0 is None and cycle >= static_switch:
-        static = "routes"
+    if static == "passes" and static_switch is not None and team.t0 is None and route > 0:
+        if static_switch == STRIP_SWITCH:
+            greedy = choose_passes(cfg, team, positions, cycle, urgency, alpha, split, route, hedge, static_urgency)
+            if any(t.kind == "strip" for t in greedy.values()):
+                static = "routes"
+        elif cycle >= int(static_switch):
+            static = "routes"
     routed = (route > 0 and (team.t0 is not None or static == "routes") and not team.escapes
               and 1 <= len(positions) <= 2)
     slow = team.alts.get(max(1, round(team.period * HEDGE_RATIO))) if routed and hedge > 0 else None

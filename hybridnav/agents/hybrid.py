@@ -47,6 +47,7 @@ from hybridnav.agents.flee import (
     ROUTE_MIN_GROUPS,
     STATIC_PLANS,
     STATIC_SWITCH,
+    STRIP_SWITCH,
     URGENCY,
     FleeTeam,
     Task,
@@ -528,7 +529,8 @@ class HybridSearchController(SearchMemory):
             given by ``flee_static_bands`` (None: none); off by default (docs/search.md measures them).
         flee_static_switch: with ``flee_static="passes"``, the cycle T from which the drones fly the routes
             (as ``"routes"`` does) instead of the greedy passes before the first find: T = 0 is routes from
-            the start; None (default, ``flee.STATIC_SWITCH``): never (docs/search.md measures a curve over T).
+            the start; ``"strip"``: the routes at every replan where the greedy choice would fly a strip
+            (not a band); None (default, ``flee.STATIC_SWITCH``): never (docs/search.md measures them).
         flee_length, flee_length_form: the routes also price the episode's length, ``flee_length`` times
             the cycles until both drones' blocks are flown (``"end"``) or the expected cycle of the last
             catch (``"last"``; :func:`hybridnav.agents.flee.route_choice`); 0 (default, ``flee.LENGTH``): off:
@@ -558,7 +560,7 @@ class HybridSearchController(SearchMemory):
                  flee_static_bands: tuple[int, int] | None = None, flee_length: float = LENGTH,
                  flee_length_form: str = LENGTH_FORM, flee_rescue: int = RESCUE,
                  flee_rescue_penalty: float | None = RESCUE_PENALTY,
-                 flee_static_switch: int | None = STATIC_SWITCH) -> None:
+                 flee_static_switch: int | str | None = STATIC_SWITCH) -> None:
         if flee_period is not None:
             flee_period = checks.integer("flee_period (None: the scenario's)", flee_period, 1, 1000)
         urgency = checks.number("urgency (cycles)", urgency, 0.0, open_lo=True)
@@ -591,9 +593,10 @@ class HybridSearchController(SearchMemory):
             flee_static_bands = (lo, checks.integer("flee_static_bands' highest row", flee_static_bands[1], lo, 10_000))
         self.flee_static_bands = flee_static_bands
         #: with flee_static "passes": the cycle from which the routes are flown before the first find (None: never)
-        self.flee_static_switch = None if flee_static_switch is None else checks.integer(
-            "flee_static_switch (the cycle the routes start before the first find; None: never)", flee_static_switch,
-            0, 10_000_000)
+        self.flee_static_switch: int | str | None = (
+            flee_static_switch if flee_static_switch is None or flee_static_switch == STRIP_SWITCH
+            else checks.integer(f"flee_static_switch (the cycle the routes start before the first find, "
+                                f"{STRIP_SWITCH!r} or None)", flee_static_switch, 0, 10_000_000))
         self.flee_length = float(flee_length)
         self.flee_length_form = checks.choice("flee_length_form", flee_length_form, LENGTH_FORMS)
         #: the lowest bands a drone may fly a drift pass along before its route (0: off)
@@ -703,8 +706,8 @@ class HybridSearchController(SearchMemory):
                    for t in np.flatnonzero(st == ESCAPED)}
         if cycle != team.cycle:
             # the static phase's switch to the routes (flee_static_switch) replans at once, mid-pass
-            switch = (team.t0 is None and self.flee_static_switch is not None
-                      and team.cycle < self.flee_static_switch <= cycle)
+            at = self.flee_static_switch
+            switch = team.t0 is None and isinstance(at, int) and team.cycle < at <= cycle
             new = team.observe(positions, cycle, reached, escaped)
             k = team.k(cycle)
             for n, t in team.tasks.items():
