@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/flee_decision.py [--base main] [--groups 3 4] [--episodes 3]
         [--seed 1000000] [--lookahead 0 6] [--length L --length-form last] [--static routes]
-        [--rescue J] [--rescue-penalty Rr] [--static-switch T]
+        [--rescue J] [--rescue-penalty Rr] [--static-switch T|strip]
 
 The supervisor asks every live drone for a decision each cycle (``mission.play_cycle``); with
 fleeing targets the first drone's decision after a find, an escape or the end of a pass replans
@@ -26,7 +26,7 @@ it calls.  CPU times still depend on the machine; the ratio is the figure to rea
 tree's controllers with ``flee_length=L`` and ``flee_length_form`` (the routes' price of the episode's
 length; the base's keep their defaults); ``--static routes`` with ``flee_static="routes"`` (routes from the
 start), ``--rescue J`` with ``flee_rescue=J`` and ``--rescue-penalty Rr`` with ``flee_rescue_penalty=Rr`` (the
-routes' rescue of a low band after the first find), ``--static-switch T`` with ``flee_static_switch=T`` (main's
+routes' rescue of a low band after the first find), ``--static-switch T|strip`` with ``flee_static_switch`` (main's
 static passes until cycle T, then the routes until the first find).
 """
 
@@ -172,12 +172,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--static", default=None, choices=["passes", "routes"], help="this tree's flee_static")
     ap.add_argument("--rescue", type=int, default=None, help="this tree's flee_rescue (bands; 0: off)")
     ap.add_argument("--rescue-penalty", type=float, default=None, help="this tree's flee_rescue_penalty (cycles)")
-    ap.add_argument("--static-switch", type=int, default=None, help="this tree's flee_static_switch (a cycle)")
+    ap.add_argument("--static-switch", default=None, help="this tree's flee_static_switch (a cycle or strip)")
     args = ap.parse_args(argv)
     if (args.rescue or 0) < 0 or (args.rescue_penalty or 0) < 0:
         ap.error("--rescue and --rescue-penalty must be >= 0")
-    if (args.static_switch or 0) < 0:
-        ap.error("--static-switch must be a cycle >= 0")
+    if args.static_switch is not None and args.static_switch != "strip":
+        if not args.static_switch.isdigit():
+            ap.error(f"--static-switch must be a cycle >= 0 or strip, got {args.static_switch!r}")
+        args.static_switch = int(args.static_switch)
     if args.episodes < 1 or args.seed < 0 or min(args.lookahead) < 0 or (args.length or 0) < 0:
         ap.error("--episodes must be >= 1, --seed, --lookahead and --length >= 0")
     commit = base_commit(ap, args.base)

@@ -736,7 +736,8 @@ def test_a_drift_pass_sinks_with_the_flee_and_sees_its_whole_band_of_start_rows(
 def test_the_static_switch_flies_main_s_passes_until_its_cycle_then_the_routes() -> None:
     """``flee_static_switch=T``: before the first find the drones fly main's greedy passes (the low bands
     first) until cycle T, exactly as the default does, and at T they replan mid-pass onto the routes
-    (vertical passes over whole strips), as ``flee_static="routes"`` would plan them then."""
+    (vertical passes over whole strips), as ``flee_static="routes"`` would plan them then; with ``"strip"``
+    the routes come where the greedy choice would fly a strip, not before."""
     cfg = load_scenario("search2d-moving-groups-3")
     pol = greedy_policy(cfg)
     T, seed = 40, 2_000_004
@@ -759,5 +760,20 @@ def test_the_static_switch_flies_main_s_passes_until_its_cycle_then_the_routes()
     planned = flee.choose_passes(cfg, team, positions, T, route=a[0].route_penalty(cfg), static="routes")
     assert {d: t.seg for d, t in team.tasks.items()} == {d: t.seg for d, t in planned.items()}
     assert all(t.kind == "route" and t.seg[0] == t.seg[2] for t in team.tasks.values())
-    with pytest.raises(HybridnavError, match="flee_static_switch"):
-        HybridSearchController(pol, flee_static_switch=-1)
+    # "strip": the greedy choice while it flies bands, the routes where it would fly a strip
+    fresh, corner = FleeTeam(cfg, 16), {0: (10, 10), 1: (11, 10)}
+    kw = {"route": 3000.0, "static_switch": flee.STRIP_SWITCH}
+    start = flee.choose_passes(cfg, fresh, corner, 0, **kw)
+    assert start == flee.choose_passes(cfg, fresh, corner, 0, route=3000.0)
+    assert {t.kind for t in start.values()} == {"band"}
+    _, cols = flee.strip_columns(cfg)
+    fresh.seen[:] = True
+    for i in (2, 5):                                   # two strips left unseen: the greedy choice flies strips
+        fresh.seen[cols[i][0]:cols[i][1]] = False
+    assert {t.kind for t in flee.choose_passes(cfg, fresh, corner, 0, route=3000.0).values()} == {"strip"}
+    switched = flee.choose_passes(cfg, fresh, corner, 0, **kw)
+    assert {t.kind for t in switched.values()} == {"route"}
+    assert switched == flee.choose_passes(cfg, fresh, corner, 0, route=3000.0, static="routes")
+    for bad in (-1, "band"):
+        with pytest.raises(HybridnavError, match="flee_static_switch"):
+            HybridSearchController(pol, flee_static_switch=bad)
