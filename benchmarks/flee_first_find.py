@@ -12,9 +12,9 @@ with ``--rescue J`` also ``flee_rescue=J``).  It prints
 * per arm: found % (every target found), the mean cycle of the first find, the mean cycles after
   it, and the mean cycles of the episodes the arm solved;
 * the episodes ``routes`` lost and ``passes`` solved: each escaped target's start height above the
-  margin and column, and the height of the first find (its start row above the margin); then every
-  target that escaped under ``routes``: the span of their heights, and how many started in the outer
-  thirds of the width;
+  margin and column, and the height of the first find (its start row above the margin); then, per arm,
+  every target that escaped: the span of their heights, and how many started in the outer thirds of
+  the width;
 * for ``routes``: the route planner's expected escapes at the first find (the pair of block routes it
   picks then, :func:`hybridnav.agents.flee.route_choice`'s own cost, both drones) in bands, against the
   share of those episodes that lost a target -- whether the planner's expectation tells the episodes
@@ -130,13 +130,14 @@ def main() -> None:
         r = by["routes"][s]
         print(f"  {s}: escaped from {r['escaped_h']} rows above the margin (columns {r['escaped_x']}), "
               f"first find at {r['first_h']}")
-    gone = [(x, h) for r in by["routes"].values() for x, h in zip(r["escaped_x"], r["escaped_h"])]
-    if gone:
-        cfg = load_scenario(f"search2d-moving-groups-{a.groups}")
-        third = (cfg.width - 2 * cfg.margin) / 3
-        outer = sum(1 for x, _ in gone if not cfg.margin + third <= x < cfg.margin + 2 * third)
-        print(f"routes, every escape: {len(gone)} targets, {min(h for _, h in gone)}-{max(h for _, h in gone)} rows "
-              f"above the margin, {outer} in the outer thirds of the width")
+    cfg = load_scenario(f"search2d-moving-groups-{a.groups}")
+    third = (cfg.width - 2 * cfg.margin) / 3
+    for arm, eps in by.items():
+        gone = [(x, h) for r in eps.values() for x, h in zip(r["escaped_x"], r["escaped_h"])]
+        if gone:
+            outer = sum(1 for x, _ in gone if not cfg.margin + third <= x < cfg.margin + 2 * third)
+            print(f"{arm}, every escape: {len(gone)} targets, {min(h for _, h in gone)}-{max(h for _, h in gone)} "
+                  f"rows above the margin, {outer} in the outer thirds of the width")
     ex = [(r["expect"], bool(r["escaped_h"])) for r in by["routes"].values()
           if r["expect"] is not None and not np.isnan(r["expect"])]
     if ex:
