@@ -1026,6 +1026,12 @@ def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
                         strips if HEDGE_SKIP else None, length=length, length_form=length_form, out=out)
 
 
+def _mass_span(band: np.ndarray) -> tuple[int, int]:
+    """The first and the last column of ``band`` (W, rows) that hold mass."""
+    has = band.sum(axis=1) > EPS
+    return int(has.argmax()), len(has) - 1 - int(has[::-1].argmax())
+
+
 def _drift_pass(cfg: ScenarioConfig, band: np.ndarray, lo: int, y: int, pos: tuple[int, int], k_now: int,
                 period: int, penalty: float, rightward: bool) -> tuple[float, float, int, tuple[int, int], list[int]]:
     """A drift pass along the band of start rows [lo, lo + band.shape[1]) whose line is start row ``y``, from
@@ -1039,8 +1045,7 @@ def _drift_pass(cfg: ScenarioConfig, band: np.ndarray, lo: int, y: int, pos: tup
     escape.  The drone's travel to the line is counted as the cells between, the line's sinking meanwhile
     left out."""
     m, r, W = cfg.margin, cfg.detect_radius, cfg.width
-    has = band.sum(axis=1) > EPS
-    c0, c1 = int(has.argmax()), W - 1 - int(has[::-1].argmax())
+    c0, c1 = _mass_span(band)
     if rightward:
         xs = max(min(c0 + r, W - m - 1), m)
         xe = max(min(c1 - r, W - m - 1), xs)
@@ -1104,8 +1109,7 @@ def _rescue_or_routes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, 
     pictures, starts, delays, cands = [strips, strips], list(pos), [0.0, 0.0], []
     for y, lo, hi in bands:
         band = d0[:, lo:hi]
-        has = band.sum(axis=1) > EPS
-        c0, c1 = int(has.argmax()), len(has) - 1 - int(has[::-1].argmax())
+        c0, c1 = _mass_span(band)
         rest = d0.copy()
         rest[c0: c1 + 1, lo:hi] = 0.0
         rest_strips = np.stack([rest[a:b].sum(axis=0) for a, b in cols])
