@@ -48,8 +48,7 @@ def expected_escapes(cfg, team: flee.FleeTeam, positions: dict[int, tuple[int, i
     d0 = team.start_density(cycle)
     if d0 is None or len(positions) != 2:
         return float("nan")
-    _, cols = flee.strip_columns(cfg)
-    strips = np.stack([d0[a:b].sum(axis=0) for a, b in cols])
+    strips = flee.strip_mass(cfg, d0)
     live = [i for i in range(len(strips)) if strips[i].sum() > flee.EPS]
     if not live:
         return 0.0

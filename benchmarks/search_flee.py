@@ -155,6 +155,8 @@ def main() -> None:
         ap.error("--length must be between 0 and 1000")
     if any(not 0 <= j <= 100 for j in args.rescue):
         ap.error("--rescue must be between 0 and 100 (bands)")
+    if any(rp is not None and not 0 <= rp <= 1e6 for rp in args.rescue_penalty):
+        ap.error("--rescue-penalty must be between 0 and 1000000 (cycles an escape costs)")
     if args.routes_only and args.static_routes is None:
         ap.error("--routes-only needs --static-routes (it leaves out the static passes' rows)")
     from hybridnav.agents import flee
@@ -189,10 +191,9 @@ def main() -> None:
         statics = ([] if args.routes_only else [(st, "passes", None, None) for st in args.static_urgency]) + [
             (None, "routes", low, None) for low in lows] + [(None, "passes", None, t) for t in args.static_switch]
         # (static phase, rescue): without --rescue, the rescue off (the controller's default, flee.RESCUE)
+        rescued = [j for j in args.rescue if j > 0]
         phases = [(st, (j, rp)) for st in statics
-                  for j in ([0] if not args.rescue else
-                            [0] + [j for j in args.rescue if j > 0] if st[1] == "routes" or args.rescue_passes
-                            else [0])
+                  for j in [0] + (rescued if st[1] == "routes" or args.rescue_passes else [])
                   for rp in ([None] if j == 0 else args.rescue_penalty)]
         for u, route, hedge, (static, rescue), length in [(u, r, w, ph, ln) for u in args.urgency
                                                           for r in args.route for w in hedges for ph in phases

@@ -529,6 +529,12 @@ def strip_columns(cfg: ScenarioConfig) -> tuple[list[int], list[tuple[int, int]]
     return xs, cols
 
 
+def strip_mass(cfg: ScenarioConfig, density: np.ndarray) -> np.ndarray:
+    """(strips, H): a (W, H) density summed over each strip's own columns (:func:`strip_columns`), per row."""
+    _, cols = strip_columns(cfg)
+    return np.stack([density[a:b].sum(axis=0) for a, b in cols])
+
+
 def _row_runs(rows: np.ndarray, gap: int) -> list[np.ndarray]:
     """The strip's mass per row whole, and each run of rows with mass between gaps wider than
     ``gap`` rows alone (a pass over the low run only reaches the urgent mass sooner)."""
@@ -800,8 +806,7 @@ def _choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tup
     lost = LOST and bool(team.escapes)
     k_now = team.k(cycle)
     period = team.period
-    _, cols = strip_columns(cfg)
-    strips = np.stack([d0[a:b].sum(axis=0) for a, b in cols])          # (strips, H) mass per start row
+    strips = strip_mass(cfg, d0)          # (strips, H) mass per start row
     runs = _strip_runs(cfg, strips)
     m, r = cfg.margin, cfg.detect_radius
     bands_y = pass_lines(m, cfg.height - m - 1, r)
@@ -1007,8 +1012,7 @@ def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
     d0 = team.start_density(cycle)
     if d0 is None:
         return {}
-    _, cols = strip_columns(cfg)
-    strips = np.stack([d0[a:b].sum(axis=0) for a, b in cols])
+    strips = strip_mass(cfg, d0)
     if team.t0 is None:
         # still static: the routes are planned as if the flee started now, but the first pass itself
         # is flown over all of its strip's rows with mass (nothing drifts away while it climbs)
@@ -1021,7 +1025,7 @@ def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
     if extra is None:
         return route_choice(cfg, strips, positions, team.k(cycle), team.period, penalty,
                             length=length, length_form=length_form, out=out)
-    hedged = strips + np.stack([extra[a:b].sum(axis=0) for a, b in cols])
+    hedged = strips + strip_mass(cfg, extra)
     return route_choice(cfg, hedged, positions, team.k(cycle), team.period, penalty,
                         strips if HEDGE_SKIP else None, length=length, length_form=length_form, out=out)
 
@@ -1092,7 +1096,6 @@ def _rescue_or_routes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, 
     live = [i for i in range(len(strips)) if strips[i].sum() > EPS]
     if not live:
         return {}
-    _, cols = strip_columns(cfg)
     bands = []
     # a band whose lowest row escapes before a pass can cross the width is no rescue: the lowest rows
     # resolve themselves (an escape there is seen), and a drift pass along them would lose its far end
@@ -1112,7 +1115,7 @@ def _rescue_or_routes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, 
         c0, c1 = _mass_span(band)
         rest = d0.copy()
         rest[c0: c1 + 1, lo:hi] = 0.0
-        rest_strips = np.stack([rest[a:b].sum(axis=0) for a, b in cols])
+        rest_strips = strip_mass(cfg, rest)
         # the band's drone and way along it: the least drift pass cost plus its delay of the rest of the
         # mass (the other drone's route takes about half of it)
         after = float(rest_strips.sum()) / 2.0
