@@ -164,6 +164,9 @@ SPLIT_SCALE = 1e5
 #: planner's 94.2 % at 0.797, hence 3 groups or more
 ROUTE = 3000.0
 ROUTE_MIN_GROUPS = 3
+#: the heights above the margin (start rows) at which a route may fold its block once the flee is on: out along
+#: the rows below, back along the rows above (:func:`_team_routes`); empty: never
+FOLDS: tuple[int, ...] = ()
 #: the routes' price of the episode's length (:func:`route_choice`): this many times the cycles the pair of
 #: routes takes (``LENGTH_FORM``) is added to its cost; 0: off (the routes weigh the sum of the catch times only).
 #: Development seeds 2,000,000-2,000,299 (``benchmarks/search_flee.py --groups G --episodes 300 --seed 1000000
@@ -890,7 +893,7 @@ class _Routes:
 
 def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], starts: list[tuple[int, int]],
                  k_now: float, period: int, penalty: float, plain: np.ndarray | None = None,
-                 delays: list[float] | None = None) -> _Routes:
+                 delays: list[float] | None = None, folds: tuple[int, ...] = ()) -> _Routes:
     """:func:`_block_routes` for drones at each of ``starts``, every drone's routes simulated together
     (one numpy computation per strip of a route, whatever the drones: the replan's largest share).
 
@@ -899,7 +902,12 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
     hedge left to escape (``penalty`` each), where covering the hedge's rows costs more than it saves.
     ``delays``: per start, the cycles from now at which that drone sets off from it (the flee going on
     meanwhile; the costs and times stay counted from now); None: all at once, now.  ``strips`` may also be
-    (starts, strips, H): each start's routes on its own picture (``live`` the same for all; no ``plain``)."""
+    (starts, strips, H): each start's routes on its own picture (``live`` the same for all; no ``plain``).
+
+    ``folds`` (start rows; ``strips`` (strips, H), no ``plain``): each block may also be flown out along the
+    start rows below one of them and back along the rows above it -- every strip twice, the low part on the
+    way out, the high part on the way home (the high rows escape last).  Each entry of the table is then
+    the cheapest of its block's ways (plain or folded at one of ``folds``)."""
     xs, _ = strip_columns(cfg)
     n, D = len(live), len(starts)
     seqs: list[list[int]] = []
@@ -910,20 +918,36 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
     for s in range(n):
         seqs += [live[s:], live[s:][::-1]]
         where += [2 * (n + 1) + s, 3 * (n + 1) + s]
-    C = len(seqs)
-    one = np.full((C, n), -1, dtype=np.int64)
-    for c, q in enumerate(seqs):
-        one[c, :len(q)] = q
-    # drone d's routes are rows d * C .. (d + 1) * C - 1
-    seq = np.tile(one, (D, 1))
-    lengths = np.tile(np.array([len(q) for q in seqs]), D)
+    B = len(seqs)
     # ``strips`` (D, strips, H): each start its own picture (the rescue's candidates, :func:`_rescue_or_routes`)
     per = strips.ndim == 3
+    folds = folds if plain is None and not per else ()
+    # layer 0: every row of a strip; layers 2f + 1 and 2f + 2: its rows below and above folds[f]
+    layers = strips[None] if per or not folds else _fold_layers(strips, folds)
+    # every way of every block: (strip, layer) per step; way 0 plain, way f + 1 folded at folds[f]
+    steps = [[(q, [(i, 0) for i in q])] for q in seqs]
+    for f in range(len(folds) if not per else 0):
+        for c, q in enumerate(seqs):
+            steps[c].append((q, [(i, 2 * f + 1) for i in q] + [(i, 2 * f + 2) for i in q[::-1]]))
+    V = len(steps[0])
+    C = B * V
+    L = max(len(w[1]) for ways in steps for w in ways)
+    one = np.full((C, L), -1, dtype=np.int64)
+    one_lay = np.zeros((C, L), dtype=np.int64)
+    for c, ways in enumerate(steps):
+        for v, (_, way) in enumerate(ways):
+            one[v * B + c, :len(way)] = [i for i, _ in way]
+            one_lay[v * B + c, :len(way)] = [lay for _, lay in way]
+    # drone d's routes are rows d * C .. (d + 1) * C - 1 (way v of block c: row d * C + v * B + c)
+    seq = np.tile(one, (D, 1))
+    lay_seq = np.tile(one_lay, (D, 1))
+    lengths = np.tile(np.array([len(steps[c][v][1]) for v in range(V) for c in range(B)]), D)
     owner = np.repeat(np.arange(D), C)
     total = strips.sum(axis=-1)
-    # the mass of each route's strips after the j-th: every cycle spent on the j-th delays it
-    mass_seq = np.where(seq >= 0, total[owner[:, None], np.maximum(seq, 0)] if per else total[np.maximum(seq, 0)],
-                        0.0)
+    total_lay = layers.sum(axis=-1)
+    # the mass of each route's steps after the j-th: every cycle spent on the j-th delays it
+    mass_seq = np.where(seq >= 0, total[owner[:, None], np.maximum(seq, 0)] if per
+                        else total_lay[lay_seq, np.maximum(seq, 0)], 0.0)
     rest = mass_seq[:, ::-1].cumsum(axis=1)[:, ::-1] - mass_seq
     t = np.zeros(D * C) if delays is None else np.repeat(np.asarray(delays, dtype=np.float64), C)
     px = np.repeat(np.array([p[0] for p in starts], dtype=np.int64), C)
@@ -934,18 +958,18 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
     first_on = np.zeros(D * C, dtype=bool)
     first_got = np.zeros(D * C)
     # each pass's start and end (cycles from now), the mass it catches and the mass that escapes before it
-    sched = np.zeros((4, D * C, n))
+    sched = np.zeros((4, D * C, L))
     cx_all = np.asarray(xs, dtype=np.int64)
-    for j in range(n):
+    for j in range(L):
         act = np.flatnonzero(lengths > j)
-        idx = seq[act, j]
+        idx, lay = seq[act, j], lay_seq[act, j]
         cx, k = cx_all[idx], k_now + t[act] / period
-        tot = total[owner[act], idx] if per else total[idx]
+        tot = total[owner[act], idx] if per else total_lay[lay, idx]
         dirs: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]] = []
         for layer in (strips,) if plain is None else (strips, plain):
+            rows = layer[owner[act], idx] if per else (layers[lay, idx] if plain is None else layer[idx])
             for up in (True, False):
-                p = _strip_passes(cfg, layer[owner[act], idx] if per else layer[idx], cx, (px[act], py[act]), k, True,
-                                  period, None, up)
+                p = _strip_passes(cfg, rows, cx, (px[act], py[act]), k, True, period, None, up)
                 got = np.where(p["ok"], p["got"], 0.0)
                 cyc = np.where(p["ok"], p["cycles"], 0.0)
                 here = got * (t[act] + p["travel"] + (cyc - p["travel"]) / 2.0) + penalty * (tot - got)
@@ -978,10 +1002,12 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
     E = 4 * (n + 1)
     out = _Routes(np.zeros((D, 4, n + 1)), np.zeros((D, E, 4), dtype=np.int64), np.zeros((D, E), dtype=bool),
                   np.zeros((D, E)), np.zeros((D, E), dtype=bool), np.zeros((D, E)),
-                  *(np.zeros((D, E, n)) for _ in range(4)))
+                  *(np.zeros((D, E, L)) for _ in range(4)))
     entry = np.asarray(where, dtype=np.int64)
     for d in range(D):
-        rows_d = slice(d * C, (d + 1) * C)
+        # each block's cheapest way (the first of equals: plain before any fold)
+        way = cost[d * C:(d + 1) * C].reshape(V, B).argmin(axis=0)
+        rows_d = d * C + way * B + np.arange(B)
         out.table[d].reshape(-1)[entry] = cost[rows_d]
         out.seg[d, entry], out.on_pass[d, entry] = first_seg[rows_d], first_on[rows_d]
         out.got[d, entry], out.has[d, entry] = first_got[rows_d], has[rows_d]
@@ -989,6 +1015,16 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
         for a, name in enumerate(("start", "stop", "caught", "escaped")):
             getattr(out, name)[d, entry] = sched[a, rows_d]
     return out
+
+
+def _fold_layers(strips: np.ndarray, folds: tuple[int, ...]) -> np.ndarray:
+    """(1 + 2 len(folds), strips, H): ``strips`` itself, then per fold row Y its rows below Y and its rows
+    from Y up (:func:`_team_routes`' layers)."""
+    rows = np.arange(strips.shape[-1])
+    out = [strips]
+    for y in folds:
+        out += [np.where(rows < y, strips, 0.0), np.where(rows >= y, strips, 0.0)]
+    return np.stack(out)
 
 
 def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
@@ -1024,7 +1060,8 @@ def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
     out = max(cfg.n_targets - len(team.known), 1)
     if extra is None:
         return route_choice(cfg, strips, positions, team.k(cycle), team.period, penalty,
-                            length=length, length_form=length_form, out=out)
+                            length=length, length_form=length_form, out=out,
+                            folds=tuple(cfg.margin + h for h in FOLDS))
     hedged = strips + strip_mass(cfg, extra)
     return route_choice(cfg, hedged, positions, team.k(cycle), team.period, penalty,
                         strips if HEDGE_SKIP else None, length=length, length_form=length_form, out=out)
@@ -1200,7 +1237,7 @@ def hedge_density(team: FleeTeam, cycle: int, weight: float) -> np.ndarray | Non
 
 def route_choice(cfg: ScenarioConfig, strips: np.ndarray, positions: dict[int, tuple[int, int]], k_now: float,
                  period: int, penalty: float, plain: np.ndarray | None = None, length: float = 0.0,
-                 length_form: str = LENGTH_FORM, out: int = 1) -> dict[int, Task]:
+                 length_form: str = LENGTH_FORM, out: int = 1, folds: tuple[int, ...] = ()) -> dict[int, Task]:
     """:func:`_route_passes` on the unfound mass per strip and start row ``strips`` (strips, H), the
     flee ``k_now`` steps on: one or two drones' first passes of the least costly pair of block routes
     (``plain``: ``strips`` without the hedge, :func:`_team_routes`).
@@ -1215,7 +1252,8 @@ def route_choice(cfg: ScenarioConfig, strips: np.ndarray, positions: dict[int, t
         return {}
     n = len(live)
     drones = sorted(positions)
-    routes = _team_routes(cfg, strips, live, [positions[d] for d in drones], k_now, period, penalty, plain)
+    routes = _team_routes(cfg, strips, live, [positions[d] for d in drones], k_now, period, penalty, plain,
+                          folds=folds)
     pairs: list[tuple[float, dict[int, tuple[int, int] | None]]]
     if len(drones) == 1:
         pairs = [(float(routes.table[0, row, n]), {0: (0, row * (n + 1) + n)}) for row in (0, 1)]
