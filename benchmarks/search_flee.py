@@ -5,7 +5,7 @@
         [--no-estimate] [--no-lost] [--lookahead 0] [--opening] [--split] [--route 0 ...] [--hedge 0 ...]
         [--hedge-cover W ...] [--static-urgency S ...] [--static-routes [LO:HI ...]] [--length L ...]
         [--length-form last end ...] [--rescue J ...] [--rescue-passes] [--rescue-penalty Rr ...]
-        [--routes-only] [--static-switch T|strip ...]
+        [--routes-only] [--static-switch T|strip ...] [--folds H,H|none ...]
 
 World seeds are ``1,000,000 + seed + i`` for episode i, as ``hybridnav eval --seed`` plays them.
 For each group count and each planner setting (``--urgency`` values: the planner's knob): the
@@ -39,11 +39,16 @@ static phase, length form, L), L = 0 once.
 fly a drift pass along one of the J lowest bands of start rows with unseen mass, sinking with the flee, where the
 routes' own cost says it pays (``flee_rescue=J``; 0: off, the row without it); ``--rescue-penalty Rr ...``: one
 row per Rr, an expected escape costing Rr cycles in that choice (``flee_rescue_penalty``; without it the routes' R).
-``--routes-only`` (with ``--static-routes``): leave out the rows of main's static passes (the first planner row is
-then the first of the routes from the start).
+``--routes-only`` (with ``--static-routes``): leave out the rows of the greedy static passes (the first planner
+row is then the first of the routes from the start).  The routes from the start are the controller's default
+(flee.STATIC); the rows without ``--static-routes`` fly the greedy passes before the first find (``passes`` in
+their name).
 ``--static-switch T ...``: one more row per T, main's greedy passes before the first find until cycle T and the
 routes (as ``--static-routes`` flies them) from T until the find (``flee_static_switch=T``); ``strip``: the routes
 at every replan where the greedy choice would fly a strip.
+``--folds H,H ...``: one row per list of heights above the margin (``none``: the empty list), each route's block
+also flown folded at one of them once the flee is on, out along the rows below and back along the rows above,
+where the route's cost says it pays (``flee_folds``; without the flag the controller's default, flee.FOLDS).
 Each row also gives the mean targets found per episode, the planner's and the sweep's, the cycle
 ratio over the episodes both controllers solved (``both``: where the savings are not rescues), and,
 episode by episode, how many it solved that the sweep did not and the other way (``+/- sweep``), and
@@ -86,7 +91,7 @@ def switch_arg(text: str) -> int | str:
 def episode(args: tuple) -> tuple[int, bool, int, float]:
     """(cycles, every target found, targets found, wall seconds) of one episode."""
     (groups, kind, seed, true_period, assumed, urgency, alpha, design, opening, split, route, hedge, static,
-     length, rescue) = args
+     length, rescue, folds) = args
     rescue, rescue_penalty = rescue
     static, static_plan, static_bands, static_switch = static
     from hybridnav.agents import default_policy, flee, make_controllers
@@ -110,12 +115,27 @@ def episode(args: tuple) -> tuple[int, bool, int, float]:
                                         flee_static_urgency=static, flee_static=static_plan,
                                         flee_static_bands=static_bands, flee_rescue=rescue,
                                         flee_rescue_penalty=rescue_penalty, flee_static_switch=static_switch,
+                                        **({} if folds is None else {"flee_folds": folds}),
                                         **({} if length is None else {"flee_length": length[0],
                                                                       "flee_length_form": length[1]}))
                  for _ in range(cfg.n_drones)]
     t0 = time.perf_counter()
     r = run_episode(new_world(cfg, seed), ctrls, seed=seed)
     return r.cycles, r.success, r.reached, time.perf_counter() - t0
+
+
+def folds_arg(text: str) -> tuple[int, ...]:
+    """Heights above the margin, comma-separated (``none``: no fold), for ``--folds``."""
+    if text == "none":
+        return ()
+    try:
+        hs = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        hs = ()
+    if not hs or any(not 1 <= h <= 10_000 for h in hs):
+        raise argparse.ArgumentTypeError(f"{text!r}: give heights above the margin (rows, 1 to 10000) separated "
+                                         f"by commas, e.g. 32,64, or none")
+    return hs
 
 
 def flee_forms() -> tuple[str, ...]:
@@ -150,6 +170,7 @@ def main() -> None:
     ap.add_argument("--rescue-penalty", type=float, nargs="+", default=[None])
     ap.add_argument("--routes-only", action="store_true")
     ap.add_argument("--static-switch", type=switch_arg, nargs="+", default=[])
+    ap.add_argument("--folds", type=folds_arg, nargs="+", default=[None])
     args = ap.parse_args()
     if any(w is not None and not 0 <= w <= 1e3 for w in args.length):
         ap.error("--length must be between 0 and 1000")
@@ -182,7 +203,7 @@ def main() -> None:
     run = pool.map if pool else (lambda f, xs: list(map(f, xs)))
     for g in args.groups:
         sweep = run(episode, [(g, "sweep", s, args.true_period, None, 0.0, 0.0, design, False, False, 0.0, None,
-                               (None, "passes", None, None), None, (0, None)) for s in seeds])
+                               (None, "passes", None, None), None, (0, None), None) for s in seeds])
         sc = np.array([r[0] for r in sweep], float)
         print(f"{g:>6} {'lane sweep':>20} {100 * np.mean([r[1] for r in sweep]):8.1f} {sc.mean():8.1f} "
               f"{1.0:6.3f} {np.mean([r[2] for r in sweep]):7.2f} {np.mean([r[3] for r in sweep]):6.2f}", flush=True)
@@ -195,11 +216,12 @@ def main() -> None:
         phases = [(st, (j, rp)) for st in statics
                   for j in [0] + (rescued if st[1] == "routes" or args.rescue_passes else [])
                   for rp in ([None] if j == 0 else args.rescue_penalty)]
-        for u, route, hedge, (static, rescue), length in [(u, r, w, ph, ln) for u in args.urgency
-                                                          for r in args.route for w in hedges for ph in phases
-                                                          for ln in lengths]:
+        for u, route, hedge, (static, rescue), length, folds in [
+                (u, r, w, ph, ln, fo) for u in args.urgency for r in args.route for w in hedges for ph in phases
+                for ln in lengths for fo in args.folds]:
             rows = run(episode, [(g, "hybrid", s, args.true_period, args.assumed_period, u, args.alpha, design,
-                                  args.opening, args.split, route, hedge, static, length, rescue) for s in seeds])
+                                  args.opening, args.split, route, hedge, static, length, rescue, folds)
+                                 for s in seeds])
             hc = np.array([r[0] for r in rows], float)
             both = np.array([r[1] and s[1] for r, s in zip(rows, sweep)], bool)
             both_ratio = f"{hc[both].sum() / sc[both].sum():.3f} ({int(both.sum())})" if both.any() else "-"
@@ -207,11 +229,13 @@ def main() -> None:
                     + (f" W={hedge[0]:g}{'' if hedge[1] else ' cover'}" if hedge is not None else "")
                     + (f" Ss={static[0]:g}" if static[0] is not None else "")
                     + (f" static routes{f' bands {static[2][0]}:{static[2][1]}' if static[2] else ''}"
-                       if static[1] == "routes" else "")
+                       if static[1] == "routes" else " passes" if flee.STATIC != "passes" and static[3] is None
+                       else "")
                     + (f" switch {static[3]}" if static[3] is not None else "")
                     + (f" L={length[0]:g}{'' if length[0] == 0 else ' ' + length[1]}" if length is not None else "")
                     + (f" rescue {rescue[0]}" + (f" Rr={rescue[1]:g}" if rescue[1] is not None else "")
-                       if rescue[0] else ""))
+                       if rescue[0] else "")
+                    + ("" if folds is None else f" folds {','.join(map(str, folds)) or 'none'}"))
             # paired, episode by episode: found where the sweep (the first planner row) did not, and the other way
             ok, sok = np.array([r[1] for r in rows]), np.array([r[1] for r in sweep])
             first = (ok, hc) if first is None else first

@@ -425,25 +425,34 @@ def test_split_drones_one_weighs_urgency_the_other_plain_mass_rate() -> None:
 
 
 def _one_route(cfg: ScenarioConfig, strips: np.ndarray, order: list[int], pos: tuple[int, int], k_now: float,
-               period: int, penalty: float, schedule: list | None = None) -> tuple[float, list[int] | None]:
+               period: int, penalty: float, schedule: list | None = None,
+               fold: int | None = None) -> tuple[float, list[int] | None]:
     """A drone's route over the strips ``order``, one pass after the other, each flown up or down as
     the route planner says (the cheaper for this strip and all after it): (its cost, its first pass).
-    ``schedule``: a list that gets each strip's (pass start, pass end, mass caught, mass escaped)."""
+    ``schedule``: a list that gets each strip's (pass start, pass end, mass caught, mass escaped).
+    ``fold`` (a start row): the block folded there -- every strip's rows below it in ``order``, then
+    every strip's rows from it up, back the other way."""
     xs, _ = flee.strip_columns(cfg)
+    rows = np.arange(strips.shape[1])
+    if fold is None:
+        steps = [(i, strips[i]) for i in order]
+    else:
+        steps = ([(i, np.where(rows < fold, strips[i], 0.0)) for i in order]
+                 + [(i, np.where(rows >= fold, strips[i], 0.0)) for i in order[::-1]])
     t, cost, first = 0.0, 0.0, None
-    for j, i in enumerate(order):
-        rest = sum(float(strips[q].sum()) for q in order[j + 1:])
+    for j, (i, mass) in enumerate(steps):
+        rest = sum(float(m.sum()) for _, m in steps[j + 1:])
         best = None
         for up in (True, False):
-            p = _one_strip_pass(cfg, strips[i], pos, xs[i], k_now + t / period, True, period, 1.0, up, False)
+            p = _one_strip_pass(cfg, mass, pos, xs[i], k_now + t / period, True, period, 1.0, up, False)
             got, cyc, travel = (p[4], p[1], p[3]) if p is not None else (0.0, 0.0, 0.0)
-            here = got * (t + travel + (cyc - travel) / 2) + penalty * (float(strips[i].sum()) - got)
+            here = got * (t + travel + (cyc - travel) / 2) + penalty * (float(mass.sum()) - got)
             if best is None or here + cyc * rest < best[0]:
                 best = (here + cyc * rest, here, cyc, p)
         _, here, cyc, p = best
         if schedule is not None:
             got = p[4] if p is not None else 0.0
-            schedule.append((t + (p[3] if p is not None else 0.0), t + cyc, got, float(strips[i].sum()) - got))
+            schedule.append((t + (p[3] if p is not None else 0.0), t + cyc, got, float(mass.sum()) - got))
         cost, t = cost + here, t + cyc
         if p is not None:
             pos = (p[2][2], p[2][3])
@@ -483,6 +492,72 @@ def test_route_planner_takes_the_cheapest_pair_of_block_routes() -> None:
         got = flee.route_choice(cfg, strips, positions, k_now, period, penalty)
         assert want is not None and {d: t.seg for d, t in got.items()} == want[1]
         assert {xs.index(t.seg[0]) for t in got.values()} <= set(live) and len(got) == 2
+
+
+def test_a_route_may_fold_its_block_out_along_the_low_rows_and_back_along_the_high_ones() -> None:
+    """``folds``: every block may also be flown folded at a start row -- the rows below it strip after
+    strip, then the rows above it on the way back.  Each entry of the routes' table is the cheaper of the
+    two ways, each worked out alone pass by pass; and where the low rows of far strips are about to
+    escape, the drones fly out along them first (the passes say so: kind ``"fold"``)."""
+    cfg = load_scenario("search2d-moving-groups-4")
+    m = cfg.margin
+    xs, cols = flee.strip_columns(cfg)
+    fold = m + 40
+    rng = np.random.default_rng(3)
+    folded = 0
+    for _trial in range(3):
+        d0 = rng.random((cfg.width, cfg.height)) ** 8 * (rng.random((cfg.width, 1)) < 0.4)
+        strips = np.stack([d0[a:b].sum(axis=0) for a, b in cols])
+        live = [i for i in range(len(xs)) if strips[i].sum() > flee.EPS]
+        pos = (int(rng.integers(m, cfg.width - m)), int(rng.integers(m, 60)))
+        k_now, period, penalty = float(rng.integers(0, 10)), 16, 3000.0
+        routes = flee._team_routes(cfg, strips, live, [pos], k_now, period, penalty, folds=(fold,))
+        n = len(live)
+        for row, order in ((0, live[:n - 1]), (1, live[:n - 1][::-1]), (2, live[1:]), (3, live[1:][::-1])):
+            s = n - 1 if row < 2 else 1
+            plain = _one_route(cfg, strips, order, pos, k_now, period, penalty)
+            bent = _one_route(cfg, strips, order, pos, k_now, period, penalty, fold=fold)
+            assert routes.table[0, row, s] == pytest.approx(min(plain[0], bent[0]), rel=1e-9)
+            entry = row * (n + 1) + s
+            assert bool(routes.folded[0, entry]) == (bent[0] < plain[0])
+            task = routes.task(0, entry)
+            assert task is not None and task.seg == (bent[1] if bent[0] < plain[0] else plain[1])
+            assert task.kind == ("fold" if bent[0] < plain[0] else "route")
+            folded += bent[0] < plain[0]
+    assert folded > 0
+    # a picture made for it: half a target's mass low down across the width (escaping within 16 * 12 cycles)
+    # and half high up; drones at both ends fly out along the low row first, and without folds strips whole
+    strips = np.zeros((len(xs), cfg.height))
+    strips[:, m + 12] = strips[:, m + 150] = 0.5 / len(xs)
+    positions = {0: (xs[0], m), 1: (xs[-1], m)}
+    got = flee.route_choice(cfg, strips, positions, 0.0, 16, 3000.0, folds=(fold,))
+    assert {t.kind for t in got.values()} == {"fold"}
+    assert all(max(t.seg[1], t.seg[3]) < fold for t in got.values())
+    plain = flee.route_choice(cfg, strips, positions, 0.0, 16, 3000.0)
+    assert {t.kind for t in plain.values()} == {"route"}
+    assert all(max(t.seg[1], t.seg[3]) > m + 100 for t in plain.values())     # up to the high mass, sinking
+
+
+def test_the_default_controller_folds_its_routes_and_the_drone_panel_says_so() -> None:
+    """In a real 4-group episode the default controller (routes from the start, folds at flee.FOLDS) comes
+    to fly a folded route after the first find: the pass stays below the highest fold row, the drone
+    panel's reason says the route is folded, and the controller memory keeps the pass's kind."""
+    cfg = load_scenario("search2d-moving-groups-4")
+    ctrls = [HybridSearchController(greedy_policy(cfg)) for _ in range(cfg.n_drones)]
+    w = new_world(cfg, 0)
+    while int(w.cycle[0]) < 600:
+        rec = play_cycle(w, ctrls)
+        team = ctrls[0].flee
+        folded = {d: t for d, t in team.tasks.items() if t.kind == "fold"} if team is not None else {}
+        if folded:
+            break
+    assert team is not None and team.t0 is not None and folded, "no folded route in the first 600 cycles"
+    for d, t in folded.items():
+        assert max(t.seg[1], t.seg[3]) < cfg.margin + max(flee.FOLDS)
+    reasons = [rec.decisions[d].reason for d in folded if d in rec.decisions]
+    assert reasons and all("folded: out along the low rows" in r for r in reasons)
+    back = FleeTeam.from_dict(cfg, json.loads(json.dumps(team.to_dict())), "flee")
+    assert {d: (t.kind, t.seg) for d, t in back.tasks.items()} == {d: (t.kind, t.seg) for d, t in team.tasks.items()}
 
 
 def test_the_routes_hedge_with_what_a_slower_flee_would_still_keep_out(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -560,10 +635,14 @@ def test_before_the_first_find_the_static_knobs_choose_and_after_it_change_nothi
     team = FleeTeam(cfg, 16)
 
     def segs(**kw: object) -> dict[int, list[int]]:
+        kw = {"static": "passes", **kw}
         return {d: t.seg for d, t in flee.choose_passes(cfg, team, positions, 0, route=3000.0, **kw).items()}
 
-    plain = flee.choose_passes(cfg, team, positions, 0, route=3000.0)
+    plain = flee.choose_passes(cfg, team, positions, 0, route=3000.0, static="passes")
     assert {t.kind for t in plain.values()} == {"band"}
+    # the default (flee.STATIC): the routes from the start
+    assert flee.choose_passes(cfg, team, positions, 0, route=3000.0) == flee.choose_passes(
+        cfg, team, positions, 0, route=3000.0, static="routes")
     # the static scale is the urgency before the flee
     assert segs(static_urgency=300.0) == segs(urgency=300.0) != segs()
     # routes: vertical passes over whole strips, the strips the route planner's first passes take
@@ -593,7 +672,8 @@ def test_before_the_first_find_the_static_knobs_choose_and_after_it_change_nothi
     after = segs()
     assert segs(static_urgency=300.0) == segs(static="routes", static_bands=(0, 38)) == after
     for bad in ({"flee_static": "sweep"}, {"flee_static_bands": (5, 2)}, {"flee_static_bands": 3},
-                {"flee_static_urgency": 0.0}):
+                {"flee_static_urgency": 0.0}, {"flee_folds": 32}, {"flee_folds": (32, 0)},
+                {"flee_folds": (8, 16, 32, 64, 128)}):
         with pytest.raises(HybridnavError, match=next(iter(bad))):
             HybridSearchController(greedy_policy(cfg), **bad)  # type: ignore[arg-type]
 
@@ -741,8 +821,8 @@ def test_the_static_switch_flies_main_s_passes_until_its_cycle_then_the_routes()
     cfg = load_scenario("search2d-moving-groups-3")
     pol = greedy_policy(cfg)
     T, seed = 40, 2_000_004
-    a = [HybridSearchController(pol, flee_static_switch=T) for _ in range(cfg.n_drones)]
-    main = [HybridSearchController(pol) for _ in range(cfg.n_drones)]
+    a = [HybridSearchController(pol, flee_static="passes", flee_static_switch=T) for _ in range(cfg.n_drones)]
+    main = [HybridSearchController(pol, flee_static="passes") for _ in range(cfg.n_drones)]
     w, wm = new_world(cfg, seed), new_world(cfg, seed)
     while int(w.cycle[0]) < T:
         play_cycle(w, a)
@@ -762,15 +842,16 @@ def test_the_static_switch_flies_main_s_passes_until_its_cycle_then_the_routes()
     assert all(t.kind == "route" and t.seg[0] == t.seg[2] for t in team.tasks.values())
     # "strip": the greedy choice while it flies bands, the routes where it would fly a strip
     fresh, corner = FleeTeam(cfg, 16), {0: (10, 10), 1: (11, 10)}
-    kw = {"route": 3000.0, "static_switch": flee.STRIP_SWITCH}
+    kw = {"route": 3000.0, "static": "passes", "static_switch": flee.STRIP_SWITCH}
     start = flee.choose_passes(cfg, fresh, corner, 0, **kw)
-    assert start == flee.choose_passes(cfg, fresh, corner, 0, route=3000.0)
+    assert start == flee.choose_passes(cfg, fresh, corner, 0, route=3000.0, static="passes")
     assert {t.kind for t in start.values()} == {"band"}
     _, cols = flee.strip_columns(cfg)
     fresh.seen[:] = True
     for i in (2, 5):                                   # two strips left unseen: the greedy choice flies strips
         fresh.seen[cols[i][0]:cols[i][1]] = False
-    assert {t.kind for t in flee.choose_passes(cfg, fresh, corner, 0, route=3000.0).values()} == {"strip"}
+    assert {t.kind for t in flee.choose_passes(cfg, fresh, corner, 0, route=3000.0,
+                                               static="passes").values()} == {"strip"}
     switched = flee.choose_passes(cfg, fresh, corner, 0, **kw)
     assert {t.kind for t in switched.values()} == {"route"}
     assert switched == flee.choose_passes(cfg, fresh, corner, 0, route=3000.0, static="routes")

@@ -63,6 +63,16 @@ as it prices it: the later route's end, or (``"last"``) the expected cycle of th
 targets still out, taken as independent (:func:`_last_catch`): the episode, and what Table 4's ratio
 sums, ends at the last catch, not at the mean one.
 
+**Folded routes** (``folds``, the search controller's ``flee_folds``, by default :data:`FOLDS`).  A block
+flown strip after strip reaches its last strip hundreds of cycles after the find, and a target low in
+that strip has escaped by then (every target the routes lost on the development seeds had started in the
+outer thirds of the width, the strips the drones reach last).  So each block may also be flown *folded*
+at a start row Y: out along every strip's rows below Y, then home along the rows from Y up, strip after
+strip the other way.  The low rows escape first; the high ones can wait for the way back.  Each entry of
+the routes' table is the cheaper way (the same cost: catch cycles plus ``route`` per expected escape), so
+the drones fold only where it pays; Y is a fixed start row, so once a fold has begun, its continuation is
+the same fold and the drones keep to it.
+
 **A hedge against a slower flee** (``hedge`` > 0, :func:`hedge_density`; ``flee_hedge`` of the search
 controller, off by default).  The picture counts a start row below margin + k as empty: a target
 there would have escaped at its period, and no escape was seen.  If the world flees more slowly
@@ -165,8 +175,15 @@ SPLIT_SCALE = 1e5
 ROUTE = 3000.0
 ROUTE_MIN_GROUPS = 3
 #: the heights above the margin (start rows) at which a route may fold its block once the flee is on: out along
-#: the rows below, back along the rows above (:func:`_team_routes`); empty: never
-FOLDS: tuple[int, ...] = ()
+#: the rows below, back along the rows above (:func:`_team_routes`); empty: never.  With the routes from the start
+#: (:data:`STATIC`), development seeds 2,000,000-2,000,299 (``benchmarks/search_flee.py --groups 3 4 --episodes 300
+#: --seed 1000000 --static-routes --routes-only --folds none 48 64 32,64 96``, docs/search.md): 3 / 4 groups find
+#: every target in 86.7 / 82.7 % of the episodes at 0.872 / 0.856 of the sweep's cycles with (32, 64), against
+#: 82.0 / 76.7 % at 0.835 / 0.806 without folds; 96 finds 87.7 / 89.0 % at 0.864 / 0.920 (past Table 4's 0.90 at
+#: 4 groups); then 2,000,300-2,000,899 (600 more): 87.2 / 82.3 % at 0.863 / 0.868, sweep 74.7 / 65.7 %
+FOLDS: tuple[int, ...] = (32, 64)
+#: the most fold heights a controller may be given (each one more way to fly every block)
+MAX_FOLDS = 4
 #: the routes' price of the episode's length (:func:`route_choice`): this many times the cycles the pair of
 #: routes takes (``LENGTH_FORM``) is added to its cost; 0: off (the routes weigh the sum of the catch times only).
 #: Development seeds 2,000,000-2,000,299 (``benchmarks/search_flee.py --groups G --episodes 300 --seed 1000000
@@ -194,13 +211,16 @@ HEDGE_RATIO = 2.0
 #: with the hedge, a route may fly each strip over the picture's own rows only, leaving the hedge's (where
 #: covering them costs more than they save); False: every pass covers the hedge's rows too
 HEDGE_SKIP = True
-#: what the drones may fly before the first find (:func:`choose_passes`' ``static``): the greedy passes (the
-#: default) or the routes planned as if the flee started now.  Development seeds 2,000,000-2,000,299
-#: (``benchmarks/search_flee.py --groups G --episodes 300 --seed 1000000 --static-routes``, docs/search.md):
-#: routes from the start find every target in 82.0 / 76.7 % of 3- / 4-group episodes at 0.835 / 0.806 of the
-#: sweep's cycles, against 88.3 / 81.7 % at 0.915 / 0.887 with the passes; at the world's period 32 (told 16)
-#: 93.3 against 89.7 % at 0.852 against 0.985.  Found % for cycles on Table 4's rows: the passes stay the default
+#: what the drones may fly before the first find (:func:`choose_passes`' ``static``): the greedy passes or the
+#: routes planned as if the flee started now.  Development seeds 2,000,000-2,000,299 (``benchmarks/search_flee.py
+#: --groups G --episodes 300 --seed 1000000 --static-routes``, docs/search.md), without folds: routes from the
+#: start find every target in 82.0 / 76.7 % of 3- / 4-group episodes at 0.835 / 0.806 of the sweep's cycles,
+#: against 88.3 / 81.7 % at 0.915 / 0.887 with the passes.  With the folds (:data:`FOLDS`) the routes keep most of
+#: their saving and lose fewer episodes than the passes did: 86.7 / 82.7 % at 0.872 / 0.856, and at the world's
+#: period 32 (told 16) 95.7 / 95.3 % against the passes' (also folded) 93.7 / 91.3 %; so they are the default
 STATIC_PLANS = ("passes", "routes")
+#: the search controller's default ``flee_static`` (where routes are flown: from :data:`ROUTE_MIN_GROUPS` groups on)
+STATIC = "routes"
 #: the cycle from which the static phase flies the routes instead of the greedy passes (None: never)
 STATIC_SWITCH: int | str | None = None
 #: the switch by what the greedy choice picks: the routes from the first replan where it would fly a strip
@@ -220,8 +240,9 @@ RESCUE_MARGIN = 0.0
 #: about the same; the rescue trades cycles for escapes outright
 RESCUE_PENALTY: float | None = None
 #: a pass's kinds: along a strip (vertical), along a band (horizontal, static targets), a route's first
-#: strip pass, a drift pass along a band of start rows (it sinks with the flee)
-TASK_KINDS = ("strip", "band", "route", "drift")
+#: strip pass, a drift pass along a band of start rows (it sinks with the flee), the first pass of a route
+#: folded along its block (out over the low rows, back over the high ones, :func:`_team_routes`)
+TASK_KINDS = ("strip", "band", "route", "drift", "fold")
 #: the flee periods the picture also keeps, as multiples of the one assumed (ratios of sqrt 2 within
 #: a factor 4): at every find or escape it takes the period that explains what was seen best
 PERIOD_RATIOS = (0.25, 0.354, 0.5, 0.707, 1.0, 1.414, 2.0, 2.828, 4.0)
@@ -726,10 +747,11 @@ def _options(cfg: ScenarioConfig, runs: tuple[np.ndarray, np.ndarray], bands: np
 def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
                   urgency: float = URGENCY, alpha: float = ALPHA, split: bool = False,
                   route: float = 0.0, hedge: float = HEDGE, static_urgency: float | None = None,
-                  static: str = "passes", static_bands: tuple[int, int] | None = None,
+                  static: str = STATIC, static_bands: tuple[int, int] | None = None,
                   length: float = LENGTH, length_form: str = LENGTH_FORM, rescue: int = RESCUE,
                   rescue_penalty: float | None = RESCUE_PENALTY,
-                  static_switch: int | str | None = STATIC_SWITCH) -> dict[int, Task]:
+                  static_switch: int | str | None = STATIC_SWITCH,
+                  folds: tuple[int, ...] = FOLDS) -> dict[int, Task]:
     """Every live drone's next pass (see the module doc); a drone with nothing worth flying gets none.
 
     ``split``: once the flee has started, every other live drone (the 2nd, 4th, ... by index) weighs
@@ -758,10 +780,15 @@ def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
     ``rescue`` (> 0): once fleeing, with the routes, two drones and neither hedge nor length price, one drone
     may first fly a drift pass along one of the ``rescue`` lowest bands with unseen mass, where the routes'
     own cost says it pays (:func:`_rescue_or_routes`), an escape there costing ``rescue_penalty`` cycles (None:
-    ``route``)."""
+    ``route``).
+
+    ``folds`` (heights above the margin): once fleeing, without the hedge and the rescue, each route's block
+    may also be flown folded at the start row that high: out along the rows below it, back along the rows
+    above (:func:`_team_routes`), where that costs the route less."""
     if static == "passes" and static_switch is not None and team.t0 is None and route > 0:
         if static_switch == STRIP_SWITCH:
-            greedy = choose_passes(cfg, team, positions, cycle, urgency, alpha, split, route, hedge, static_urgency)
+            greedy = choose_passes(cfg, team, positions, cycle, urgency, alpha, split, route, hedge, static_urgency,
+                                   "passes")
             if any(t.kind == "strip" for t in greedy.values()):
                 static = "routes"
         elif cycle >= int(static_switch):
@@ -776,13 +803,15 @@ def choose_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
            (float(hedge), HEDGE_RATIO, HEDGE_SKIP, *slow._key(cycle)) if slow is not None else None,
            tuple(static_bands) if routed and team.t0 is None and static_bands is not None else None,
            *((float(length), length_form, LAST_GRID) if routed and length > 0 else ()),
-           *((int(rescue), RESCUE_MARGIN, rescue_penalty) if routed and team.t0 is not None and rescue > 0 else ()))
+           *((int(rescue), RESCUE_MARGIN, rescue_penalty) if routed and team.t0 is not None and rescue > 0 else ()),
+           tuple(folds) if routed and team.t0 is not None else ())
     if routed and team.t0 is None and static_bands is not None:
         return copy.deepcopy(_shared(key, lambda: _low_then_routes(cfg, team, positions, cycle, urgency, alpha,
                                                                    route, static_bands)))
     if routed:
         return copy.deepcopy(_shared(key, lambda: _route_passes(cfg, team, positions, cycle, route, hedge,
-                                                                length, length_form, rescue, rescue_penalty)))
+                                                                length, length_form, rescue, rescue_penalty,
+                                                                folds)))
     return copy.deepcopy(_shared(key, lambda: _choose_passes(cfg, team, positions, cycle, urgency, alpha, split)))
 
 
@@ -876,19 +905,22 @@ class _Routes:
     got: np.ndarray
     has: np.ndarray
     #: per drone and entry: the cycles from now at which the route's last strip is flown (0: an empty
-    #: block), (D, 4 (n + 1)); and per strip j of the route (n columns, unused ones 0) the cycles its pass
-    #: starts and ends at, the mass it catches and the mass that escapes before it comes, (D, 4 (n + 1), n)
+    #: block), (D, 4 (n + 1)); and per pass j of the route (one column per pass of the longest route, a folded
+    #: one flying each strip twice; unused ones 0) the cycles it starts and ends at, the mass it catches and the
+    #: mass that escapes before it comes, (D, 4 (n + 1), passes)
     end: np.ndarray
     start: np.ndarray
     stop: np.ndarray
     caught: np.ndarray
     escaped: np.ndarray
+    #: per drone and entry: the route is its block folded (out along the low rows, back along the high ones)
+    folded: np.ndarray
 
     def task(self, d: int, entry: int) -> Task | None:
         if not self.has[d, entry]:
             return None
         return Task(seg=[int(v) for v in self.seg[d, entry]], on_pass=bool(self.on_pass[d, entry]),
-                    saves=float(self.got[d, entry]), kind="route")
+                    saves=float(self.got[d, entry]), kind="fold" if self.folded[d, entry] else "route")
 
 
 def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], starts: list[tuple[int, int]],
@@ -1001,8 +1033,9 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
         first_seg[at], first_on[at], first_got[at], has[at] = p["seg"][new], p["travel"][new] == 0, got[new], True
     E = 4 * (n + 1)
     out = _Routes(np.zeros((D, 4, n + 1)), np.zeros((D, E, 4), dtype=np.int64), np.zeros((D, E), dtype=bool),
-                  np.zeros((D, E)), np.zeros((D, E), dtype=bool), np.zeros((D, E)),
-                  *(np.zeros((D, E, L)) for _ in range(4)))
+                  np.zeros((D, E)), np.zeros((D, E), dtype=bool), np.zeros((D, E)), start=np.zeros((D, E, L)),
+                  stop=np.zeros((D, E, L)), caught=np.zeros((D, E, L)), escaped=np.zeros((D, E, L)),
+                  folded=np.zeros((D, E), dtype=bool))
     entry = np.asarray(where, dtype=np.int64)
     for d in range(D):
         # each block's cheapest way (the first of equals: plain before any fold)
@@ -1012,6 +1045,7 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
         out.seg[d, entry], out.on_pass[d, entry] = first_seg[rows_d], first_on[rows_d]
         out.got[d, entry], out.has[d, entry] = first_got[rows_d], has[rows_d]
         out.end[d, entry] = t[rows_d]
+        out.folded[d, entry] = way > 0
         for a, name in enumerate(("start", "stop", "caught", "escaped")):
             getattr(out, name)[d, entry] = sched[a, rows_d]
     return out
@@ -1030,7 +1064,7 @@ def _fold_layers(strips: np.ndarray, folds: tuple[int, ...]) -> np.ndarray:
 def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tuple[int, int]], cycle: int,
                   penalty: float, hedge: float = 0.0, length: float = 0.0,
                   length_form: str = LENGTH_FORM, rescue: int = 0,
-                  rescue_penalty: float | None = None) -> dict[int, Task]:
+                  rescue_penalty: float | None = None, folds: tuple[int, ...] = ()) -> dict[int, Task]:
     """Each drone's next pass as the first of a route over several strips (fleeing, no escape yet).
 
     The strips that can still hold a target are split into two blocks, left and right, one per drone
@@ -1043,7 +1077,8 @@ def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
     would still keep out (:func:`hedge_density`).  ``length``, ``length_form``: :func:`route_choice`'s, with
     the targets still out (no escape yet: every target not found).  ``rescue`` > 0 (fleeing, two drones, no
     hedge and no length price): one drone may first fly a drift pass along one of the ``rescue`` lowest
-    bands (:func:`_rescue_or_routes`).
+    bands (:func:`_rescue_or_routes`).  ``folds`` (heights above the margin; fleeing, no hedge, no rescue): each
+    block may also be flown folded at the start row that high (:func:`_team_routes`).
     """
     d0 = team.start_density(cycle)
     if d0 is None:
@@ -1061,7 +1096,7 @@ def _route_passes(cfg: ScenarioConfig, team: FleeTeam, positions: dict[int, tupl
     if extra is None:
         return route_choice(cfg, strips, positions, team.k(cycle), team.period, penalty,
                             length=length, length_form=length_form, out=out,
-                            folds=tuple(cfg.margin + h for h in FOLDS))
+                            folds=tuple(cfg.margin + h for h in folds))
     hedged = strips + strip_mass(cfg, extra)
     return route_choice(cfg, hedged, positions, team.k(cycle), team.period, penalty,
                         strips if HEDGE_SKIP else None, length=length, length_form=length_form, out=out)

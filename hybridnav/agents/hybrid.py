@@ -37,14 +37,17 @@ from hybridnav.agents.base import Decision, Policy, drone_observation
 from hybridnav.agents.coverage import plan_applies, start_cells
 from hybridnav.agents.flee import (
     ALPHA,
+    FOLDS,
     HEDGE,
     LENGTH,
     LENGTH_FORM,
     LENGTH_FORMS,
+    MAX_FOLDS,
     RESCUE,
     RESCUE_PENALTY,
     ROUTE,
     ROUTE_MIN_GROUPS,
+    STATIC,
     STATIC_PLANS,
     STATIC_SWITCH,
     STRIP_SWITCH,
@@ -523,10 +526,11 @@ class HybridSearchController(SearchMemory):
         flee_static_urgency: the urgency scale of the planner's passes before the first find, while the
             targets are static (None, the default: ``urgency`` there too; no other scale was cheaper on the
             development seeds, docs/search.md).
-        flee_static, flee_static_bands: what the drones fly before the first find: ``"passes"`` (the
-            default) the planner's greedy passes, ``"routes"`` (where routes are flown after it) the routes,
-            planned as if the flee started now, after the bands (lowest, highest) rows above the margin
-            given by ``flee_static_bands`` (None: none); off by default (docs/search.md measures them).
+        flee_static, flee_static_bands: what the drones fly before the first find: ``"passes"`` the
+            planner's greedy passes, ``"routes"`` (the default, ``flee.STATIC``; where routes are flown after
+            it, else the passes) the routes, planned as if the flee started now, after the bands (lowest,
+            highest) rows above the margin given by ``flee_static_bands`` (None, the default: none;
+            docs/search.md measures them).
         flee_static_switch: with ``flee_static="passes"``, the cycle T from which the drones fly the routes
             (as ``"routes"`` does) instead of the greedy passes before the first find: T = 0 is routes from
             the start; ``"strip"``: the routes at every replan where the greedy choice would fly a strip
@@ -542,6 +546,10 @@ class HybridSearchController(SearchMemory):
             (:func:`hybridnav.agents.flee._rescue_or_routes`); 0 (default, ``flee.RESCUE``): off.
         flee_rescue_penalty: the cycles an expected escape costs where a rescue is weighed against the routes
             alone (None, default ``flee.RESCUE_PENALTY``: the routes' own ``flee_route`` cost).
+        flee_folds: heights above the margin (rows, at most ``flee.MAX_FOLDS``): once the flee has started,
+            with the routes (no hedge, no rescue), each drone's block may also be flown folded at one of
+            them -- out along the start rows below, back along those above -- where the route's own cost says
+            it pays (:func:`hybridnav.agents.flee._team_routes`); default ``flee.FOLDS``; empty: never.
     """
 
     kind = "hybrid-search"
@@ -556,11 +564,12 @@ class HybridSearchController(SearchMemory):
                  flee_planner: bool = True, flee_period: int | None = None, urgency: float = URGENCY,
                  flee_alpha: float = ALPHA, flee_opening: bool = False, flee_split: bool = False,
                  flee_route: float | None = None, flee_hedge: float = HEDGE,
-                 flee_static_urgency: float | None = None, flee_static: str = "passes",
+                 flee_static_urgency: float | None = None, flee_static: str = STATIC,
                  flee_static_bands: tuple[int, int] | None = None, flee_length: float = LENGTH,
                  flee_length_form: str = LENGTH_FORM, flee_rescue: int = RESCUE,
                  flee_rescue_penalty: float | None = RESCUE_PENALTY,
-                 flee_static_switch: int | str | None = STATIC_SWITCH) -> None:
+                 flee_static_switch: int | str | None = STATIC_SWITCH,
+                 flee_folds: tuple[int, ...] = FOLDS) -> None:
         if flee_period is not None:
             flee_period = checks.integer("flee_period (None: the scenario's)", flee_period, 1, 1000)
         urgency = checks.number("urgency (cycles)", urgency, 0.0, open_lo=True)
@@ -606,6 +615,12 @@ class HybridSearchController(SearchMemory):
             flee_rescue_penalty = checks.number("flee_rescue_penalty (cycles an escape costs; None: flee_route's)",
                                                 flee_rescue_penalty, 0.0, 1e6)
         self.flee_rescue_penalty = None if flee_rescue_penalty is None else float(flee_rescue_penalty)
+        if not isinstance(flee_folds, (tuple, list)) or len(flee_folds) > MAX_FOLDS:
+            raise HybridnavError(f"flee_folds must be a tuple of at most {MAX_FOLDS} heights above the margin "
+                                 f"(rows, 1 to 10000), got {flee_folds!r}")
+        #: the heights above the margin at which a route may fold its block once fleeing (empty: never)
+        self.flee_folds = tuple(checks.integer(f"flee_folds[{i}] (a height above the margin, rows)", h, 1, 10_000)
+                                for i, h in enumerate(flee_folds))
         checks.choice("local_steer", local_steer, ("spiral", "reference"))
         self.sweep_pattern = checks.choice("sweep_pattern", sweep_pattern, SWEEP_PATTERNS)
         redecide_every = checks.integer("redecide_every (0: only on finds)", redecide_every, 0)
@@ -691,7 +706,7 @@ class HybridSearchController(SearchMemory):
         return choose_passes(cfg, team, positions, cycle, self.urgency, self.flee_alpha, self.flee_split,
                              self.route_penalty(cfg), self.flee_hedge, self.flee_static_urgency, self.flee_static,
                              self.flee_static_bands, self.flee_length, self.flee_length_form, self.flee_rescue,
-                             self.flee_rescue_penalty, self.flee_static_switch)
+                             self.flee_rescue_penalty, self.flee_static_switch, self.flee_folds)
 
     def _flee_decide(self, world: World, drone: int, b: int) -> Decision:
         cfg = world.config
@@ -749,9 +764,13 @@ class HybridSearchController(SearchMemory):
                     f"{'right' if x1 >= x0 else 'left'} x {x0}->{x1}, before this drone's route: the low "
                     f"band the routes alone would reach too late, chosen as it costs fewer expected cycles "
                     f"to each find and escapes")
-        elif task.kind in ("strip", "route"):
+        elif task.kind in ("strip", "route", "fold"):
             what = f"strip x={x0} {'up' if y1 >= y0 else 'down'} y {y0}->{y1}"
-            if task.kind == "route":
+            if task.kind == "fold":
+                what += (" (a pass of this drone's route over its block of strips, folded: out along the low "
+                         "rows, whose targets escape first, and back along the high ones; chosen for the fewest "
+                         "expected cycles to each find and escapes)")
+            elif task.kind == "route":
                 what += (" (the first pass of this drone's route over its block of strips, each flown once, "
                          "chosen for the fewest expected cycles to each find and escapes"
                          + ("; planned as if the flee started now, as the first find will start it)"
