@@ -538,6 +538,37 @@ def test_a_route_may_fold_its_block_out_along_the_low_rows_and_back_along_the_hi
     assert all(max(t.seg[1], t.seg[3]) > m + 100 for t in plain.values())     # up to the high mass, sinking
 
 
+def test_the_routes_fleeing_passes_from_row_tables_match_the_passes_weighed_row_by_row() -> None:
+    """The routes work out their passes from tables of each run's rows (:func:`flee._fleeing_passes`, a few
+    operations per pass); every pass must be the one :func:`flee._strip_passes` finds weighing each row:
+    the same extent, travel and cycles, the same mass caught -- up and down, at flee periods whose steps
+    are not whole binary fractions too."""
+    cfg = load_scenario("search2d-moving-groups-4")
+    m, H = cfg.margin, cfg.height
+    rng = np.random.default_rng(8)
+    passes = 0
+    for _trial in range(40):
+        n = 60
+        rows = rng.random((n, H)) ** 6 * (rng.random((n, H)) < rng.random())
+        rows[:, : m + int(rng.integers(0, 60))] = 0.0
+        rows[rng.random(n) < 0.1] = 0.0
+        xs = rng.integers(m, cfg.width - m, n)
+        pos = (rng.integers(m, cfg.width - m, n), rng.integers(m, H - m, n))
+        period = int(rng.choice([8, 11, 16, 23, 32]))
+        k = rng.integers(0, 40, n) + rng.integers(0, 400, n) / period
+        tables = flee._RowTables.of(rows)
+        for up in (True, False):
+            want = flee._strip_passes(cfg, rows, xs, pos, k, True, period, None, up)
+            got = flee._fleeing_passes(cfg, tables, np.arange(n), xs, pos, k, period, up)
+            ok = want["ok"]
+            assert np.array_equal(got["ok"], ok)
+            for name in ("cycles", "travel", "seg"):
+                assert np.array_equal(got[name][ok], want[name][ok]), name
+            assert got["got"][ok] == pytest.approx(want["got"][ok], rel=1e-9, abs=1e-12)
+            passes += int(ok.sum())
+    assert passes > 2000
+
+
 def test_the_default_controller_folds_its_routes_and_the_drone_panel_says_so() -> None:
     """In a real 4-group episode the default controller (routes from the start, folds at flee.FOLDS) comes
     to fly a folded route after the first find: the pass stays below the highest fold row, the drone

@@ -977,6 +977,9 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
     owner = np.repeat(np.arange(D), C)
     total = strips.sum(axis=-1)
     total_lay = layers.sum(axis=-1)
+    # one picture for every drone, no hedge: every pass from the rows' tables (a few operations per pass)
+    n_strips = strips.shape[-2]
+    tables = None if per or plain is not None else _RowTables.of(layers.reshape(-1, strips.shape[-1]))
     # the mass of each route's steps after the j-th: every cycle spent on the j-th delays it
     mass_seq = np.where(seq >= 0, total[owner[:, None], np.maximum(seq, 0)] if per
                         else total_lay[lay_seq, np.maximum(seq, 0)], 0.0)
@@ -999,9 +1002,12 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
         tot = total[owner[act], idx] if per else total_lay[lay, idx]
         dirs: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]] = []
         for layer in (strips,) if plain is None else (strips, plain):
-            rows = layer[owner[act], idx] if per else (layers[lay, idx] if plain is None else layer[idx])
             for up in (True, False):
-                p = _strip_passes(cfg, rows, cx, (px[act], py[act]), k, True, period, None, up)
+                if tables is not None:
+                    p = _fleeing_passes(cfg, tables, lay * n_strips + idx, cx, (px[act], py[act]), k, period, up)
+                else:
+                    p = _strip_passes(cfg, layer[owner[act], idx] if per else layer[idx], cx, (px[act], py[act]),
+                                      k, True, period, None, up)
                 got = np.where(p["ok"], p["got"], 0.0)
                 cyc = np.where(p["ok"], p["cycles"], 0.0)
                 here = got * (t[act] + p["travel"] + (cyc - p["travel"]) / 2.0) + penalty * (tot - got)
@@ -1049,6 +1055,99 @@ def _team_routes(cfg: ScenarioConfig, strips: np.ndarray, live: list[int], start
         for a, name in enumerate(("start", "stop", "caught", "escaped")):
             getattr(out, name)[d, entry] = sched[a, rows_d]
     return out
+
+
+@dataclass
+class _RowTables:
+    """Per run of start rows (N, H): what a fleeing pass needs of it without weighing every row -- the mass
+    above each row (``above[i, y]``: rows y.. of the mass counted, those over :data:`EPS`; H + 1 columns), the
+    first row with mass at or above each row (``next_row``, H when none; H + 1 columns) and the last row with
+    mass (``last``, -1 when none)."""
+
+    above: np.ndarray
+    next_row: np.ndarray
+    last: np.ndarray
+
+    @classmethod
+    def of(cls, rows: np.ndarray) -> "_RowTables":
+        n, H = rows.shape
+        has = rows > EPS
+        counted = np.where(has, rows, 0.0)
+        above = np.zeros((n, H + 1))
+        above[:, :H] = counted[:, ::-1].cumsum(axis=1)[:, ::-1]
+        idx = np.where(has, np.arange(H)[None, :], H)
+        next_row = np.full((n, H + 1), H, dtype=np.int64)
+        next_row[:, :H] = np.minimum.accumulate(idx[:, ::-1], axis=1)[:, ::-1]
+        last = np.where(has.any(axis=1), H - 1 - has[:, ::-1].argmax(axis=1), -1)
+        return cls(above, next_row, last)
+
+
+def _fleeing_passes(cfg: ScenarioConfig, tables: _RowTables, run: np.ndarray, xs: np.ndarray,
+                    pos: tuple[np.ndarray, np.ndarray], k_now: np.ndarray, period: int,
+                    up: bool) -> dict[str, np.ndarray]:
+    """:func:`_strip_passes` of fleeing targets (``scale`` None, as the routes ask), run ``run[i]`` of
+    ``tables`` from ``pos`` at flee step ``k_now`` (arrays, one per pass), in a few operations per pass
+    instead of one per row: the rows a pass catches are always every row with mass from one row up (the
+    rows still above the margin on arrival; flown down, also those the pass meets before they reach it, a
+    bound that rises with the row), so the first of them and the mass above it say all.  Only ``ok``,
+    ``cycles``, ``seg``, ``travel`` and ``got`` mean anything where ``ok`` (``mass`` is 0)."""
+    m, r, H = cfg.margin, cfg.detect_radius, cfg.height
+    n = len(run)
+    last = tables.last[run]
+    nonempty = last >= 0
+    first = np.where(nonempty, tables.next_row[run, 0], 0)
+    px, py = pos
+    guess = (first - k_now + r) if up else (np.where(nonempty, last, H - 1) - k_now - r)
+    guess = np.minimum(np.maximum(guess, m), H - m - 1)
+    drift = (np.abs(px - xs) + np.abs(py - guess)) / period
+
+    def y_start(row: np.ndarray) -> np.ndarray:
+        """Where a row's targets are on arrival, worked out as :func:`_strip_passes` does (the same floats)."""
+        return (row.astype(np.float64) - k_now) - drift
+
+    def lowest(row: np.ndarray, test) -> np.ndarray:  # type: ignore[no-untyped-def]
+        """The lowest row passing ``test`` (true from some row up), from a guess a row or two off."""
+        row = np.clip(row, 0, H)
+        for _ in range(3):
+            row = np.where((row > 0) & test(np.maximum(row - 1, 0)), row - 1, row)
+        for _ in range(3):
+            row = np.where((row < H) & ~test(np.minimum(row, H - 1)), row + 1, row)
+        return row
+
+    # rows whose targets are still above the margin on arrival
+    above_margin = lowest(np.ceil(m + k_now + drift).astype(np.int64), lambda row: y_start(row) - m >= 0)
+    alive0 = tables.next_row[run, above_margin]
+    ok = nonempty & (alive0 <= last)
+    a0 = np.where(ok, alive0, 0)
+    lo = y_start(a0)
+    hi = y_start(np.where(ok, last, 0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if up:
+            ys = np.minimum(np.maximum(np.floor(lo) + r, m), H - m - 1).astype(np.int64)
+            rise = np.maximum(hi - r - ys, 0.0)
+            ye = np.minimum(ys + np.ceil(rise / (1.0 + 1.0 / period)), H - m - 1).astype(np.int64)
+            caught0 = a0
+        else:
+            ys = np.minimum(np.maximum(np.ceil(hi) - r, m), H - m - 1).astype(np.int64)
+
+            def met(row: np.ndarray) -> np.ndarray:
+                """A row's targets are met above the margin (the same test as :func:`_strip_passes`)."""
+                y = y_start(row)
+                j = np.maximum(((ys - r) - y) / (1.0 - 1.0 / period), 0.0)
+                return y - j / period >= m
+
+            # the lowest row met: y - (ys - r - y) / (P - 1) >= m solved for y (at least m), then checked
+            y_min = np.maximum((m * (period - 1) + (ys - r)) / period, m)
+            caught0 = tables.next_row[run, np.maximum(a0, lowest(np.ceil(y_min + k_now + drift).astype(np.int64),
+                                                                 met))]
+            ok &= caught0 <= last
+            caught0 = np.where(ok, caught0, 0)
+            length = np.where(ok, np.maximum(((ys - r) - y_start(caught0)) / (1.0 - 1.0 / period), 0.0), 0.0)
+            ye = np.maximum(ys - np.ceil(length), m).astype(np.int64)
+    travel = np.abs(px - xs) + np.abs(py - ys)
+    got = np.where(ok, tables.above[run, np.minimum(caught0, H)], 0.0)
+    return {"ok": ok, "mass": np.zeros(n), "cycles": (travel + np.abs(ye - ys) + 1).astype(np.float64),
+            "seg": np.stack([xs, ys, xs, ye], axis=1), "travel": travel, "got": got}
 
 
 def _fold_layers(strips: np.ndarray, folds: tuple[int, ...]) -> np.ndarray:
