@@ -83,13 +83,13 @@ rows, times the weight, each put where at the picture's own period it escapes wh
 picture says; each strip may be flown over the picture's own rows only, the hedge's left, where
 covering them costs more than they save (:data:`HEDGE_SKIP`).
 
-**Before the first find** (the targets static) the greedy choice above flies bands and strips by urgent
-mass per cycle (``static_urgency``: its own scale there, ``flee_static_urgency`` of the search controller).
-With ``static = "routes"`` (``flee_static``) the drones fly the routes from the start instead, planned as
-if the flee started now (:func:`_route_passes`; each first pass stretched over all of its strip's rows),
-and with ``static_bands`` (``flee_static_bands``) only after the bands between two heights; with
-``static_switch = T`` (``flee_static_switch``) the greedy choice until cycle T and the routes from T on (the
-controller replans at T, mid-pass); all off by default (docs/search.md measures them).
+**Before the first find** (the targets static), with ``static = "routes"`` (``flee_static``; the default,
+:data:`STATIC`, where routes are flown) the drones fly the routes from the start, planned as if the flee
+started now (:func:`_route_passes`; each first pass stretched over all of its strip's rows), and with
+``static_bands`` (``flee_static_bands``) only after the bands between two heights.  With ``"passes"`` the
+greedy choice above flies bands and strips by urgent mass per cycle (``static_urgency``: its own scale there,
+``flee_static_urgency`` of the search controller); with ``static_switch = T`` (``flee_static_switch``) until
+cycle T and the routes from T on (the controller replans at T, mid-pass).  docs/search.md measures them all.
 
 **A rescue of a low band** (``rescue`` > 0, :func:`_rescue_or_routes`; ``flee_rescue`` of the search
 controller, off by default).  A find high up starts the flee with the low rows unseen, and the routes'
@@ -278,8 +278,8 @@ def flee_steps(cycle: int, t0: int | None, period: int) -> int:
 @dataclass
 class Task:
     """One drone's pass: fly to (x0, y0), then along to (x1, y1); the value it was chosen for; its kind
-    (a strip's or a band's pass, the first strip pass of a route, :func:`route_choice`, or a drift pass
-    along a band whose y0 = y1 is a *start* row, :meth:`at`)."""
+    (a strip's or a band's pass, the first strip pass of a route, :func:`route_choice` -- ``"fold"`` where
+    the route is its block folded --, or a drift pass along a band whose y0 = y1 is a *start* row, :meth:`at`)."""
 
     seg: list[int]
     on_pass: bool = False
