@@ -583,8 +583,7 @@ def test_the_default_controller_folds_its_routes_and_the_drone_panel_says_so() -
         if folded:
             break
     assert team is not None and team.t0 is not None and folded, "no folded route in the first 600 cycles"
-    for d, t in folded.items():
-        assert max(t.seg[1], t.seg[3]) < cfg.margin + max(flee.FOLDS)
+    assert all(max(t.seg[1], t.seg[3]) < cfg.margin + max(flee.FOLDS) for t in folded.values())
     reasons = [rec.decisions[d].reason for d in folded if d in rec.decisions]
     assert reasons and all("folded: out along the low rows" in r for r in reasons)
     back = FleeTeam.from_dict(cfg, json.loads(json.dumps(team.to_dict())), "flee")
