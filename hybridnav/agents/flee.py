@@ -1106,13 +1106,11 @@ def _fleeing_passes(cfg: ScenarioConfig, tables: _RowTables, run: np.ndarray, xs
         return (row.astype(np.float64) - k_now) - drift
 
     def lowest(row: np.ndarray, test) -> np.ndarray:  # type: ignore[no-untyped-def]
-        """The lowest row passing ``test`` (true from some row up), from a guess a row or two off."""
-        row = np.clip(row, 0, H)
-        for _ in range(3):
-            row = np.where((row > 0) & test(np.maximum(row - 1, 0)), row - 1, row)
-        for _ in range(3):
-            row = np.where((row < H) & ~test(np.minimum(row, H - 1)), row + 1, row)
-        return row
+        """The lowest row passing ``test`` (true from some row up), from a guess solved for in exact arithmetic:
+        rounding puts it at most a row off either way."""
+        row = np.minimum(np.maximum(row, 0), H)
+        row = np.where((row > 0) & test(np.maximum(row - 1, 0)), row - 1, row)
+        return np.where((row < H) & ~test(np.minimum(row, H - 1)), row + 1, row)
 
     # rows whose targets are still above the margin on arrival
     above_margin = lowest(np.ceil(m + k_now + drift).astype(np.int64), lambda row: y_start(row) - m >= 0)
