@@ -1,13 +1,14 @@
 """The first find of a fleeing-target search: where it comes, what it leaves, what the routes expect then.
 
     .venv/bin/python benchmarks/flee_first_find.py [--groups 3] [--episodes 100] [--seed 1000000]
-        [--workers 2] [--rescue J]
+        [--workers 2] [--rescue J] [--no-folds]
 
 Before the first detection the targets are static; the first find starts the flee.  This plays
 ``search2d-moving-groups-G`` on world seeds ``1,000,000 + seed + i`` (the default gives development
-seeds 2,000,000+) with two hybrid controllers on the same worlds: ``passes`` (the default: the greedy
-passes before the first find) and ``routes`` (``flee_static="routes"``: the routes from the start;
-with ``--rescue J`` also ``flee_rescue=J``).  It prints
+seeds 2,000,000+) with two hybrid controllers on the same worlds: ``passes`` (``flee_static="passes"``: the
+greedy passes before the first find) and ``routes`` (``flee_static="routes"``: the routes from the start, the
+default since 9c4984f; with ``--rescue J`` also ``flee_rescue=J``).  Both fly the controller's default folds
+after the first find (``flee_folds``; ``--no-folds``: none, as before 9c4984f).  It prints
 
 * per arm: found % (every target found), the mean cycle of the first find, the mean cycles after
   it, and the mean cycles of the episodes the arm solved;
@@ -60,13 +61,13 @@ def expected_escapes(cfg, team: flee.FleeTeam, positions: dict[int, tuple[int, i
     return sum(float(routes.escaped[r, e].sum()) for r, e in (at for at in pick.values() if at is not None))
 
 
-def episode(job: tuple[int, int, str, int]) -> dict:
+def episode(job: tuple[int, int, str, int, bool]) -> dict:
     """One episode of one arm: outcome, cycles, first find (cycle, heights), escaped heights, expectation."""
-    groups, seed, arm, rescue = job
+    groups, seed, arm, rescue, folds = job
     cfg = load_scenario(f"search2d-moving-groups-{groups}")
-    kw: dict = {}
-    if arm == "routes":
-        kw = {"flee_static": "routes", **({"flee_rescue": rescue} if rescue else {})}
+    kw: dict = {"flee_static": arm, **({} if folds else {"flee_folds": ()})}
+    if arm == "routes" and rescue:
+        kw["flee_rescue"] = rescue
     ctrls = [HybridSearchController(default_policy(cfg), **kw) for _ in range(cfg.n_drones)]
     world = new_world(cfg, seed)
     start = world.targets[0, :, :2].copy()
@@ -104,12 +105,13 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=1_000_000, help="world seeds 1,000,000 + seed + i")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--rescue", type=int, default=0, help="the routes arm's flee_rescue (default 0: none)")
+    p.add_argument("--no-folds", action="store_true", help="both arms without folds (flee_folds=(), as before 9c4984f)")
     a = p.parse_args()
     if a.episodes < 1 or a.workers < 1 or a.seed < 0 or a.rescue < 0:
         p.error(f"--episodes and --workers must be at least 1, --seed and --rescue 0 or more; got {a.episodes}, "
                 f"{a.workers}, {a.seed}, {a.rescue}")
     seeds = [1_000_000 + a.seed + i for i in range(a.episodes)]
-    jobs = [(a.groups, s, arm, a.rescue) for arm in ("passes", "routes") for s in seeds]
+    jobs = [(a.groups, s, arm, a.rescue, not a.no_folds) for arm in ("passes", "routes") for s in seeds]
     with Pool(a.workers) as pool:
         rows = pool.map(episode, jobs)
     by = {arm: {r["seed"]: r for r in rows if r["arm"] == arm} for arm in ("passes", "routes")}
