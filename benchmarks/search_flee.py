@@ -125,16 +125,18 @@ def episode(args: tuple) -> tuple[int, bool, int, float]:
 
 
 def folds_arg(text: str) -> tuple[int, ...]:
-    """Heights above the margin, comma-separated (``none``: no fold), for ``--folds``."""
+    """Heights above the margin, comma-separated (``none``: no fold), for ``--folds``: checked here, as the
+    controller checks ``flee_folds``, so a bad list is a usage error, not a traceback in a worker."""
+    from hybridnav.agents import flee
     if text == "none":
         return ()
     try:
         hs = tuple(int(v) for v in text.split(","))
     except ValueError:
         hs = ()
-    if not hs or any(not 1 <= h <= 10_000 for h in hs):
-        raise argparse.ArgumentTypeError(f"{text!r}: give heights above the margin (rows, 1 to 10000) separated "
-                                         f"by commas, e.g. 32,64, or none")
+    if not hs or len(hs) > flee.MAX_FOLDS or any(not 1 <= h <= 10_000 for h in hs):
+        raise argparse.ArgumentTypeError(f"{text!r}: give 1 to {flee.MAX_FOLDS} heights above the margin (rows, 1 "
+                                         f"to 10000) separated by commas, e.g. 32,64, or none")
     return hs
 
 
